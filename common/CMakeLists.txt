@@ -1,0 +1,7 @@
+add_subdirectory(util)
+add_subdirectory(geometry)
+add_subdirectory(dataset)
+add_subdirectory(eval)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/codec/CMakeLists.txt)
+  add_subdirectory(codec)
+endif()

@@ -1,0 +1,5 @@
+rgbd_library(rgbd_dataset SOURCES dataset.cc calibration_io.cc trajectory_io.cc
+  DEPS rgbd_geometry rgbd_util opencv_core opencv_imgcodecs opencv_imgproc absl::status absl::statusor
+       absl::strings)
+rgbd_test(dataset_test SOURCES dataset_test.cc DEPS rgbd_dataset)
+rgbd_test(calibration_io_test SOURCES calibration_io_test.cc DEPS rgbd_dataset)

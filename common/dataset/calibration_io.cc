@@ -1,0 +1,113 @@
+#include "common/dataset/calibration_io.h"
+
+#include <filesystem>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/strings/str_cat.h"
+
+namespace rgbd {
+namespace {
+
+bool ReadCamera(const cv::FileNode& node, PinholeCamera* camera) {
+  if (node.empty() || !node.isMap()) return false;
+  camera->width = static_cast<int>(node["width"]);
+  camera->height = static_cast<int>(node["height"]);
+  camera->fx = static_cast<double>(node["fx"]);
+  camera->fy = static_cast<double>(node["fy"]);
+  camera->cx = static_cast<double>(node["cx"]);
+  camera->cy = static_cast<double>(node["cy"]);
+  std::vector<double> dist;
+  if (!node["dist"].empty()) node["dist"] >> dist;
+  camera->distortion = {0, 0, 0, 0, 0};
+  for (size_t i = 0; i < dist.size() && i < 5; ++i) camera->distortion[i] = dist[i];
+  return camera->width > 0 && camera->height > 0 && camera->fx > 0 && camera->fy > 0;
+}
+
+void WriteCamera(cv::FileStorage& fs, const std::string& name, const PinholeCamera& camera) {
+  fs << name << "{";
+  fs << "width" << camera.width << "height" << camera.height;
+  fs << "fx" << camera.fx << "fy" << camera.fy << "cx" << camera.cx << "cy" << camera.cy;
+  fs << "dist" << std::vector<double>(camera.distortion.begin(), camera.distortion.end());
+  fs << "}";
+}
+
+}  // namespace
+
+absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
+  if (!std::filesystem::exists(path)) {
+    return absl::NotFoundError(absl::StrCat("calibration file not found: ", path));
+  }
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::READ)) {
+      return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file: ", path));
+    }
+  } catch (const cv::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file ", path, ": ", e.what()));
+  }
+  RgbdCalibration calibration;
+  if (!ReadCamera(fs["color"], &calibration.color)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": missing or invalid 'color' camera (width, height, fx, fy, cx, cy)"));
+  }
+  calibration.depth = calibration.color;
+  if (!fs["depth"].empty() && !ReadCamera(fs["depth"], &calibration.depth)) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": invalid 'depth' camera"));
+  }
+  const cv::FileNode relation = fs["color_from_depth"];
+  if (!relation.empty()) {
+    std::vector<double> rotation, translation;
+    relation["rotation"] >> rotation;
+    relation["translation"] >> translation;
+    if (rotation.size() != 9 || translation.size() != 3) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": color_from_depth needs 9 rotation and 3 translation values"));
+    }
+    calibration.color_from_depth.linear() = Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rotation.data());
+    calibration.color_from_depth.translation() = Eigen::Vector3d(translation[0], translation[1], translation[2]);
+  }
+  if (!fs["depth_units_per_metre"].empty()) {
+    calibration.depth_units_per_metre = static_cast<double>(fs["depth_units_per_metre"]);
+  }
+  if (!fs["depth_registered_to_color"].empty()) {
+    calibration.depth_registered_to_color = static_cast<int>(fs["depth_registered_to_color"]) != 0;
+  }
+  if (!fs["depth_to_color_affine"].empty()) {
+    std::vector<double> affine;
+    fs["depth_to_color_affine"] >> affine;
+    if (affine.size() != 6) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": depth_to_color_affine needs 6 values"));
+    }
+    for (int i = 0; i < 6; ++i) calibration.depth_to_color_affine[i] = affine[i];
+  }
+  return calibration;
+}
+
+absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration) {
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::WRITE)) {
+      return absl::PermissionDeniedError(absl::StrCat("cannot write calibration file: ", path));
+    }
+  } catch (const cv::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot write calibration file ", path, ": ", e.what()));
+  }
+  WriteCamera(fs, "color", calibration.color);
+  WriteCamera(fs, "depth", calibration.depth);
+  fs << "color_from_depth" << "{";
+  Eigen::Matrix<double, 3, 3, Eigen::RowMajor> rotation = calibration.color_from_depth.linear();
+  fs << "rotation" << std::vector<double>(rotation.data(), rotation.data() + 9);
+  const Eigen::Vector3d t = calibration.color_from_depth.translation();
+  fs << "translation" << std::vector<double>{t.x(), t.y(), t.z()};
+  fs << "}";
+  fs << "depth_units_per_metre" << calibration.depth_units_per_metre;
+  fs << "depth_registered_to_color" << (calibration.depth_registered_to_color ? 1 : 0);
+  fs << "depth_to_color_affine"
+     << std::vector<double>(calibration.depth_to_color_affine.begin(), calibration.depth_to_color_affine.end());
+  fs.release();
+  return absl::OkStatus();
+}
+
+}  // namespace rgbd

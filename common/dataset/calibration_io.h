@@ -1,0 +1,23 @@
+// Reading and writing calibration files (docs/calibration.md).
+//
+// The file is an OpenCV FileStorage document: YAML for `.yaml`/`.yml`, JSON for `.json`. Keys:
+//   color: {width, height, fx, fy, cx, cy, dist: [k1, k2, p1, p2, k3]}
+//   depth: {...same...}                  (optional; defaults to `color`)
+//   color_from_depth: {rotation: 3x3 row-major list of 9, translation: [tx, ty, tz] metres}
+//   depth_units_per_metre: 5000          (optional)
+//   depth_registered_to_color: 1         (optional; 1 when depth is already in the colour frame)
+//   depth_to_color_affine: [a00 a01 a02 a10 a11 a12]  (optional, §3.3.1)
+// `rgbd calibrate` may add further keys (rms, standard deviations); readers ignore unknown keys.
+#pragma once
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "common/geometry/camera.h"
+
+namespace rgbd {
+
+absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path);
+absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration);
+
+}  // namespace rgbd

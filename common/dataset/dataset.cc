@@ -1,0 +1,363 @@
+#include "common/dataset/dataset.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "common/dataset/calibration_io.h"
+#include "common/dataset/trajectory_io.h"
+#include "common/util/status_macros.h"
+
+namespace rgbd {
+namespace fs = std::filesystem;
+namespace {
+
+struct StampedFile {
+  double timestamp;
+  std::string path;
+};
+
+// Reads a TUM index file (`timestamp filename` per line, `#` comments).
+absl::StatusOr<std::vector<StampedFile>> ReadTumIndex(const fs::path& dir, const std::string& name) {
+  const fs::path index = dir / name;
+  std::ifstream in(index);
+  if (!in) return absl::NotFoundError(absl::StrCat("missing index file: ", index.string()));
+  std::vector<StampedFile> files;
+  std::string line;
+  int line_number = 0;
+  while (std::getline(in, line)) {
+    ++line_number;
+    const size_t first = line.find_first_not_of(" \t\r");
+    if (first == std::string::npos || line[first] == '#') continue;
+    std::istringstream fields(line);
+    StampedFile file;
+    std::string relative;
+    if (!(fields >> file.timestamp >> relative)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(index.string(), ":", line_number, ": expected 'timestamp filename'"));
+    }
+    file.path = (dir / relative).string();
+    files.push_back(std::move(file));
+  }
+  std::sort(files.begin(), files.end(),
+            [](const StampedFile& a, const StampedFile& b) { return a.timestamp < b.timestamp; });
+  return files;
+}
+
+// Pairs every colour image with the nearest depth image in time, as the TUM benchmark's
+// associate.py does: candidate pairs within max_dt, greedily taken by increasing time difference,
+// each image used at most once; the result sorted by colour time.
+std::vector<FrameRecord> AssociateByTimestamp(const std::vector<StampedFile>& colors,
+                                              const std::vector<StampedFile>& depths, double max_dt) {
+  struct Candidate {
+    double dt;
+    size_t color, depth;
+  };
+  std::vector<Candidate> candidates;
+  size_t lower = 0;
+  for (size_t c = 0; c < colors.size(); ++c) {
+    while (lower < depths.size() && depths[lower].timestamp < colors[c].timestamp - max_dt) ++lower;
+    for (size_t d = lower; d < depths.size() && depths[d].timestamp <= colors[c].timestamp + max_dt; ++d) {
+      candidates.push_back({std::abs(depths[d].timestamp - colors[c].timestamp), c, d});
+    }
+  }
+  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
+    return a.dt != b.dt ? a.dt < b.dt : a.color < b.color;
+  });
+  std::vector<bool> color_used(colors.size()), depth_used(depths.size());
+  std::vector<FrameRecord> records;
+  for (const Candidate& candidate : candidates) {
+    if (color_used[candidate.color] || depth_used[candidate.depth]) continue;
+    color_used[candidate.color] = depth_used[candidate.depth] = true;
+    records.push_back({colors[candidate.color].timestamp, depths[candidate.depth].timestamp,
+                       colors[candidate.color].path, depths[candidate.depth].path});
+  }
+  std::sort(records.begin(), records.end(), [](const FrameRecord& a, const FrameRecord& b) {
+    return a.color_timestamp < b.color_timestamp;
+  });
+  return records;
+}
+
+std::vector<std::string> ListFiles(const fs::path& dir, const std::vector<std::string>& extensions) {
+  std::vector<std::string> files;
+  if (!fs::is_directory(dir)) return files;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    if (!entry.is_regular_file()) continue;
+    const std::string ext = absl::AsciiStrToLower(entry.path().extension().string());
+    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end()) {
+      files.push_back(entry.path().string());
+    }
+  }
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+RgbdCalibration CalibrationFromIntrinsics(double fx, double fy, double cx, double cy, int width,
+                                          int height, double units_per_metre) {
+  RgbdCalibration calibration;
+  calibration.color.width = width;
+  calibration.color.height = height;
+  calibration.color.fx = fx;
+  calibration.color.fy = fy;
+  calibration.color.cx = cx;
+  calibration.color.cy = cy;
+  calibration.depth = calibration.color;
+  calibration.depth_units_per_metre = units_per_metre;
+  calibration.depth_registered_to_color = true;
+  return calibration;
+}
+
+// Open3D's camera_intrinsic.json: {"width", "height", "intrinsic_matrix": [9, column-major]}.
+std::optional<RgbdCalibration> ReadOpen3dIntrinsics(const fs::path& file) {
+  if (!fs::exists(file)) return std::nullopt;
+  cv::FileStorage storage;
+  try {
+    if (!storage.open(file.string(), cv::FileStorage::READ | cv::FileStorage::FORMAT_JSON)) return std::nullopt;
+  } catch (const cv::Exception&) {
+    return std::nullopt;
+  }
+  std::vector<double> k;
+  storage["intrinsic_matrix"] >> k;
+  if (k.size() != 9) return std::nullopt;
+  return CalibrationFromIntrinsics(k[0], k[4], k[6], k[7], static_cast<int>(storage["width"]),
+                                   static_cast<int>(storage["height"]), 1000.0);
+}
+
+// 7-Scenes camera-intrinsics.txt: a 3x3 matrix as text.
+std::optional<RgbdCalibration> ReadMatrixIntrinsics(const fs::path& file) {
+  std::ifstream in(file);
+  if (!in) return std::nullopt;
+  double k[9];
+  for (double& value : k) {
+    if (!(in >> value)) return std::nullopt;
+  }
+  return CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], 640, 480, 1000.0);
+}
+
+absl::StatusOr<Rigid3d> ReadPoseMatrix(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot open pose file: ", path));
+  Eigen::Matrix4d matrix;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) {
+      if (!(in >> matrix(r, c))) return absl::InvalidArgumentError(absl::StrCat("malformed pose file: ", path));
+    }
+  }
+  Rigid3d pose = Rigid3d::Identity();
+  pose.linear() = matrix.topLeftCorner<3, 3>();
+  pose.translation() = matrix.topRightCorner<3, 1>();
+  return Orthonormalized(pose);
+}
+
+DatasetFormat DetectFormat(const fs::path& dir) {
+  if (fs::exists(dir / "rgb.txt") && fs::exists(dir / "depth.txt")) return DatasetFormat::kTum;
+  if (fs::is_directory(dir / "depth") && (fs::is_directory(dir / "color") || fs::is_directory(dir / "image"))) {
+    return DatasetFormat::kRedwood;
+  }
+  if (fs::is_directory(dir)) {
+    for (const auto& entry : fs::directory_iterator(dir)) {
+      if (absl::EndsWith(entry.path().filename().string(), ".depth.png")) return DatasetFormat::kSevenScenes;
+    }
+  }
+  return DatasetFormat::kAuto;
+}
+
+}  // namespace
+
+absl::StatusOr<DatasetFormat> ParseDatasetFormat(const std::string& name) {
+  if (name == "auto") return DatasetFormat::kAuto;
+  if (name == "tum") return DatasetFormat::kTum;
+  if (name == "redwood") return DatasetFormat::kRedwood;
+  if (name == "7scenes") return DatasetFormat::kSevenScenes;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown dataset format '", name, "' (expected auto, tum, redwood or 7scenes)"));
+}
+
+std::string DatasetFormatName(DatasetFormat format) {
+  switch (format) {
+    case DatasetFormat::kTum: return "tum";
+    case DatasetFormat::kRedwood: return "redwood";
+    case DatasetFormat::kSevenScenes: return "7scenes";
+    case DatasetFormat::kAuto: break;
+  }
+  return "auto";
+}
+
+bool DatasetOptions::Check(std::string* why) const {
+  if (every < 1) {
+    *why = "--every must be >= 1";
+    return false;
+  }
+  if (max_frames < 0) {
+    *why = "--max-frames must be >= 0";
+    return false;
+  }
+  if (!(fps > 0)) {
+    *why = "--fps must be > 0";
+    return false;
+  }
+  if (!(max_association_dt > 0)) {
+    *why = "the association window must be > 0 s";
+    return false;
+  }
+  return true;
+}
+
+std::optional<RgbdCalibration> TumDefaultCalibration(const std::string& folder_name) {
+  // Published by the benchmark for the colour camera; the depth images are registered to it.
+  RgbdCalibration calibration;
+  if (absl::StrContains(folder_name, "freiburg1")) {
+    calibration = CalibrationFromIntrinsics(517.3, 516.5, 318.6, 255.3, 640, 480, 5000.0);
+    calibration.color.distortion = {0.2624, -0.9531, -0.0054, 0.0026, 1.1633};
+  } else if (absl::StrContains(folder_name, "freiburg2")) {
+    calibration = CalibrationFromIntrinsics(520.9, 521.0, 325.1, 249.7, 640, 480, 5000.0);
+    calibration.color.distortion = {0.2312, -0.7849, -0.0033, -0.0001, 0.9172};
+  } else if (absl::StrContains(folder_name, "freiburg3")) {
+    calibration = CalibrationFromIntrinsics(535.4, 539.2, 320.1, 247.6, 640, 480, 5000.0);
+  } else {
+    return std::nullopt;
+  }
+  calibration.depth = calibration.color;
+  return calibration;
+}
+
+absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  const fs::path dir(path);
+  if (!fs::is_directory(dir)) return absl::NotFoundError(absl::StrCat("dataset folder not found: ", path));
+
+  Dataset dataset;
+  dataset.path_ = path;
+  dataset.format_ = options.format == DatasetFormat::kAuto ? DetectFormat(dir) : options.format;
+  std::vector<FrameRecord> all;
+  std::optional<RgbdCalibration> in_dataset;
+  std::vector<std::string> pose_files;
+
+  switch (dataset.format_) {
+    case DatasetFormat::kTum: {
+      ASSIGN_OR_RETURN(const auto colors, ReadTumIndex(dir, "rgb.txt"));
+      ASSIGN_OR_RETURN(const auto depths, ReadTumIndex(dir, "depth.txt"));
+      all = AssociateByTimestamp(colors, depths, options.max_association_dt);
+      if (fs::exists(dir / "groundtruth.txt")) {
+        dataset.ground_truth_path_ = (dir / "groundtruth.txt").string();
+        ASSIGN_OR_RETURN(dataset.ground_truth_, ReadTumTrajectory(dataset.ground_truth_path_));
+      }
+      break;
+    }
+    case DatasetFormat::kRedwood: {
+      const fs::path color_dir = fs::is_directory(dir / "color") ? dir / "color" : dir / "image";
+      const auto colors = ListFiles(color_dir, {".png", ".jpg", ".jpeg"});
+      const auto depths = ListFiles(dir / "depth", {".png"});
+      if (colors.size() != depths.size()) {
+        return absl::InvalidArgumentError(absl::StrCat(path, ": ", colors.size(), " colour images but ",
+                                                       depths.size(), " depth images"));
+      }
+      for (size_t i = 0; i < colors.size(); ++i) {
+        const double t = static_cast<double>(i) / options.fps;
+        all.push_back({t, t, colors[i], depths[i]});
+      }
+      in_dataset = ReadOpen3dIntrinsics(dir / "camera_intrinsic.json");
+      break;
+    }
+    case DatasetFormat::kSevenScenes: {
+      const std::regex depth_name(R"(frame-(\d+)\.depth\.png)");
+      std::vector<std::string> depths;
+      for (const auto& entry : fs::directory_iterator(dir)) {
+        if (std::regex_match(entry.path().filename().string(), depth_name)) depths.push_back(entry.path().string());
+      }
+      std::sort(depths.begin(), depths.end());
+      for (size_t i = 0; i < depths.size(); ++i) {
+        const std::string stem = depths[i].substr(0, depths[i].size() - std::string(".depth.png").size());
+        std::string color = stem + ".color.png";
+        if (!fs::exists(color) && fs::exists(stem + ".color.jpg")) color = stem + ".color.jpg";
+        const double t = static_cast<double>(i) / options.fps;
+        all.push_back({t, t, color, depths[i]});
+        pose_files.push_back(stem + ".pose.txt");
+      }
+      in_dataset = ReadMatrixIntrinsics(dir / "camera-intrinsics.txt");
+      if (!in_dataset) in_dataset = CalibrationFromIntrinsics(585.0, 585.0, 320.0, 240.0, 640, 480, 1000.0);
+      break;
+    }
+    case DatasetFormat::kAuto:
+      return absl::InvalidArgumentError(absl::StrCat(
+          "cannot tell the layout of ", path,
+          ": expected rgb.txt + depth.txt (tum), color/ + depth/ (redwood) or frame-*.depth.png (7scenes)"));
+  }
+
+  for (size_t i = 0; i < all.size(); i += options.every) {
+    if (options.max_frames > 0 && dataset.records_.size() >= static_cast<size_t>(options.max_frames)) break;
+    dataset.records_.push_back(all[i]);
+    if (!pose_files.empty() && fs::exists(pose_files[i])) {
+      ASSIGN_OR_RETURN(const Rigid3d pose, ReadPoseMatrix(pose_files[i]));
+      dataset.ground_truth_.push_back({all[i].color_timestamp, pose});
+    }
+  }
+  if (dataset.records_.empty()) return absl::InvalidArgumentError(absl::StrCat("no frames found in ", path));
+
+  if (!options.calibration_file.empty()) {
+    ASSIGN_OR_RETURN(dataset.calibration_, ReadCalibration(options.calibration_file));
+    dataset.calibration_source_ = "file";
+  } else if (in_dataset) {
+    dataset.calibration_ = *in_dataset;
+    dataset.calibration_source_ = "dataset";
+  } else {
+    const std::string folder = fs::absolute(dir).lexically_normal().string();
+    auto tum = TumDefaultCalibration(folder);
+    if (tum) {
+      dataset.calibration_ = *tum;
+    } else {
+      // Redwood / PrimeSense defaults, as Open3D uses them.
+      dataset.calibration_ = CalibrationFromIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480,
+                                                       dataset.format_ == DatasetFormat::kTum ? 5000.0 : 1000.0);
+    }
+    dataset.calibration_source_ = "default";
+  }
+  return dataset;
+}
+
+absl::StatusOr<RgbdFrame> Dataset::LoadFrame(size_t i) const {
+  if (i >= records_.size()) {
+    return absl::OutOfRangeError(absl::StrCat("frame ", i, " out of range (", records_.size(), " frames)"));
+  }
+  const FrameRecord& record = records_[i];
+  RgbdFrame frame;
+  frame.index = static_cast<int>(i);
+  frame.color_timestamp = record.color_timestamp;
+  frame.depth_timestamp = record.depth_timestamp;
+  for (const std::string* file : {&record.color_path, &record.depth_path}) {
+    if (!fs::exists(*file)) return absl::NotFoundError(absl::StrCat("image not found: ", *file));
+  }
+  frame.color = cv::imread(record.color_path, cv::IMREAD_COLOR);
+  if (frame.color.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.color_path));
+  frame.depth = cv::imread(record.depth_path, cv::IMREAD_ANYDEPTH);
+  if (frame.depth.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.depth_path));
+  if (frame.depth.type() != CV_16UC1) {
+    return absl::InvalidArgumentError(absl::StrCat("depth image is not 16-bit single-channel: ", record.depth_path));
+  }
+  const PinholeCamera& color = calibration_.color;
+  const PinholeCamera& depth = calibration_.depth;
+  if (frame.color.cols != color.width || frame.color.rows != color.height) {
+    return absl::InvalidArgumentError(absl::StrCat("colour image is ", frame.color.cols, "x", frame.color.rows,
+                                                   ", calibration expects ", color.width, "x", color.height,
+                                                   ": ", record.color_path));
+  }
+  if (frame.depth.cols != depth.width || frame.depth.rows != depth.height) {
+    return absl::InvalidArgumentError(absl::StrCat("depth image is ", frame.depth.cols, "x", frame.depth.rows,
+                                                   ", calibration expects ", depth.width, "x", depth.height,
+                                                   ": ", record.depth_path));
+  }
+  // 7-Scenes marks invalid depth with 65535.
+  if (format_ == DatasetFormat::kSevenScenes) frame.depth.setTo(0, frame.depth == 65535);
+  return frame;
+}
+
+}  // namespace rgbd

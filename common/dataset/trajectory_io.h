@@ -1,0 +1,20 @@
+// TUM trajectory files: one pose a line, `timestamp tx ty tz qx qy qz qw`, `#` comments,
+// world_from_camera (https://cvg.cit.tum.de/data/datasets/rgbd-dataset/file_formats).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "common/dataset/dataset.h"
+
+namespace rgbd {
+
+// Parses a TUM trajectory; fails with the file and line number of the first malformed line.
+absl::StatusOr<std::vector<StampedPose>> ReadTumTrajectory(const std::string& path);
+// Writes poses with full precision (timestamps to 6 decimals, positions and quaternions to 9).
+absl::Status WriteTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses);
+// The same text, as a string (for artifacts sent over the network).
+std::string FormatTumTrajectory(const std::vector<StampedPose>& poses);
+
+}  // namespace rgbd

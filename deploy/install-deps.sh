@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Installs the build and test dependencies from Debian 12's archive, only those that are missing.
+# Usage (as root): deploy/install-deps.sh [--with-peers]
+#   --with-peers also installs the comparison peers of the benchmarks (Open3D 0.16, matplotlib).
+set -euo pipefail
+PKGS=(
+  build-essential cmake ninja-build pkg-config git curl ca-certificates python3
+  libeigen3-dev libopencv-dev libceres-dev
+  libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
+  libsqlite3-dev libdraco-dev libzstd-dev libxxhash-dev libabsl-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libcpp-httplib-dev libssl-dev
+)
+if [[ "${1:-}" == "--with-peers" ]]; then
+  PKGS+=(python3-open3d python3-numpy python3-matplotlib)
+fi
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "installing: ${missing[*]}" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi

@@ -1,0 +1,75 @@
+// The reconstruction pipeline as one call: what `rgbd reconstruct` runs in-process and what a
+// worker runs for a job. Stages (docs/pipeline.md): decode -> odometry -> fusion -> meshing ->
+// export, then the paper's RGB stages as they land.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/status/statusor.h"
+#include "common/dataset/dataset.h"
+#include "common/dataset/frame.h"
+#include "common/geometry/camera.h"
+
+namespace rgbd {
+
+// Where the pipeline's frames come from: a dataset on disk, or a session streamed from the server.
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  virtual const RgbdCalibration& calibration() const = 0;
+  // The number of frames; for a live source, the number known so far.
+  virtual size_t size() const = 0;
+  virtual absl::StatusOr<RgbdFrame> LoadFrame(size_t index) = 0;
+};
+
+// A FrameSource over a Dataset on disk.
+class DatasetFrameSource : public FrameSource {
+ public:
+  explicit DatasetFrameSource(Dataset dataset) : dataset_(std::move(dataset)) {}
+  const RgbdCalibration& calibration() const override { return dataset_.calibration(); }
+  size_t size() const override { return dataset_.size(); }
+  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override { return dataset_.LoadFrame(index); }
+
+ private:
+  Dataset dataset_;
+};
+
+struct PipelineOptions {
+  double depth_min = 0.1;        // metres; nearer depth is ignored
+  double depth_max = 4.0;        // metres; further depth is ignored (the range-extension experiment)
+  bool no_rgb = false;           // run the depth side alone
+  double voxel_size = 0.01;      // TSDF voxel edge, metres
+  double truncation = 0.04;      // TSDF truncation distance, metres
+  int threads = 0;               // worker threads; 0 = hardware concurrency
+  int draco_position_bits = 11;  // Draco position quantization
+  int draco_compression_level = 7;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
+  uint64_t random_seed = 42;     // every randomized stage draws from this, so runs repeat
+
+  bool Check(std::string* why) const;
+  // JSON with the keys above (as sent with a job); unknown keys are an error.
+  static absl::StatusOr<PipelineOptions> FromJson(const nlohmann::json& json);
+  nlohmann::json ToJson() const;
+};
+
+// Called as the pipeline advances: the stage's name and its fraction done (0..1), and the overall
+// fraction (monotonic). Returning false asks the pipeline to stop (cancel); it then returns
+// absl::CancelledError at the next check.
+using ProgressCallback = std::function<bool(const std::string& stage, double stage_fraction, double overall)>;
+
+struct PipelineResult {
+  nlohmann::json report;      // what report.json holds (docs/CONTRACT.md)
+  std::string output_dir;     // where the artifacts were written
+};
+
+// Runs the whole pipeline over `source` and writes the artifacts of docs/CONTRACT.md into
+// `output_dir` (created if needed): mesh.drc, mesh.ply, mesh_depth_only.drc, trajectory.txt,
+// trajectory_rgb.txt, report.json. Bad input fails with a status; it never aborts the process.
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir,
+                                           const ProgressCallback& progress = nullptr);
+
+}  // namespace rgbd
