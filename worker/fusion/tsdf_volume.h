@@ -1,0 +1,90 @@
+// A sparse, voxel-hashed truncated signed distance volume (Curless & Levoy 1996; Nießner et al.
+// 2013 voxel hashing): the depth model of the paper's pipeline.
+//
+// Space is split into blocks of kBlockSize^3 voxels; only blocks near observed surfaces are
+// allocated, so memory grows with the observed surface, not the bounding box. Each voxel holds
+// a TSDF value in [-1, 1] (units of the truncation distance), its weight, and a colour.
+//
+// Thread safety: Integrate() and Raycast() parallelise internally; the object itself is not safe
+// for concurrent calls.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+
+namespace rgbd {
+
+struct TsdfOptions {
+  double voxel_size = 0.01;       // voxel edge, metres
+  double truncation = 0.04;       // truncation distance, metres (>= 2 voxels)
+  double depth_min = 0.1;         // metres; nearer depth is not integrated
+  double depth_max = 4.0;         // metres; further depth is not integrated
+  float max_weight = 64.0f;       // running-average weight cap (lets the model adapt)
+  int threads = 0;                // 0 = hardware concurrency
+  bool Check(std::string* why) const;
+};
+
+struct TsdfVoxel {
+  float tsdf = 1.0f;              // signed distance / truncation, in [-1, 1]; positive in front
+  float weight = 0.0f;            // 0 = never observed
+  uint8_t b = 0, g = 0, r = 0;    // running-average colour
+};
+
+constexpr int kBlockSize = 8;     // voxels per block edge
+constexpr int kBlockVoxels = kBlockSize * kBlockSize * kBlockSize;
+
+struct TsdfBlock {
+  Eigen::Vector3i block_index;            // block coordinates (voxel index / kBlockSize)
+  std::array<TsdfVoxel, kBlockVoxels> voxels;  // x fastest, then y, then z
+};
+
+// What Raycast() predicts for a camera: the model's surface as the camera would see it.
+struct RaycastResult {
+  cv::Mat vertex_map;   // CV_32FC3, points in the camera frame (metres); NaN where no surface
+  cv::Mat normal_map;   // CV_32FC3, unit normals in the camera frame; NaN where no surface
+  cv::Mat color_map;    // CV_8UC3 BGR (empty when not requested)
+};
+
+class TsdfVolume {
+ public:
+  explicit TsdfVolume(TsdfOptions options);
+  ~TsdfVolume();
+  TsdfVolume(TsdfVolume&&) noexcept;
+  TsdfVolume& operator=(TsdfVolume&&) noexcept;
+
+  const TsdfOptions& options() const;
+
+  // Fuses one depth image (metres, CV_32FC1, 0 or NaN = no measurement; undistorted, in the frame
+  // of `camera`) and its registered colour (CV_8UC3 BGR, same size; may be empty) seen from
+  // world_from_camera. `weight_per_pixel` (CV_32FC1, optional) scales each pixel's contribution
+  // (the depth noise model's inverse variance, normalised).
+  void Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr, const PinholeCamera& camera,
+                 const Rigid3d& world_from_camera, const cv::Mat& weight_per_pixel = cv::Mat());
+
+  // Ray-casts the zero crossing for every pixel of `camera` (no distortion) from world_from_camera.
+  RaycastResult Raycast(const PinholeCamera& camera, const Rigid3d& world_from_camera,
+                        bool with_color = false) const;
+
+  size_t num_blocks() const;
+  size_t memory_bytes() const;
+  // Calls `visit` for every allocated block (in no particular order).
+  void ForEachBlock(const std::function<void(const TsdfBlock&)>& visit) const;
+  // The voxel at a global voxel index, or nullptr when its block is not allocated.
+  const TsdfVoxel* FindVoxel(const Eigen::Vector3i& voxel_index) const;
+  // World position of a voxel's centre.
+  Eigen::Vector3d VoxelCenter(const Eigen::Vector3i& voxel_index) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rgbd
