@@ -6,6 +6,23 @@
 //
 // Every decoder bounds its output by the expected image size (no decompression bombs) and fails
 // with a status on truncated or corrupt input, never crashes.
+//
+// Payload formats (docs/benchmarks.md, "Frame codec", has the measurements behind the choices):
+//  - kRvl: Wilson 2017, "Fast Lossless Depth Image Compression": runs of zero pixels and of
+//    non-zero pixels, the non-zero pixels as zig-zag deltas of the previous non-zero pixel, all
+//    numbers as variable-length nibbles (3 value bits + 1 continuation bit), packed into 32-bit
+//    little-endian words, first nibble in the high bits.
+//  - kZstdDelta: a zstd frame over the zig-zag residual of a per-pixel predictor (left, up,
+//    average or LOCO-I median edge detector), the residuals split into a low- and a high-byte
+//    plane (or interleaved); predictor and layout are recorded in the payload.
+//  - kPng16: a standard 16-bit greyscale PNG (readable by any PNG tool), size checked from IHDR.
+//  kRvl and kZstdDelta start with a 16-byte header: magic "RGBD", format version (1), codec id
+//  (1 or 2), a codec parameter byte, a zero byte, width and height as uint32 little-endian. The
+//  header is checked against the expected size before anything is decompressed.
+//
+// Errors: kInvalidArgument for bad arguments (size out of range, null pointer, unknown codec) and
+// for a well-formed payload of another size, codec or channel count; kDataLoss for a truncated,
+// corrupt or over-long payload.
 #pragma once
 
 #include <cstdint>
@@ -21,6 +38,19 @@ namespace rgbd::codec {
 enum class DepthCodec { kRvl = 1, kZstdDelta = 2, kPng16 = 3 };
 enum class ColorCodec { kJpeg = 1, kPng = 2 };
 
+// The depth codec the clients send by default: the best ratio for its speed on the TUM frames
+// (docs/benchmarks.md, "Frame codec").
+inline constexpr DepthCodec kDefaultDepthCodec = DepthCodec::kZstdDelta;
+
+// Images accepted by the codecs: 1 <= width, height <= kMaxImageSide and
+// width * height <= kMaxImagePixels.
+inline constexpr int kMaxImageSide = 65535;
+inline constexpr int64_t kMaxImagePixels = int64_t{1} << 26;
+
+// "rvl", "zstd_delta", "png16" / "jpeg", "png".
+const char* DepthCodecName(DepthCodec codec);
+const char* ColorCodecName(ColorCodec codec);
+
 // XXH64 (seed 0) of a payload, the checksum of the capture protocol.
 uint64_t Xxh64(std::string_view bytes);
 
@@ -30,6 +60,10 @@ absl::StatusOr<std::string> EncodeDepth(DepthCodec codec, const uint16_t* depth,
 // width x height pixels.
 absl::Status DecodeDepth(DepthCodec codec, std::string_view bytes, int width, int height,
                          std::vector<uint16_t>* out);
+// As DecodeDepth, into a caller-owned buffer of width*height pixels (row-major, no padding).
+// *out may be partly written when it fails.
+absl::Status DecodeDepthInto(DepthCodec codec, std::string_view bytes, int width, int height,
+                             uint16_t* out);
 
 struct ImageInfo {
   int width = 0;
@@ -39,5 +73,15 @@ struct ImageInfo {
 // Fully decodes a colour payload (without keeping the pixels) and checks it is a complete
 // width x height, 3-channel 8-bit image of the given codec.
 absl::StatusOr<ImageInfo> ValidateColor(ColorCodec codec, std::string_view bytes, int width, int height);
+
+// Fully decodes a colour payload, with the same checks as ValidateColor, into width*height*3
+// bytes of 8-bit B, G, R (row-major, no padding), caller-owned. `bgr` may be null (validation
+// only). *bgr may be partly written when it fails.
+absl::Status DecodeColorInto(ColorCodec codec, std::string_view bytes, int width, int height,
+                             uint8_t* bgr);
+
+// The colour codec of a payload from its signature (JPEG: FF D8 FF; PNG: the 8-byte PNG
+// signature), kInvalidArgument when it is neither.
+absl::StatusOr<ColorCodec> DetectColorCodec(std::string_view bytes);
 
 }  // namespace rgbd::codec

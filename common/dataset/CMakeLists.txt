@@ -1,4 +1,4 @@
-rgbd_library(rgbd_dataset SOURCES dataset.cc calibration_io.cc trajectory_io.cc
+rgbd_library(rgbd_dataset SOURCES associate.cc dataset.cc calibration_io.cc trajectory_io.cc
   DEPS rgbd_geometry rgbd_util opencv_core opencv_imgcodecs opencv_imgproc absl::status absl::statusor
        absl::strings)
 rgbd_test(dataset_test SOURCES dataset_test.cc DEPS rgbd_dataset)

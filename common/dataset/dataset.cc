@@ -12,6 +12,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "common/dataset/associate.h"
 #include "common/dataset/calibration_io.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/util/status_macros.h"
@@ -52,37 +53,17 @@ absl::StatusOr<std::vector<StampedFile>> ReadTumIndex(const fs::path& dir, const
   return files;
 }
 
-// Pairs every colour image with the nearest depth image in time, as the TUM benchmark's
-// associate.py does: candidate pairs within max_dt, greedily taken by increasing time difference,
-// each image used at most once; the result sorted by colour time.
+// Pairs every colour image with the nearest depth image in time (associate.h), sorted by colour time.
 std::vector<FrameRecord> AssociateByTimestamp(const std::vector<StampedFile>& colors,
                                               const std::vector<StampedFile>& depths, double max_dt) {
-  struct Candidate {
-    double dt;
-    size_t color, depth;
-  };
-  std::vector<Candidate> candidates;
-  size_t lower = 0;
-  for (size_t c = 0; c < colors.size(); ++c) {
-    while (lower < depths.size() && depths[lower].timestamp < colors[c].timestamp - max_dt) ++lower;
-    for (size_t d = lower; d < depths.size() && depths[d].timestamp <= colors[c].timestamp + max_dt; ++d) {
-      candidates.push_back({std::abs(depths[d].timestamp - colors[c].timestamp), c, d});
-    }
-  }
-  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
-    return a.dt != b.dt ? a.dt < b.dt : a.color < b.color;
-  });
-  std::vector<bool> color_used(colors.size()), depth_used(depths.size());
+  std::vector<double> color_times, depth_times;
+  for (const StampedFile& file : colors) color_times.push_back(file.timestamp);
+  for (const StampedFile& file : depths) depth_times.push_back(file.timestamp);
   std::vector<FrameRecord> records;
-  for (const Candidate& candidate : candidates) {
-    if (color_used[candidate.color] || depth_used[candidate.depth]) continue;
-    color_used[candidate.color] = depth_used[candidate.depth] = true;
-    records.push_back({colors[candidate.color].timestamp, depths[candidate.depth].timestamp,
-                       colors[candidate.color].path, depths[candidate.depth].path});
+  for (const TimestampMatch& match : AssociateTimestamps(color_times, depth_times, max_dt)) {
+    records.push_back({colors[match.first].timestamp, depths[match.second].timestamp, colors[match.first].path,
+                       depths[match.second].path});
   }
-  std::sort(records.begin(), records.end(), [](const FrameRecord& a, const FrameRecord& b) {
-    return a.color_timestamp < b.color_timestamp;
-  });
   return records;
 }
 

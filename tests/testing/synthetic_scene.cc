@@ -5,6 +5,8 @@
 #include <limits>
 #include <random>
 
+#include <opencv2/imgproc.hpp>
+
 namespace rgbd::testing {
 namespace {
 

@@ -28,7 +28,7 @@ TEST(SyntheticSceneTest, DepthMatchesAnalyticWallDistance) {
   const Eigen::Vector3d point(2.0, 0.3, 1.2);
   EXPECT_EQ(scene.TextureAt(point), scene.TextureAt(point));
   EXPECT_NEAR(scene.DistanceToSurface(point), 0.0, 1e-12);
-  EXPECT_NEAR(scene.DistanceToSurface({0, 0, 1.4}), 1.4, 1e-12);
+  EXPECT_NEAR(scene.DistanceToSurface({0, 0, 1.4}), 1.1, 1e-12);  // the ceiling at 2.5 m
 }
 
 TEST(SyntheticSceneTest, BoxOccludesWallAndHolesRemoveDepth) {
@@ -66,7 +66,9 @@ TEST(SyntheticSceneTest, CircularTrajectoryIsRigidAndSmooth) {
     const Eigen::Matrix3d r = poses[i].linear();
     EXPECT_NEAR((r.transpose() * r - Eigen::Matrix3d::Identity()).norm(), 0, 1e-9);
     EXPECT_NEAR(r.determinant(), 1.0, 1e-9);
-    if (i > 0) EXPECT_LT((poses[i].translation() - poses[i - 1].translation()).norm(), 0.05);
+    if (i > 0) {
+      EXPECT_LT((poses[i].translation() - poses[i - 1].translation()).norm(), 0.05);
+    }
   }
 }
 

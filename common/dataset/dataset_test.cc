@@ -1,0 +1,186 @@
+#include "common/dataset/dataset.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "common/dataset/associate.h"
+
+namespace rgbd {
+namespace {
+namespace fs = std::filesystem;
+
+const char* kSample = "../shared/data/tum/rgbd_dataset_freiburg1_rpy";
+
+class TempDir {
+ public:
+  TempDir() {
+    path_ = fs::temp_directory_path() / ("rgbd_dataset_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter_++));
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  const fs::path& path() const { return path_; }
+
+ private:
+  static inline int counter_ = 0;
+  fs::path path_;
+};
+
+void WriteImages(const fs::path& color, const fs::path& depth, int width = 640, int height = 480, int depth_type = CV_16UC1) {
+  fs::create_directories(color.parent_path());
+  fs::create_directories(depth.parent_path());
+  cv::imwrite(color.string(), cv::Mat(height, width, CV_8UC3, cv::Scalar(10, 20, 30)));
+  cv::imwrite(depth.string(), cv::Mat(height, width, depth_type, cv::Scalar(1000)));
+}
+
+TEST(AssociateTest, GreedyUniqueWithinWindow) {
+  const auto matches = AssociateTimestamps({0.0, 0.033, 0.066, 1.0}, {0.01, 0.03, 0.2, 1.05}, 0.02);
+  ASSERT_EQ(matches.size(), 2u);
+  EXPECT_EQ(matches[0].first, 0u);
+  EXPECT_EQ(matches[0].second, 0u);
+  EXPECT_EQ(matches[1].first, 1u);
+  EXPECT_EQ(matches[1].second, 1u);
+}
+
+TEST(DatasetTest, OpensTheTumSampleWithFreiburg1Defaults) {
+  const auto dataset = Dataset::Open(kSample);
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  EXPECT_EQ(dataset->format(), DatasetFormat::kTum);
+  EXPECT_GE(dataset->size(), 195u);
+  EXPECT_LE(dataset->size(), 200u);
+  EXPECT_EQ(dataset->calibration_source(), "default");
+  EXPECT_DOUBLE_EQ(dataset->calibration().color.fx, 517.3);
+  EXPECT_DOUBLE_EQ(dataset->calibration().color.distortion[0], 0.2624);
+  EXPECT_DOUBLE_EQ(dataset->calibration().depth_units_per_metre, 5000.0);
+  EXPECT_FALSE(dataset->ground_truth().empty());
+  for (const FrameRecord& record : dataset->records()) {
+    EXPECT_LE(std::abs(record.color_timestamp - record.depth_timestamp), 0.02);
+  }
+  const auto frame = dataset->LoadFrame(0);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  EXPECT_EQ(frame->color.type(), CV_8UC3);
+  EXPECT_EQ(frame->depth.type(), CV_16UC1);
+  EXPECT_EQ(frame->depth.cols, 640);
+  EXPECT_GT(cv::countNonZero(frame->depth), 100000);
+}
+
+TEST(DatasetTest, EveryAndMaxFrames) {
+  const auto all = Dataset::Open(kSample);
+  ASSERT_TRUE(all.ok());
+  DatasetOptions options;
+  options.every = 3;
+  options.max_frames = 10;
+  const auto some = Dataset::Open(kSample, options);
+  ASSERT_TRUE(some.ok());
+  ASSERT_EQ(some->size(), 10u);
+  EXPECT_EQ(some->records()[1].color_path, all->records()[3].color_path);
+  EXPECT_EQ(some->records()[9].color_path, all->records()[27].color_path);
+}
+
+TEST(DatasetTest, BadOptionsAndMissingFolder) {
+  DatasetOptions options;
+  options.every = 0;
+  EXPECT_EQ(Dataset::Open(kSample, options).status().code(), absl::StatusCode::kInvalidArgument);
+  const auto missing = Dataset::Open("/nonexistent/folder");
+  EXPECT_EQ(missing.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(missing.status().message().find("/nonexistent/folder"), std::string::npos);
+}
+
+TEST(DatasetTest, UnknownLayoutAndEmptySequence) {
+  TempDir dir;
+  EXPECT_EQ(Dataset::Open(dir.path().string()).status().code(), absl::StatusCode::kInvalidArgument);
+  std::ofstream(dir.path() / "rgb.txt") << "# nothing\n";
+  std::ofstream(dir.path() / "depth.txt") << "# nothing\n";
+  const auto empty = Dataset::Open(dir.path().string());
+  EXPECT_FALSE(empty.ok());
+  EXPECT_NE(empty.status().message().find("no frames"), std::string::npos);
+}
+
+TEST(DatasetTest, TumErrorsNameTheFile) {
+  TempDir dir;
+  std::ofstream(dir.path() / "rgb.txt") << "1.00 rgb/1.png\n2.00 rgb/2.png\n3.00 rgb/3.png\n";
+  std::ofstream(dir.path() / "depth.txt") << "1.01 depth/1.png\n2.01 depth/2.png\n3.01 depth/3.png\n";
+  WriteImages(dir.path() / "rgb/1.png", dir.path() / "depth/1.png");
+  WriteImages(dir.path() / "rgb/2.png", dir.path() / "depth/2.png", 320, 240);
+  WriteImages(dir.path() / "rgb/3.png", dir.path() / "depth/3.png", 640, 480, CV_8UC1);
+  const auto dataset = Dataset::Open(dir.path().string());
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  ASSERT_EQ(dataset->size(), 3u);
+  EXPECT_TRUE(dataset->LoadFrame(0).ok());
+  const auto wrong_size = dataset->LoadFrame(1);
+  EXPECT_EQ(wrong_size.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(wrong_size.status().message().find("rgb/2.png"), std::string::npos);
+  const auto not_16_bit = dataset->LoadFrame(2);
+  EXPECT_NE(not_16_bit.status().message().find("16-bit"), std::string::npos);
+  EXPECT_NE(not_16_bit.status().message().find("depth/3.png"), std::string::npos);
+  fs::remove(dir.path() / "rgb/1.png");
+  const auto missing = dataset->LoadFrame(0);
+  EXPECT_EQ(missing.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(missing.status().message().find("rgb/1.png"), std::string::npos);
+  EXPECT_EQ(dataset->LoadFrame(3).status().code(), absl::StatusCode::kOutOfRange);
+}
+
+TEST(DatasetTest, MalformedIndexLine) {
+  TempDir dir;
+  std::ofstream(dir.path() / "rgb.txt") << "1.00 rgb/1.png\nbroken\n";
+  std::ofstream(dir.path() / "depth.txt") << "1.00 depth/1.png\n";
+  const auto dataset = Dataset::Open(dir.path().string());
+  EXPECT_FALSE(dataset.ok());
+  EXPECT_NE(dataset.status().message().find("rgb.txt:2"), std::string::npos);
+}
+
+TEST(DatasetTest, RedwoodLayoutWithFpsTimestampsAndMillimetres) {
+  TempDir dir;
+  for (int i = 0; i < 4; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%05d", i);
+    WriteImages(dir.path() / "color" / (std::string(name) + ".jpg"), dir.path() / "depth" / (std::string(name) + ".png"));
+  }
+  DatasetOptions options;
+  options.fps = 10;
+  const auto dataset = Dataset::Open(dir.path().string(), options);
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  EXPECT_EQ(dataset->format(), DatasetFormat::kRedwood);
+  ASSERT_EQ(dataset->size(), 4u);
+  EXPECT_DOUBLE_EQ(dataset->records()[3].color_timestamp, 0.3);
+  EXPECT_DOUBLE_EQ(dataset->calibration().depth_units_per_metre, 1000.0);
+  EXPECT_TRUE(dataset->LoadFrame(3).ok());
+}
+
+TEST(DatasetTest, SevenScenesLayoutWithPosesAndIntrinsics) {
+  TempDir dir;
+  for (int i = 0; i < 3; ++i) {
+    char stem[32];
+    std::snprintf(stem, sizeof(stem), "frame-%06d", i);
+    WriteImages(dir.path() / (std::string(stem) + ".color.png"), dir.path() / (std::string(stem) + ".depth.png"));
+    std::ofstream(dir.path() / (std::string(stem) + ".pose.txt"))
+        << "1 0 0 " << i << "\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+  }
+  std::ofstream(dir.path() / "camera-intrinsics.txt") << "580 0 321\n0 581 241\n0 0 1\n";
+  const auto dataset = Dataset::Open(dir.path().string());
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  EXPECT_EQ(dataset->format(), DatasetFormat::kSevenScenes);
+  EXPECT_EQ(dataset->calibration_source(), "dataset");
+  EXPECT_DOUBLE_EQ(dataset->calibration().color.fy, 581.0);
+  ASSERT_EQ(dataset->ground_truth().size(), 3u);
+  EXPECT_DOUBLE_EQ(dataset->ground_truth()[2].world_from_camera.translation().x(), 2.0);
+  // 65535 marks invalid depth in 7-Scenes.
+  cv::imwrite((dir.path() / "frame-000000.depth.png").string(), cv::Mat(480, 640, CV_16UC1, cv::Scalar(65535)));
+  const auto frame = dataset->LoadFrame(0);
+  ASSERT_TRUE(frame.ok());
+  EXPECT_EQ(cv::countNonZero(frame->depth), 0);
+}
+
+TEST(DatasetTest, FormatNames) {
+  EXPECT_EQ(*ParseDatasetFormat("7scenes"), DatasetFormat::kSevenScenes);
+  EXPECT_EQ(DatasetFormatName(DatasetFormat::kRedwood), "redwood");
+  EXPECT_FALSE(ParseDatasetFormat("colmap").ok());
+  EXPECT_TRUE(TumDefaultCalibration("rgbd_dataset_freiburg3_long_office").has_value());
+  EXPECT_FALSE(TumDefaultCalibration("my_scan").has_value());
+}
+
+}  // namespace
+}  // namespace rgbd
