@@ -1,0 +1,333 @@
+// The pipeline's stages in order (docs/pipeline.md):
+//   decode    frames are read (and decoded) one ahead by a prefetch thread, so the CPU-bound
+//             stages never wait for PNG/JPEG decoding;
+//   odometry  the initial pose of every frame (paper §3.4.2, first paragraph): point-to-plane ICP
+//             against the model ray-cast from the TSDF (frame-to-model, KinectFusion style);
+//   fusion    every frame's undistorted depth (eq. 9) and colour into the sparse TSDF;
+//   meshing   marching cubes, removal of small pieces, quadric decimation;
+//   export    Draco, PLY, TUM trajectories, report.json.
+// The paper's RGB stages (§3.3, §3.4.2-3.4.4) come after odometry as they land.
+#include "worker/pipeline/pipeline.h"
+
+#include <algorithm>
+#include <condition_variable>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "common/dataset/trajectory_io.h"
+#include "common/util/process_stats.h"
+#include "common/util/status_macros.h"
+#include "worker/export/draco_io.h"
+#include "worker/export/ply_io.h"
+#include "worker/fusion/tsdf_volume.h"
+#include "worker/meshing/marching_cubes.h"
+#include "worker/odometry/depth_odometry.h"
+
+namespace rgbd {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Seconds spent per stage, in the order stages first ran.
+class StageTimes {
+ public:
+  void Add(const std::string& stage, double seconds) {
+    if (!seconds_.count(stage)) order_.push_back(stage);
+    seconds_[stage] += seconds;
+  }
+  nlohmann::json ToJson() const {
+    nlohmann::json json = nlohmann::json::object();
+    for (const std::string& stage : order_) json[stage] = {{"seconds", seconds_.at(stage)}};
+    return json;
+  }
+
+ private:
+  std::vector<std::string> order_;
+  std::map<std::string, double> seconds_;
+};
+
+// Reads frames in order on a background thread, at most `capacity` ahead of the consumer.
+// The source is only ever called from that thread.
+class FramePrefetcher {
+ public:
+  FramePrefetcher(FrameSource& source, size_t count, size_t capacity)
+      : source_(source), count_(count), capacity_(capacity), thread_([this] { Run(); }) {}
+  ~FramePrefetcher() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+  }
+
+  // The next frame in order, or its loading error.
+  absl::StatusOr<RgbdFrame> Next(double* decode_seconds) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [this] { return !queue_.empty(); });
+    Item item = std::move(queue_.front());
+    queue_.pop_front();
+    changed_.notify_all();
+    *decode_seconds = item.seconds;
+    return std::move(item.frame);
+  }
+
+ private:
+  struct Item {
+    absl::StatusOr<RgbdFrame> frame;
+    double seconds;
+  };
+  void Run() {
+    for (size_t i = 0; i < count_; ++i) {
+      Stopwatch watch;
+      absl::StatusOr<RgbdFrame> frame = source_.LoadFrame(i);
+      const bool failed = !frame.ok();
+      std::unique_lock<std::mutex> lock(mutex_);
+      changed_.wait(lock, [this] { return stop_ || queue_.size() < capacity_; });
+      if (stop_) return;
+      queue_.push_back({std::move(frame), watch.Seconds()});
+      changed_.notify_all();
+      if (failed) return;
+    }
+  }
+
+  FrameSource& source_;
+  const size_t count_;
+  const size_t capacity_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::deque<Item> queue_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+// Reports progress and turns a "stop" answer into a cancellation.
+class Progress {
+ public:
+  explicit Progress(const ProgressCallback& callback) : callback_(callback) {}
+  // `stage_begin`..`stage_end` is the stage's share of the overall run.
+  absl::Status Report(const std::string& stage, double fraction, double stage_begin, double stage_end) {
+    overall_ = std::max(overall_, stage_begin + (stage_end - stage_begin) * std::clamp(fraction, 0.0, 1.0));
+    if (callback_ && !callback_(stage, fraction, overall_)) return absl::CancelledError("canceled");
+    return absl::OkStatus();
+  }
+
+ private:
+  const ProgressCallback& callback_;
+  double overall_ = 0.0;
+};
+
+// The farthest a mesh vertex lies from the nearest camera centre: the model's range. The 99.9th
+// percentile, so that a handful of stray vertices do not define it.
+double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres) {
+  if (mesh.positions.empty() || camera_centres.empty()) return 0.0;
+  std::vector<float> ranges;
+  ranges.reserve(mesh.positions.size());
+  for (const Eigen::Vector3f& vertex : mesh.positions) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const Eigen::Vector3d& centre : camera_centres) {
+      best = std::min(best, (vertex.cast<double>() - centre).squaredNorm());
+    }
+    ranges.push_back(static_cast<float>(std::sqrt(best)));
+  }
+  const size_t k = static_cast<size_t>(0.999 * (ranges.size() - 1));
+  std::nth_element(ranges.begin(), ranges.begin() + k, ranges.end());
+  return ranges[k];
+}
+
+absl::Status WriteFile(const fs::path& path, const std::string& bytes) {
+  const fs::path temp = path.string() + ".tmp";
+  {
+    std::ofstream out(temp, std::ios::binary);
+    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", temp.string()));
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    if (!out) return absl::DataLossError(absl::StrCat("write failed: ", temp.string()));
+  }
+  std::error_code error;
+  fs::rename(temp, path, error);
+  if (error) return absl::InternalError(absl::StrCat("cannot rename ", temp.string(), ": ", error.message()));
+  return absl::OkStatus();
+}
+
+// Key frames by the paper's baseline criterion (§3.3.2, eq. 8: baseline over 10 cm from the
+// initial poses); a rotation over 15 degrees also starts one, since a pure rotation sees new
+// surfaces without a baseline. The correspondence-ratio half of eq. 8 needs the features of §3.3.1.
+std::vector<size_t> SelectKeyframes(const std::vector<StampedPose>& poses) {
+  constexpr double kMinBaseline = 0.10;      // metres
+  constexpr double kMinRotationDeg = 15.0;   // degrees
+  std::vector<size_t> keyframes;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    if (keyframes.empty()) {
+      keyframes.push_back(i);
+      continue;
+    }
+    const Rigid3d motion = poses[keyframes.back()].world_from_camera.inverse() * poses[i].world_from_camera;
+    if (motion.translation().norm() > kMinBaseline || RotationAngleDeg(motion) > kMinRotationDeg) {
+      keyframes.push_back(i);
+    }
+  }
+  return keyframes;
+}
+
+}  // namespace
+
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir, const ProgressCallback& callback) {
+  Stopwatch wall;
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  const size_t frame_count = source.size();
+  if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
+  std::error_code error;
+  fs::create_directories(output_dir, error);
+  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
+
+  const RgbdCalibration& calibration = source.calibration();
+  StageTimes stages;
+  Progress progress(callback);
+  RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, 0.80));
+
+  // Odometry and fusion, frame by frame: frame-to-model tracking needs the model of the frames so far.
+  DepthOdometryOptions odometry_options;
+  odometry_options.depth.depth_min = options.depth_min;
+  odometry_options.depth.depth_max = options.depth_max;
+  odometry_options.icp.threads = options.threads;
+  DepthOdometry odometry(calibration, odometry_options);
+  RETURN_IF_ERROR(odometry.status());
+  const PinholeCamera fusion_camera = odometry.undistorted_camera();
+
+  TsdfOptions tsdf_options;
+  tsdf_options.voxel_size = options.voxel_size;
+  tsdf_options.truncation = options.truncation;
+  tsdf_options.depth_min = options.depth_min;
+  tsdf_options.depth_max = options.depth_max;
+  tsdf_options.threads = options.threads;
+  if (!tsdf_options.Check(&why)) return absl::InvalidArgumentError(why);
+  TsdfVolume volume(tsdf_options);
+
+  // Colour is undistorted onto the same pinhole grid as the depth (the depth of a registered sensor
+  // shares the colour camera's pixels).
+  cv::Mat undistort_x, undistort_y;
+  const bool colour_registered = calibration.depth_registered_to_color;
+  if (calibration.depth.HasDistortion()) {
+    const PinholeCamera& c = calibration.depth;
+    const cv::Matx33d k(c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
+    cv::initUndistortRectifyMap(k, std::vector<double>(c.distortion.begin(), c.distortion.end()), cv::noArray(), k,
+                                cv::Size(c.width, c.height), CV_32FC1, undistort_x, undistort_y);
+  }
+
+  std::vector<StampedPose> trajectory;
+  trajectory.reserve(frame_count);
+  int fallbacks = 0;
+  double inlier_fraction_sum = 0.0;
+  cv::Mat depth_m, colour_undistorted;
+  {
+    FramePrefetcher prefetcher(source, frame_count, 4);
+    for (size_t i = 0; i < frame_count; ++i) {
+      double decode_seconds = 0.0;
+      ASSIGN_OR_RETURN(RgbdFrame frame, prefetcher.Next(&decode_seconds));
+      stages.Add("decode", decode_seconds);
+
+      Stopwatch watch;
+      if (i > 0) {
+        const RaycastResult prediction = volume.Raycast(fusion_camera, odometry.world_from_camera());
+        RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, fusion_camera,
+                                                odometry.world_from_camera()));
+      }
+      ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
+      stages.Add("odometry", watch.Seconds());
+      fallbacks += tracked.fell_back ? 1 : 0;
+      inlier_fraction_sum += tracked.inlier_fraction;
+      trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
+
+      watch.Restart();
+      odometry.UndistortedDepth(&depth_m);
+      if (!colour_registered) {
+        colour_undistorted.release();
+      } else if (!undistort_x.empty()) {
+        cv::remap(frame.color, colour_undistorted, undistort_x, undistort_y, cv::INTER_LINEAR);
+      } else {
+        colour_undistorted = frame.color;
+      }
+      volume.Integrate(depth_m, colour_undistorted, fusion_camera, tracked.world_from_camera);
+      stages.Add("fusion", watch.Seconds());
+      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, 0.80));
+    }
+  }
+
+  // Meshing.
+  RETURN_IF_ERROR(progress.Report("meshing", 0.0, 0.80, 0.95));
+  Stopwatch watch;
+  MeshingOptions meshing_options;
+  TriangleMesh mesh = ExtractMesh(volume, meshing_options);
+  stages.Add("meshing", watch.Seconds());
+
+  // Export.
+  RETURN_IF_ERROR(progress.Report("export", 0.0, 0.95, 1.0));
+  watch.Restart();
+  const fs::path out(output_dir);
+  DracoOptions draco_options;
+  draco_options.position_bits = options.draco_position_bits;
+  draco_options.compression_level = options.draco_compression_level;
+  ASSIGN_OR_RETURN(const std::string draco_bytes, EncodeDraco(mesh, draco_options));
+  RETURN_IF_ERROR(WriteFile(out / "mesh.drc", draco_bytes));
+  // Until the RGB stages land the enhanced model is the depth model.
+  RETURN_IF_ERROR(WriteFile(out / "mesh_depth_only.drc", draco_bytes));
+  RETURN_IF_ERROR(WritePly((out / "mesh.ply").string(), mesh));
+  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
+
+  // Colour-camera poses of the key frames (eq. 19 with S = 1, R = I, t = 0 until the RGB model is
+  // registered): world_from_color = world_from_depth * depth_from_color.
+  const std::vector<size_t> keyframes = SelectKeyframes(trajectory);
+  std::vector<StampedPose> color_trajectory;
+  std::vector<Eigen::Vector3d> camera_centres;
+  const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
+  for (size_t k : keyframes) {
+    color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
+  }
+  for (const StampedPose& pose : trajectory) camera_centres.push_back(pose.world_from_camera.translation());
+  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
+  stages.Add("export", watch.Seconds());
+
+  const double range = ModelRange(mesh, camera_centres);
+  nlohmann::json report;
+  report["frames"] = frame_count;
+  report["keyframes"] = keyframes.size();
+  report["stages"] = stages.ToJson();
+  report["wall_seconds"] = wall.Seconds();
+  report["peak_rss_mb"] = PeakRssMb();
+  report["rejection"] = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
+  report["registration"] = {{"scale", 1.0},
+                            {"rotation_deg", {0.0, 0.0, 0.0}},
+                            {"translation_m", {0.0, 0.0, 0.0}},
+                            {"checkpoints", 0},
+                            {"checkpoint_rmse_m", {0.0, 0.0, 0.0}}};
+  report["rgb"] = {{"status", "not run: the RGB stages (SIFT, SfM, registration, dense) are not implemented yet; "
+                              "trajectory_rgb.txt holds the key frames' colour-camera poses from the depth odometry"}};
+  report["mesh"] = {{"vertices", mesh.positions.size()},
+                    {"triangles", mesh.triangles.size()},
+                    {"vertices_depth_only", mesh.positions.size()},
+                    {"max_range_m", range},
+                    {"max_range_depth_only_m", range},
+                    {"draco_bytes", draco_bytes.size()}};
+  report["odometry"] = {{"fallbacks", fallbacks},
+                        {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
+                        {"target", "model"}};
+  report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
+  report["options"] = options.ToJson();
+  report["wall_seconds"] = wall.Seconds();
+  report["peak_rss_mb"] = PeakRssMb();
+  RETURN_IF_ERROR(WriteFile(out / "report.json", report.dump(2) + "\n"));
+  RETURN_IF_ERROR(progress.Report("export", 1.0, 0.95, 1.0));
+  return PipelineResult{report, output_dir};
+}
+
+}  // namespace rgbd

@@ -1,0 +1,76 @@
+#include "worker/pipeline/pipeline.h"
+
+#include "absl/strings/str_cat.h"
+
+namespace rgbd {
+
+bool PipelineOptions::Check(std::string* why) const {
+  if (!(depth_min >= 0.0)) {
+    *why = "depth_min must be >= 0";
+  } else if (!(depth_max > depth_min)) {
+    *why = "depth_max must be > depth_min";
+  } else if (!(voxel_size > 0.001 && voxel_size < 0.5)) {
+    *why = "voxel_size must be in (0.001, 0.5) metres";
+  } else if (!(truncation >= 2.0 * voxel_size)) {
+    *why = "truncation must be at least 2 voxels";
+  } else if (threads < 0) {
+    *why = "threads must be >= 0";
+  } else if (draco_position_bits < 1 || draco_position_bits > 30) {
+    *why = "draco_position_bits must be in [1, 30]";
+  } else if (draco_compression_level < 0 || draco_compression_level > 10) {
+    *why = "draco_compression_level must be in [0, 10]";
+  } else {
+    return true;
+  }
+  return false;
+}
+
+nlohmann::json PipelineOptions::ToJson() const {
+  return {{"depth_min", depth_min},
+          {"depth_max", depth_max},
+          {"no_rgb", no_rgb},
+          {"voxel_size", voxel_size},
+          {"truncation", truncation},
+          {"threads", threads},
+          {"draco_position_bits", draco_position_bits},
+          {"draco_compression_level", draco_compression_level},
+          {"random_seed", random_seed}};
+}
+
+absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& json) {
+  if (json.is_null()) return PipelineOptions{};
+  if (!json.is_object()) return absl::InvalidArgumentError("pipeline options must be a JSON object");
+  PipelineOptions options;
+  try {
+    for (const auto& [key, value] : json.items()) {
+      if (key == "depth_min") {
+        options.depth_min = value.get<double>();
+      } else if (key == "depth_max") {
+        options.depth_max = value.get<double>();
+      } else if (key == "no_rgb") {
+        options.no_rgb = value.get<bool>();
+      } else if (key == "voxel_size") {
+        options.voxel_size = value.get<double>();
+      } else if (key == "truncation") {
+        options.truncation = value.get<double>();
+      } else if (key == "threads") {
+        options.threads = value.get<int>();
+      } else if (key == "draco_position_bits") {
+        options.draco_position_bits = value.get<int>();
+      } else if (key == "draco_compression_level") {
+        options.draco_compression_level = value.get<int>();
+      } else if (key == "random_seed") {
+        options.random_seed = value.get<uint64_t>();
+      } else {
+        return absl::InvalidArgumentError(absl::StrCat("unknown pipeline option '", key, "'"));
+      }
+    }
+  } catch (const nlohmann::json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("bad pipeline option: ", e.what()));
+  }
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  return options;
+}
+
+}  // namespace rgbd
