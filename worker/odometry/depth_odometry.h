@@ -1,0 +1,157 @@
+// Depth odometry: the initial camera pose of every frame (Tang et al. 2016, §3.4.2, first
+// paragraph), by coarse-to-fine point-to-plane ICP (icp.h) of each new frame against a target.
+//
+// Targets, per Track() call:
+//  - a model prediction, when SetModelTarget() was called since the last Track(): vertex/normal
+//    maps ray-cast from the fused TSDF (worker/fusion TsdfVolume::Raycast) at a known pose, i.e.
+//    KinectFusion-style frame-to-model tracking (Newcombe et al. 2011);
+//  - otherwise the previous frame (OdometryTargetMode::kPreviousFrame) or the current key frame
+//    (kKeyframe: the reference is replaced when the camera moved more than the key-frame
+//    thresholds from it, or when too few of its points still match).
+//
+// Motion prior: the ICP starts from the previous pose (kIdentity) or from the previous pose moved
+// by the last inter-frame motion (kConstantVelocity).
+//
+// Failure check: a frame whose alignment has too few inliers, a near-singular Hessian (a plane, a
+// corridor, an empty image) or a motion beyond a physical bound (speed limits times the frames'
+// time step) keeps the motion prior's pose instead (OdometryResult::fell_back), so a bad frame
+// never corrupts the trajectory or the map with a wild pose.
+//
+// Poses: world_from_camera of the depth camera; the world is the first frame's camera
+// (options.initial_world_from_camera, identity by default).
+//
+// Thread safety: none; one instance per sequence. Per-frame work reuses the instance's buffers.
+#pragma once
+
+#include <optional>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "common/dataset/frame.h"
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+#include "worker/depth/depth_preprocessing.h"
+#include "worker/odometry/icp.h"
+
+namespace rgbd {
+
+enum class OdometryTargetMode {
+  kPreviousFrame,  // frame-to-frame
+  kKeyframe,       // frame-to-key-frame
+};
+
+enum class MotionPrior {
+  kIdentity,          // start from the previous pose
+  kConstantVelocity,  // start from the previous pose times the last inter-frame motion
+};
+
+// Which target a frame was aligned to.
+enum class OdometryTargetKind { kNone, kPreviousFrame, kKeyframe, kModel };
+const char* OdometryTargetKindName(OdometryTargetKind kind);
+
+struct DepthOdometryOptions {
+  DepthPreprocessOptions depth;  // depth range, smoothing, pyramid
+  IcpOptions icp;                // the aligner's options
+  OdometryTargetMode target_mode = OdometryTargetMode::kPreviousFrame;
+  MotionPrior motion_prior = MotionPrior::kConstantVelocity;
+  Rigid3d initial_world_from_camera = Rigid3d::Identity();  // the first frame's pose
+
+  // Key frames (kKeyframe): a new reference when the camera moved more than this from it ...
+  double keyframe_max_translation = 0.10;    // metres
+  double keyframe_max_rotation_deg = 10.0;   // degrees
+  // ... or when fewer than this share of the frame's points matched the key frame.
+  double keyframe_min_inlier_fraction = 0.6;
+
+  // Failure check.
+  int min_inliers = 800;               // correspondences on the finest level
+  double min_inlier_fraction = 0.15;   // inliers / valid source points
+  double min_hessian_condition = 1e-5; // smallest / largest Hessian eigenvalue
+  double max_speed = 3.0;              // metres per second (hand-held camera bound)
+  double max_angular_speed_deg = 360.0;  // degrees per second
+  // Time step assumed when the timestamps do not give a positive one (seconds); the step used is
+  // clamped to [min_time_step, max_time_step].
+  double default_time_step = 1.0 / 30.0;
+  double min_time_step = 1.0 / 60.0;
+  double max_time_step = 1.0;
+
+  bool Check(std::string* why) const;
+};
+
+struct OdometryResult {
+  int frame_index = 0;
+  double timestamp = 0.0;                            // the frame's depth timestamp, seconds
+  Rigid3d world_from_camera = Rigid3d::Identity();   // the frame's pose (after any fall-back)
+  Rigid3d previous_from_camera = Rigid3d::Identity();  // motion since the previous frame
+  OdometryTargetKind target = OdometryTargetKind::kNone;  // what it was aligned to
+  IcpResult icp;                 // the alignment's statistics (default for the first frame)
+  int inliers = 0;               // = icp.inliers
+  double inlier_fraction = 0.0;  // = icp.inlier_fraction
+  double rmse = 0.0;             // = icp.rmse, metres
+  bool fell_back = false;        // the alignment was rejected; the motion prior's pose was kept
+  std::string failure_reason;    // why it fell back (empty otherwise)
+  bool new_reference = false;    // the frame became the next frame's reference (key frame)
+  double seconds = 0.0;          // wall time of Track()
+  std::string BriefReport() const;
+};
+
+class DepthOdometry {
+ public:
+  // Invalid options or calibration make every Track() fail with the reason (status()).
+  DepthOdometry(const RgbdCalibration& calibration, DepthOdometryOptions options);
+
+  // OK when the options and calibration were accepted.
+  const absl::Status& status() const { return status_; }
+  const DepthOdometryOptions& options() const { return options_; }
+
+  // Tracks one frame. Fails only on bad input (no depth, wrong size or type) or bad options; a frame
+  // that cannot be aligned returns a result with fell_back set.
+  absl::StatusOr<OdometryResult> Track(const RgbdFrame& frame);
+
+  // Sets the target of the next Track() to a model prediction: vertex and normal maps (CV_32FC3,
+  // camera frame of the prediction, NaN = no surface) on `camera`'s pixel grid (usually the depth
+  // camera without distortion, as TsdfVolume::Raycast renders), predicted from
+  // world_from_prediction (usually the last tracked pose). `intensity` (CV_32FC1 in [0, 1]) is
+  // optional and enables the photometric term against the model.
+  absl::Status SetModelTarget(const cv::Mat& vertex_map, const cv::Mat& normal_map,
+                              const PinholeCamera& camera, const Rigid3d& world_from_prediction,
+                              const cv::Mat& intensity = cv::Mat());
+
+  // The last tracked frame's depth in metres on the undistorted pinhole grid of
+  // undistorted_camera() (0 = invalid), for TsdfVolume::Integrate. Empty before the first frame.
+  void UndistortedDepth(cv::Mat* depth_m) const;
+  PinholeCamera undistorted_camera() const { return calibration_.depth.WithoutDistortion(); }
+  // The last tracked frame's pyramid (level 0: raw grid, metres, vertex and normal maps).
+  const DepthPyramid& last_pyramid() const { return *last_; }
+
+  // The pose of the last tracked frame, and the number of frames tracked.
+  const Rigid3d& world_from_camera() const { return world_from_last_; }
+  int frames_tracked() const { return frames_tracked_; }
+
+  // Forgets all frames (the next frame starts a new trajectory at initial_world_from_camera).
+  void Reset();
+
+ private:
+  RgbdCalibration calibration_;
+  DepthOdometryOptions options_;
+  absl::Status status_;
+  std::optional<DepthPreprocessor> preprocessor_;
+
+  // Two buffers, swapped so that nothing is copied per frame: the reference (previous frame or
+  // key frame) and the frame being tracked.
+  DepthPyramid reference_, current_;
+  const DepthPyramid* last_ = &current_;
+  DepthPyramid model_;
+  bool model_pending_ = false;
+  Rigid3d world_from_model_ = Rigid3d::Identity();
+
+  int frames_tracked_ = 0;
+  double last_timestamp_ = 0.0;
+  Rigid3d world_from_reference_ = Rigid3d::Identity();
+  Rigid3d world_from_last_ = Rigid3d::Identity();
+  Rigid3d last_motion_ = Rigid3d::Identity();  // previous_from_camera of the last frame
+};
+
+}  // namespace rgbd

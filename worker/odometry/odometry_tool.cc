@@ -1,0 +1,118 @@
+// odometry_tool: runs DepthOdometry over a dataset and writes the trajectory as a TUM file
+// (timestamp = the frame's colour timestamp, world_from_camera), for measuring ATE with
+// `rgbd eval` or worker/odometry/eval_ate.py. A development tool, not one of the contract's programs.
+//
+//   odometry_tool DATASET --out TRAJ [--mode frame|keyframe|model] [--prior identity|velocity]
+//                 [--photometric W] [--stride N] [--max-frames N] [--threads N] [--verbose]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "common/dataset/dataset.h"
+#include "common/dataset/trajectory_io.h"
+#include "worker/odometry/depth_odometry.h"
+#ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
+#include "worker/fusion/tsdf_volume.h"
+#endif
+
+namespace {
+
+int Fail(const std::string& message) {
+  std::fprintf(stderr, "odometry_tool: %s\n", message.c_str());
+  return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string dataset_path, out_path, mode = "frame", prior = "velocity";
+  double photometric = -1.0;
+  int stride = -1, max_frames = 0, threads = 0;
+  bool verbose = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "odometry_tool: %s needs a value\n", arg.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (arg == "--out") out_path = next();
+    else if (arg == "--mode") mode = next();
+    else if (arg == "--prior") prior = next();
+    else if (arg == "--photometric") photometric = std::stod(next());
+    else if (arg == "--stride") stride = std::stoi(next());
+    else if (arg == "--max-frames") max_frames = std::stoi(next());
+    else if (arg == "--threads") threads = std::stoi(next());
+    else if (arg == "--verbose") verbose = true;
+    else if (!arg.empty() && arg[0] != '-' && dataset_path.empty()) dataset_path = arg;
+    else return Fail("unknown argument " + arg);
+  }
+  if (dataset_path.empty() || out_path.empty()) return Fail("usage: odometry_tool DATASET --out TRAJ");
+
+  rgbd::DatasetOptions dataset_options;
+  dataset_options.max_frames = max_frames;
+  auto dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
+  if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
+
+  rgbd::DepthOdometryOptions options;
+  if (mode == "keyframe") options.target_mode = rgbd::OdometryTargetMode::kKeyframe;
+  else if (mode != "frame" && mode != "model") return Fail("unknown --mode " + mode);
+  if (prior == "identity") options.motion_prior = rgbd::MotionPrior::kIdentity;
+  else if (prior != "velocity") return Fail("unknown --prior " + prior);
+  if (photometric >= 0.0) options.icp.photometric_weight = photometric;
+  if (stride > 0) options.icp.finest_level_stride = stride;
+  options.icp.threads = threads;
+  rgbd::DepthOdometry odometry(dataset->calibration(), options);
+  if (!odometry.status().ok()) return Fail(std::string(odometry.status().message()));
+
+#ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
+  rgbd::TsdfOptions tsdf_options;
+  tsdf_options.threads = threads;
+  rgbd::TsdfVolume volume(tsdf_options);
+  cv::Mat undistorted_depth;
+#else
+  if (mode == "model") return Fail("--mode model needs worker/fusion (rgbd_fusion), not built");
+#endif
+
+  std::vector<rgbd::StampedPose> trajectory;
+  std::vector<double> track_ms;
+  int fell_back = 0;
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < dataset->size(); ++i) {
+    auto frame = dataset->LoadFrame(i);
+    if (!frame.ok()) return Fail(std::string(frame.status().message()));
+    auto result = odometry.Track(*frame);
+    if (!result.ok()) return Fail(std::string(result.status().message()));
+    track_ms.push_back(1000.0 * result->seconds);
+    if (result->fell_back) ++fell_back;
+    if (verbose) std::printf("%s\n", result->BriefReport().c_str());
+    trajectory.push_back({frame->color_timestamp, result->world_from_camera});
+#ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
+    if (mode == "model") {
+      odometry.UndistortedDepth(&undistorted_depth);
+      const rgbd::PinholeCamera camera = odometry.undistorted_camera();
+      volume.Integrate(undistorted_depth, cv::Mat(), camera, result->world_from_camera);
+      const rgbd::RaycastResult model = volume.Raycast(camera, result->world_from_camera);
+      const absl::Status status = odometry.SetModelTarget(model.vertex_map, model.normal_map, camera,
+                                                          result->world_from_camera);
+      if (!status.ok()) return Fail(std::string(status.message()));
+    }
+#endif
+  }
+  const double total_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const absl::Status written = rgbd::WriteTumTrajectory(out_path, trajectory);
+  if (!written.ok()) return Fail(std::string(written.message()));
+  std::vector<double> sorted = track_ms;
+  std::sort(sorted.begin(), sorted.end());
+  std::printf("{\"frames\": %zu, \"fell_back\": %d, \"track_ms_median\": %.2f, \"track_ms_max\": %.2f, "
+              "\"wall_s\": %.2f, \"mode\": \"%s\", \"prior\": \"%s\"}\n",
+              trajectory.size(), fell_back, sorted[sorted.size() / 2], sorted.back(), total_s,
+              mode.c_str(), prior.c_str());
+  return 0;
+}
