@@ -1,0 +1,56 @@
+// Durable storage of immutable byte blobs (frame payloads, artifacts) addressed by a key such as
+// "frames/<session>/000012-<hash>.bin".
+//
+// Durability: Put() writes a temporary file, fsyncs it, renames it into place and fsyncs the
+// directory, so when Put() returns OK the blob survives a crash or power loss; a crash mid-Put
+// leaves at most a temporary file that RemoveTemporaries() deletes.
+//
+// Thread safety: all methods may be called concurrently; concurrent Puts of the same key must
+// carry the same content.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace rgbd::server {
+
+// A blob being written in pieces (artifact uploads); nothing is visible until Commit().
+class BlobWriter {
+ public:
+  virtual ~BlobWriter() = default;
+  virtual absl::Status Append(std::string_view bytes) = 0;
+  virtual int64_t size() const = 0;
+  // Makes the blob durable under its key. Destroying an uncommitted writer discards it.
+  virtual absl::Status Commit() = 0;
+};
+
+class BlobStore {
+ public:
+  virtual ~BlobStore() = default;
+  // Writes `bytes` under `key` durably (replacing any blob of that key).
+  virtual absl::Status Put(const std::string& key, std::string_view bytes) = 0;
+  virtual absl::StatusOr<std::unique_ptr<BlobWriter>> NewWriter(const std::string& key) = 0;
+  // Reads `length` bytes from `offset` (length < 0: to the end).
+  virtual absl::StatusOr<std::string> Read(const std::string& key, int64_t offset = 0,
+                                           int64_t length = -1) = 0;
+  virtual absl::StatusOr<int64_t> Size(const std::string& key) = 0;
+  virtual absl::Status Delete(const std::string& key) = 0;
+  // Every committed key under `prefix` (a folder such as "frames/"), for garbage collection.
+  virtual absl::StatusOr<std::vector<std::string>> List(const std::string& prefix) = 0;
+  // Deletes temporary files left by a crash. Returns how many were removed.
+  virtual int RemoveTemporaries() = 0;
+  // The file holding `key` when the backend is a file system (for zero-copy serving), else "".
+  virtual std::string LocalPath(const std::string& key) = 0;
+};
+
+// Files under `root` (created when missing).
+absl::StatusOr<std::unique_ptr<BlobStore>> NewFileBlobStore(const std::string& root);
+
+}  // namespace rgbd::server

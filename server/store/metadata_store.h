@@ -1,0 +1,137 @@
+// The server's metadata: tokens, capture sessions, their frames, job artifacts. The job queue is
+// a separate interface (server/queue/job_queue.h) that may share the same database.
+//
+// Thread safety: every method may be called from any thread; each is one atomic transaction.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "server/store/clock.h"
+#include "server/store/sqlite_db.h"
+
+namespace rgbd::server {
+
+enum class Role { kClient, kWorker, kAdmin };
+const char* RoleName(Role role);
+absl::StatusOr<Role> ParseRole(const std::string& name);
+
+struct TokenRecord {
+  int64_t id = 0;
+  std::string name;
+  Role role = Role::kClient;
+  int64_t created_ms = 0;
+  bool revoked = false;
+};
+
+struct SessionRecord {
+  std::string id;
+  int64_t owner = 0;                 // TokenRecord::id of the creator
+  std::string client_key;            // idempotency key, unique per owner when non-empty
+  std::string name;
+  std::string device;
+  std::string calibration;           // serialized rgbd.v1.SensorCalibration
+  int32_t expected_frames = 0;       // frame indices are 0 .. expected_frames-1
+  int color_codec = 0;               // rgbd.v1.ColorCodec value
+  int depth_codec = 0;               // rgbd.v1.DepthCodec value
+  int color_width = 0, color_height = 0;  // pixels
+  int depth_width = 0, depth_height = 0;  // pixels
+  std::string pipeline_options_json;
+  bool live = false;
+  bool committed = false;
+  std::string job_id;                // set once committed (or at the first frame when live)
+  int64_t created_ms = 0;
+};
+
+struct StoredFrame {
+  std::string session_id;
+  int32_t index = 0;
+  double color_timestamp = 0.0;      // seconds
+  double depth_timestamp = 0.0;      // seconds
+  uint64_t color_xxh64 = 0;
+  uint64_t depth_xxh64 = 0;
+  int64_t color_size = 0;            // bytes
+  int64_t depth_size = 0;            // bytes
+  std::string blob;                  // blob key: colour bytes followed by depth bytes
+  int64_t created_ms = 0;
+};
+
+struct SessionCounts {
+  int32_t frames = 0;
+  int64_t bytes = 0;                 // colour + depth payload bytes
+};
+
+struct ArtifactRecord {
+  std::string job_id;
+  std::string name;
+  int64_t size = 0;
+  uint64_t xxh64 = 0;
+  std::string content_type;
+  std::string blob;
+  int64_t created_ms = 0;
+};
+
+enum class InsertFrameResult {
+  kStored,          // recorded now
+  kDuplicate,       // the index was stored with the same checksums; nothing changed
+  kConflict,        // the index was stored with other checksums; nothing changed
+  kUnknownSession,
+  kCommitted,       // the session no longer accepts frames
+};
+
+class MetadataStore {
+ public:
+  virtual ~MetadataStore() = default;
+
+  // Tokens (only hashes are stored).
+  virtual absl::StatusOr<TokenRecord> CreateToken(const std::string& name, Role role,
+                                                  const std::string& hash) = 0;
+  virtual absl::StatusOr<std::optional<TokenRecord>> FindToken(const std::string& hash) = 0;
+  // Revokes every token of that name; returns how many.
+  virtual absl::StatusOr<int> RevokeTokens(const std::string& name) = 0;
+
+  // Sessions. CreateSession returns the existing session when the owner already used
+  // session.client_key (the bool is false then).
+  struct Created {
+    SessionRecord session;
+    bool created = false;
+  };
+  virtual absl::StatusOr<Created> CreateSession(const SessionRecord& session) = 0;
+  virtual absl::StatusOr<std::optional<SessionRecord>> GetSession(const std::string& id) = 0;
+  // Newest first; owner < 0 lists everyone's.
+  virtual absl::StatusOr<std::vector<SessionRecord>> ListSessions(int64_t owner, int limit) = 0;
+  virtual absl::StatusOr<SessionCounts> CountFrames(const std::string& session_id) = 0;
+  // Marks the session committed with that job id (idempotent: a committed session keeps its
+  // first job id, which is returned).
+  virtual absl::StatusOr<std::string> CommitSession(const std::string& session_id,
+                                                    const std::string& job_id) = 0;
+  // Records the job of a live session (before it is committed).
+  virtual absl::Status SetSessionJob(const std::string& session_id, const std::string& job_id) = 0;
+
+  // Frames. InsertFrame checks the session and the index in the same transaction.
+  virtual absl::StatusOr<InsertFrameResult> InsertFrame(const StoredFrame& frame) = 0;
+  virtual absl::StatusOr<std::optional<StoredFrame>> GetFrame(const std::string& session_id,
+                                                              int32_t index) = 0;
+  // Frames with begin <= index < end, ascending.
+  virtual absl::StatusOr<std::vector<StoredFrame>> ListFrames(const std::string& session_id,
+                                                              int32_t begin, int32_t end) = 0;
+  // Every blob key some frame row refers to under that session (for garbage collection).
+  virtual absl::StatusOr<std::vector<std::string>> AllFrameBlobs() = 0;
+
+  // Artifacts (an upload of an existing name replaces it; the old blob key is returned).
+  virtual absl::StatusOr<std::optional<std::string>> PutArtifact(const ArtifactRecord& artifact) = 0;
+  virtual absl::StatusOr<std::vector<ArtifactRecord>> ListArtifacts(const std::string& job_id) = 0;
+  virtual absl::StatusOr<std::optional<ArtifactRecord>> GetArtifact(const std::string& job_id,
+                                                                    const std::string& name) = 0;
+  virtual absl::StatusOr<std::vector<std::string>> AllArtifactBlobs() = 0;
+};
+
+// The SQLite implementation over a migrated database (ServerMigrations()).
+std::unique_ptr<MetadataStore> NewSqliteMetadataStore(SqliteDb* db, const Clock* clock);
+
+}  // namespace rgbd::server

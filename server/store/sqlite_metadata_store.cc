@@ -1,0 +1,356 @@
+#include "absl/strings/str_cat.h"
+#include "common/util/status_macros.h"
+#include "server/store/metadata_store.h"
+
+namespace rgbd::server {
+
+const char* RoleName(Role role) {
+  switch (role) {
+    case Role::kClient: return "client";
+    case Role::kWorker: return "worker";
+    case Role::kAdmin: return "admin";
+  }
+  return "client";
+}
+
+absl::StatusOr<Role> ParseRole(const std::string& name) {
+  if (name == "client") return Role::kClient;
+  if (name == "worker") return Role::kWorker;
+  if (name == "admin") return Role::kAdmin;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown role '", name, "' (client, worker or admin)"));
+}
+
+namespace {
+
+constexpr const char* kSessionColumns =
+    "id, owner, client_key, name, device, calibration, expected_frames, color_codec, depth_codec, "
+    "color_width, color_height, depth_width, depth_height, pipeline_options, live, committed, "
+    "job_id, created_ms";
+
+SessionRecord ReadSession(const Statement& st) {
+  SessionRecord s;
+  s.id = st.Text(0);
+  s.owner = st.Int(1);
+  s.client_key = st.Text(2);
+  s.name = st.Text(3);
+  s.device = st.Text(4);
+  s.calibration = st.Text(5);
+  s.expected_frames = static_cast<int32_t>(st.Int(6));
+  s.color_codec = static_cast<int>(st.Int(7));
+  s.depth_codec = static_cast<int>(st.Int(8));
+  s.color_width = static_cast<int>(st.Int(9));
+  s.color_height = static_cast<int>(st.Int(10));
+  s.depth_width = static_cast<int>(st.Int(11));
+  s.depth_height = static_cast<int>(st.Int(12));
+  s.pipeline_options_json = st.Text(13);
+  s.live = st.Int(14) != 0;
+  s.committed = st.Int(15) != 0;
+  s.job_id = st.Text(16);
+  s.created_ms = st.Int(17);
+  return s;
+}
+
+constexpr const char* kFrameColumns =
+    "session_id, idx, color_timestamp, depth_timestamp, color_xxh64, depth_xxh64, color_size, "
+    "depth_size, blob, created_ms";
+
+StoredFrame ReadFrame(const Statement& st) {
+  StoredFrame f;
+  f.session_id = st.Text(0);
+  f.index = static_cast<int32_t>(st.Int(1));
+  f.color_timestamp = st.Double(2);
+  f.depth_timestamp = st.Double(3);
+  f.color_xxh64 = st.U64(4);
+  f.depth_xxh64 = st.U64(5);
+  f.color_size = st.Int(6);
+  f.depth_size = st.Int(7);
+  f.blob = st.Text(8);
+  f.created_ms = st.Int(9);
+  return f;
+}
+
+ArtifactRecord ReadArtifact(const Statement& st) {
+  ArtifactRecord a;
+  a.job_id = st.Text(0);
+  a.name = st.Text(1);
+  a.size = st.Int(2);
+  a.xxh64 = st.U64(3);
+  a.content_type = st.Text(4);
+  a.blob = st.Text(5);
+  a.created_ms = st.Int(6);
+  return a;
+}
+
+class SqliteMetadataStore : public MetadataStore {
+ public:
+  SqliteMetadataStore(SqliteDb* db, const Clock* clock) : db_(*db), clock_(*clock) {}
+
+  absl::StatusOr<TokenRecord> CreateToken(const std::string& name, Role role,
+                                          const std::string& hash) override {
+    std::lock_guard lock(db_.mutex());
+    TokenRecord t;
+    t.name = name;
+    t.role = role;
+    t.created_ms = clock_.NowMs();
+    Statement st(db_, "INSERT INTO tokens(name, role, hash, created_ms) VALUES(?,?,?,?)");
+    st.Bind(1, name).Bind(2, RoleName(role)).Bind(3, hash).Bind(4, t.created_ms);
+    RETURN_IF_ERROR(st.Run());
+    t.id = sqlite3_last_insert_rowid(db_.handle());
+    return t;
+  }
+
+  absl::StatusOr<std::optional<TokenRecord>> FindToken(const std::string& hash) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, "SELECT id, name, role, created_ms, revoked FROM tokens WHERE hash = ?");
+    st.Bind(1, hash);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) return std::optional<TokenRecord>();
+    TokenRecord t;
+    t.id = st.Int(0);
+    t.name = st.Text(1);
+    ASSIGN_OR_RETURN(t.role, ParseRole(st.Text(2)));
+    t.created_ms = st.Int(3);
+    t.revoked = st.Int(4) != 0;
+    return std::optional<TokenRecord>(t);
+  }
+
+  absl::StatusOr<int> RevokeTokens(const std::string& name) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, "UPDATE tokens SET revoked = 1 WHERE name = ? AND revoked = 0");
+    st.Bind(1, name);
+    RETURN_IF_ERROR(st.Run());
+    return sqlite3_changes(db_.handle());
+  }
+
+  absl::StatusOr<Created> CreateSession(const SessionRecord& session) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    if (!session.client_key.empty()) {
+      Statement find(db_, absl::StrCat("SELECT ", kSessionColumns,
+                                       " FROM sessions WHERE owner = ? AND client_key = ?"));
+      find.Bind(1, session.owner).Bind(2, session.client_key);
+      ASSIGN_OR_RETURN(bool row, find.Step());
+      if (row) return Created{ReadSession(find), false};
+    }
+    SessionRecord s = session;
+    s.created_ms = clock_.NowMs();
+    Statement st(db_, absl::StrCat("INSERT INTO sessions(", kSessionColumns,
+                                   ") VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)"));
+    st.Bind(1, s.id).Bind(2, s.owner).Bind(3, s.client_key).Bind(4, s.name).Bind(5, s.device);
+    st.BindBlob(6, s.calibration).Bind(7, s.expected_frames).Bind(8, s.color_codec);
+    st.Bind(9, s.depth_codec).Bind(10, s.color_width).Bind(11, s.color_height);
+    st.Bind(12, s.depth_width).Bind(13, s.depth_height).Bind(14, s.pipeline_options_json);
+    st.Bind(15, s.live).Bind(16, false).Bind(17, "").Bind(18, s.created_ms);
+    RETURN_IF_ERROR(st.Run());
+    RETURN_IF_ERROR(txn.Commit());
+    s.committed = false;
+    s.job_id.clear();
+    return Created{s, true};
+  }
+
+  absl::StatusOr<std::optional<SessionRecord>> GetSession(const std::string& id) override {
+    std::lock_guard lock(db_.mutex());
+    return GetSessionLocked(id);
+  }
+
+  absl::StatusOr<std::vector<SessionRecord>> ListSessions(int64_t owner, int limit) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, absl::StrCat("SELECT ", kSessionColumns,
+                                   " FROM sessions WHERE (? < 0 OR owner = ?) "
+                                   "ORDER BY created_ms DESC, id LIMIT ?"));
+    st.Bind(1, owner).Bind(2, owner).Bind(3, limit);
+    std::vector<SessionRecord> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(ReadSession(st));
+    }
+    return out;
+  }
+
+  absl::StatusOr<SessionCounts> CountFrames(const std::string& session_id) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_,
+                 "SELECT COUNT(*), COALESCE(SUM(color_size + depth_size), 0) FROM frames "
+                 "WHERE session_id = ?");
+    st.Bind(1, session_id);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    SessionCounts c;
+    if (row) {
+      c.frames = static_cast<int32_t>(st.Int(0));
+      c.bytes = st.Int(1);
+    }
+    return c;
+  }
+
+  absl::StatusOr<std::string> CommitSession(const std::string& session_id,
+                                            const std::string& job_id) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    ASSIGN_OR_RETURN(auto session, GetSessionLocked(session_id));
+    if (!session) return absl::NotFoundError(absl::StrCat("no session ", session_id));
+    if (session->committed) return session->job_id;
+    std::string id = session->job_id.empty() ? job_id : session->job_id;
+    Statement st(db_, "UPDATE sessions SET committed = 1, job_id = ? WHERE id = ?");
+    st.Bind(1, id).Bind(2, session_id);
+    RETURN_IF_ERROR(st.Run());
+    RETURN_IF_ERROR(txn.Commit());
+    return id;
+  }
+
+  absl::Status SetSessionJob(const std::string& session_id, const std::string& job_id) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, "UPDATE sessions SET job_id = ? WHERE id = ? AND job_id = ''");
+    st.Bind(1, job_id).Bind(2, session_id);
+    return st.Run();
+  }
+
+  absl::StatusOr<InsertFrameResult> InsertFrame(const StoredFrame& frame) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    ASSIGN_OR_RETURN(auto session, GetSessionLocked(frame.session_id));
+    if (!session) return InsertFrameResult::kUnknownSession;
+    if (session->committed) return InsertFrameResult::kCommitted;
+    ASSIGN_OR_RETURN(auto existing, GetFrameLocked(frame.session_id, frame.index));
+    if (existing) {
+      bool same = existing->color_xxh64 == frame.color_xxh64 &&
+                  existing->depth_xxh64 == frame.depth_xxh64 &&
+                  existing->color_size == frame.color_size && existing->depth_size == frame.depth_size;
+      return same ? InsertFrameResult::kDuplicate : InsertFrameResult::kConflict;
+    }
+    Statement st(db_, absl::StrCat("INSERT INTO frames(", kFrameColumns,
+                                   ") VALUES(?,?,?,?,?,?,?,?,?,?)"));
+    st.Bind(1, frame.session_id).Bind(2, frame.index).Bind(3, frame.color_timestamp);
+    st.Bind(4, frame.depth_timestamp).Bind(5, frame.color_xxh64).Bind(6, frame.depth_xxh64);
+    st.Bind(7, frame.color_size).Bind(8, frame.depth_size).Bind(9, frame.blob);
+    st.Bind(10, clock_.NowMs());
+    RETURN_IF_ERROR(st.Run());
+    RETURN_IF_ERROR(txn.Commit());
+    return InsertFrameResult::kStored;
+  }
+
+  absl::StatusOr<std::optional<StoredFrame>> GetFrame(const std::string& session_id,
+                                                      int32_t index) override {
+    std::lock_guard lock(db_.mutex());
+    return GetFrameLocked(session_id, index);
+  }
+
+  absl::StatusOr<std::vector<StoredFrame>> ListFrames(const std::string& session_id,
+                                                      int32_t begin, int32_t end) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, absl::StrCat("SELECT ", kFrameColumns,
+                                   " FROM frames WHERE session_id = ? AND idx >= ? AND idx < ? "
+                                   "ORDER BY idx"));
+    st.Bind(1, session_id).Bind(2, begin).Bind(3, end);
+    std::vector<StoredFrame> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(ReadFrame(st));
+    }
+    return out;
+  }
+
+  absl::StatusOr<std::vector<std::string>> AllFrameBlobs() override {
+    return Column("SELECT blob FROM frames");
+  }
+
+  absl::StatusOr<std::optional<std::string>> PutArtifact(const ArtifactRecord& a) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    std::optional<std::string> old;
+    {
+      Statement find(db_, "SELECT blob FROM artifacts WHERE job_id = ? AND name = ?");
+      find.Bind(1, a.job_id).Bind(2, a.name);
+      ASSIGN_OR_RETURN(bool row, find.Step());
+      if (row) old = find.Text(0);
+    }
+    Statement st(db_,
+                 "INSERT OR REPLACE INTO artifacts(job_id, name, size, xxh64, content_type, blob, "
+                 "created_ms) VALUES(?,?,?,?,?,?,?)");
+    st.Bind(1, a.job_id).Bind(2, a.name).Bind(3, a.size).Bind(4, a.xxh64).Bind(5, a.content_type);
+    st.Bind(6, a.blob).Bind(7, clock_.NowMs());
+    RETURN_IF_ERROR(st.Run());
+    RETURN_IF_ERROR(txn.Commit());
+    if (old && *old == a.blob) old.reset();
+    return old;
+  }
+
+  absl::StatusOr<std::vector<ArtifactRecord>> ListArtifacts(const std::string& job_id) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_,
+                 "SELECT job_id, name, size, xxh64, content_type, blob, created_ms FROM artifacts "
+                 "WHERE job_id = ? ORDER BY name");
+    st.Bind(1, job_id);
+    std::vector<ArtifactRecord> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(ReadArtifact(st));
+    }
+    return out;
+  }
+
+  absl::StatusOr<std::optional<ArtifactRecord>> GetArtifact(const std::string& job_id,
+                                                            const std::string& name) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_,
+                 "SELECT job_id, name, size, xxh64, content_type, blob, created_ms FROM artifacts "
+                 "WHERE job_id = ? AND name = ?");
+    st.Bind(1, job_id).Bind(2, name);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) return std::optional<ArtifactRecord>();
+    return std::optional<ArtifactRecord>(ReadArtifact(st));
+  }
+
+  absl::StatusOr<std::vector<std::string>> AllArtifactBlobs() override {
+    return Column("SELECT blob FROM artifacts");
+  }
+
+ private:
+  absl::StatusOr<std::optional<SessionRecord>> GetSessionLocked(const std::string& id) {
+    Statement st(db_, absl::StrCat("SELECT ", kSessionColumns, " FROM sessions WHERE id = ?"));
+    st.Bind(1, id);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) return std::optional<SessionRecord>();
+    return std::optional<SessionRecord>(ReadSession(st));
+  }
+
+  absl::StatusOr<std::optional<StoredFrame>> GetFrameLocked(const std::string& session_id,
+                                                            int32_t index) {
+    Statement st(db_, absl::StrCat("SELECT ", kFrameColumns,
+                                   " FROM frames WHERE session_id = ? AND idx = ?"));
+    st.Bind(1, session_id).Bind(2, index);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) return std::optional<StoredFrame>();
+    return std::optional<StoredFrame>(ReadFrame(st));
+  }
+
+  absl::StatusOr<std::vector<std::string>> Column(const char* sql) {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, sql);
+    std::vector<std::string> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(st.Text(0));
+    }
+    return out;
+  }
+
+  SqliteDb& db_;
+  const Clock& clock_;
+};
+
+}  // namespace
+
+std::unique_ptr<MetadataStore> NewSqliteMetadataStore(SqliteDb* db, const Clock* clock) {
+  return std::make_unique<SqliteMetadataStore>(db, clock);
+}
+
+}  // namespace rgbd::server

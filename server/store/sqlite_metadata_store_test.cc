@@ -1,0 +1,162 @@
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "server/store/metadata_store.h"
+#include "server/store/schema.h"
+
+namespace rgbd::server {
+namespace {
+
+class MetadataStoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = std::filesystem::temp_directory_path() /
+           ("rgbd_store_test_" + std::to_string(::getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    std::filesystem::remove_all(dir_);
+    std::filesystem::create_directories(dir_);
+    Reopen();
+  }
+  void TearDown() override {
+    store_.reset();
+    db_.reset();
+    std::filesystem::remove_all(dir_);
+  }
+  void Reopen() {
+    store_.reset();
+    db_.reset();
+    auto db = SqliteDb::Open((dir_ / "meta.db").string());
+    ASSERT_TRUE(db.ok()) << db.status();
+    db_ = std::move(*db);
+    ASSERT_TRUE(db_->Migrate(ServerMigrations()).ok());
+    store_ = NewSqliteMetadataStore(db_.get(), &clock_);
+  }
+  SessionRecord MakeSession(const std::string& id, int64_t owner, const std::string& key) {
+    SessionRecord s;
+    s.id = id;
+    s.owner = owner;
+    s.client_key = key;
+    s.expected_frames = 10;
+    s.color_codec = 1;
+    s.depth_codec = 1;
+    s.color_width = s.depth_width = 640;
+    s.color_height = s.depth_height = 480;
+    return s;
+  }
+  StoredFrame MakeFrame(const std::string& session, int index, uint64_t checksum) {
+    StoredFrame f;
+    f.session_id = session;
+    f.index = index;
+    f.color_xxh64 = checksum;
+    f.depth_xxh64 = ~checksum;  // uses the full 64 bits (sign bit) on purpose
+    f.color_size = 100;
+    f.depth_size = 50;
+    f.blob = "frames/" + session + "/" + std::to_string(index);
+    return f;
+  }
+
+  std::filesystem::path dir_;
+  FakeClock clock_;
+  std::unique_ptr<SqliteDb> db_;
+  std::unique_ptr<MetadataStore> store_;
+};
+
+TEST_F(MetadataStoreTest, MigrationsAreIdempotentAndVersioned) {
+  EXPECT_EQ(db_->SchemaVersion(), static_cast<int>(ServerMigrations().size()));
+  Reopen();  // applying again is a no-op
+  EXPECT_EQ(db_->SchemaVersion(), static_cast<int>(ServerMigrations().size()));
+}
+
+TEST_F(MetadataStoreTest, TokensAreFoundByHashAndRevoked) {
+  auto t = store_->CreateToken("alice", Role::kClient, "hash-a");
+  ASSERT_TRUE(t.ok());
+  auto found = store_->FindToken("hash-a");
+  ASSERT_TRUE(found.ok() && found->has_value());
+  EXPECT_EQ((*found)->name, "alice");
+  EXPECT_EQ((*found)->role, Role::kClient);
+  EXPECT_FALSE((*found)->revoked);
+  EXPECT_FALSE(store_->FindToken("hash-b")->has_value());
+  EXPECT_EQ(*store_->RevokeTokens("alice"), 1);
+  EXPECT_TRUE((*store_->FindToken("hash-a"))->revoked);
+  // A hash is unique.
+  EXPECT_FALSE(store_->CreateToken("bob", Role::kAdmin, "hash-a").ok());
+}
+
+TEST_F(MetadataStoreTest, ClientKeyIsIdempotentPerOwner) {
+  auto a = store_->CreateSession(MakeSession("s1", 1, "key"));
+  ASSERT_TRUE(a.ok());
+  EXPECT_TRUE(a->created);
+  auto again = store_->CreateSession(MakeSession("s2", 1, "key"));
+  ASSERT_TRUE(again.ok());
+  EXPECT_FALSE(again->created);
+  EXPECT_EQ(again->session.id, "s1");
+  auto other_owner = store_->CreateSession(MakeSession("s3", 2, "key"));
+  ASSERT_TRUE(other_owner.ok());
+  EXPECT_TRUE(other_owner->created);
+  auto no_key = store_->CreateSession(MakeSession("s4", 1, ""));
+  auto no_key2 = store_->CreateSession(MakeSession("s5", 1, ""));
+  EXPECT_TRUE(no_key->created && no_key2->created);
+  EXPECT_EQ(store_->ListSessions(1, 100)->size(), 3u);
+  EXPECT_EQ(store_->ListSessions(-1, 100)->size(), 4u);
+}
+
+TEST_F(MetadataStoreTest, FramesDuplicateConflictAndCommit) {
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "")).ok());
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 3, 0x8000000000000001ull)),
+            InsertFrameResult::kStored);
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 3, 0x8000000000000001ull)),
+            InsertFrameResult::kDuplicate);
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 3, 7)), InsertFrameResult::kConflict);
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 1, 9)), InsertFrameResult::kStored);
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("nope", 1, 9)), InsertFrameResult::kUnknownSession);
+
+  auto frame = store_->GetFrame("s1", 3);
+  ASSERT_TRUE(frame.ok() && frame->has_value());
+  EXPECT_EQ((*frame)->color_xxh64, 0x8000000000000001ull);
+  EXPECT_EQ((*frame)->depth_xxh64, ~0x8000000000000001ull);
+  auto list = store_->ListFrames("s1", 0, 10);
+  ASSERT_EQ(list->size(), 2u);
+  EXPECT_EQ((*list)[0].index, 1);
+  EXPECT_EQ((*list)[1].index, 3);
+  auto counts = store_->CountFrames("s1");
+  EXPECT_EQ(counts->frames, 2);
+  EXPECT_EQ(counts->bytes, 300);
+
+  EXPECT_EQ(*store_->CommitSession("s1", "job-1"), "job-1");
+  EXPECT_EQ(*store_->CommitSession("s1", "job-2"), "job-1");  // idempotent
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 4, 9)), InsertFrameResult::kCommitted);
+  EXPECT_TRUE((*store_->GetSession("s1"))->committed);
+  EXPECT_FALSE(store_->CommitSession("nope", "j").ok());
+}
+
+TEST_F(MetadataStoreTest, RecordsSurviveReopen) {
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "k")).ok());
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 0, 5)), InsertFrameResult::kStored);
+  Reopen();
+  EXPECT_TRUE(store_->GetFrame("s1", 0)->has_value());
+  EXPECT_EQ((*store_->GetSession("s1"))->client_key, "k");
+}
+
+TEST_F(MetadataStoreTest, ArtifactsReplaceByName) {
+  ArtifactRecord a;
+  a.job_id = "j";
+  a.name = "mesh.ply";
+  a.size = 10;
+  a.xxh64 = 42;
+  a.content_type = "application/octet-stream";
+  a.blob = "artifacts/j/mesh.ply.1";
+  EXPECT_FALSE(store_->PutArtifact(a)->has_value());
+  a.blob = "artifacts/j/mesh.ply.2";
+  a.size = 11;
+  auto old = store_->PutArtifact(a);
+  ASSERT_TRUE(old.ok() && old->has_value());
+  EXPECT_EQ(**old, "artifacts/j/mesh.ply.1");
+  auto list = store_->ListArtifacts("j");
+  ASSERT_EQ(list->size(), 1u);
+  EXPECT_EQ((*list)[0].size, 11);
+  EXPECT_FALSE(store_->GetArtifact("j", "other")->has_value());
+}
+
+}  // namespace
+}  // namespace rgbd::server
