@@ -1,5 +1,6 @@
 #include "common/dataset/calibration_io.h"
 
+#include <cctype>
 #include <filesystem>
 #include <vector>
 
@@ -86,6 +87,19 @@ absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
 }
 
 absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration) {
+  return WriteCalibration(path, calibration, {});
+}
+
+absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration,
+                              const std::vector<CalibrationExtraKey>& extra_keys) {
+  static const char* const kReserved[] = {"color", "depth", "color_from_depth", "depth_units_per_metre",
+                                          "depth_registered_to_color", "depth_to_color_affine"};
+  for (const CalibrationExtraKey& key : extra_keys) {
+    bool valid = !key.name.empty() && !std::isdigit(static_cast<unsigned char>(key.name[0]));
+    for (char ch : key.name) valid = valid && (std::isalnum(static_cast<unsigned char>(ch)) || ch == '_');
+    for (const char* reserved : kReserved) valid = valid && key.name != reserved;
+    if (!valid) return absl::InvalidArgumentError(absl::StrCat("invalid extra calibration key '", key.name, "'"));
+  }
   cv::FileStorage fs;
   try {
     if (!fs.open(path, cv::FileStorage::WRITE)) {
@@ -106,6 +120,7 @@ absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& ca
   fs << "depth_registered_to_color" << (calibration.depth_registered_to_color ? 1 : 0);
   fs << "depth_to_color_affine"
      << std::vector<double>(calibration.depth_to_color_affine.begin(), calibration.depth_to_color_affine.end());
+  for (const CalibrationExtraKey& key : extra_keys) fs << key.name << key.values;
   fs.release();
   return absl::OkStatus();
 }

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/camera.h"
@@ -19,5 +20,16 @@ namespace rgbd {
 
 absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path);
 absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration);
+
+// A further top-level key written after the standard ones, e.g. `rgbd calibrate`'s `color_rms_px`
+// or `color_std` (docs/calibration.md). Written as a list of numbers; readers ignore it.
+struct CalibrationExtraKey {
+  std::string name;            // [A-Za-z_][A-Za-z0-9_]*, not one of the standard keys
+  std::vector<double> values;
+};
+
+// WriteCalibration with extra keys; InvalidArgument for a bad or reserved key name.
+absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration,
+                              const std::vector<CalibrationExtraKey>& extra_keys);
 
 }  // namespace rgbd
