@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -227,6 +228,11 @@ int Run(const Args& args) {
     }
   }
 
+  // Check the folder first: OpenCV would log its own error line before failing.
+  const std::filesystem::path parent = std::filesystem::path(args.out).parent_path();
+  if (!parent.empty() && !std::filesystem::is_directory(parent)) {
+    return fail(absl::NotFoundError(absl::StrCat("output folder does not exist: ", parent.string())));
+  }
   const absl::Status written = WriteCalibration(args.out, file, extra);
   if (!written.ok()) return fail(written);
   json["out"] = args.out;

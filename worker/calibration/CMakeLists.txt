@@ -10,3 +10,4 @@ rgbd_test(checkerboard_test SOURCES checkerboard_test.cc DEPS rgbd_calibration o
 rgbd_test(camera_calibration_test SOURCES camera_calibration_test.cc
   DEPS rgbd_calibration opencv_imgcodecs opencv_calib3d TIMEOUT 120)
 rgbd_test(affine_correction_test SOURCES affine_correction_test.cc DEPS rgbd_calibration)
+rgbd_test(calibration_file_test SOURCES calibration_file_test.cc DEPS rgbd_calibration rgbd_dataset)
