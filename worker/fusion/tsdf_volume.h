@@ -9,9 +9,12 @@
 // for concurrent calls.
 #pragma once
 
+#include <array>
+#include <cstddef>
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -29,6 +32,9 @@ struct TsdfOptions {
   double depth_max = 4.0;         // metres; further depth is not integrated
   float max_weight = 64.0f;       // running-average weight cap (lets the model adapt)
   int threads = 0;                // 0 = hardware concurrency
+  // Additive: block allocation looks at every n-th depth pixel in x and y (1 = all pixels). A block
+  // is 8 voxels wide, far more than the spacing of the sampled pixels at any usable depth.
+  int allocation_pixel_stride = 4;
   bool Check(std::string* why) const;
 };
 
@@ -79,8 +85,20 @@ class TsdfVolume {
   void ForEachBlock(const std::function<void(const TsdfBlock&)>& visit) const;
   // The voxel at a global voxel index, or nullptr when its block is not allocated.
   const TsdfVoxel* FindVoxel(const Eigen::Vector3i& voxel_index) const;
-  // World position of a voxel's centre.
+  // World position of a voxel's centre: voxel_index * voxel_size (voxel i is centred on i * voxel_size,
+  // so the voxel grid's sample points are the integer multiples of the voxel size).
   Eigen::Vector3d VoxelCenter(const Eigen::Vector3i& voxel_index) const;
+
+  // Additions to the original contract (all additive):
+  // The block at a block index, or nullptr when it is not allocated.
+  const TsdfBlock* FindBlock(const Eigen::Vector3i& block_index) const;
+  // The voxel index whose centre is nearest to a world point (metres).
+  Eigen::Vector3i VoxelIndexOf(const Eigen::Vector3d& point_in_world) const;
+  // Trilinear interpolation of the TSDF (in [-1, 1], units of the truncation) at a world point;
+  // false when one of the 8 surrounding voxels is unallocated or unobserved (weight 0).
+  bool InterpolateTsdf(const Eigen::Vector3d& point_in_world, float* tsdf) const;
+  // Number of frames integrated so far.
+  int num_integrated_frames() const;
 
  private:
   struct Impl;
