@@ -1,0 +1,28 @@
+// Conversions between the API's proto messages (rgbd.v1) and the server's domain records, and
+// from absl::Status to grpc::Status. Nothing else: the services stay thin (docs/api.md).
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/status/status.h"
+#include "proto/rgbd/v1/rgbd.pb.h"
+#include "server/queue/job_queue.h"
+#include "server/store/metadata_store.h"
+
+namespace rgbd::server {
+
+grpc::Status ToGrpc(const absl::Status& status);
+// The rgbd.v1.Job of a job record.
+v1::Job ToProto(const JobRecord& job);
+// The rgbd.v1.Session of a session record with its stored counts.
+v1::Session ToProto(const SessionRecord& session, const SessionCounts& counts);
+v1::Artifact ToProto(const ArtifactRecord& artifact);
+ProgressUpdate FromProto(const v1::HeartbeatRequest& request);
+// Sorted indices -> disjoint half-open ranges [begin, end).
+std::vector<v1::IndexRange> ToRanges(const std::vector<int32_t>& sorted_indices);
+// The JSON of a job for the HTTP gateway: job, session, name, state (queued|running|...), stage,
+// stage_progress, progress, error, attempts, frames, worker, created/started/finished (unix ms),
+// stages [{name, fraction, seconds}].
+std::string JobJson(const JobRecord& job);
+
+}  // namespace rgbd::server

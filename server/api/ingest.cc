@@ -1,0 +1,175 @@
+#include "server/api/ingest.h"
+
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "common/codec/frame_codec.h"
+#include "common/util/status_macros.h"
+
+namespace rgbd::server {
+
+bool IngestLimits::Check(std::string* why) const {
+  if (max_payload_bytes < 1024) {
+    *why = "max_payload_bytes must be >= 1024";
+    return false;
+  }
+  if (max_frames_per_session < 1) {
+    *why = "max_frames_per_session must be >= 1";
+    return false;
+  }
+  return true;
+}
+
+std::string JobIdForSession(const std::string& session_id) {
+  return absl::StrCat("j", session_id.size() > 1 ? session_id.substr(1) : session_id);
+}
+
+namespace {
+
+IngestResult Rejected(absl::Status status, bool end_stream = false) {
+  IngestResult r;
+  r.outcome = IngestOutcome::kRejected;
+  r.status = std::move(status);
+  r.end_stream = end_stream;
+  return r;
+}
+
+IngestResult Outcome(IngestOutcome outcome) {
+  IngestResult r;
+  r.outcome = outcome;
+  return r;
+}
+
+bool SameChecksums(const StoredFrame& stored, const FrameView& frame) {
+  return stored.color_xxh64 == frame.color_xxh64 && stored.depth_xxh64 == frame.depth_xxh64 &&
+         stored.color_size == static_cast<int64_t>(frame.color.size()) &&
+         stored.depth_size == static_cast<int64_t>(frame.depth.size());
+}
+
+}  // namespace
+
+IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView& frame) {
+  if (frame.index < 0 || frame.index >= session.expected_frames) {
+    return Rejected(absl::OutOfRangeError(absl::StrCat(
+        "frame index ", frame.index, " outside [0, ", session.expected_frames, ")")));
+  }
+  if (frame.color.empty() || frame.depth.empty()) {
+    return Rejected(absl::InvalidArgumentError(
+        absl::StrCat("frame ", frame.index, ": empty ", frame.color.empty() ? "colour" : "depth",
+                     " payload")));
+  }
+  for (const auto& [name, payload] :
+       {std::pair<const char*, std::string_view>{"colour", frame.color}, {"depth", frame.depth}}) {
+    if (static_cast<int64_t>(payload.size()) > limits_.max_payload_bytes) {
+      return Rejected(absl::ResourceExhaustedError(
+          absl::StrCat("frame ", frame.index, ": ", name, " payload of ", payload.size(),
+                       " bytes exceeds max_payload_bytes ", limits_.max_payload_bytes)));
+    }
+  }
+  if (codec::Xxh64(frame.color) != frame.color_xxh64) {
+    return Rejected(absl::DataLossError(
+        absl::StrCat("frame ", frame.index, ": colour xxh64 mismatch (payload damaged in transit)")));
+  }
+  if (codec::Xxh64(frame.depth) != frame.depth_xxh64) {
+    return Rejected(absl::DataLossError(
+        absl::StrCat("frame ", frame.index, ": depth xxh64 mismatch (payload damaged in transit)")));
+  }
+  // A resend is answered without decoding it again.
+  auto existing = store_.GetFrame(session.id, frame.index);
+  if (!existing.ok()) return Rejected(existing.status());
+  if (existing->has_value()) {
+    if (SameChecksums(**existing, frame)) return Outcome(IngestOutcome::kDuplicate);
+    return Rejected(absl::AlreadyExistsError(absl::StrCat(
+        "frame ", frame.index, " is already stored with different checksums")));
+  }
+  {
+    // Decoding is bounded by the session's image size (no decompression bombs).
+    thread_local std::vector<uint16_t> depth_pixels;
+    absl::Status depth_ok =
+        codec::DecodeDepth(static_cast<codec::DepthCodec>(session.depth_codec), frame.depth,
+                           session.depth_width, session.depth_height, &depth_pixels);
+    if (!depth_ok.ok()) {
+      return Rejected(absl::InvalidArgumentError(absl::StrCat(
+          "frame ", frame.index, ": depth does not decode to ", session.depth_width, "x",
+          session.depth_height, ": ", depth_ok.message())));
+    }
+    auto color_ok = codec::ValidateColor(static_cast<codec::ColorCodec>(session.color_codec),
+                                         frame.color, session.color_width, session.color_height);
+    if (!color_ok.ok()) {
+      return Rejected(absl::InvalidArgumentError(absl::StrCat(
+          "frame ", frame.index, ": colour does not decode to ", session.color_width, "x",
+          session.color_height, ": ", color_ok.status().message())));
+    }
+  }
+  // Content-addressed name: concurrent resends of the same frame write the same file.
+  std::string key = absl::StrFormat("frames/%s/%06d-%016x%016x.bin", session.id, frame.index,
+                                    frame.color_xxh64, frame.depth_xxh64);
+  {
+    std::string content;
+    content.reserve(frame.color.size() + frame.depth.size());
+    content.append(frame.color);
+    content.append(frame.depth);
+    absl::Status put = blobs_.Put(key, content);
+    if (!put.ok()) {
+      (void)blobs_.Delete(key);
+      return Rejected(put);
+    }
+  }
+  StoredFrame record;
+  record.session_id = session.id;
+  record.index = frame.index;
+  record.color_timestamp = frame.color_timestamp;
+  record.depth_timestamp = frame.depth_timestamp;
+  record.color_xxh64 = frame.color_xxh64;
+  record.depth_xxh64 = frame.depth_xxh64;
+  record.color_size = static_cast<int64_t>(frame.color.size());
+  record.depth_size = static_cast<int64_t>(frame.depth.size());
+  record.blob = key;
+  auto inserted = store_.InsertFrame(record);
+  if (!inserted.ok()) {
+    (void)blobs_.Delete(key);
+    return Rejected(inserted.status());
+  }
+  switch (*inserted) {
+    case InsertFrameResult::kStored:
+      break;
+    case InsertFrameResult::kDuplicate:
+      return Outcome(IngestOutcome::kDuplicate);  // same key, same bytes: keep the file
+    case InsertFrameResult::kConflict:
+      (void)blobs_.Delete(key);
+      return Rejected(absl::AlreadyExistsError(absl::StrCat(
+          "frame ", frame.index, " is already stored with different checksums")));
+    case InsertFrameResult::kUnknownSession:
+      (void)blobs_.Delete(key);
+      return Rejected(absl::NotFoundError(absl::StrCat("no session ", session.id)), true);
+    case InsertFrameResult::kCommitted:
+      (void)blobs_.Delete(key);
+      return Rejected(absl::FailedPreconditionError(
+                          absl::StrCat("session ", session.id, " is committed")),
+                      true);
+  }
+  if (session.live) {
+    // A live session's job starts with its first frame.
+    std::string job_id = JobIdForSession(session.id);
+    auto job = queue_.Enqueue({job_id, session.id, session.owner, session.name, 0});
+    if (job.ok()) (void)store_.SetSessionJob(session.id, job_id);
+  }
+  return Outcome(IngestOutcome::kStored);
+}
+
+absl::StatusOr<FramePayloads> ReadFramePayloads(BlobStore& blobs, const StoredFrame& frame) {
+  ASSIGN_OR_RETURN(std::string content, blobs.Read(frame.blob));
+  if (static_cast<int64_t>(content.size()) != frame.color_size + frame.depth_size) {
+    return absl::DataLossError(absl::StrCat("frame blob ", frame.blob, " has ", content.size(),
+                                            " bytes, expected ",
+                                            frame.color_size + frame.depth_size));
+  }
+  FramePayloads out;
+  out.depth = content.substr(static_cast<size_t>(frame.color_size));
+  content.resize(static_cast<size_t>(frame.color_size));
+  out.color = std::move(content);
+  return out;
+}
+
+}  // namespace rgbd::server

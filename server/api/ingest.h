@@ -1,0 +1,79 @@
+// Frame ingest, the capture protocol's logic without the network: validate one frame against its
+// session and the limits, then store it durably (blob fsync'ed + renamed, then the SQLite row).
+// A frame is reported stored only when both are done; a refused frame leaves nothing behind.
+//
+// Checks, in order, each with its status code (docs/api.md lists them):
+//   index outside [0, expected_frames)                       OUT_OF_RANGE
+//   empty payload                                            INVALID_ARGUMENT
+//   payload over IngestLimits::max_payload_bytes             RESOURCE_EXHAUSTED
+//   XXH64 of a payload differs from the frame's checksum     DATA_LOSS
+//   index already stored with other checksums                ALREADY_EXISTS (same: duplicate)
+//   depth does not decode to the session's depth size        INVALID_ARGUMENT
+//   colour does not decode to the session's colour size      INVALID_ARGUMENT
+//   session unknown / committed                              NOT_FOUND / FAILED_PRECONDITION
+//
+// Thread safety: Ingest() may be called concurrently.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "absl/status/status.h"
+#include "server/queue/job_queue.h"
+#include "server/store/blob_store.h"
+#include "server/store/metadata_store.h"
+
+namespace rgbd::server {
+
+struct IngestLimits {
+  int64_t max_payload_bytes = 16 << 20;     // per colour or depth payload, bytes
+  int32_t max_frames_per_session = 100'000; // the largest expected_frames a session may declare
+  bool Check(std::string* why) const;
+};
+
+// One incoming frame; the views must stay valid during Ingest().
+struct FrameView {
+  int32_t index = 0;
+  double color_timestamp = 0.0;
+  double depth_timestamp = 0.0;
+  std::string_view color;
+  std::string_view depth;
+  uint64_t color_xxh64 = 0;
+  uint64_t depth_xxh64 = 0;
+};
+
+enum class IngestOutcome { kStored, kDuplicate, kRejected };
+
+struct IngestResult {
+  IngestOutcome outcome = IngestOutcome::kRejected;
+  absl::Status status;       // why, when rejected
+  bool end_stream = false;   // the session no longer takes frames (unknown, committed)
+};
+
+// The job id of a session: deterministic, so commit and live start are idempotent.
+std::string JobIdForSession(const std::string& session_id);
+
+class FrameIngestor {
+ public:
+  FrameIngestor(MetadataStore* store, BlobStore* blobs, JobQueue* queue, IngestLimits limits)
+      : store_(*store), blobs_(*blobs), queue_(*queue), limits_(limits) {}
+
+  IngestResult Ingest(const SessionRecord& session, const FrameView& frame);
+  const IngestLimits& limits() const { return limits_; }
+
+ private:
+  MetadataStore& store_;
+  BlobStore& blobs_;
+  JobQueue& queue_;
+  IngestLimits limits_;
+};
+
+// Splits a stored frame blob into its colour and depth payloads.
+struct FramePayloads {
+  std::string color;
+  std::string depth;
+};
+absl::StatusOr<FramePayloads> ReadFramePayloads(BlobStore& blobs, const StoredFrame& frame);
+
+}  // namespace rgbd::server

@@ -1,0 +1,62 @@
+// rgbd-server as a library: options (flags and --config JSON), the wiring of store, queue, auth,
+// gRPC services, HTTP gateway and local workers, start, drain and stop. main.cc only parses
+// flags and calls RunServer / RunTokenCreate.
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "server/api/ingest.h"
+#include "server/queue/job_queue.h"
+
+namespace rgbd::server {
+
+struct ServerOptions {
+  std::string data_dir;                      // required: SQLite database and blobs live here
+  std::string listen = "127.0.0.1:50051";    // gRPC host:port (port 0 picks one)
+  std::string http = "127.0.0.1:8080";       // HTTP gateway host:port (port 0 picks one; "" = off)
+  int workers = 1;                           // local rgbd-worker processes to spawn
+  std::string tls_cert;                      // PEM files; both or neither
+  std::string tls_key;
+  std::string worker_binary;                 // default: rgbd-worker next to this executable
+  QueueOptions queue;                        // lease_ms, max_attempts
+  IngestLimits ingest;                       // max_payload_bytes, max_frames_per_session
+  int64_t max_artifact_bytes = int64_t{4} << 30;
+  int drain_seconds = 10;                    // how long SIGTERM waits for running calls
+  bool Check(std::string* why) const;
+};
+
+// Reads a JSON config file: {"lease_ms", "max_attempts", "max_payload_bytes",
+// "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary"};
+// unknown keys are an error (typos should not pass silently).
+absl::Status LoadConfigFile(const std::string& path, ServerOptions* options);
+
+// A running server. Thread-safe Shutdown().
+class ServerApp {
+ public:
+  static absl::StatusOr<std::unique_ptr<ServerApp>> Start(const ServerOptions& options);
+  ~ServerApp();
+  int grpc_port() const;
+  int http_port() const;
+  // Drains (no new leases or frames, running calls get drain_seconds) and stops everything.
+  void Shutdown();
+  // Blocks until Shutdown() finished.
+  void Wait();
+
+  struct Impl;
+
+ private:
+  explicit ServerApp(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// `rgbd-server --data DIR ...`: starts, prints "listening grpc=HOST:PORT http=HOST:PORT", waits
+// for SIGTERM/SIGINT, drains, returns the exit code.
+int RunServer(const ServerOptions& options);
+// `rgbd-server token create --data DIR --name NAME --role ROLE`: prints the token.
+int RunTokenCreate(const std::string& data_dir, const std::string& name, const std::string& role);
+
+}  // namespace rgbd::server
