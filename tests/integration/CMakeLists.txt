@@ -1,0 +1,13 @@
+# Integration tests on loopback (127.0.0.1, port 0). Server tests: server_*_test.cc.
+# Other engineers: add your tests here additively (one rgbd_test line each).
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+set(RGBD_SERVER_IT_DEPS rgbd_server_app rgbd_codec_cv rgbd_dataset rgbd_proto PkgConfig::HTTPLIB)
+rgbd_test(server_capture_test SOURCES server_capture_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+rgbd_test(server_jobs_test SOURCES server_jobs_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+rgbd_test(server_restart_test SOURCES server_restart_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+if(TARGET server_restart_test AND TARGET rgbd-server)
+  add_dependencies(server_restart_test rgbd-server)
+endif()
