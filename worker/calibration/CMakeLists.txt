@@ -11,3 +11,5 @@ rgbd_test(camera_calibration_test SOURCES camera_calibration_test.cc
   DEPS rgbd_calibration opencv_imgcodecs opencv_calib3d TIMEOUT 120)
 rgbd_test(affine_correction_test SOURCES affine_correction_test.cc DEPS rgbd_calibration)
 rgbd_test(calibration_file_test SOURCES calibration_file_test.cc DEPS rgbd_calibration rgbd_dataset)
+rgbd_test(rendered_board_test SOURCES rendered_board_test.cc DEPS rgbd_calibration TIMEOUT 120)
+rgbd_benchmark(calibration_benchmark SOURCES calibration_benchmark.cc DEPS rgbd_calibration)
