@@ -1,0 +1,436 @@
+#include "worker/runner/runner.h"
+
+#include <unistd.h>
+
+#include <condition_variable>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+#include <xxhash.h>
+
+#include "common/codec/frame_codec.h"
+#include "common/util/status_macros.h"
+#include "rgbd/v1/rgbd.grpc.pb.h"
+#include "worker/runner/session_source.h"
+
+namespace rgbd::runner {
+namespace fs = std::filesystem;
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
+
+std::string DefaultWorkerId() {
+  char host[256] = {0};
+  if (::gethostname(host, sizeof(host) - 1) != 0) std::snprintf(host, sizeof(host), "worker");
+  return fmt::format("{}-{}", host, ::getpid());
+}
+
+bool IsBadScan(absl::StatusCode code) {
+  switch (code) {
+    case absl::StatusCode::kInvalidArgument:
+    case absl::StatusCode::kFailedPrecondition:
+    case absl::StatusCode::kOutOfRange:
+    case absl::StatusCode::kNotFound:
+    case absl::StatusCode::kDataLoss:
+    case absl::StatusCode::kUnimplemented:
+      return true;
+    default:
+      return false;
+  }
+}
+
+// Sends heartbeats with the latest progress from a background thread; learns of cancels and
+// lost leases.
+class Heartbeater {
+ public:
+  Heartbeater(const client::Connection& connection, v1::Worker::Stub& stub, const v1::LeaseJobResponse& lease,
+              std::chrono::milliseconds period, std::chrono::milliseconds call_timeout)
+      : connection_(connection), stub_(stub), job_id_(lease.job().job_id()), lease_id_(lease.lease_id()),
+        call_timeout_(call_timeout) {
+    SetPeriod(period, lease.lease_ms());
+    configured_period_ = period;
+    thread_ = std::thread([this] { Loop(); });
+  }
+  ~Heartbeater() { Stop(); }
+
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (stopped_) return;
+      stopped_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+
+  // Records progress (called from the pipeline's thread(s)).
+  void Update(const std::string& stage, double stage_fraction, double overall) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const auto now = Clock::now();
+    if (stage != stage_) {
+      if (!stages_.empty()) stages_.back().fraction = std::max(stages_.back().fraction, 1.0);
+      bool known = false;
+      for (const Stage& s : stages_) known |= s.name == stage;
+      if (!known) stages_.push_back({stage, 0.0, now, now});
+      stage_ = stage;
+    }
+    for (Stage& s : stages_) {
+      if (s.name == stage) {
+        s.fraction = std::clamp(stage_fraction, 0.0, 1.0);
+        s.last = now;
+      }
+    }
+    stage_fraction_ = std::clamp(stage_fraction, 0.0, 1.0);
+    overall_ = std::max(overall_, std::clamp(overall, 0.0, 1.0));
+  }
+
+  bool cancel() const { return cancel_.load(); }
+  bool lease_lost() const { return lease_lost_.load(); }
+  int sent() const { return sent_.load(); }
+
+ private:
+  struct Stage {
+    std::string name;
+    double fraction = 0.0;
+    Clock::time_point first;
+    Clock::time_point last;
+  };
+
+  void SetPeriod(std::chrono::milliseconds period, int lease_ms) {
+    period_ = period;
+    if (lease_ms > 0) period_ = std::min(period_, std::chrono::milliseconds(std::max(50, lease_ms / 3)));
+  }
+
+  void Loop() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    while (!stopped_) {
+      v1::HeartbeatRequest request;
+      request.set_job_id(job_id_);
+      request.set_lease_id(lease_id_);
+      request.set_stage(stage_);
+      request.set_stage_progress(stage_fraction_);
+      request.set_progress(overall_);
+      for (const Stage& s : stages_) {
+        v1::StageProgress* stage = request.add_stages();
+        stage->set_name(s.name);
+        stage->set_fraction(s.fraction);
+        stage->set_seconds(std::chrono::duration<double>((s.name == stage_ ? Clock::now() : s.last) - s.first).count());
+      }
+      lock.unlock();
+      v1::HeartbeatResponse response;
+      auto context = connection_.NewContext(std::min(call_timeout_, std::max(period_ * 3, std::chrono::milliseconds(2000))));
+      grpc::Status status = stub_.Heartbeat(context.get(), request, &response);
+      lock.lock();
+      if (status.ok()) {
+        ++sent_;
+        if (response.cancel()) cancel_ = true;
+        if (response.lease_lost()) lease_lost_ = true;
+        if (response.lease_ms() > 0) SetPeriod(configured_period_, response.lease_ms());
+      } else if (status.error_code() == grpc::StatusCode::NOT_FOUND ||
+                 status.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
+                 status.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
+        // The server no longer knows this lease as ours.
+        spdlog::warn("job {}: heartbeat refused ({}), treating the lease as lost", job_id_, status.error_message());
+        lease_lost_ = true;
+      } else {
+        spdlog::warn("job {}: heartbeat failed: {}", job_id_, status.error_message());
+      }
+      cv_.wait_for(lock, period_, [&] { return stopped_; });
+    }
+  }
+
+  const client::Connection& connection_;
+  v1::Worker::Stub& stub_;
+  const std::string job_id_;
+  const std::string lease_id_;
+  const std::chrono::milliseconds call_timeout_;
+  std::chrono::milliseconds configured_period_{1000};
+  std::chrono::milliseconds period_{1000};
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stopped_ = false;
+  std::string stage_;
+  double stage_fraction_ = 0.0;
+  double overall_ = 0.0;
+  std::vector<Stage> stages_;
+  std::atomic<bool> cancel_{false};
+  std::atomic<bool> lease_lost_{false};
+  std::atomic<int> sent_{0};
+  std::thread thread_;
+};
+
+absl::StatusOr<v1::Artifact> UploadArtifactOnce(const client::Connection& connection, v1::Worker::Stub& stub,
+                                                const v1::LeaseJobResponse& lease, const fs::path& path,
+                                                int chunk_bytes) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::InternalError("cannot read " + path.string());
+  auto context = connection.NewContext(std::chrono::milliseconds(0));
+  v1::UploadArtifactResponse response;
+  auto writer = stub.UploadArtifact(context.get(), &response);
+  XXH64_state_t* state = XXH64_createState();
+  XXH64_reset(state, 0);
+  std::string buffer(static_cast<size_t>(chunk_bytes), '\0');
+  bool first = true;
+  bool write_ok = true;
+  for (;;) {
+    in.read(buffer.data(), chunk_bytes);
+    const std::streamsize got = in.gcount();
+    const bool last = got < chunk_bytes || in.peek() == std::ifstream::traits_type::eof();
+    v1::UploadArtifactRequest request;
+    if (first) {
+      request.set_job_id(lease.job().job_id());
+      request.set_lease_id(lease.lease_id());
+      request.set_name(path.filename().string());
+      first = false;
+    }
+    if (got > 0) {
+      request.set_data(buffer.data(), static_cast<size_t>(got));
+      XXH64_update(state, buffer.data(), static_cast<size_t>(got));
+    }
+    if (last) request.set_xxh64(XXH64_digest(state));
+    if (!writer->Write(request)) {
+      write_ok = false;
+      break;
+    }
+    if (last) break;
+  }
+  XXH64_freeState(state);
+  if (write_ok) writer->WritesDone();
+  RETURN_IF_ERROR(client::FromGrpc(writer->Finish()));
+  return response.artifact();
+}
+
+}  // namespace
+
+const char* JobOutcomeName(JobOutcome outcome) {
+  switch (outcome) {
+    case JobOutcome::kSucceeded: return "succeeded";
+    case JobOutcome::kFailed: return "failed";
+    case JobOutcome::kCanceled: return "canceled";
+    case JobOutcome::kLeaseLost: return "lease_lost";
+    case JobOutcome::kAbandoned: return "abandoned";
+  }
+  return "unknown";
+}
+
+bool RunnerOptions::Check(std::string* why) const {
+  if (!channel.Check(why)) return false;
+  if (threads < 0) {
+    *why = "threads must be >= 0";
+    return false;
+  }
+  if (lease_wait_ms < 0 || heartbeat_period.count() <= 0 || upload_chunk_bytes < 1024 || drain_seconds < 0 ||
+      max_retries < 0) {
+    *why = "lease wait, heartbeat period, chunk size, drain time or retries out of range";
+    return false;
+  }
+  return true;
+}
+
+Runner::Runner(RunnerOptions options, JobPipelineFn pipeline) : options_(std::move(options)), pipeline_(std::move(pipeline)) {
+  if (options_.worker_id.empty()) options_.worker_id = DefaultWorkerId();
+  if (options_.scratch_dir.empty()) options_.scratch_dir = (fs::temp_directory_path() / "rgbd-worker").string();
+  std::string why;
+  if (!options_.Check(&why)) {
+    connection_status_ = absl::InvalidArgumentError(why);
+    return;
+  }
+  auto connection = client::Connection::Open(options_.channel);
+  if (connection.ok()) {
+    connection_.emplace(*std::move(connection));
+  } else {
+    connection_status_ = connection.status();
+  }
+}
+
+absl::Status Runner::Run(const std::atomic<bool>& stop) {
+  RETURN_IF_ERROR(connection_status_);
+  client::Backoff backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
+  while (!stop.load()) {
+    absl::StatusOr<std::optional<JobReport>> report = RunOnce(stop);
+    if (report.ok()) {
+      backoff = client::Backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
+      continue;
+    }
+    if (report.status().code() == absl::StatusCode::kUnauthenticated ||
+        report.status().code() == absl::StatusCode::kPermissionDenied) {
+      return report.status();
+    }
+    // The server is away (restart, network): wait and lease again.
+    spdlog::warn("lease failed: {}", std::string(report.status().message()));
+    const auto until = Clock::now() + backoff.Next();
+    while (!stop.load() && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::optional<JobReport>> Runner::RunOnce(const std::atomic<bool>& stop) {
+  RETURN_IF_ERROR(connection_status_);
+  auto stub = v1::Worker::NewStub(connection_->channel());
+  v1::LeaseJobRequest request;
+  request.set_worker_id(options_.worker_id);
+  request.set_wait_ms(options_.lease_wait_ms);
+  v1::LeaseJobResponse lease;
+  auto context = connection_->NewContext(std::chrono::milliseconds(options_.lease_wait_ms) + options_.call_timeout);
+  RETURN_IF_ERROR(client::FromGrpc(stub->LeaseJob(context.get(), request, &lease)));
+  if (lease.lease_id().empty()) return std::optional<JobReport>();
+  JobReport report = RunJob(lease, stop);
+  ++jobs_run_;
+  spdlog::info("job {}: {} in {:.1f} s{}", report.job_id, JobOutcomeName(report.outcome), report.seconds,
+               report.error.empty() ? "" : ": " + report.error);
+  return std::optional<JobReport>(report);
+}
+
+JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bool>& stop) {
+  const Clock::time_point start = Clock::now();
+  const client::Connection& connection = *connection_;
+  auto stub = v1::Worker::NewStub(connection.channel());
+  JobReport report;
+  report.job_id = lease.job().job_id();
+  spdlog::info("job {}: leased (session {}, {} frames, lease {} ms)", report.job_id, lease.session().session_id(),
+               lease.session().stored_frames(), lease.lease_ms());
+  const fs::path scratch = fs::path(options_.scratch_dir) / fmt::format("{}-{}", report.job_id, lease.lease_id());
+  const fs::path output = scratch / "out";
+  std::error_code ec;
+  fs::remove_all(scratch, ec);
+
+  Heartbeater heartbeater(connection, *stub, lease, options_.heartbeat_period, options_.call_timeout);
+  std::optional<Clock::time_point> stop_seen;
+  auto must_stop = [&] {
+    if (heartbeater.cancel() || heartbeater.lease_lost()) return true;
+    if (stop.load()) {
+      if (!stop_seen) stop_seen = Clock::now();
+      return SecondsSince(*stop_seen) > options_.drain_seconds;
+    }
+    return false;
+  };
+  auto fail = [&](const std::string& error, bool retryable) {
+    report.outcome = JobOutcome::kFailed;
+    report.error = error;
+    report.retryable = retryable;
+  };
+
+  absl::Status status;
+  nlohmann::json result_report;
+  heartbeater.Update("fetch", 0.0, 0.0);
+  auto source = SessionFrameSource::Fetch(connection, lease, (scratch / "session").string(), options_.max_retries);
+  if (!source.ok()) {
+    status = source.status();
+  } else {
+    report.frames = static_cast<int>((*source)->size());
+    heartbeater.Update("fetch", 1.0, 0.0);
+    ProgressCallback progress = [&](const std::string& stage, double stage_fraction, double overall) {
+      heartbeater.Update(stage, stage_fraction, overall);
+      return !must_stop();
+    };
+    auto ran = pipeline_(**source, lease.session().pipeline_options_json(), output.string(), progress);
+    if (ran.ok()) {
+      result_report = *std::move(ran);
+    } else {
+      status = ran.status();
+    }
+  }
+
+  if (heartbeater.cancel()) {
+    report.outcome = JobOutcome::kCanceled;
+    report.error = "canceled";
+  } else if (heartbeater.lease_lost()) {
+    report.outcome = JobOutcome::kLeaseLost;
+    report.error = "lease lost";
+  } else if (!status.ok() && stop.load() && status.code() == absl::StatusCode::kCancelled) {
+    report.outcome = JobOutcome::kAbandoned;
+    report.error = "worker stopped";
+    report.retryable = true;
+  } else if (!status.ok()) {
+    fail(std::string(absl::StatusCodeToString(status.code())) + ": " + std::string(status.message()),
+         !IsBadScan(status.code()));
+  } else {
+    // Upload every file the pipeline wrote, report.json last (the job's result).
+    std::vector<fs::path> files;
+    for (const fs::directory_entry& entry : fs::directory_iterator(output, ec)) {
+      if (entry.is_regular_file() && entry.path().filename().string()[0] != '.') files.push_back(entry.path());
+    }
+    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+      const bool a_report = a.filename() == "report.json", b_report = b.filename() == "report.json";
+      return a_report != b_report ? b_report : a < b;
+    });
+    heartbeater.Update("upload", 0.0, 1.0);
+    absl::Status upload_status;
+    for (size_t i = 0; i < files.size() && upload_status.ok() && !heartbeater.cancel() && !heartbeater.lease_lost();
+         ++i) {
+      client::Backoff backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
+      for (int attempt = 0;; ++attempt) {
+        auto artifact = UploadArtifactOnce(connection, *stub, lease, files[i], options_.upload_chunk_bytes);
+        if (artifact.ok()) {
+          ++report.artifacts;
+          break;
+        }
+        if (!client::IsTransient(artifact.status()) || attempt >= options_.max_retries) {
+          upload_status = artifact.status();
+          break;
+        }
+        std::this_thread::sleep_for(backoff.Next());
+      }
+      heartbeater.Update("upload", static_cast<double>(i + 1) / files.size(), 1.0);
+    }
+    if (heartbeater.cancel()) {
+      report.outcome = JobOutcome::kCanceled;
+    } else if (heartbeater.lease_lost()) {
+      report.outcome = JobOutcome::kLeaseLost;
+    } else if (!upload_status.ok()) {
+      fail("uploading the artifacts: " + std::string(upload_status.message()), true);
+    } else {
+      std::string report_json = result_report.dump();
+      std::ifstream in(output / "report.json", std::ios::binary);
+      if (in) report_json.assign(std::istreambuf_iterator<char>(in), {});
+      v1::CompleteJobRequest complete;
+      complete.set_job_id(report.job_id);
+      complete.set_lease_id(lease.lease_id());
+      complete.set_report_json(report_json);
+      v1::Job job;
+      absl::Status done;
+      client::Backoff backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
+      for (int attempt = 0;; ++attempt) {
+        auto context = connection.NewContext(options_.call_timeout);
+        done = client::FromGrpc(stub->CompleteJob(context.get(), complete, &job));
+        if (done.ok() || !client::IsTransient(done) || attempt >= options_.max_retries) break;
+        std::this_thread::sleep_for(backoff.Next());
+      }
+      if (done.ok()) {
+        report.outcome = JobOutcome::kSucceeded;
+      } else {
+        report.outcome = JobOutcome::kLeaseLost;
+        report.error = "completing the job: " + std::string(done.message());
+      }
+    }
+  }
+  report.heartbeats = heartbeater.sent();
+  heartbeater.Stop();
+
+  if (report.outcome == JobOutcome::kFailed || report.outcome == JobOutcome::kAbandoned) {
+    v1::FailJobRequest request;
+    request.set_job_id(report.job_id);
+    request.set_lease_id(lease.lease_id());
+    request.set_error(report.error);
+    request.set_retryable(report.retryable);
+    v1::Job job;
+    for (int attempt = 0; attempt <= options_.max_retries; ++attempt) {
+      auto context = connection.NewContext(options_.call_timeout);
+      absl::Status failed = client::FromGrpc(stub->FailJob(context.get(), request, &job));
+      if (failed.ok() || !client::IsTransient(failed)) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200 << std::min(attempt, 4)));
+    }
+  }
+  if (!options_.keep_scratch) fs::remove_all(scratch, ec);
+  report.seconds = SecondsSince(start);
+  return report;
+}
+
+}  // namespace rgbd::runner
