@@ -79,6 +79,16 @@ struct TsdfVolume::Impl {
     return block;
   }
 
+  // Adds a block to the index and the occupancy regions; returns it.
+  TsdfBlock& Adopt(std::unique_ptr<TsdfBlock> block) {
+    index.Insert(internal::PackBlockKey(block->block_index), static_cast<int32_t>(blocks.size()));
+    const Eigen::Vector3i region =
+        (block->block_index * kBlockSize).unaryExpr([](int voxel) { return voxel >> kRegionShift; });
+    regions.Insert(internal::PackBlockKey(region), 1);
+    blocks.push_back(std::move(block));
+    return *blocks.back();
+  }
+
   TsdfOptions options;
   int threads = 1;
   float voxel = 0.01f;
@@ -314,12 +324,7 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
     if (!work[item].fresh) continue;
     std::unique_ptr<TsdfBlock>& block = fresh_blocks[fresh_position++];
     if (updated[item]) {
-      impl.index.Insert(internal::PackBlockKey(block->block_index),
-                        static_cast<int32_t>(impl.blocks.size()));
-      const Eigen::Vector3i region = (block->block_index * kBlockSize).unaryExpr(
-          [](int voxel) { return voxel >> kRegionShift; });
-      impl.regions.Insert(internal::PackBlockKey(region), 1);
-      impl.blocks.push_back(std::move(block));
+      impl.Adopt(std::move(block));
     } else {
       impl.spare.push_back(std::move(block));
     }
@@ -603,6 +608,12 @@ Eigen::Vector3i TsdfVolume::VoxelIndexOf(const Eigen::Vector3d& point_in_world) 
 bool TsdfVolume::InterpolateTsdf(const Eigen::Vector3d& point_in_world, float* tsdf) const {
   return impl_->Trilinear((point_in_world / impl_->options.voxel_size).cast<float>(), tsdf, nullptr,
                           nullptr);
+}
+
+TsdfBlock& TsdfVolume::AllocateBlock(const Eigen::Vector3i& block_index) {
+  const int32_t slot = impl_->index.Find(internal::PackBlockKey(block_index));
+  if (slot >= 0) return *impl_->blocks[slot];
+  return impl_->Adopt(impl_->TakeFreshBlock(block_index));
 }
 
 int TsdfVolume::num_integrated_frames() const { return impl_->frames; }

@@ -97,6 +97,9 @@ class TsdfVolume {
   // Trilinear interpolation of the TSDF (in [-1, 1], units of the truncation) at a world point;
   // false when one of the 8 surrounding voxels is unallocated or unobserved (weight 0).
   bool InterpolateTsdf(const Eigen::Vector3d& point_in_world, float* tsdf) const;
+  // The block at block_index, allocated (all voxels unobserved: tsdf 1, weight 0) when missing.
+  // For writers other than Integrate(): analytic SDFs in tests, geometry from other sources.
+  TsdfBlock& AllocateBlock(const Eigen::Vector3i& block_index);
   // Number of frames integrated so far.
   int num_integrated_frames() const;
 

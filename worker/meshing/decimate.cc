@@ -1,0 +1,305 @@
+#include "worker/meshing/decimate.h"
+
+#include <algorithm>
+#include <cmath>
+#include <queue>
+#include <sstream>
+#include <unordered_map>
+#include <vector>
+
+#include <Eigen/Dense>
+
+namespace rgbd {
+
+bool DecimationOptions::Check(std::string* why) const {
+  std::ostringstream error;
+  if (!(max_error >= 0.0)) error << "max_error must be >= 0; ";
+  if (!(max_normal_change_deg > 0.0 && max_normal_change_deg <= 180.0)) {
+    error << "max_normal_change_deg must be in (0, 180]; ";
+  }
+  if (why != nullptr) *why = error.str();
+  return error.str().empty();
+}
+
+namespace {
+
+using Quadric = Eigen::Matrix4d;
+
+double QuadricCost(const Quadric& q, const Eigen::Vector3d& p) {
+  const Eigen::Vector4d h(p.x(), p.y(), p.z(), 1.0);
+  return std::max(0.0, h.dot(q * h));
+}
+
+Quadric PlaneQuadric(const Eigen::Vector3d& normal, const Eigen::Vector3d& point) {
+  const Eigen::Vector4d plane(normal.x(), normal.y(), normal.z(), -normal.dot(point));
+  return plane * plane.transpose();
+}
+
+uint64_t EdgeKey(uint32_t a, uint32_t b) {
+  if (a > b) std::swap(a, b);
+  return (static_cast<uint64_t>(a) << 32) | b;
+}
+
+struct Candidate {
+  double key;   // heap order: cost plus a small edge-length term that prefers short edges among
+                // equal costs (planar regions), which keeps the valences and triangles even
+  double cost;
+  uint32_t a, b;
+  uint32_t stamp_a, stamp_b;
+  Eigen::Vector3d position;
+  bool operator>(const Candidate& other) const { return key > other.key; }
+};
+
+class Decimator {
+ public:
+  Decimator(TriangleMesh* mesh, const DecimationOptions& options)
+      : mesh_(*mesh), options_(options) {
+    const size_t n = mesh_.num_vertices();
+    positions_.resize(n);
+    for (size_t v = 0; v < n; ++v) positions_[v] = mesh_.positions[v].cast<double>();
+    quadrics_.assign(n, Quadric::Zero());
+    vertex_faces_.resize(n);
+    vertex_alive_.assign(n, 1);
+    boundary_.assign(n, 0);
+    stamps_.assign(n, 0);
+    faces_ = mesh_.triangles;
+    face_alive_.assign(faces_.size(), 1);
+    cos_limit_ = std::cos(options_.max_normal_change_deg * M_PI / 180.0);
+  }
+
+  DecimationReport Run() {
+    DecimationReport report;
+    report.vertices_before = mesh_.num_vertices();
+    report.triangles_before = mesh_.num_triangles();
+    Initialise();
+    size_t alive_faces = faces_.size();
+    const double max_cost = options_.max_error * options_.max_error;
+    while (!heap_.empty()) {
+      if (options_.target_triangles > 0 && alive_faces <= options_.target_triangles) break;
+      const Candidate candidate = heap_.top();
+      heap_.pop();
+      if (!vertex_alive_[candidate.a] || !vertex_alive_[candidate.b]) continue;
+      if (stamps_[candidate.a] != candidate.stamp_a || stamps_[candidate.b] != candidate.stamp_b) continue;
+      if (candidate.cost > max_cost) continue;  // over the bound; may return once its ends move
+      const int removed = TryCollapse(candidate);
+      if (removed < 0) continue;
+      alive_faces -= removed;
+      ++report.collapses;
+      report.max_collapse_error = std::max(report.max_collapse_error, std::sqrt(candidate.cost));
+    }
+    WriteBack();
+    report.vertices_after = mesh_.num_vertices();
+    report.triangles_after = mesh_.num_triangles();
+    return report;
+  }
+
+ private:
+  Eigen::Vector3d FaceNormal(const std::array<uint32_t, 3>& f, double* area2) const {
+    const Eigen::Vector3d n =
+        (positions_[f[1]] - positions_[f[0]]).cross(positions_[f[2]] - positions_[f[0]]);
+    *area2 = n.norm();
+    return *area2 > 0.0 ? Eigen::Vector3d(n / *area2) : Eigen::Vector3d::Zero();
+  }
+
+  void Initialise() {
+    std::unordered_map<uint64_t, int> edge_faces;
+    edge_faces.reserve(faces_.size() * 2);
+    for (uint32_t f = 0; f < faces_.size(); ++f) {
+      const auto& face = faces_[f];
+      for (int k = 0; k < 3; ++k) {
+        vertex_faces_[face[k]].push_back(f);
+        ++edge_faces[EdgeKey(face[k], face[(k + 1) % 3])];
+      }
+      double area2;
+      const Eigen::Vector3d normal = FaceNormal(face, &area2);
+      if (area2 <= 0.0) continue;
+      const Quadric q = PlaneQuadric(normal, positions_[face[0]]);
+      for (int k = 0; k < 3; ++k) quadrics_[face[k]] += q;
+    }
+    // Boundary edges: constraint planes through the edge, perpendicular to its face.
+    for (uint32_t f = 0; f < faces_.size(); ++f) {
+      const auto& face = faces_[f];
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t a = face[k], b = face[(k + 1) % 3];
+        if (edge_faces[EdgeKey(a, b)] != 1) continue;
+        boundary_[a] = boundary_[b] = 1;
+        if (!options_.preserve_boundary) continue;
+        double area2;
+        const Eigen::Vector3d normal = FaceNormal(face, &area2);
+        const Eigen::Vector3d edge = positions_[b] - positions_[a];
+        const Eigen::Vector3d side = edge.cross(normal);
+        if (area2 <= 0.0 || side.norm() <= 0.0) continue;
+        const Quadric q = PlaneQuadric(side.normalized(), positions_[a]);
+        quadrics_[a] += q;
+        quadrics_[b] += q;
+      }
+    }
+    for (const auto& [key, count] : edge_faces) {
+      (void)count;
+      Push(static_cast<uint32_t>(key >> 32), static_cast<uint32_t>(key & 0xffffffffu));
+    }
+  }
+
+  void Push(uint32_t a, uint32_t b) {
+    const Quadric q = quadrics_[a] + quadrics_[b];
+    const Eigen::Vector3d& pa = positions_[a];
+    const Eigen::Vector3d& pb = positions_[b];
+    const Eigen::Vector3d mid = 0.5 * (pa + pb);
+    Candidate best{0.0, QuadricCost(q, mid), a, b, stamps_[a], stamps_[b], mid};
+    for (const Eigen::Vector3d& p : {pa, pb}) {
+      const double cost = QuadricCost(q, p);
+      if (cost < best.cost) {
+        best.cost = cost;
+        best.position = p;
+      }
+    }
+    // The quadric's minimiser, when well conditioned and near the edge.
+    const Eigen::Matrix3d A = q.topLeftCorner<3, 3>();
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
+    eigen.computeDirect(A);
+    const Eigen::Vector3d values = eigen.eigenvalues();
+    if (values(2) > 0.0 && values(0) > 1e-6 * values(2)) {
+      const Eigen::Vector3d p = A.ldlt().solve(-q.topRightCorner<3, 1>());
+      if (p.allFinite() && (p - mid).norm() <= (pb - pa).norm()) {
+        const double cost = QuadricCost(q, p);
+        if (cost < best.cost) {
+          best.cost = cost;
+          best.position = p;
+        }
+      }
+    }
+    constexpr double kLengthWeight = 1e-4;
+    best.key = best.cost + kLengthWeight * (pb - pa).squaredNorm();
+    heap_.push(best);
+  }
+
+  void Neighbours(uint32_t v, std::vector<uint32_t>* out) const {
+    out->clear();
+    for (const uint32_t f : vertex_faces_[v]) {
+      if (!face_alive_[f]) continue;
+      for (const uint32_t w : faces_[f]) {
+        if (w != v) out->push_back(w);
+      }
+    }
+    std::sort(out->begin(), out->end());
+    out->erase(std::unique(out->begin(), out->end()), out->end());
+  }
+
+  // Collapses b into a at the candidate's position; returns the number of faces removed, or -1
+  // when the collapse is not allowed.
+  int TryCollapse(const Candidate& c) {
+    const uint32_t a = c.a, b = c.b;
+    // Link condition: the common neighbours of a and b are exactly the apexes of their shared faces.
+    Neighbours(a, &scratch_a_);
+    Neighbours(b, &scratch_b_);
+    common_.clear();
+    std::set_intersection(scratch_a_.begin(), scratch_a_.end(), scratch_b_.begin(), scratch_b_.end(),
+                          std::back_inserter(common_));
+    int shared_faces = 0;
+    for (const uint32_t f : vertex_faces_[a]) {
+      if (!face_alive_[f]) continue;
+      const auto& face = faces_[f];
+      if (face[0] == b || face[1] == b || face[2] == b) ++shared_faces;
+    }
+    if (shared_faces == 0 || static_cast<int>(common_.size()) != shared_faces) return -1;
+    // An interior edge between two boundary vertices would pinch the surface.
+    if (boundary_[a] && boundary_[b] && shared_faces != 1) return -1;
+    // No face may flip or degenerate.
+    for (const uint32_t v : {a, b}) {
+      for (const uint32_t f : vertex_faces_[v]) {
+        if (!face_alive_[f]) continue;
+        std::array<uint32_t, 3> face = faces_[f];
+        if ((face[0] == a || face[1] == a || face[2] == a) && (face[0] == b || face[1] == b || face[2] == b)) {
+          continue;  // removed by the collapse
+        }
+        double area_before, area_after;
+        const Eigen::Vector3d before = FaceNormal(face, &area_before);
+        const Eigen::Vector3d saved = positions_[v];
+        positions_[v] = c.position;
+        const Eigen::Vector3d after = FaceNormal(face, &area_after);
+        positions_[v] = saved;
+        if (area_after <= 1e-14) return -1;
+        if (area_before > 0.0 && before.dot(after) < cos_limit_) return -1;
+      }
+    }
+    // Attributes at the new position: interpolate along the edge.
+    const Eigen::Vector3d edge = positions_[b] - positions_[a];
+    const double length2 = edge.squaredNorm();
+    const double s = length2 > 0.0 ? std::clamp((c.position - positions_[a]).dot(edge) / length2, 0.0, 1.0) : 0.0;
+    if (mesh_.has_colors()) {
+      for (int k = 0; k < 3; ++k) {
+        mesh_.colors[a][k] = static_cast<uint8_t>(
+            std::lround((1.0 - s) * mesh_.colors[a][k] + s * mesh_.colors[b][k]));
+      }
+    }
+    if (mesh_.has_normals()) {
+      const Eigen::Vector3f n = (1.0f - static_cast<float>(s)) * mesh_.normals[a] +
+                                static_cast<float>(s) * mesh_.normals[b];
+      if (n.norm() > 1e-6f) mesh_.normals[a] = n.normalized();
+    }
+    positions_[a] = c.position;
+    quadrics_[a] += quadrics_[b];
+    boundary_[a] = boundary_[a] || boundary_[b];
+    int removed = 0;
+    for (const uint32_t f : vertex_faces_[b]) {
+      if (!face_alive_[f]) continue;
+      auto& face = faces_[f];
+      if (face[0] == a || face[1] == a || face[2] == a) {
+        face_alive_[f] = 0;
+        ++removed;
+        continue;
+      }
+      for (uint32_t& w : face) {
+        if (w == b) w = a;
+      }
+      vertex_faces_[a].push_back(f);
+    }
+    vertex_faces_[b].clear();
+    vertex_alive_[b] = 0;
+    ++stamps_[a];
+    ++stamps_[b];
+    // Drop dead faces from a's list and re-queue its edges.
+    auto& list = vertex_faces_[a];
+    list.erase(std::remove_if(list.begin(), list.end(), [&](uint32_t f) { return !face_alive_[f]; }),
+               list.end());
+    Neighbours(a, &scratch_a_);
+    for (const uint32_t w : scratch_a_) Push(a, w);
+    return removed;
+  }
+
+  void WriteBack() {
+    for (size_t v = 0; v < positions_.size(); ++v) mesh_.positions[v] = positions_[v].cast<float>();
+    mesh_.triangles.clear();
+    for (size_t f = 0; f < faces_.size(); ++f) {
+      if (face_alive_[f]) mesh_.triangles.push_back(faces_[f]);
+    }
+    RemoveUnreferencedVertices(&mesh_);
+  }
+
+  TriangleMesh& mesh_;
+  const DecimationOptions& options_;
+  std::vector<Eigen::Vector3d> positions_;
+  std::vector<Quadric> quadrics_;
+  std::vector<std::vector<uint32_t>> vertex_faces_;
+  std::vector<uint8_t> vertex_alive_, boundary_;
+  std::vector<uint32_t> stamps_;
+  std::vector<std::array<uint32_t, 3>> faces_;
+  std::vector<uint8_t> face_alive_;
+  double cos_limit_ = 0.0;
+  std::priority_queue<Candidate, std::vector<Candidate>, std::greater<Candidate>> heap_;
+  std::vector<uint32_t> scratch_a_, scratch_b_, common_;
+};
+
+}  // namespace
+
+DecimationReport Decimate(TriangleMesh* mesh, const DecimationOptions& options) {
+  if (mesh->num_triangles() == 0) {
+    DecimationReport report;
+    report.vertices_before = report.vertices_after = mesh->num_vertices();
+    return report;
+  }
+  Decimator decimator(mesh, options);
+  return decimator.Run();
+}
+
+}  // namespace rgbd
