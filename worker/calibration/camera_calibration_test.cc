@@ -145,6 +145,8 @@ TEST(CalibrateCamera, StandardDeviationsMatchMonteCarloSpread) {
   }
   for (int i = 0; i < kNumCameraParameters; ++i) {
     const double empirical = std::sqrt(sum_squared[i] / trials);
+    std::printf("  %s: predicted std %.6g, Monte Carlo RMS error %.6g (ratio %.2f)\n", CameraParameterName(i),
+                predicted[i], empirical, empirical / predicted[i]);
     // 40 trials estimate a standard deviation to about +-11 % (one sigma); allow a wide band.
     EXPECT_GT(empirical, 0.6 * predicted[i]) << CameraParameterName(i);
     EXPECT_LT(empirical, 1.5 * predicted[i]) << CameraParameterName(i);
