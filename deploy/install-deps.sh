@@ -7,7 +7,7 @@ PKGS=(
   build-essential cmake ninja-build pkg-config git curl ca-certificates python3
   libeigen3-dev libopencv-dev libceres-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libsqlite3-dev libdraco-dev libzstd-dev libxxhash-dev libabsl-dev
+  libsqlite3-dev libdraco-dev libzstd-dev libxxhash-dev libabsl-dev libpng-dev libjpeg62-turbo-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libcpp-httplib-dev libssl-dev
 )

@@ -9,7 +9,7 @@ rgbd_library(rgbd_codec
 rgbd_library(rgbd_codec_cv SOURCES frame_codec_cv.cc DEPS rgbd_codec opencv_core opencv_imgcodecs)
 
 rgbd_test(frame_codec_test SOURCES frame_codec_test.cc codec_test_data.cc
-  DEPS rgbd_codec opencv_core opencv_imgcodecs)
+  DEPS rgbd_codec opencv_core opencv_imgcodecs opencv_imgproc ZLIB::ZLIB PkgConfig::ZSTD)
 rgbd_test(frame_codec_robustness_test SOURCES frame_codec_robustness_test.cc codec_test_data.cc
   DEPS rgbd_codec opencv_core opencv_imgcodecs)
 rgbd_test(frame_codec_cv_test SOURCES frame_codec_cv_test.cc codec_test_data.cc

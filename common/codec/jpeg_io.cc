@@ -5,10 +5,13 @@
 // a premature end of data, for which libjpeg would pad with grey) are counted and make the
 // payload fail. A progress monitor caps the number of progressive scans, whose decoding cost is
 // otherwise unbounded by the image size.
+// jpeglib.h needs size_t and FILE declared first.
+#include <cstddef>
+#include <cstdio>
+
 #include <jpeglib.h>
 
 #include <csetjmp>
-#include <cstdio>
 #include <cstring>
 #include <vector>
 

@@ -29,9 +29,8 @@ struct PngErrorState {
 
 void OnPngError(png_structp png, png_const_charp message) {
   auto* state = static_cast<PngErrorState*>(png_get_error_ptr(png));
-  std::snprintf(state->message, sizeof(state->message), "%s", message);
-  // IHDR beyond png_set_user_limits: the PNG is larger than expected.
-  if (std::strstr(message, "exceeds user limit") != nullptr) state->mismatch = true;
+  // After a size warning (below), keep its message: it says more than "Invalid IHDR data".
+  if (!state->mismatch) std::snprintf(state->message, sizeof(state->message), "%s", message);
   png_longjmp(png, 1);
 }
 
@@ -39,6 +38,11 @@ void OnPngError(png_structp png, png_const_charp message) {
 // first one; the reader fails on it after decoding.
 void OnPngWarning(png_structp png, png_const_charp message) {
   auto* state = static_cast<PngErrorState*>(png_get_error_ptr(png));
+  // IHDR beyond png_set_user_limits (a warning, then an error): larger than expected.
+  if (std::strstr(message, "exceeds user limit") != nullptr) {
+    std::snprintf(state->message, sizeof(state->message), "%s (expected size exceeded)", message);
+    state->mismatch = true;
+  }
   if (!state->warned) {
     std::snprintf(state->message, sizeof(state->message), "%s", message);
     state->warned = true;

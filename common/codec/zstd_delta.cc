@@ -1,9 +1,10 @@
 // kZstdDelta: zstd over the zig-zag residual of a causal per-pixel predictor.
 //
-// Parameter byte of the header: bits 0-3 the Predictor, bit 4 the ResidualLayout. The zstd frame
-// must declare its content size, which must be exactly 2 * width * height bytes; it is then
-// decompressed into a buffer of exactly that size, so a payload can never expand beyond the
-// image (no decompression bomb).
+// Parameter byte of the header: bits 0-3 the Predictor, bit 4 the ResidualLayout, bit 5 the
+// palette; bits 6-7 are zero. The zstd frame must declare its content size, which must be the
+// exact size implied by the image size (and the palette size); it is decompressed into a buffer
+// of at most the largest size a valid payload of that image size can have, so a payload never
+// expands beyond the image (no decompression bomb).
 #include <zstd.h>
 
 #include <algorithm>
@@ -140,6 +141,55 @@ void ReconstructFor(Predictor predictor, const unsigned char* residuals, int wid
   }
 }
 
+// Small loops kept in their own functions so that the compiler keeps their state in registers.
+uint16_t MaxOf(const uint16_t* values, size_t count) {
+  uint16_t result = 0;
+  for (size_t i = 0; i < count; ++i) result = values[i] > result ? values[i] : result;
+  return result;
+}
+void MapThrough(const uint16_t* table, uint16_t* values, size_t count) {
+  for (size_t i = 0; i < count; ++i) values[i] = table[values[i]];
+}
+void MapThrough(const uint16_t* table, const uint16_t* in, uint16_t* out, size_t count) {
+  for (size_t i = 0; i < count; ++i) out[i] = table[in[i]];
+}
+void MarkUsed(const uint16_t* values, size_t count, uint16_t* table) {
+  for (size_t i = 0; i < count; ++i) table[values[i]] = 1;
+}
+
+constexpr uint8_t kPaletteBit = 1u << 5;
+constexpr size_t kPaletteCountBytes = 4;
+
+// Replaces each pixel by its index in the sorted list of the image's distinct values; appends
+// the palette's count and value differences to *content. Returns the index image.
+const uint16_t* ToPaletteIndices(const uint16_t* depth, size_t count, std::vector<uint16_t>* lut,
+                                 std::vector<uint16_t>* indices, std::vector<unsigned char>* content) {
+  lut->assign(65536, 0);
+  uint16_t* table = lut->data();
+  MarkUsed(depth, count, table);
+  std::vector<uint16_t> deltas;
+  deltas.reserve(1024);
+  uint32_t next = 0;
+  int previous = 0;
+  for (int value = 0; value < 65536; ++value) {
+    if (table[value] == 0) continue;
+    table[value] = static_cast<uint16_t>(next++);
+    deltas.push_back(static_cast<uint16_t>(value - previous));
+    previous = value;
+  }
+  const size_t k = deltas.size();
+  content->resize(kPaletteCountBytes + 2 * k);
+  unsigned char* p = content->data();
+  for (int i = 0; i < 4; ++i) p[i] = static_cast<unsigned char>(k >> (8 * i));
+  for (size_t i = 0; i < k; ++i) {
+    p[kPaletteCountBytes + i] = static_cast<unsigned char>(deltas[i]);
+    p[kPaletteCountBytes + k + i] = static_cast<unsigned char>(deltas[i] >> 8);
+  }
+  indices->resize(count);
+  MapThrough(table, depth, indices->data(), count);
+  return indices->data();
+}
+
 }  // namespace
 
 ZstdDeltaOptions DefaultZstdDeltaOptions() { return ZstdDeltaOptions{}; }
@@ -153,23 +203,35 @@ absl::StatusOr<std::string> EncodeZstdDelta(const uint16_t* depth, int width, in
   if (options.level < ZSTD_minCLevel() || options.level > ZSTD_maxCLevel()) {
     return absl::InvalidArgumentError(absl::StrCat("zstd level ", options.level, " out of range"));
   }
-  const size_t raw_size = static_cast<size_t>(width) * height * 2;
-  thread_local std::vector<unsigned char> residuals;
-  residuals.resize(raw_size);
-  ResidualsFor(options.predictor, depth, width, height, options.layout, residuals.data());
+  const size_t count = static_cast<size_t>(width) * height;
+  thread_local std::vector<unsigned char> content;
+  thread_local std::vector<uint16_t> lut, indices;
+  content.clear();
+  const uint16_t* image = depth;
+  if (options.palette) image = ToPaletteIndices(depth, count, &lut, &indices, &content);
+  const size_t prefix = content.size();
+  content.resize(prefix + 2 * count);
+  ResidualsFor(options.predictor, image, width, height, options.layout, content.data() + prefix);
 
   const uint8_t param = static_cast<uint8_t>(static_cast<uint8_t>(options.predictor) |
-                                             (static_cast<uint8_t>(options.layout) << 4));
+                                             (static_cast<uint8_t>(options.layout) << 4) |
+                                             (options.palette ? kPaletteBit : 0));
   std::string out;
   AppendDepthHeader({DepthCodec::kZstdDelta, param, static_cast<uint32_t>(width),
                      static_cast<uint32_t>(height)},
                     &out);
-  const size_t bound = ZSTD_compressBound(raw_size);
+  const size_t bound = ZSTD_compressBound(content.size());
   out.resize(kDepthHeaderSize + bound);
   ZSTD_CCtx* cctx = ThreadCctx();
   if (cctx == nullptr) return absl::ResourceExhaustedError("cannot create a zstd context");
-  const size_t written = ZSTD_compressCCtx(cctx, out.data() + kDepthHeaderSize, bound,
-                                           residuals.data(), raw_size, options.level);
+  // The frame carries zstd's content checksum (XXH64 of the content, 4 bytes), so a corrupt
+  // body is detected even where it still decompresses.
+  ZSTD_CCtx_reset(cctx, ZSTD_reset_session_and_parameters);
+  ZSTD_CCtx_setParameter(cctx, ZSTD_c_compressionLevel, options.level);
+  ZSTD_CCtx_setParameter(cctx, ZSTD_c_checksumFlag, 1);
+  ZSTD_CCtx_setPledgedSrcSize(cctx, content.size());
+  const size_t written = ZSTD_compress2(cctx, out.data() + kDepthHeaderSize, bound,
+                                        content.data(), content.size());
   if (ZSTD_isError(written)) {
     return absl::InternalError(absl::StrCat("zstd: ", ZSTD_getErrorName(written)));
   }
@@ -185,49 +247,82 @@ absl::Status DecodeZstdDelta(std::string_view bytes, int width, int height, uint
       !status.ok()) {
     return status;
   }
-  const uint8_t predictor_id = param & 0x0f, layout_id = param >> 4;
-  if (predictor_id > static_cast<uint8_t>(Predictor::kMed) ||
-      layout_id > static_cast<uint8_t>(ResidualLayout::kInterleaved)) {
+  const uint8_t predictor_id = param & 0x0f, layout_id = (param >> 4) & 1;
+  const bool palette = (param & kPaletteBit) != 0;
+  if (predictor_id > static_cast<uint8_t>(Predictor::kMed) || (param >> 6) != 0) {
     return absl::DataLossError(
-        absl::StrCat("zstd-delta payload names an unknown predictor/layout ", int{param}));
+        absl::StrCat("zstd-delta payload has an unknown parameter byte ", int{param}));
   }
-  const size_t raw_size = static_cast<size_t>(width) * height * 2;
-  // zstd frames end with a block header (>= 3 bytes); this also rejects an empty body.
+  const size_t count = static_cast<size_t>(width) * height;
+  const size_t max_palette = std::min<size_t>(count, 65536);
+  const size_t max_content =
+      2 * count + (palette ? kPaletteCountBytes + 2 * max_palette : 0);
   const unsigned long long declared = ZSTD_getFrameContentSize(payload.data(), payload.size());
   if (declared == ZSTD_CONTENTSIZE_ERROR) {
     return absl::DataLossError("zstd-delta payload body is not a zstd frame");
   }
-  if (declared == ZSTD_CONTENTSIZE_UNKNOWN || declared != raw_size) {
-    return absl::DataLossError(absl::StrCat("zstd-delta frame declares ",
-                                            declared == ZSTD_CONTENTSIZE_UNKNOWN
-                                                ? std::string("no")
-                                                : absl::StrCat(declared),
-                                            " content bytes, expected ", raw_size));
+  if (declared == ZSTD_CONTENTSIZE_UNKNOWN || declared > max_content ||
+      (!palette && declared != max_content)) {
+    return absl::DataLossError(absl::StrCat(
+        "zstd-delta frame declares ",
+        declared == ZSTD_CONTENTSIZE_UNKNOWN ? std::string("no") : absl::StrCat(declared),
+        " content bytes, expected ", palette ? "at most " : "", max_content));
   }
   const size_t frame_size = ZSTD_findFrameCompressedSize(payload.data(), payload.size());
   if (ZSTD_isError(frame_size)) {
-    return absl::DataLossError(
-        absl::StrCat("zstd-delta payload is truncated or corrupt: ", ZSTD_getErrorName(frame_size)));
+    return absl::DataLossError(absl::StrCat("zstd-delta payload is truncated or corrupt: ",
+                                            ZSTD_getErrorName(frame_size)));
   }
   if (frame_size != payload.size()) {
     return absl::DataLossError("zstd-delta payload has data after its zstd frame");
   }
-  thread_local std::vector<unsigned char> residuals;
-  residuals.resize(raw_size);
+  thread_local std::vector<unsigned char> content;
+  content.resize(declared);
   ZSTD_DCtx* dctx = ThreadDctx();
   if (dctx == nullptr) return absl::ResourceExhaustedError("cannot create a zstd context");
   const size_t got =
-      ZSTD_decompressDCtx(dctx, residuals.data(), raw_size, payload.data(), payload.size());
+      ZSTD_decompressDCtx(dctx, content.data(), content.size(), payload.data(), payload.size());
   if (ZSTD_isError(got)) {
     return absl::DataLossError(
         absl::StrCat("zstd-delta payload is corrupt: ", ZSTD_getErrorName(got)));
   }
-  if (got != raw_size) {
+  if (got != declared) {
     return absl::DataLossError(
-        absl::StrCat("zstd-delta payload decodes to ", got, " bytes, expected ", raw_size));
+        absl::StrCat("zstd-delta payload decodes to ", got, " bytes, expected ", declared));
   }
-  ReconstructFor(static_cast<Predictor>(predictor_id), residuals.data(), width, height,
-                 static_cast<ResidualLayout>(layout_id), out);
+  const auto predictor = static_cast<Predictor>(predictor_id);
+  const auto layout = static_cast<ResidualLayout>(layout_id);
+  if (!palette) {
+    ReconstructFor(predictor, content.data(), width, height, layout, out);
+    return absl::OkStatus();
+  }
+  if (got < kPaletteCountBytes) return absl::DataLossError("zstd-delta palette is truncated");
+  size_t k = 0;
+  for (int i = 0; i < 4; ++i) k |= size_t{content[i]} << (8 * i);
+  if (k == 0 || k > max_palette || got != kPaletteCountBytes + 2 * k + 2 * count) {
+    return absl::DataLossError(absl::StrCat("zstd-delta payload has a palette of ", k,
+                                            " values and ", got, " content bytes"));
+  }
+  // All 65536 entries, zero past the palette, so a corrupt index reads inside the table; the
+  // payload is then rejected.
+  thread_local std::vector<uint16_t> palette_values;
+  palette_values.assign(65536, 0);
+  uint16_t* values = palette_values.data();
+  const unsigned char* deltas = content.data() + kPaletteCountBytes;
+  uint32_t value = 0;
+  for (size_t i = 0; i < k; ++i) {
+    const uint32_t delta = deltas[i] | (uint32_t{deltas[k + i]} << 8);
+    if (i > 0 && delta == 0) return absl::DataLossError("zstd-delta palette is not increasing");
+    value += delta;
+    if (value > UINT16_MAX) return absl::DataLossError("zstd-delta palette exceeds 16 bits");
+    values[i] = static_cast<uint16_t>(value);
+  }
+  ReconstructFor(predictor, content.data() + kPaletteCountBytes + 2 * k, width, height, layout,
+                 out);
+  if (MaxOf(out, count) >= k) {
+    return absl::DataLossError("zstd-delta payload has a pixel outside its palette");
+  }
+  MapThrough(values, out, count);
   return absl::OkStatus();
 }
 

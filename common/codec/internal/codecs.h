@@ -47,9 +47,18 @@ enum class Predictor : uint8_t { kLeft = 0, kUp = 1, kAverage = 2, kMed = 3 };
 // kPlanes: all low bytes of the zig-zag residuals, then all high bytes; kInterleaved: uint16 LE.
 enum class ResidualLayout : uint8_t { kPlanes = 0, kInterleaved = 1 };
 
+// With `palette`, the image's distinct values are listed in increasing order and each pixel is
+// replaced by its index in that list before prediction. Depth sensors that measure disparity
+// (Kinect v1, the TUM frames) produce a few hundred distinct values per frame, spaced further
+// apart the deeper they are; in index space a smooth surface has residuals of 0 and +-1.
+//
+// Uncompressed content of the zstd frame: without palette, the 2*N residual bytes; with it, the
+// palette size K (uint32 LE), the K differences of consecutive palette values (the first from 0)
+// as a low-byte then a high-byte plane, then the 2*N residual bytes of the indices.
 struct ZstdDeltaOptions {
-  Predictor predictor = Predictor::kLeft;
+  Predictor predictor = Predictor::kUp;
   ResidualLayout layout = ResidualLayout::kPlanes;
+  bool palette = true;
   int level = 1;  // zstd compression level (negative = faster modes)
 };
 // The variant that frame_codec.h's kZstdDelta encodes (chosen in docs/benchmarks.md).
