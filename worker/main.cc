@@ -42,7 +42,7 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   app.add_option("--threads", options.threads, "pipeline threads (0 = all cores)")->check(CLI::NonNegativeNumber);
   app.add_option("--scratch", options.scratch_dir, "folder for the jobs' frames and outputs (default: system temp)");
-  app.add_option("--worker-id", options.worker_id, "lease owner name (default: HOSTNAME-PID)");
+  app.add_option("--worker-id", options.worker_id, "lease owner name (default: HOSTNAME-PID)")->envname("RGBD_WORKER_ID");
   app.add_option("--lease-wait-ms", options.lease_wait_ms, "long-poll of one lease request")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();

@@ -11,3 +11,11 @@ rgbd_test(server_restart_test SOURCES server_restart_test.cc DEPS ${RGBD_SERVER_
 if(TARGET server_restart_test AND TARGET rgbd-server)
   add_dependencies(server_restart_test rgbd-server)
 endif()
+# Client (client engineer): the SDK and the real rgbd-server / rgbd-worker / rgbd binaries.
+if(TARGET rgbd_client_sdk AND TARGET rgbd_runner_core)
+  rgbd_test(client_upload_test SOURCES client_upload_test.cc DEPS rgbd_client_sdk rgbd_runner_core
+    LABELS integration TIMEOUT 600)
+  if(TARGET client_upload_test AND TARGET rgbd-server)
+    add_dependencies(client_upload_test rgbd-server)
+  endif()
+endif()
