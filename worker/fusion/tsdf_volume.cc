@@ -26,6 +26,9 @@ inline int LocalIndex(int x, int y, int z) {
 // Arithmetic shift = floor division by 8 for negative voxel indices too.
 inline int BlockOf(int voxel) { return voxel >> 3; }
 
+// TSDF values at or above this are free space beyond the truncation band.
+constexpr float kFreeSpace = 0.999f;
+
 // The raycast's coarse occupancy level: regions of 4^3 blocks (32^3 voxels).
 constexpr int kRegionShift = 5;
 
@@ -80,7 +83,8 @@ struct TsdfVolume::Impl {
   }
 
   // Adds a block to the index and the occupancy regions; returns it.
-  TsdfBlock& Adopt(std::unique_ptr<TsdfBlock> block) {
+  TsdfBlock& Adopt(std::unique_ptr<TsdfBlock> block, bool in_band) {
+    near_surface.push_back(in_band ? 1 : 0);
     index.Insert(internal::PackBlockKey(block->block_index), static_cast<int32_t>(blocks.size()));
     const Eigen::Vector3i region =
         (block->block_index * kBlockSize).unaryExpr([](int voxel) { return voxel >> kRegionShift; });
@@ -97,6 +101,9 @@ struct TsdfVolume::Impl {
   std::vector<std::unique_ptr<TsdfBlock>> blocks;
   internal::KeyIndexMap index{4096};
   internal::KeyIndexMap regions{256};                 // regions holding at least one block
+  // Per block (same order as `blocks`): 1 once any voxel had a TSDF below kFreeSpace, i.e. the
+  // block may hold a surface; blocks of pure free space (all +1) cannot stop a ray.
+  std::vector<uint8_t> near_surface;
   internal::KeyIndexMap touched{4096};                // scratch: blocks touched by one frame
   std::vector<std::unique_ptr<TsdfBlock>> spare;      // recycled blocks that stayed unobserved
   int frames = 0;
@@ -232,6 +239,7 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
   struct WorkItem {
     TsdfBlock* block;
     bool fresh;
+    int32_t slot;  // index in impl.blocks, -1 for fresh blocks
   };
   std::vector<WorkItem> work;
   std::vector<std::unique_ptr<TsdfBlock>> fresh_blocks;
@@ -245,7 +253,7 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
       if (impl.touched.Insert(key, before) != before) continue;  // already listed
       const int32_t slot = impl.index.Find(key);
       if (slot >= 0) {
-        work.push_back({impl.blocks[slot].get(), false});
+        work.push_back({impl.blocks[slot].get(), false, slot});
       } else {
         constexpr int64_t kOffset = int64_t{1} << 20;
         constexpr uint64_t kMask = (uint64_t{1} << 21) - 1;
@@ -253,7 +261,7 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
                                           static_cast<int>(static_cast<int64_t>((key >> 21) & kMask) - kOffset),
                                           static_cast<int>(static_cast<int64_t>((key >> 42) & kMask) - kOffset));
         fresh_blocks.push_back(impl.TakeFreshBlock(block_index));
-        work.push_back({fresh_blocks.back().get(), true});
+        work.push_back({fresh_blocks.back().get(), true, -1});
       }
     }
   }
@@ -267,13 +275,13 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
   const float max_weight = impl.options.max_weight;
   const float max_u = width - 0.5f, max_v = height - 0.5f;
   const float min_z = std::max(1e-3f, depth_min * 0.5f);
-  std::vector<uint8_t> updated(work.size(), 0);
+  std::vector<uint8_t> updated(work.size(), 0), band(work.size(), 0);
   internal::ParallelFor(static_cast<int>(work.size()), impl.threads, 16,
                         [&](int begin, int end, int) {
     for (int item = begin; item < end; ++item) {
       TsdfBlock& block = *work[item].block;
       const Eigen::Vector3i base = block.block_index * kBlockSize;
-      bool any = false;
+      bool any = false, in_band = false;
       for (int z = 0; z < kBlockSize; ++z) {
         for (int y = 0; y < kBlockSize; ++y) {
           const Eigen::Vector3f row_start_world =
@@ -311,20 +319,25 @@ void TsdfVolume::Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr,
             }
             voxel_ref.weight = std::min(w_sum, max_weight);
             any = true;
+            in_band |= voxel_ref.tsdf < kFreeSpace;
           }
         }
       }
       updated[item] = any ? 1 : 0;
+      band[item] = in_band ? 1 : 0;
     }
   });
 
   // 3. Keep the fresh blocks that received a measurement; recycle the others.
   size_t fresh_position = 0;
   for (size_t item = 0; item < work.size(); ++item) {
-    if (!work[item].fresh) continue;
+    if (!work[item].fresh) {
+      impl.near_surface[work[item].slot] |= band[item];
+      continue;
+    }
     std::unique_ptr<TsdfBlock>& block = fresh_blocks[fresh_position++];
     if (updated[item]) {
-      impl.Adopt(std::move(block));
+      impl.Adopt(std::move(block), band[item] != 0);
     } else {
       impl.spare.push_back(std::move(block));
     }
@@ -368,41 +381,39 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
       far.assign(num_tiles, 0.0f);
     }
     for (int i = begin; i < end; ++i) {
+      if (!impl.near_surface[i]) continue;  // free space only: no ray can stop in it
       const Eigen::Vector3f lo =
           (impl.blocks[i]->block_index.cast<float>() * kBlockSize - Eigen::Vector3f::Constant(1.0f)) * voxel;
       const float size = (kBlockSize + 1) * voxel;
-      float z_near = std::numeric_limits<float>::infinity(), z_far = -z_near;
-      float x_min = z_near, x_max = -z_near, y_min = z_near, y_max = -z_near;
+      // Axis-aligned bounds of the box in the camera frame, clipped to z >= depth_min (rays
+      // start there); x/z and y/z over that range are extreme at its z ends.
+      Eigen::Vector3f c_min = Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity());
+      Eigen::Vector3f c_max = -c_min;
       for (int corner = 0; corner < 8; ++corner) {
         const Eigen::Vector3f corner_world =
             lo + size * Eigen::Vector3f(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
         const Eigen::Vector3f c = camera_R_world * corner_world + camera_t_world;
-        z_near = std::min(z_near, c.z());
-        z_far = std::max(z_far, c.z());
-        if (c.z() > 1e-3f) {
-          const float inv_z = 1.0f / c.z();
-          x_min = std::min(x_min, c.x() * inv_z);
-          x_max = std::max(x_max, c.x() * inv_z);
-          y_min = std::min(y_min, c.y() * inv_z);
-          y_max = std::max(y_max, c.y() * inv_z);
-        }
+        c_min = c_min.cwiseMin(c);
+        c_max = c_max.cwiseMax(c);
       }
-      if (z_far <= depth_min * 0.5f) continue;
-      int tx0 = 0, tx1 = tiles_x - 1, ty0 = 0, ty1 = tiles_y - 1;
-      if (z_near > 1e-3f) {
-        const float u_min = fx * x_min + cx, u_max = fx * x_max + cx;
-        const float v_min = fy * y_min + cy, v_max = fy * y_max + cy;
-        if (u_max < -0.5f || v_max < -0.5f || u_min > width - 0.5f || v_min > height - 0.5f) continue;
-        tx0 = std::max(0, static_cast<int>(std::floor((u_min + 0.5f) / kTile)));
-        tx1 = std::min(tiles_x - 1, static_cast<int>(std::floor((u_max + 0.5f) / kTile)));
-        ty0 = std::max(0, static_cast<int>(std::floor((v_min + 0.5f) / kTile)));
-        ty1 = std::min(tiles_y - 1, static_cast<int>(std::floor((v_max + 0.5f) / kTile)));
-      }
-      const float z_near_clamped = std::max(z_near, 0.0f);
+      const float z_far = c_max.z();
+      if (z_far < depth_min) continue;
+      const float z_near = std::max(c_min.z(), std::max(depth_min, 1e-3f));
+      const float x_min = std::min(c_min.x() / z_near, c_min.x() / z_far);
+      const float x_max = std::max(c_max.x() / z_near, c_max.x() / z_far);
+      const float y_min = std::min(c_min.y() / z_near, c_min.y() / z_far);
+      const float y_max = std::max(c_max.y() / z_near, c_max.y() / z_far);
+      const float u_min = fx * x_min + cx, u_max = fx * x_max + cx;
+      const float v_min = fy * y_min + cy, v_max = fy * y_max + cy;
+      if (u_max < -0.5f || v_max < -0.5f || u_min > width - 0.5f || v_min > height - 0.5f) continue;
+      const int tx0 = std::max(0, static_cast<int>(std::floor((u_min + 0.5f) / kTile)));
+      const int tx1 = std::min(tiles_x - 1, static_cast<int>(std::floor((u_max + 0.5f) / kTile)));
+      const int ty0 = std::max(0, static_cast<int>(std::floor((v_min + 0.5f) / kTile)));
+      const int ty1 = std::min(tiles_y - 1, static_cast<int>(std::floor((v_max + 0.5f) / kTile)));
       for (int ty = ty0; ty <= ty1; ++ty) {
         for (int tx = tx0; tx <= tx1; ++tx) {
           const int tile = ty * tiles_x + tx;
-          near[tile] = std::min(near[tile], z_near_clamped);
+          near[tile] = std::min(near[tile], z_near);
           far[tile] = std::max(far[tile], z_far);
         }
       }
@@ -420,18 +431,22 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
 
   // 2. March every pixel's ray in depth units t (point = camera centre + ray * t, ray.z = 1).
   const float far_limit = depth_max + truncation;
-  internal::ParallelFor(height, impl.threads, 4, [&](int begin, int end, int) {
-    for (int v = begin; v < end; ++v) {
+  // Rays are traced tile by tile: neighbouring rays visit the same blocks, which stay in cache.
+  internal::ParallelFor(num_tiles, impl.threads, 8, [&](int begin, int end, int) {
+    // Cache of the last block and region looked up by the nearest-voxel probe.
+    uint64_t cached_key = internal::KeyIndexMap::kEmpty;
+    const TsdfBlock* cached_block = nullptr;
+    uint64_t cached_region_key = internal::KeyIndexMap::kEmpty;
+    bool cached_region_occupied = false;
+    for (int tile_id = begin; tile_id < end; ++tile_id) {
+    if (!(tile_near[tile_id] < tile_far[tile_id])) continue;
+    const int tile_u = (tile_id % tiles_x) * kTile, tile_v = (tile_id / tiles_x) * kTile;
+    for (int v = tile_v; v < std::min(height, tile_v + kTile); ++v) {
       cv::Vec3f* vertex_row = result.vertex_map.ptr<cv::Vec3f>(v);
       cv::Vec3f* normal_row = result.normal_map.ptr<cv::Vec3f>(v);
       cv::Vec3b* color_row = with_color ? result.color_map.ptr<cv::Vec3b>(v) : nullptr;
-      // Cache of the last block looked up by the nearest-voxel probe.
-      uint64_t cached_key = internal::KeyIndexMap::kEmpty;
-      const TsdfBlock* cached_block = nullptr;
-      uint64_t cached_region_key = internal::KeyIndexMap::kEmpty;
-      bool cached_region_occupied = false;
-      for (int u = 0; u < width; ++u) {
-        const int tile = (v / kTile) * tiles_x + (u / kTile);
+      for (int u = tile_u; u < std::min(width, tile_u + kTile); ++u) {
+        const int tile = tile_id;
         float t = std::max(tile_near[tile], depth_min);
         const float t_end = std::min(tile_far[tile], far_limit);
         if (!(t < t_end)) continue;
@@ -512,11 +527,10 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
             if (!have_b) break;
             float t_a = t_b, f_a = 0.0f;
             bool have_a = false;
-            const float half_step = 0.5f * fine_step;
             // The nearest-voxel probe can be positive where the trilinear value already is not, so
             // the search may go back past the last probe, by up to one truncation distance.
             const float t_stop = previous_t - truncation * inv_ray_length;
-            for (float t_try = t_b - half_step; t_try >= t_stop; t_try -= half_step) {
+            for (float t_try = t_b - fine_step; t_try >= t_stop; t_try -= fine_step) {
               float value;
               if (!impl.Trilinear(origin + direction * t_try, &value, nullptr, nullptr)) break;
               if (value > 0.0f) {
@@ -529,10 +543,10 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
               f_b = value;
             }
             if (!have_a) break;
+            // One regula falsi step on the trilinear TSDF, then the final linear interpolation.
             float t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
-            for (int iteration = 0; iteration < 2; ++iteration) {
-              float value;
-              if (!impl.Trilinear(origin + direction * t_star, &value, nullptr, nullptr)) break;
+            float value;
+            if (impl.Trilinear(origin + direction * t_star, &value, nullptr, nullptr) && f_a > f_b) {
               if (value > 0.0f) {
                 t_a = t_star;
                 f_a = value;
@@ -540,8 +554,7 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
                 t_b = t_star;
                 f_b = value;
               }
-              if (!(f_a > f_b)) break;
-              t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
+              if (f_a > f_b) t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
             }
             t_hit = t_star;
             hit = true;
@@ -570,6 +583,7 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
                                    cv::saturate_cast<uint8_t>(color.z()));
         }
       }
+    }
     }
   });
   return result;
@@ -613,7 +627,8 @@ bool TsdfVolume::InterpolateTsdf(const Eigen::Vector3d& point_in_world, float* t
 TsdfBlock& TsdfVolume::AllocateBlock(const Eigen::Vector3i& block_index) {
   const int32_t slot = impl_->index.Find(internal::PackBlockKey(block_index));
   if (slot >= 0) return *impl_->blocks[slot];
-  return impl_->Adopt(impl_->TakeFreshBlock(block_index));
+  // Unknown content: treated as near a surface by the raycast.
+  return impl_->Adopt(impl_->TakeFreshBlock(block_index), /*in_band=*/true);
 }
 
 int TsdfVolume::num_integrated_frames() const { return impl_->frames; }

@@ -70,12 +70,14 @@ void BM_Raycast(benchmark::State& state) {
     state.SkipWithError("TUM fr1/rpy not found");
     return;
   }
-  const PinholeCamera camera = internal::Freiburg1Camera();
+  const PinholeCamera full = internal::Freiburg1Camera();
   TsdfVolume volume(BenchOptions(state.range(0) / 1000.0));
   for (const auto& frame : frames) {
-    volume.Integrate(frame.depth_m, frame.color_bgr, camera, frame.world_from_camera);
+    volume.Integrate(frame.depth_m, frame.color_bgr, full, frame.world_from_camera);
   }
   const bool with_color = state.range(1) != 0;
+  // range(2): pyramid level of the raycast camera (0 = 640x480, 1 = 320x240).
+  const PinholeCamera camera = full.Scaled(static_cast<int>(state.range(2)));
   size_t i = 0;
   double valid = 0;
   for (auto _ : state) {
@@ -89,7 +91,8 @@ void BM_Raycast(benchmark::State& state) {
   }
   state.counters["valid_share"] = valid / state.iterations();
 }
-BENCHMARK(BM_Raycast)->ArgsProduct({{10, 20}, {0, 1}})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
+BENCHMARK(BM_Raycast)->ArgsProduct({{10, 20}, {0, 1}, {0}})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
+BENCHMARK(BM_Raycast)->Args({10, 0, 1})->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
 
 }  // namespace
 }  // namespace rgbd
