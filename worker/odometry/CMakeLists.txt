@@ -13,7 +13,7 @@ target_link_libraries(odometry_tool PRIVATE rgbd_odometry rgbd_dataset)
 # worker/fusion is added after this folder; link it (frame-to-model mode) once it exists.
 function(rgbd_odometry_tool_link_fusion)
   if(TARGET rgbd_fusion)
-    target_link_libraries(odometry_tool PRIVATE rgbd_fusion)
+    target_link_libraries(odometry_tool PRIVATE rgbd_fusion opencv_calib3d opencv_imgproc)
     target_compile_definitions(odometry_tool PRIVATE RGBD_ODOMETRY_TOOL_WITH_FUSION=1)
   endif()
 endfunction()

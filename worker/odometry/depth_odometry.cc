@@ -47,8 +47,8 @@ bool DepthOdometryOptions::Check(std::string* why) const {
 }
 
 std::string OdometryResult::BriefReport() const {
-  return absl::StrFormat("frame %d t=%.3f target=%s inliers=%d (%.0f%%) rmse=%.2fmm%s%s %.1fms",
-                         frame_index, timestamp, OdometryTargetKindName(target), inliers,
+  return absl::StrFormat("frame %d t=%.3f target=%s it=%d inliers=%d (%.0f%%) rmse=%.2fmm%s%s %.1fms",
+                         frame_index, timestamp, OdometryTargetKindName(target), icp.iterations, inliers,
                          100.0 * inlier_fraction, 1000.0 * rmse,
                          fell_back ? " FELL BACK: " : "", failure_reason, 1000.0 * seconds);
 }

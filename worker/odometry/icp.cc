@@ -41,13 +41,27 @@ struct NormalEquations {
   }
 };
 
-inline void Accumulate(const float jacobian[6], float residual, float weight, double hessian[21],
-                       double gradient[6]) {
+// Sums of one image row, in float (a row holds at most a few hundred terms, so float keeps ~6
+// digits), flushed into the double NormalEquations at the row's end.
+struct RowSums {
+  float hessian[21];
+  float gradient[6];
+  void Clear() {
+    for (float& h : hessian) h = 0.0f;
+    for (float& g : gradient) g = 0.0f;
+  }
+  void FlushInto(double hessian_out[21], double gradient_out[6]) const {
+    for (int i = 0; i < 21; ++i) hessian_out[i] += hessian[i];
+    for (int i = 0; i < 6; ++i) gradient_out[i] += gradient[i];
+  }
+};
+
+inline void Accumulate(const float jacobian[6], float residual, float weight, RowSums* sums) {
   int k = 0;
   for (int i = 0; i < 6; ++i) {
     const float wj = weight * jacobian[i];
-    for (int j = i; j < 6; ++j) hessian[k++] += static_cast<double>(wj * jacobian[j]);
-    gradient[i] += static_cast<double>(wj * residual);
+    for (int j = i; j < 6; ++j) sums->hessian[k++] += wj * jacobian[j];
+    sums->gradient[i] += wj * residual;
   }
 }
 
@@ -90,6 +104,32 @@ inline float Bilinear(const cv::Mat& image, float x, float y) {
   return (1.0f - ay) * ((1.0f - ax) * r0[0] + ax * r0[1]) + ay * ((1.0f - ax) * r1[0] + ax * r1[1]);
 }
 
+// ProjectToPixel with the camera's coefficients converted to float once per level.
+struct Projector {
+  explicit Projector(const PinholeCamera& camera)
+      : fx(static_cast<float>(camera.fx)), fy(static_cast<float>(camera.fy)),
+        cx(static_cast<float>(camera.cx)), cy(static_cast<float>(camera.cy)),
+        k1(static_cast<float>(camera.distortion[0])), k2(static_cast<float>(camera.distortion[1])),
+        p1(static_cast<float>(camera.distortion[2])), p2(static_cast<float>(camera.distortion[3])),
+        k3(static_cast<float>(camera.distortion[4])), distorted(camera.HasDistortion()) {}
+
+  Eigen::Vector2f operator()(const Eigen::Vector3f& point) const {
+    const float inv_z = 1.0f / point.z();
+    float x = point.x() * inv_z, y = point.y() * inv_z;
+    if (distorted) {
+      const float r2 = x * x + y * y;
+      const float radial = 1.0f + r2 * (k1 + r2 * (k2 + r2 * k3));
+      const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
+      y = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
+      x = xd;
+    }
+    return {fx * x + cx, fy * y + cy};
+  }
+
+  float fx, fy, cx, cy, k1, k2, p1, p2, k3;
+  bool distorted;
+};
+
 struct LevelSettings {
   int stride = 1;
   float max_distance = 0.1f;
@@ -102,13 +142,13 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
                                      const IcpOptions& options) {
   const Eigen::Matrix3f rotation = target_from_source.linear().cast<float>();
   const Eigen::Vector3f translation = target_from_source.translation().cast<float>();
-  const PinholeCamera& camera = target.camera;
+  const Projector project(target.camera);
   const float max_u = static_cast<float>(target.vertex_map.cols) - 0.5f;
   const float max_v = static_cast<float>(target.vertex_map.rows) - 0.5f;
   const float max_distance_sq = level.max_distance * level.max_distance;
   const float robust_scale = static_cast<float>(options.robust_scale);
   const float photo_scale = static_cast<float>(options.photometric_robust_scale);
-  const float fx = static_cast<float>(camera.fx), fy = static_cast<float>(camera.fy);
+  const float fx = project.fx, fy = project.fy;
   const int rows = source.vertex_map.rows, cols = source.vertex_map.cols;
   const int stride = level.stride;
 
@@ -117,8 +157,11 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
 #pragma omp parallel num_threads(threads)
   {
     NormalEquations local;
+    RowSums geometric_row, photometric_row;
 #pragma omp for schedule(static) nowait
     for (int v = 0; v < rows; v += stride) {
+      geometric_row.Clear();
+      photometric_row.Clear();
       const cv::Vec3f* source_vertices = source.vertex_map.ptr<cv::Vec3f>(v);
       const cv::Vec3f* source_normals = source.normal_map.ptr<cv::Vec3f>(v);
       const float* source_intensity = level.photometric ? source.intensity.ptr<float>(v) : nullptr;
@@ -129,7 +172,7 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
         ++local.candidates;
         const Eigen::Vector3f point = rotation * Eigen::Vector3f(ps[0], ps[1], ps[2]) + translation;
         if (!(point.z() > 0.0f)) continue;
-        const Eigen::Vector2f pixel = ProjectToPixel(camera, point);
+        const Eigen::Vector2f pixel = project(point);
         if (!(pixel.x() >= -0.5f && pixel.x() < max_u && pixel.y() >= -0.5f && pixel.y() < max_v)) {
           continue;
         }
@@ -149,7 +192,7 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
         const Eigen::Vector3f moment = point.cross(target_normal);
         const float jacobian[6] = {moment.x(),        moment.y(),        moment.z(),
                                    target_normal.x(), target_normal.y(), target_normal.z()};
-        Accumulate(jacobian, residual, weight, local.geometric_hessian, local.geometric_gradient);
+        Accumulate(jacobian, residual, weight, &geometric_row);
         local.squared_residuals += static_cast<double>(residual * residual);
         ++local.inliers;
 
@@ -168,9 +211,12 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
           const float photo_jacobian[6] = {photo_moment.x(), photo_moment.y(), photo_moment.z(),
                                            gradient.x(),     gradient.y(),     gradient.z()};
           const float photo_weight = RobustWeight(RobustLoss::kHuber, photo_residual, photo_scale);
-          Accumulate(photo_jacobian, photo_residual, photo_weight, local.photometric_hessian,
-                     local.photometric_gradient);
+          Accumulate(photo_jacobian, photo_residual, photo_weight, &photometric_row);
         }
+      }
+      geometric_row.FlushInto(local.geometric_hessian, local.geometric_gradient);
+      if (level.photometric) {
+        photometric_row.FlushInto(local.photometric_hessian, local.photometric_gradient);
       }
     }
 #pragma omp critical

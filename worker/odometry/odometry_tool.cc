@@ -4,6 +4,7 @@
 //
 //   odometry_tool DATASET --out TRAJ [--mode frame|keyframe|model] [--prior identity|velocity]
 //                 [--photometric W] [--stride N] [--max-frames N] [--threads N] [--verbose]
+//                 [--no-distortion] [--iters FINEST,...,COARSEST] [--loss none|huber|tukey] [--robust-scale M]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -15,6 +16,9 @@
 #include "common/dataset/trajectory_io.h"
 #include "worker/odometry/depth_odometry.h"
 #ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "worker/fusion/tsdf_volume.h"
 #endif
 
@@ -32,6 +36,9 @@ int main(int argc, char** argv) {
   double photometric = -1.0;
   int stride = -1, max_frames = 0, threads = 0;
   bool verbose = false;
+  bool no_distortion = false;
+  std::string iterations, loss;
+  double robust_scale = 0.0;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto next = [&]() -> std::string {
@@ -49,6 +56,10 @@ int main(int argc, char** argv) {
     else if (arg == "--max-frames") max_frames = std::stoi(next());
     else if (arg == "--threads") threads = std::stoi(next());
     else if (arg == "--verbose") verbose = true;
+    else if (arg == "--no-distortion") no_distortion = true;
+    else if (arg == "--iters") iterations = next();
+    else if (arg == "--loss") loss = next();
+    else if (arg == "--robust-scale") robust_scale = std::stod(next());
     else if (!arg.empty() && arg[0] != '-' && dataset_path.empty()) dataset_path = arg;
     else return Fail("unknown argument " + arg);
   }
@@ -67,14 +78,39 @@ int main(int argc, char** argv) {
   if (photometric >= 0.0) options.icp.photometric_weight = photometric;
   if (stride > 0) options.icp.finest_level_stride = stride;
   options.icp.threads = threads;
-  rgbd::DepthOdometry odometry(dataset->calibration(), options);
+  if (!iterations.empty()) {
+    options.icp.iterations_per_level.clear();
+    size_t begin = 0;
+    while (begin <= iterations.size()) {
+      const size_t end = std::min(iterations.find(',', begin), iterations.size());
+      options.icp.iterations_per_level.push_back(std::stoi(iterations.substr(begin, end - begin)));
+      begin = end + 1;
+    }
+  }
+  if (loss == "none") options.icp.loss = rgbd::RobustLoss::kNone;
+  else if (loss == "tukey") options.icp.loss = rgbd::RobustLoss::kTukey;
+  else if (!loss.empty() && loss != "huber") return Fail("unknown --loss " + loss);
+  if (robust_scale > 0.0) options.icp.robust_scale = robust_scale;
+  rgbd::RgbdCalibration calibration = dataset->calibration();
+  if (no_distortion) {
+    calibration.depth = calibration.depth.WithoutDistortion();
+    calibration.color = calibration.color.WithoutDistortion();
+  }
+  rgbd::DepthOdometry odometry(calibration, options);
   if (!odometry.status().ok()) return Fail(std::string(odometry.status().message()));
 
 #ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
   rgbd::TsdfOptions tsdf_options;
   tsdf_options.threads = threads;
   rgbd::TsdfVolume volume(tsdf_options);
-  cv::Mat undistorted_depth;
+  cv::Mat undistorted_depth, undistorted_color, model_grey, model_intensity, map_x, map_y;
+  {
+    const rgbd::PinholeCamera& c = calibration.color;
+    const cv::Matx33d k(c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
+    cv::initUndistortRectifyMap(k, std::vector<double>(c.distortion.begin(), c.distortion.end()),
+                                cv::noArray(), k, cv::Size(c.width, c.height), CV_32FC1, map_x, map_y);
+  }
+  const bool model_color = options.icp.photometric_weight > 0.0;
 #else
   if (mode == "model") return Fail("--mode model needs worker/fusion (rgbd_fusion), not built");
 #endif
@@ -96,10 +132,19 @@ int main(int argc, char** argv) {
     if (mode == "model") {
       odometry.UndistortedDepth(&undistorted_depth);
       const rgbd::PinholeCamera camera = odometry.undistorted_camera();
-      volume.Integrate(undistorted_depth, cv::Mat(), camera, result->world_from_camera);
-      const rgbd::RaycastResult model = volume.Raycast(camera, result->world_from_camera);
+      if (model_color) {
+        cv::remap(frame->color, undistorted_color, map_x, map_y, cv::INTER_LINEAR);
+      }
+      volume.Integrate(undistorted_depth, model_color ? undistorted_color : cv::Mat(), camera,
+                       result->world_from_camera);
+      const rgbd::RaycastResult model = volume.Raycast(camera, result->world_from_camera, model_color);
+      model_intensity.release();
+      if (model_color) {
+        cv::cvtColor(model.color_map, model_grey, cv::COLOR_BGR2GRAY);
+        model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
+      }
       const absl::Status status = odometry.SetModelTarget(model.vertex_map, model.normal_map, camera,
-                                                          result->world_from_camera);
+                                                          result->world_from_camera, model_intensity);
       if (!status.ok()) return Fail(std::string(status.message()));
     }
 #endif
