@@ -270,7 +270,8 @@ int RunUpload(const UploadFlags& flags) {
     const double eta = fps > 0 ? (p.total_frames - p.stored_frames) / fps : -1.0;
     const double fraction = p.total_frames > 0 ? static_cast<double>(p.stored_frames) / p.total_frames : 0.0;
     printer.Show(fmt::format("upload {} {}/{} frames  {:.1f} MB/s  ETA {}", Bar(fraction, 30), p.stored_frames,
-                             p.total_frames, rate_mb, FormatSeconds(eta)));
+                             p.total_frames, rate_mb, FormatSeconds(eta)),
+                 /*force=*/p.stored_frames == p.total_frames);
   });
   printer.Finish();
   if (!result.ok()) return Fail(command, result.status());
