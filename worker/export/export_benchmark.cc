@@ -43,9 +43,16 @@ void BM_EncodeDraco(benchmark::State& state) {
   DracoOptions options;
   options.position_bits = static_cast<int>(state.range(1));
   options.compression_level = static_cast<int>(state.range(2));
+  if (state.range(3) >= 0) options.normal_bits = static_cast<int>(state.range(3));
+  TriangleMesh without_colors;
+  if (state.range(4) == 0) {
+    without_colors = mesh;
+    without_colors.colors.clear();
+  }
+  const TriangleMesh& encoded_mesh = state.range(4) == 0 ? without_colors : mesh;
   size_t bytes = 0;
   for (auto _ : state) {
-    auto encoded = EncodeDraco(mesh, options);
+    auto encoded = EncodeDraco(encoded_mesh, options);
     if (!encoded.ok()) {
       state.SkipWithError(std::string(encoded.status().message()).c_str());
       return;
@@ -58,8 +65,13 @@ void BM_EncodeDraco(benchmark::State& state) {
   state.counters["ply_MB"] = PlySize(mesh) / 1048576.0;
   state.counters["ply_over_drc"] = static_cast<double>(PlySize(mesh)) / static_cast<double>(bytes);
 }
+// Args: mesh variant, position bits, compression level, normal bits (-1 = default 8, 0 = none),
+// colours (1 = with). The size ratio is always against the float32 PLY of the full mesh.
 BENCHMARK(BM_EncodeDraco)
-    ->ArgsProduct({{0, 1}, {11, 14}, {7, 10}})
+    ->ArgsProduct({{0, 1}, {11, 14}, {7, 10}, {-1}, {1}})
+    ->Args({1, 11, 10, 6, 1})
+    ->Args({1, 11, 10, 0, 1})
+    ->Args({1, 11, 10, 0, 0})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -474,6 +474,7 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
         float previous_t = 0.0f;
         bool hit = false;
         float t_hit = 0.0f;
+        Eigen::Vector3f gradient = Eigen::Vector3f::Zero(), color = Eigen::Vector3f::Zero();
         while (t < t_end) {
           const Eigen::Vector3f p = origin + direction * t;
           const int x = FloorToInt(p.x() + 0.5f), y = FloorToInt(p.y() + 0.5f), z = FloorToInt(p.z() + 0.5f);
@@ -543,19 +544,23 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
               f_b = value;
             }
             if (!have_a) break;
-            // One regula falsi step on the trilinear TSDF, then the final linear interpolation.
+            // One regula falsi step on the trilinear TSDF; that evaluation also gives the normal
+            // and colour (a fraction of a voxel from the final point), then the final linear
+            // interpolation gives the vertex.
             float t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
             float value;
-            if (impl.Trilinear(origin + direction * t_star, &value, nullptr, nullptr) && f_a > f_b) {
-              if (value > 0.0f) {
-                t_a = t_star;
-                f_a = value;
-              } else {
-                t_b = t_star;
-                f_b = value;
-              }
-              if (f_a > f_b) t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
+            if (!impl.Trilinear(origin + direction * t_star, &value, &gradient,
+                                with_color ? &color : nullptr)) {
+              break;
             }
+            if (value > 0.0f) {
+              t_a = t_star;
+              f_a = value;
+            } else {
+              t_b = t_star;
+              f_b = value;
+            }
+            if (f_a > f_b) t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
             t_hit = t_star;
             hit = true;
             break;
@@ -565,12 +570,6 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
           t += std::max(fine_step, 0.8f * f * truncation * inv_ray_length);
         }
         if (!hit) continue;
-        float value;
-        Eigen::Vector3f gradient, color;
-        if (!impl.Trilinear(origin + direction * t_hit, &value, &gradient,
-                            with_color ? &color : nullptr)) {
-          continue;
-        }
         const float gradient_norm = gradient.norm();
         if (!(gradient_norm > 1e-6f)) continue;
         const Eigen::Vector3f normal = camera_R_world * (gradient / gradient_norm);

@@ -5,8 +5,18 @@
 // allocated, so memory grows with the observed surface, not the bounding box. Each voxel holds
 // a TSDF value in [-1, 1] (units of the truncation distance), its weight, and a colour.
 //
+// Integration (Curless & Levoy's weighted running average, as in KinectFusion): every voxel of the
+// blocks touched by the truncation band of the depth pixels is projected into the depth image
+// (nearest pixel); with d the measured depth and z the voxel's depth in the camera,
+//   sdf = d - z (projective distance along the optical axis), skipped when sdf < -truncation,
+//   f = min(1, sdf / truncation),  w = weight_per_pixel (1 by default),
+//   tsdf <- (tsdf * W + f * w) / (W + w),  colour likewise (only where |sdf| < truncation),
+//   W <- min(W + w, max_weight).
+// Blocks are allocated along each sampled pixel's ray over [d - truncation, d + truncation] and kept
+// only if a voxel was updated, so memory is bounded by the observed surface (x its band).
+//
 // Thread safety: Integrate() and Raycast() parallelise internally; the object itself is not safe
-// for concurrent calls.
+// for concurrent calls (concurrent const calls are fine).
 #pragma once
 
 #include <array>
@@ -71,11 +81,23 @@ class TsdfVolume {
   // Fuses one depth image (metres, CV_32FC1, 0 or NaN = no measurement; undistorted, in the frame
   // of `camera`) and its registered colour (CV_8UC3 BGR, same size; may be empty) seen from
   // world_from_camera. `weight_per_pixel` (CV_32FC1, optional) scales each pixel's contribution
-  // (the depth noise model's inverse variance, normalised).
+  // (the depth noise model's inverse variance, normalised); pixels with weight <= 0 are skipped.
+  // A depth image of another type or size than `camera` says is ignored (nothing is integrated);
+  // a colour or weight image of the wrong type or size is ignored. The camera's distortion is not
+  // used (the depth must already be undistorted).
   void Integrate(const cv::Mat& depth_m, const cv::Mat& color_bgr, const PinholeCamera& camera,
                  const Rigid3d& world_from_camera, const cv::Mat& weight_per_pixel = cv::Mat());
 
   // Ray-casts the zero crossing for every pixel of `camera` (no distortion) from world_from_camera.
+  // Each ray starts at the nearest allocated near-surface block of its 8x8 pixel tile (never before
+  // depth_min), skips empty 32^3-voxel regions and unallocated blocks, steps by
+  // max(voxel, 0.8 * tsdf * truncation) through observed space and stops at the first +/- crossing
+  // (a ray entering negative space from unobserved space stops with no surface). The crossing is
+  // refined on the trilinear TSDF (one regula falsi step); the normal is the normalised gradient
+  // of the trilinear interpolant there, pointing towards the camera side (free space).
+  // vertex_map and normal_map are in the CAMERA frame (vertex = ray * depth, z = depth along the
+  // optical axis); both are NaN where there is no surface or where the 8 voxels around the
+  // crossing are not all observed. color_map (with_color) is the trilinear voxel colour, BGR.
   RaycastResult Raycast(const PinholeCamera& camera, const Rigid3d& world_from_camera,
                         bool with_color = false) const;
 
