@@ -1,0 +1,99 @@
+// The RGB front end of the pipeline (Tang et al. 2016, §3.3.1-3.3.2, up to the SfM): SIFT features
+// of every frame, sequential matching, F/H RANSAC, tracks, Algorithm 1 with the registered depth and
+// the initial (depth odometry) poses, and key frames by eq. 8.
+//
+// Frames are loaded one at a time through a callback; only key-point positions, their depth points
+// and the descriptors of the frames still to be matched against (the last `match_window` frames and
+// the previous key frame) are held, so 200 frames cost a few tens of MB.
+//
+// Matching: frame i is matched with frames i-1 ... i-match_window and with the previous key frame;
+// every pair's matches pass the ratio + symmetric test and the F/H RANSAC (matching.h) and are joined
+// into tracks (tracks.h), which Algorithm 1 (false_match_rejection.h) then filters.
+//
+// Counts for report.json "rejection" (in pairwise matches, summed over all matched pairs):
+//   matches_in:           matches after the ratio and symmetric tests,
+//   rejected_ransac:      of those, rejected by the F/H RANSAC,
+//   rejected_depth_aided: of the RANSAC inliers, those whose two observations are not both kept in
+//                         one track by Algorithm 1 (including tracks dropped as contradictory).
+//
+// Depth: the pixel's raw depth is read at the key point's raw (distorted) position rounded to the
+// nearest pixel; it must be registered to the colour image (RgbdCalibration::
+// depth_registered_to_color). Unregistered depth is not used: every track then skips the depth test.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "common/dataset/frame.h"
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+#include "worker/features/false_match_rejection.h"
+#include "worker/features/keyframes.h"
+#include "worker/features/matching.h"
+#include "worker/features/sift.h"
+#include "worker/features/tracks.h"
+
+namespace rgbd {
+
+struct RgbFrontEndOptions {
+  SiftOptions sift;
+  MatchOptions match;
+  VerificationOptions verification;
+  FalseMatchOptions rejection;  // Algorithm 1, including the 8 m depth range
+  KeyFrameOptions key_frames;
+  int match_window = 2;  // frame i is matched with the previous match_window frames (>= 1)
+
+  bool Check(std::string* why) const;
+};
+
+// report.json "rejection".
+struct RejectionCounts {
+  int64_t matches_in = 0;
+  int64_t rejected_ransac = 0;
+  int64_t rejected_depth_aided = 0;
+};
+
+struct RgbFrameStats {
+  int num_features = 0;
+  int num_matches_previous = 0;      // verified matches with frame i-1
+  bool is_key_frame = false;
+  double baseline_m = 0.0;           // B_l to the previous key frame (eq. 8)
+  double correspondence_ratio = 0.0; // R_c with the previous key frame (eq. 8)
+  double seconds = 0.0;              // load + features + matching of this frame
+};
+
+struct RgbFrontEndResult {
+  std::vector<int> key_frames;       // frame indices, ascending; frame 0 first
+  std::vector<Track> tracks;         // Algorithm 1's kept tracks: undistorted pixels in all frames,
+                                     // point_in_world in the initial poses' world frame
+  PinholeCamera camera;              // the ideal (undistorted) colour camera of the tracks' pixels
+  RejectionCounts rejection;
+  TrackBuildStats track_stats;       // before Algorithm 1
+  FalseMatchStats false_match_stats;
+  std::vector<RgbFrameStats> frames;
+  int64_t matched_pairs = 0;
+  int64_t pairs_without_model = 0;   // pairs rejected as a whole (too few matches / no model)
+  double seconds_features = 0.0;     // SIFT
+  double seconds_matching = 0.0;     // FLANN + F/H RANSAC
+  double seconds_rejection = 0.0;    // tracks + Algorithm 1
+  double seconds_total = 0.0;
+
+  // Tracks restricted to the key frames, with >= min_views key-frame observations.
+  std::vector<Track> KeyFrameTracks(int min_views = 2) const;
+  std::string BriefReport() const;
+};
+
+using FrameLoader = std::function<absl::StatusOr<RgbdFrame>(int index)>;
+
+// Runs the front end over frames 0 .. num_frames-1. `world_from_camera[i]` is frame i's initial
+// pose (colour camera). Fails on bad options, a pose count that differs from num_frames, or a frame
+// that cannot be loaded or described.
+absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
+                                                 const RgbdCalibration& calibration,
+                                                 const std::vector<Rigid3d>& world_from_camera,
+                                                 const RgbFrontEndOptions& options = {});
+
+}  // namespace rgbd
