@@ -21,5 +21,7 @@ rgbd_benchmark(codec_benchmark SOURCES codec_benchmark.cc codec_test_data.cc
 # libFuzzer targets, only with clang: cmake -DCMAKE_CXX_COMPILER=clang++ -DRGBD_BUILD_FUZZERS=ON
 option(RGBD_BUILD_FUZZERS "Build the libFuzzer targets (clang only)" OFF)
 if(RGBD_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  target_compile_options(rgbd_codec PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+  target_link_options(rgbd_codec PUBLIC -fsanitize=address,undefined)
   add_subdirectory(fuzz)
 endif()

@@ -12,9 +12,13 @@
 //    non-zero pixels, the non-zero pixels as zig-zag deltas of the previous non-zero pixel, all
 //    numbers as variable-length nibbles (3 value bits + 1 continuation bit), packed into 32-bit
 //    little-endian words, first nibble in the high bits.
-//  - kZstdDelta: a zstd frame over the zig-zag residual of a per-pixel predictor (left, up,
-//    average or LOCO-I median edge detector), the residuals split into a low- and a high-byte
-//    plane (or interleaved); predictor and layout are recorded in the payload.
+//  - kZstdDelta: a zstd frame (with zstd's content checksum) over the zig-zag residuals of a
+//    per-pixel predictor (left, up, average or LOCO-I median edge detector), split into a low-
+//    and a high-byte plane (or interleaved), optionally after a palette transform (each pixel
+//    replaced by its index among the frame's sorted distinct values, which for a Kinect-style
+//    disparity sensor are a few hundred). Predictor, layout and palette are recorded in the
+//    payload; the encoder uses the up predictor, planes, palette and zstd level 1
+//    (common/codec/internal/codecs.h has the exact layout).
 //  - kPng16: a standard 16-bit greyscale PNG (readable by any PNG tool), size checked from IHDR.
 //  kRvl and kZstdDelta start with a 16-byte header: magic "RGBD", format version (1), codec id
 //  (1 or 2), a codec parameter byte, a zero byte, width and height as uint32 little-endian. The
@@ -39,7 +43,8 @@ enum class DepthCodec { kRvl = 1, kZstdDelta = 2, kPng16 = 3 };
 enum class ColorCodec { kJpeg = 1, kPng = 2 };
 
 // The depth codec the clients send by default: the best ratio for its speed on the TUM frames
-// (docs/benchmarks.md, "Frame codec").
+// (docs/benchmarks.md, "Frame codec": about 9.5x smaller than raw, 1.8x PNG's ratio, at about
+// 4x the encode speed of OpenCV's default PNG and 20x that of libpng's default level).
 inline constexpr DepthCodec kDefaultDepthCodec = DepthCodec::kZstdDelta;
 
 // Images accepted by the codecs: 1 <= width, height <= kMaxImageSide and
