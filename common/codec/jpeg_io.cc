@@ -10,6 +10,9 @@
 #include <cstdio>
 
 #include <jpeglib.h>
+#ifndef JCS_EXTENSIONS
+#error "jpeg_io.cc needs libjpeg-turbo's JCS_EXT_BGR (Debian: libjpeg62-turbo-dev)"
+#endif
 
 #include <csetjmp>
 #include <cstring>
