@@ -122,7 +122,7 @@ struct RunResult {
   int code = -1;
   std::string out;
 };
-inline RunResult Run(const std::vector<std::string>& argv, const std::string& stderr_path = "/dev/null") {
+inline RunResult RunProgram(const std::vector<std::string>& argv, const std::string& stderr_path = "/dev/null") {
   Process process;
   RunResult result;
   if (!process.Start(argv, stderr_path)) return result;
@@ -142,7 +142,7 @@ class ServerProcess {
   explicit ServerProcess(std::filesystem::path data) : data_(std::move(data)) {}
 
   std::string Token(const std::string& name, const std::string& role) {
-    RunResult r = Run({Bin("rgbd-server"), "token", "create", "--data", data_.string(), "--name", name, "--role", role},
+    RunResult r = RunProgram({Bin("rgbd-server"), "token", "create", "--data", data_.string(), "--name", name, "--role", role},
                       (data_ / "token.log").string());
     EXPECT_EQ(r.code, 0) << "token create failed";
     return Trim(r.out);

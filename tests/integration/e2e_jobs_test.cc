@@ -29,7 +29,7 @@ TEST(E2eJobsTest, UploadWatchFetchEval) {
     std::vector<std::string> argv = {Bin("rgbd")};
     argv.insert(argv.end(), args.begin(), args.end());
     argv.insert(argv.end(), auth.begin(), auth.end());
-    return e2e::Run(argv, (dir / "cli.log").string());
+    return RunProgram(argv, (dir / "cli.log").string());
   };
 
   RunResult upload = cli({"upload", TumDir(), "--max-frames", "60", "--json"});
@@ -67,7 +67,7 @@ TEST(E2eJobsTest, UploadWatchFetchEval) {
   EXPECT_GT(mesh.value()->num_faces(), 100u);
 
   // trajectory.txt evaluates against the ground truth.
-  RunResult eval = e2e::Run({Bin("rgbd"), "eval", "--gt", TumDir() + "/groundtruth.txt", "--est", (out / "trajectory.txt").string(),
+  RunResult eval = RunProgram({Bin("rgbd"), "eval", "--gt", TumDir() + "/groundtruth.txt", "--est", (out / "trajectory.txt").string(),
                         "--json"},
                        (dir / "cli.log").string());
   ASSERT_EQ(eval.code, 0) << ReadFile(dir / "cli.log");
