@@ -302,6 +302,7 @@ absl::StatusOr<UploadResult> Upload(const Connection& connection, const std::str
       const Clock::time_point stream_start = Clock::now();
       absl::Status local_error;
       bool write_failed = false;
+      bool stalled = false;
       for (size_t pos = 0; pos < missing.size(); ++pos) {
         absl::StatusOr<v1::Frame> frame = prefetcher.Take(pos);
         if (!frame.ok()) {
@@ -315,9 +316,15 @@ absl::StatusOr<UploadResult> Upload(const Connection& connection, const std::str
         }
         {
           std::unique_lock<std::mutex> lock(mutex);
-          cv.wait(lock, [&] {
+          // A full window with no acknowledgement for ack_timeout: the server is stuck; drop the
+          // stream and retry like a dropped connection.
+          const bool ready = cv.wait_for(lock, options.ack_timeout, [&] {
             return reader_done || !outcome.rejected.ok() || static_cast<int>(in_flight.size()) < options.window;
           });
+          if (!ready) {
+            stalled = true;
+            break;
+          }
           if (reader_done || !outcome.rejected.ok()) break;
           in_flight.insert(frame->index());
           ++outcome.sent;
@@ -329,9 +336,10 @@ absl::StatusOr<UploadResult> Upload(const Connection& connection, const std::str
         }
       }
       if (!write_failed) stream->WritesDone();
-      if (!local_error.ok() || !outcome.rejected.ok()) context->TryCancel();
+      if (!local_error.ok() || !outcome.rejected.ok() || stalled) context->TryCancel();
       reader.join();
       outcome.status = FromGrpc(stream->Finish());
+      if (stalled) outcome.status = absl::DeadlineExceededError("no acknowledgement within the ack timeout");
       if (!local_error.ok()) return local_error;
     }
     result.frames_sent += outcome.sent;

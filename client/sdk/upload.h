@@ -38,6 +38,8 @@ struct UploadOptions {
   std::chrono::milliseconds initial_backoff{200};
   std::chrono::milliseconds max_backoff{5000};
   std::chrono::milliseconds call_timeout{30000};  // deadline of each unary call
+  // A full window without any acknowledgement for this long counts as a dropped stream.
+  std::chrono::milliseconds ack_timeout{30000};
 
   bool Check(std::string* why) const;
 };
