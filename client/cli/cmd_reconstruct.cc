@@ -9,7 +9,7 @@ namespace rgbd::cli {
 
 void RegisterReconstruct(CLI::App& app) {
   struct Args {
-    std::string dataset, out, format = "auto", calibration, config;
+    std::string dataset, out, format = "auto", calibration, config, odometry_target;
     int every = 1, max_frames = 0, threads = 0;
     double depth_min = -1, depth_max = -1, voxel = -1, fps = 30.0;
     bool no_rgb = false, json = false, quiet = false;
@@ -32,6 +32,9 @@ void RegisterReconstruct(CLI::App& app) {
   cmd->add_option("--depth-max", args->depth_max, "Ignore depth beyond M metres (default 4.0; the range-extension experiment)");
   cmd->add_option("--voxel", args->voxel, "TSDF voxel size in metres (default 0.01)");
   cmd->add_option("--threads", args->threads, "Worker threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--odometry-target", args->odometry_target,
+                  "What each frame is aligned to: model (TSDF ray-cast, default), keyframe or frame")
+      ->check(CLI::IsMember({"model", "keyframe", "frame"}));
   cmd->add_flag("--no-rgb", args->no_rgb, "Run the depth side alone (no RGB stages)");
   cmd->add_flag("--json", args->json, "Print report.json on stdout when done");
   cmd->add_flag("--quiet", args->quiet, "No progress on stderr");
@@ -66,6 +69,7 @@ void RegisterReconstruct(CLI::App& app) {
     if (args->voxel > 0) config["voxel_size"] = args->voxel;
     if (args->threads > 0) config["threads"] = args->threads;
     if (args->no_rgb) config["no_rgb"] = true;
+    if (!args->odometry_target.empty()) config["odometry_target"] = args->odometry_target;
     auto options = PipelineOptions::FromJson(config);
     if (!options.ok()) return fail(std::string(options.status().message()));
 

@@ -25,10 +25,13 @@
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
 #include "common/util/status_macros.h"
-#include "worker/export/draco_io.h"
+#include "worker/export/draco_codec.h"
+#include "worker/export/file_util.h"
 #include "worker/export/ply_io.h"
 #include "worker/fusion/tsdf_volume.h"
+#include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
+#include "worker/meshing/mesh_cleanup.h"
 #include "worker/odometry/depth_odometry.h"
 
 namespace rgbd {
@@ -143,20 +146,6 @@ double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& 
   return ranges[k];
 }
 
-absl::Status WriteFile(const fs::path& path, const std::string& bytes) {
-  const fs::path temp = path.string() + ".tmp";
-  {
-    std::ofstream out(temp, std::ios::binary);
-    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", temp.string()));
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    if (!out) return absl::DataLossError(absl::StrCat("write failed: ", temp.string()));
-  }
-  std::error_code error;
-  fs::rename(temp, path, error);
-  if (error) return absl::InternalError(absl::StrCat("cannot rename ", temp.string(), ": ", error.message()));
-  return absl::OkStatus();
-}
-
 // Key frames by the paper's baseline criterion (§3.3.2, eq. 8: baseline over 10 cm from the
 // initial poses); a rotation over 15 degrees also starts one, since a pure rotation sees new
 // surfaces without a baseline. The correspondence-ratio half of eq. 8 needs the features of §3.3.1.
@@ -200,6 +189,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   odometry_options.depth.depth_min = options.depth_min;
   odometry_options.depth.depth_max = options.depth_max;
   odometry_options.icp.threads = options.threads;
+  const bool frame_to_model = options.odometry_target == "model";
+  odometry_options.target_mode =
+      options.odometry_target == "keyframe" ? OdometryTargetMode::kKeyframe : OdometryTargetMode::kPreviousFrame;
   DepthOdometry odometry(calibration, odometry_options);
   RETURN_IF_ERROR(odometry.status());
   const PinholeCamera fusion_camera = odometry.undistorted_camera();
@@ -237,7 +229,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       stages.Add("decode", decode_seconds);
 
       Stopwatch watch;
-      if (i > 0) {
+      if (frame_to_model && i > 0) {
         const RaycastResult prediction = volume.Raycast(fusion_camera, odometry.world_from_camera());
         RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, fusion_camera,
                                                 odometry.world_from_camera()));
@@ -267,7 +259,17 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(progress.Report("meshing", 0.0, 0.80, 0.95));
   Stopwatch watch;
   MeshingOptions meshing_options;
+  meshing_options.threads = options.threads;
   TriangleMesh mesh = ExtractMesh(volume, meshing_options);
+  const size_t raw_vertices = mesh.num_vertices();
+  ComponentOptions component_options;
+  const ComponentReport components = RemoveSmallComponents(&mesh, component_options);
+  DecimationReport decimation;
+  if (options.decimation_error > 0) {
+    DecimationOptions decimation_options;
+    decimation_options.max_error = options.decimation_error;
+    decimation = Decimate(&mesh, decimation_options);
+  }
   stages.Add("meshing", watch.Seconds());
 
   // Export.
@@ -278,9 +280,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   draco_options.position_bits = options.draco_position_bits;
   draco_options.compression_level = options.draco_compression_level;
   ASSIGN_OR_RETURN(const std::string draco_bytes, EncodeDraco(mesh, draco_options));
-  RETURN_IF_ERROR(WriteFile(out / "mesh.drc", draco_bytes));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
   // Until the RGB stages land the enhanced model is the depth model.
-  RETURN_IF_ERROR(WriteFile(out / "mesh_depth_only.drc", draco_bytes));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), draco_bytes));
   RETURN_IF_ERROR(WritePly((out / "mesh.ply").string(), mesh));
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 
@@ -317,15 +319,18 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                     {"vertices_depth_only", mesh.positions.size()},
                     {"max_range_m", range},
                     {"max_range_depth_only_m", range},
+                    {"vertices_marching_cubes", raw_vertices},
+                    {"removed_components", components.removed_components},
+                    {"decimation_collapses", decimation.collapses},
                     {"draco_bytes", draco_bytes.size()}};
   report["odometry"] = {{"fallbacks", fallbacks},
                         {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
-                        {"target", "model"}};
+                        {"target", options.odometry_target}};
   report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();
-  RETURN_IF_ERROR(WriteFile(out / "report.json", report.dump(2) + "\n"));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "report.json").string(), report.dump(2) + "\n"));
   RETURN_IF_ERROR(progress.Report("export", 1.0, 0.95, 1.0));
   return PipelineResult{report, output_dir};
 }

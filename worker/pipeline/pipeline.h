@@ -45,6 +45,12 @@ struct PipelineOptions {
   double voxel_size = 0.01;      // TSDF voxel edge, metres
   double truncation = 0.04;      // TSDF truncation distance, metres
   int threads = 0;               // worker threads; 0 = hardware concurrency
+  // What the odometry aligns each frame to: "model" (the TSDF ray-cast at the last pose,
+  // frame-to-model), "keyframe" or "frame" (the previous frame). docs/odometry.md measures them.
+  std::string odometry_target = "model";
+  // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Half a voxel
+  // keeps the simplified mesh within the TSDF's own resolution.
+  double decimation_error = 0.005;
   int draco_position_bits = 11;  // Draco position quantization
   int draco_compression_level = 7;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
   uint64_t random_seed = 42;     // every randomized stage draws from this, so runs repeat

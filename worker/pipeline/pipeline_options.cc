@@ -13,6 +13,10 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "voxel_size must be in (0.001, 0.5) metres";
   } else if (!(truncation >= 2.0 * voxel_size)) {
     *why = "truncation must be at least 2 voxels";
+  } else if (!(decimation_error >= 0.0)) {
+    *why = "decimation_error must be >= 0";
+  } else if (odometry_target != "model" && odometry_target != "keyframe" && odometry_target != "frame") {
+    *why = "odometry_target must be model, keyframe or frame";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
@@ -32,6 +36,8 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"voxel_size", voxel_size},
           {"truncation", truncation},
           {"threads", threads},
+          {"odometry_target", odometry_target},
+          {"decimation_error", decimation_error},
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
           {"random_seed", random_seed}};
@@ -53,6 +59,10 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.voxel_size = value.get<double>();
       } else if (key == "truncation") {
         options.truncation = value.get<double>();
+      } else if (key == "decimation_error") {
+        options.decimation_error = value.get<double>();
+      } else if (key == "odometry_target") {
+        options.odometry_target = value.get<std::string>();
       } else if (key == "threads") {
         options.threads = value.get<int>();
       } else if (key == "draco_position_bits") {
