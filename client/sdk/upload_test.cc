@@ -123,6 +123,20 @@ TEST_F(UploadTest, DifferentArgumentsMakeADifferentSession) {
   EXPECT_NE(key, UploadClientKey(kTum, other));
 }
 
+TEST_F(UploadTest, LiveSessionsArePacedAtTheRate) {
+  options_.dataset.max_frames = 5;
+  options_.live = true;
+  options_.rate_hz = 10.0;
+  const auto start = std::chrono::steady_clock::now();
+  auto result = Upload(*connection_, kTum, options_);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_GE(seconds, 0.4) << "5 frames at 10 Hz span 4 periods (unpaced they take about 0.1 s)";
+  std::lock_guard<std::mutex> lock(server_.mutex);
+  EXPECT_TRUE(server_.sessions.at(result->session_id).live());
+  EXPECT_EQ(server_.frames[result->session_id].size(), 5u);
+}
+
 TEST_F(UploadTest, WrongTokenFailsWithoutRetrying) {
   ChannelOptions channel;
   channel.server = server_.address();
