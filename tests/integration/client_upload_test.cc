@@ -186,3 +186,43 @@ TEST_F(ClientUploadTest, AnUploadRidesOutAServerRestartByItself) {
 
 }  // namespace
 }  // namespace rgbd::e2e
+
+namespace rgbd::e2e {
+namespace {
+
+TEST(ClientTlsTest, UploadsOverTlsWithTheServersCertificateAndFailsWithout) {
+  const std::filesystem::path dir = FreshDir("tls");
+  const std::string key = (dir / "key.pem").string(), cert = (dir / "cert.pem").string();
+  RunResult openssl = RunProgram({"/usr/bin/openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", key,
+                                  "-out", cert, "-days", "2", "-subj", "/CN=localhost", "-addext",
+                                  "subjectAltName=IP:127.0.0.1,DNS:localhost"});
+  ASSERT_EQ(openssl.code, 0) << "openssl could not make a test certificate";
+  ServerProcess server(dir / "data");
+  std::filesystem::create_directories(dir / "data");
+  const std::string token = server.Token("client", "client");
+  ASSERT_TRUE(server.Start({"--workers", "0", "--tls-cert", cert, "--tls-key", key})) << server.Log();
+
+  client::ChannelOptions channel;
+  channel.server = server.grpc();
+  channel.token = token;
+  channel.tls_ca_file = cert;
+  auto connection = client::Connection::Open(channel);
+  ASSERT_TRUE(connection.ok()) << connection.status();
+  client::UploadOptions options;
+  options.dataset.max_frames = 5;
+  auto result = client::Upload(*connection, TumDir(), options);
+  ASSERT_TRUE(result.ok()) << result.status() << "\n" << server.Log();
+  EXPECT_EQ(result->frames_sent, 5);
+
+  channel.tls_ca_file.clear();  // plain text to a TLS port
+  auto plain = client::Connection::Open(channel);
+  ASSERT_TRUE(plain.ok());
+  options.max_retries = 0;
+  options.call_timeout = std::chrono::milliseconds(3000);
+  EXPECT_FALSE(client::Upload(*plain, TumDir(), options).ok());
+  server.Kill(SIGTERM);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace rgbd::e2e
