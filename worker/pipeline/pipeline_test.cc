@@ -33,7 +33,12 @@ class SyntheticFrameSource : public FrameSource {
 
 testing::SyntheticSceneOptions SceneOptions() {
   testing::SyntheticSceneOptions options;
+  // Boxes standing in front of the walls the path looks at, so every view constrains all six
+  // degrees of freedom (a view of one bare wall would leave ICP free to slide along it).
   options.boxes.push_back({{0.8, -0.6, 0.0}, {1.3, 0.1, 0.9}});
+  options.boxes.push_back({{1.5, 0.3, 0.0}, {1.9, 0.7, 1.7}});
+  options.boxes.push_back({{1.4, 1.1, 0.0}, {1.8, 1.5, 0.8}});
+  options.boxes.push_back({{1.2, -1.5, 1.2}, {1.9, -0.9, 1.6}});
   options.boxes.push_back({{-1.2, 0.9, 0.0}, {-0.7, 1.4, 1.6}});
   return options;
 }
@@ -76,7 +81,8 @@ TEST(PipelineTest, SyntheticSequenceGivesAccurateTrajectoryAndAllArtifacts) {
   ASSERT_EQ(estimate->size(), 24u);
   const auto evaluation = EvaluateTrajectory(truth, *estimate);
   ASSERT_TRUE(evaluation.ok());
-  EXPECT_LT(evaluation->ate.rmse, 0.01);  // exact depth: millimetre-level tracking
+  // Exact depth: sub-millimetre frame-to-model tracking (measured 0.5 mm at 2 cm voxels).
+  EXPECT_LT(evaluation->ate.rmse, 0.003);
   fs::remove_all(out);
 }
 
