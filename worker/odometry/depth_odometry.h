@@ -55,7 +55,8 @@ const char* OdometryTargetKindName(OdometryTargetKind kind);
 struct DepthOdometryOptions {
   DepthPreprocessOptions depth;  // depth range, smoothing, pyramid
   IcpOptions icp;                // the aligner's options
-  OdometryTargetMode target_mode = OdometryTargetMode::kPreviousFrame;
+  // Target when no model prediction is supplied (docs/odometry.md: key frames beat frame-to-frame).
+  OdometryTargetMode target_mode = OdometryTargetMode::kKeyframe;
   MotionPrior motion_prior = MotionPrior::kConstantVelocity;
   Rigid3d initial_world_from_camera = Rigid3d::Identity();  // the first frame's pose
 

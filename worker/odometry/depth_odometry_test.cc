@@ -176,7 +176,7 @@ TEST(DepthOdometryTest, FlatWallFallsBackOnTheDegenerateHessian) {
 }
 
 TEST(DepthOdometryTest, ImplausibleMotionFallsBack) {
-  // Frames 3.6 cm apart but stamped 1/30 s apart: over 1 m/s, beyond a 0.05 m/s bound.
+  // Frames ~1.6 cm apart, stamped 1/30 s apart: about 0.5 m/s, beyond a 0.05 m/s bound.
   const SyntheticScene scene(SceneOptions());
   const std::vector<Rigid3d> path = CornerPath(12);
   DepthOdometryOptions options;
@@ -184,7 +184,7 @@ TEST(DepthOdometryTest, ImplausibleMotionFallsBack) {
   options.max_speed = 0.05;
   DepthOdometry odometry(scene.calibration(), options);
   ASSERT_TRUE(odometry.Track(scene.Render(path[0], 0, 0.0)).ok());
-  auto result = odometry.Track(scene.Render(path[3], 1, 1 / 30.0));
+  auto result = odometry.Track(scene.Render(path[1], 1, 1 / 30.0));
   ASSERT_TRUE(result.ok());
   EXPECT_TRUE(result->fell_back);
   EXPECT_NE(result->failure_reason.find("speed"), std::string::npos) << result->failure_reason;

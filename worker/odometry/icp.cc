@@ -254,7 +254,10 @@ bool IcpOptions::Check(std::string* why) const {
     return fail("max_normal_angle_deg must be in (0, 180]");
   }
   if (!(robust_scale > 0.0)) return fail("robust_scale must be > 0");
-  if (finest_level_stride < 1) return fail("finest_level_stride must be >= 1");
+  if (stride_per_level.empty()) return fail("stride_per_level is empty");
+  for (int stride : stride_per_level) {
+    if (stride < 1) return fail("stride_per_level must be >= 1");
+  }
   if (!(photometric_weight >= 0.0)) return fail("photometric_weight must be >= 0");
   if (!(photometric_robust_scale > 0.0)) return fail("photometric_robust_scale must be > 0");
   if (!(convergence_rotation >= 0.0) || !(convergence_translation >= 0.0)) {
@@ -297,7 +300,7 @@ absl::StatusOr<IcpResult> AlignPointToPlane(const DepthPyramid& source, const De
     const DepthLevel& source_level = source.levels[level];
     const DepthLevel& target_level = target.levels[level];
     LevelSettings settings;
-    settings.stride = level == 0 ? options.finest_level_stride : 1;
+    settings.stride = options.stride_per_level[std::min<size_t>(level, options.stride_per_level.size() - 1)];
     const size_t gate_index =
         std::min<size_t>(level, options.max_correspondence_distance.size() - 1);
     settings.max_distance = static_cast<float>(options.max_correspondence_distance[gate_index]);

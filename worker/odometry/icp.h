@@ -46,19 +46,20 @@ struct IcpOptions {
   std::vector<int> iterations_per_level = {6, 8, 10};
   // Correspondence distance gate |T p - q| per level (metres), index = level; the last entry is
   // used for deeper levels.
-  std::vector<double> max_correspondence_distance = {0.06, 0.10, 0.15};
+  std::vector<double> max_correspondence_distance = {0.03, 0.05, 0.10};
   double max_normal_angle_deg = 45.0;   // source/target normal compatibility gate
-  RobustLoss loss = RobustLoss::kHuber;
-  double robust_scale = 0.01;           // metres: Huber threshold / Tukey cut-off, geometric term
-  // Sub-sampling stride on the finest level (1 = every pixel, 2 = every other row and column).
-  int finest_level_stride = 2;
+  RobustLoss loss = RobustLoss::kTukey;
+  double robust_scale = 0.03;           // metres: Huber threshold / Tukey cut-off, geometric term
+  // Pixel sub-sampling stride per level, index = level (1 = every pixel, 2 = every other row and
+  // column); the last entry is used for deeper levels.
+  std::vector<int> stride_per_level = {4, 2, 1};
   // Photometric term (0 = off). Weight lambda of the squared intensity residual (intensity in
   // [0, 1]) relative to the squared point-to-plane residual in metres.
-  double photometric_weight = 0.0;
+  double photometric_weight = 0.01;
   double photometric_robust_scale = 0.05;  // Huber threshold of the intensity residual
   // Stop a level when the update's rotation (rad) and translation (m) both fall below these.
-  double convergence_rotation = 1e-5;
-  double convergence_translation = 1e-5;
+  double convergence_rotation = 1e-4;
+  double convergence_translation = 1e-4;
   // Levenberg-style damping added to the Hessian's diagonal, relative to its trace / 6, so a
   // degenerate system takes a bounded step instead of a huge one.
   double damping = 1e-6;

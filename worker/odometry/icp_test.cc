@@ -71,7 +71,7 @@ TEST_P(IcpMotionTest, RecoversAKnownMotionWithoutNoise) {
   const DepthPyramid source = Preprocess(scene, scene.Render(world_from_target * target_from_source));
   IcpOptions options;
   options.iterations_per_level = {15, 10, 10};
-  options.finest_level_stride = 1;
+  options.stride_per_level = {1};
   auto result = AlignPointToPlane(source, target, Rigid3d::Identity(), options);
   ASSERT_TRUE(result.ok()) << result.status();
   ExpectPoseNear(result->target_from_source, target_from_source, 0.1, 0.001);
@@ -92,7 +92,7 @@ TEST(IcpTest, PhotometricTermKeepsTheAlignmentExact) {
   ASSERT_TRUE(source.levels[0].has_intensity());
   IcpOptions options;
   options.iterations_per_level = {15, 10, 10};
-  options.finest_level_stride = 1;
+  options.stride_per_level = {1};
   options.photometric_weight = 0.01;
   auto result = AlignPointToPlane(source, target, Rigid3d::Identity(), options);
   ASSERT_TRUE(result.ok());
@@ -166,7 +166,7 @@ TEST(IcpTest, RejectsBadInput) {
   DepthPyramid empty;
   EXPECT_FALSE(AlignPointToPlane(empty, empty, Rigid3d::Identity(), IcpOptions()).ok());
   IcpOptions bad;
-  bad.finest_level_stride = 0;
+  bad.stride_per_level = {2, 0};
   std::string why;
   EXPECT_FALSE(bad.Check(&why));
   EXPECT_FALSE(why.empty());

@@ -3,8 +3,10 @@
 // `rgbd eval` or worker/odometry/eval_ate.py. A development tool, not one of the contract's programs.
 //
 //   odometry_tool DATASET --out TRAJ [--mode frame|keyframe|model] [--prior identity|velocity]
-//                 [--photometric W] [--stride N] [--max-frames N] [--threads N] [--verbose]
-//                 [--no-distortion] [--iters FINEST,...,COARSEST] [--loss none|huber|tukey] [--robust-scale M]
+// (--mode model, the default when worker/fusion is built, fuses every frame into a TsdfVolume and
+// tracks the next frame against its raycast, with the raycast colour for the photometric term.)
+//                 [--photometric W] [--strides FINEST,...] [--gates M,...] [--max-frames N] [--threads N] [--verbose]
+//                 [--no-distortion] [--iters FINEST,...,COARSEST] [--convergence X] [--loss none|huber|tukey] [--robust-scale M]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -32,9 +34,16 @@ int Fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string dataset_path, out_path, mode = "frame", prior = "velocity";
+#ifdef RGBD_ODOMETRY_TOOL_WITH_FUSION
+  std::string mode = "model";
+#else
+  std::string mode = "keyframe";
+#endif
+  std::string dataset_path, out_path, prior = "velocity";
   double photometric = -1.0;
-  int stride = -1, max_frames = 0, threads = 0;
+  int max_frames = 0, threads = 0;
+  std::string strides, gates;
+  double convergence = 0.0;
   bool verbose = false;
   bool no_distortion = false;
   std::string iterations, loss;
@@ -52,7 +61,9 @@ int main(int argc, char** argv) {
     else if (arg == "--mode") mode = next();
     else if (arg == "--prior") prior = next();
     else if (arg == "--photometric") photometric = std::stod(next());
-    else if (arg == "--stride") stride = std::stoi(next());
+    else if (arg == "--strides") strides = next();
+    else if (arg == "--gates") gates = next();
+    else if (arg == "--convergence") convergence = std::stod(next());
     else if (arg == "--max-frames") max_frames = std::stoi(next());
     else if (arg == "--threads") threads = std::stoi(next());
     else if (arg == "--verbose") verbose = true;
@@ -72,11 +83,33 @@ int main(int argc, char** argv) {
 
   rgbd::DepthOdometryOptions options;
   if (mode == "keyframe") options.target_mode = rgbd::OdometryTargetMode::kKeyframe;
-  else if (mode != "frame" && mode != "model") return Fail("unknown --mode " + mode);
+  else if (mode == "frame") options.target_mode = rgbd::OdometryTargetMode::kPreviousFrame;
+  else if (mode != "model") return Fail("unknown --mode " + mode);
   if (prior == "identity") options.motion_prior = rgbd::MotionPrior::kIdentity;
   else if (prior != "velocity") return Fail("unknown --prior " + prior);
   if (photometric >= 0.0) options.icp.photometric_weight = photometric;
-  if (stride > 0) options.icp.finest_level_stride = stride;
+  if (!strides.empty()) {
+    options.icp.stride_per_level.clear();
+    size_t begin = 0;
+    while (begin <= strides.size()) {
+      const size_t end = std::min(strides.find(',', begin), strides.size());
+      options.icp.stride_per_level.push_back(std::stoi(strides.substr(begin, end - begin)));
+      begin = end + 1;
+    }
+  }
+  if (!gates.empty()) {
+    options.icp.max_correspondence_distance.clear();
+    size_t begin = 0;
+    while (begin <= gates.size()) {
+      const size_t end = std::min(gates.find(',', begin), gates.size());
+      options.icp.max_correspondence_distance.push_back(std::stod(gates.substr(begin, end - begin)));
+      begin = end + 1;
+    }
+  }
+  if (convergence > 0.0) {
+    options.icp.convergence_rotation = convergence;
+    options.icp.convergence_translation = convergence;
+  }
   options.icp.threads = threads;
   if (!iterations.empty()) {
     options.icp.iterations_per_level.clear();
