@@ -111,7 +111,20 @@ class Heartbeater {
   void Loop() {
     std::unique_lock<std::mutex> lock(mutex_);
     while (!stopped_) {
-      v1::HeartbeatRequest request;
+      lock.unlock();
+      SendOnce();
+      lock.lock();
+      cv_.wait_for(lock, period_, [&] { return stopped_; });
+    }
+  }
+
+ public:
+  // Sends the current progress now (e.g. the final 100 % before completing the job).
+  void SendOnce() {
+    v1::HeartbeatRequest request;
+    std::chrono::milliseconds timeout;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
       request.set_job_id(job_id_);
       request.set_lease_id(lease_id_);
       request.set_stage(stage_);
@@ -123,29 +136,29 @@ class Heartbeater {
         stage->set_fraction(s.fraction);
         stage->set_seconds(std::chrono::duration<double>((s.name == stage_ ? Clock::now() : s.last) - s.first).count());
       }
-      lock.unlock();
-      v1::HeartbeatResponse response;
-      auto context = connection_.NewContext(std::min(call_timeout_, std::max(period_ * 3, std::chrono::milliseconds(2000))));
-      grpc::Status status = stub_.Heartbeat(context.get(), request, &response);
-      lock.lock();
-      if (status.ok()) {
-        ++sent_;
-        if (response.cancel()) cancel_ = true;
-        if (response.lease_lost()) lease_lost_ = true;
-        if (response.lease_ms() > 0) SetPeriod(configured_period_, response.lease_ms());
-      } else if (status.error_code() == grpc::StatusCode::NOT_FOUND ||
-                 status.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
-                 status.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
-        // The server no longer knows this lease as ours.
-        spdlog::warn("job {}: heartbeat refused ({}), treating the lease as lost", job_id_, status.error_message());
-        lease_lost_ = true;
-      } else {
-        spdlog::warn("job {}: heartbeat failed: {}", job_id_, status.error_message());
-      }
-      cv_.wait_for(lock, period_, [&] { return stopped_; });
+      timeout = std::min(call_timeout_, std::max(period_ * 3, std::chrono::milliseconds(2000)));
+    }
+    v1::HeartbeatResponse response;
+    auto context = connection_.NewContext(timeout);
+    grpc::Status status = stub_.Heartbeat(context.get(), request, &response);
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (status.ok()) {
+      ++sent_;
+      if (response.cancel()) cancel_ = true;
+      if (response.lease_lost()) lease_lost_ = true;
+      if (response.lease_ms() > 0) SetPeriod(configured_period_, response.lease_ms());
+    } else if (status.error_code() == grpc::StatusCode::NOT_FOUND ||
+               status.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
+               status.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
+      // The server no longer knows this lease as ours.
+      spdlog::warn("job {}: heartbeat refused ({}), treating the lease as lost", job_id_, status.error_message());
+      lease_lost_ = true;
+    } else {
+      spdlog::warn("job {}: heartbeat failed: {}", job_id_, status.error_message());
     }
   }
 
+ private:
   const client::Connection& connection_;
   v1::Worker::Stub& stub_;
   const std::string job_id_;
@@ -387,6 +400,8 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
     } else if (!upload_status.ok()) {
       fail("uploading the artifacts: " + std::string(upload_status.message()), true);
     } else {
+      heartbeater.Update("upload", 1.0, 1.0);
+      heartbeater.SendOnce();  // the final per-stage progress, before the job leaves `running`
       std::string report_json = result_report.dump();
       std::ifstream in(output / "report.json", std::ios::binary);
       if (in) report_json.assign(std::istreambuf_iterator<char>(in), {});

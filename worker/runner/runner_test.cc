@@ -227,6 +227,12 @@ TEST_F(RunnerTest, RunsAJobOverTheSessionsFramesAndUploadsEveryArtifact) {
   EXPECT_EQ(service_.completes, 1);
   EXPECT_EQ(service_.fails, 0);
   EXPECT_GE(service_.heartbeats, 1);
+  // The last heartbeat, sent before CompleteJob, reports every stage done.
+  EXPECT_DOUBLE_EQ(service_.last_heartbeat.progress(), 1.0);
+  EXPECT_EQ(service_.last_heartbeat.stage(), "upload");
+  for (const v1::StageProgress& stage : service_.last_heartbeat.stages()) {
+    EXPECT_DOUBLE_EQ(stage.fraction(), 1.0) << stage.name();
+  }
   EXPECT_FALSE(service_.worker_id.empty());
   EXPECT_FALSE(fs::exists(fs::path(Options().scratch_dir) / "job-1-lease-1")) << "scratch is cleaned";
 }
