@@ -298,22 +298,22 @@ absl::Status DepthPreprocessor::Process(const RgbdFrame& frame, DepthPyramid* py
   DepthLevel& base = pyramid->levels[0];
   base.camera = rays_[0].camera();
   RawDepthToMetres(frame.depth, units_per_metre_, options_.depth_min, options_.depth_max, &base.depth);
+  cv::Mat& smoothed = smoothed_levels_[0];
   if (options_.bilateral_diameter > 0) {
-    cv::bilateralFilter(base.depth, smoothed_, options_.bilateral_diameter,
+    cv::bilateralFilter(base.depth, smoothed, options_.bilateral_diameter,
                         options_.bilateral_sigma_depth, options_.bilateral_sigma_space,
                         cv::BORDER_REPLICATE);
     // Keep holes holes (the filter fills them with a blend of their neighbours).
-    for (int v = 0; v < smoothed_.rows; ++v) {
+    for (int v = 0; v < smoothed.rows; ++v) {
       const float* raw = base.depth.ptr<float>(v);
-      float* out = smoothed_.ptr<float>(v);
-      for (int u = 0; u < smoothed_.cols; ++u) {
+      float* out = smoothed.ptr<float>(v);
+      for (int u = 0; u < smoothed.cols; ++u) {
         if (raw[u] == 0.0f) out[u] = 0.0f;
       }
     }
   } else {
-    base.depth.copyTo(smoothed_);
+    base.depth.copyTo(smoothed);
   }
-  smoothed_.copyTo(smoothed_levels_[0]);
   if (with_intensity) {
     cv::cvtColor(frame.color, grey_u8_, cv::COLOR_BGR2GRAY);
     grey_u8_.convertTo(base.intensity, CV_32F, 1.0 / 255.0);

@@ -174,7 +174,7 @@ class DepthPreprocessor {
   std::vector<RayTable> rays_;
   cv::Mat undistort_map_x_, undistort_map_y_;  // CV_32FC1, pinhole pixel -> raw pixel
   // Scratch images, reused across frames.
-  cv::Mat smoothed_, smoothed_vertices_, grey_u8_, grey_;
+  cv::Mat smoothed_vertices_, grey_u8_;
   std::vector<cv::Mat> smoothed_levels_;
 };
 

@@ -153,7 +153,12 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
   const int stride = level.stride;
 
   NormalEquations total;
-  const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  // threads == 0: automatic. OpenMP's dynamic adjustment then sizes the team by the machine's
+  // load, so a busy machine runs fewer threads instead of stalling on descheduled ones at every
+  // barrier (measured: 2 threads on 2 loaded cores were 10x slower than 1, docs/odometry.md).
+  const bool automatic = options.threads == 0;
+  if (automatic) omp_set_dynamic(1);
+  const int threads = automatic ? omp_get_num_procs() : options.threads;
 #pragma omp parallel num_threads(threads)
   {
     NormalEquations local;

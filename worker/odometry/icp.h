@@ -63,7 +63,9 @@ struct IcpOptions {
   // Levenberg-style damping added to the Hessian's diagonal, relative to its trace / 6, so a
   // degenerate system takes a bounded step instead of a huge one.
   double damping = 1e-6;
-  int threads = 0;                      // 0 = OpenMP default
+  // Threads for the accumulation; 0 = automatic: up to the cores, fewer when the machine is busy
+  // (enables OpenMP's dynamic adjustment, omp_set_dynamic, for the calling thread).
+  int threads = 0;
 
   bool Check(std::string* why) const;
 };

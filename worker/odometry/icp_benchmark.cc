@@ -1,7 +1,7 @@
 // ICP per frame on real frames of TUM fr1/rpy (../shared/data): preprocessing of one frame, the
 // alignment of consecutive frames, and the whole DepthOdometry::Track() of a frame.
 //   build/bench/icp_benchmark [--benchmark_repetitions=5]
-// Skips (reports an error) when the dataset is not present.
+// Arg = IcpOptions::threads (0 = automatic). Skips (reports an error) without the dataset.
 #include <cstdlib>
 #include <string>
 
@@ -71,7 +71,7 @@ void BM_AlignPointToPlane(benchmark::State& state) {
     benchmark::DoNotOptimize(AlignPointToPlane(pyramids[k + 1], pyramids[k], Rigid3d::Identity(), options));
   }
 }
-BENCHMARK(BM_AlignPointToPlane)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_AlignPointToPlane)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Everything a frame costs the odometry: preprocessing + alignment + checks (default options).
 void BM_Track(benchmark::State& state) {
@@ -86,7 +86,7 @@ void BM_Track(benchmark::State& state) {
     benchmark::DoNotOptimize(odometry.Track(data.frames[i++ % data.frames.size()]));
   }
 }
-BENCHMARK(BM_Track)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Track)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace rgbd
