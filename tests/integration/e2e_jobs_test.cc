@@ -82,5 +82,100 @@ TEST(E2eJobsTest, UploadWatchFetchEval) {
   std::filesystem::remove_all(dir);
 }
 
+// The real rgbd-worker, started and killed by the test, against a server with short leases.
+class E2eWorkerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = FreshDir(::testing::UnitTest::GetInstance()->current_test_info()->name());
+    std::filesystem::create_directories(dir_ / "data");
+    server_ = std::make_unique<ServerProcess>(dir_ / "data");
+    client_token_ = server_->Token("client", "client");
+    worker_token_ = server_->Token("worker", "worker");
+    ASSERT_TRUE(server_->Start({"--workers", "0", "--lease-ms", "3000", "--max-attempts", "3"})) << server_->Log();
+  }
+  void TearDown() override {
+    workers_.clear();
+    server_.reset();
+    std::filesystem::remove_all(dir_);
+  }
+  Process& StartWorker(const std::string& id) {
+    workers_.push_back(std::make_unique<Process>());
+    EXPECT_TRUE(workers_.back()->Start({Bin("rgbd-worker"), "--server", server_->grpc(), "--token", worker_token_,
+                                        "--worker-id", id, "--scratch", (dir_ / id).string(), "--lease-wait-ms",
+                                        "1000"},
+                                       (dir_ / (id + ".log")).string()));
+    return *workers_.back();
+  }
+  RunResult Cli(std::vector<std::string> args) {
+    std::vector<std::string> argv = {Bin("rgbd")};
+    argv.insert(argv.end(), args.begin(), args.end());
+    argv.insert(argv.end(), {"--server", server_->grpc(), "--token", client_token_});
+    return RunProgram(argv, (dir_ / "cli.log").string());
+  }
+  nlohmann::json Status(const std::string& job) {
+    RunResult status = Cli({"status", job, "--json"});
+    EXPECT_EQ(status.code, 0);
+    return status.code == 0 ? nlohmann::json::parse(status.out) : nlohmann::json::object();
+  }
+  // Polls `rgbd status` until `until` holds or `seconds` pass.
+  nlohmann::json WaitFor(const std::string& job, const std::function<bool(const nlohmann::json&)>& until,
+                         double seconds) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    nlohmann::json last;
+    while (std::chrono::steady_clock::now() < deadline) {
+      last = Status(job);
+      if (!last.empty() && until(last)) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return last;
+  }
+  std::string Upload(int frames) {
+    RunResult upload = Cli({"upload", TumDir(), "--max-frames", std::to_string(frames), "--json", "--quiet"});
+    EXPECT_EQ(upload.code, 0) << ReadFile(dir_ / "cli.log");
+    return upload.code == 0 ? nlohmann::json::parse(upload.out).at("job").get<std::string>() : "";
+  }
+
+  std::filesystem::path dir_;
+  std::unique_ptr<ServerProcess> server_;
+  std::string client_token_, worker_token_;
+  std::vector<std::unique_ptr<Process>> workers_;
+};
+
+TEST_F(E2eWorkerTest, KillNineAWorkerMidJobAndTheJobStillSucceeds) {
+  const std::string job = Upload(60);
+  ASSERT_FALSE(job.empty());
+  Process& first = StartWorker("worker-a");
+  nlohmann::json running = WaitFor(job, [](const nlohmann::json& j) { return j.value("progress", 0.0) > 0.05; }, 120);
+  ASSERT_EQ(running.value("state", ""), "running") << running.dump();
+  first.Kill(SIGKILL);
+  StartWorker("worker-b");
+  RunResult watch = Cli({"watch", job, "--json", "--quiet"});
+  ASSERT_EQ(watch.code, 0) << ReadFile(dir_ / "cli.log") << "\n" << server_->Log();
+  const nlohmann::json done = nlohmann::json::parse(watch.out);
+  EXPECT_EQ(done.at("state"), "succeeded");
+  EXPECT_EQ(done.at("worker"), "worker-b");
+  EXPECT_EQ(done.at("attempts"), 2);
+}
+
+TEST_F(E2eWorkerTest, CancelARunningJobAndItsWorkerTakesTheNext) {
+  const std::string job = Upload(60);
+  ASSERT_FALSE(job.empty());
+  StartWorker("worker-c");
+  nlohmann::json running = WaitFor(job, [](const nlohmann::json& j) { return j.value("progress", 0.0) > 0.05; }, 120);
+  ASSERT_EQ(running.value("state", ""), "running") << running.dump();
+  const auto cancel_time = std::chrono::steady_clock::now();
+  ASSERT_EQ(Cli({"cancel", job}).code, 0);
+  nlohmann::json canceled = WaitFor(job, [](const nlohmann::json& j) { return j.value("state", "") == "canceled"; }, 5);
+  EXPECT_EQ(canceled.value("state", ""), "canceled");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - cancel_time).count(), 5.0);
+  // The worker stops the canceled pipeline and leases the next job within seconds.
+  const std::string next = Upload(20);
+  nlohmann::json taken = WaitFor(next, [](const nlohmann::json& j) { return j.value("state", "") != "queued"; }, 15);
+  EXPECT_EQ(taken.value("worker", ""), "worker-c") << taken.dump();
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - cancel_time).count(), 15.0);
+  RunResult watch = Cli({"watch", next, "--json", "--quiet"});
+  EXPECT_EQ(watch.code, 0) << ReadFile(dir_ / "cli.log");
+}
+
 }  // namespace
 }  // namespace rgbd::e2e
