@@ -1,0 +1,201 @@
+// optimization_tool: the joint optimization of §3.4.2 over a dataset, for measuring it (not one of
+// the contract's programs). Reads the ICP poses (a TUM trajectory from bench/odometry_tool), runs
+// the RGB front end (worker/features RunRgbFrontEnd) with them, detects loops among its key frames,
+// optimizes, and writes the optimized trajectory (TUM, colour timestamps, world_from_camera).
+//
+//   optimization_tool DATASET --poses ICP_TRAJ --out OPT_TRAJ [--key-frames-only] [--no-loops]
+//                     [--sigma-t M] [--sigma-r DEG] [--loss none|huber|cauchy] [--loss-scale S]
+//                     [--pair-offset N] [--max-frames N]
+//
+// Prints JSON: the summary (report.json "optimization"), loop statistics and, when the dataset has
+// ground truth, the paper's Table 3 measures (mean translational / angular error of the relative
+// motion between adjacent key frames) for the ICP and the optimized poses.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "common/dataset/associate.h"
+#include "common/dataset/dataset.h"
+#include "common/dataset/trajectory_io.h"
+#include "common/util/process_stats.h"
+#include "worker/features/front_end.h"
+#include "worker/optimization/joint_optimization.h"
+#include "worker/optimization/loop_closure.h"
+
+namespace {
+
+int Fail(const std::string& message) {
+  std::fprintf(stderr, "optimization_tool: %s\n", message.c_str());
+  return 1;
+}
+
+struct AdjacentError {
+  double translation_m = 0.0;
+  double rotation_deg = 0.0;
+  int pairs = 0;
+};
+
+// Table 3: mean over adjacent key frames of the error of the estimated relative motion against the
+// ground truth's.
+AdjacentError AdjacentKeyFrameError(const std::vector<int>& key_frames, const std::vector<rgbd::Rigid3d>& estimate,
+                                    const std::vector<rgbd::Rigid3d>& truth, const std::vector<bool>& has_truth) {
+  AdjacentError error;
+  for (size_t k = 1; k < key_frames.size(); ++k) {
+    const int a = key_frames[k - 1], b = key_frames[k];
+    if (!has_truth[a] || !has_truth[b]) continue;
+    const rgbd::Rigid3d estimated = estimate[a].inverse() * estimate[b];
+    const rgbd::Rigid3d actual = truth[a].inverse() * truth[b];
+    const rgbd::Rigid3d difference = actual.inverse() * estimated;
+    error.translation_m += difference.translation().norm();
+    error.rotation_deg += rgbd::RotationAngleDeg(difference);
+    ++error.pairs;
+  }
+  if (error.pairs > 0) {
+    error.translation_m /= error.pairs;
+    error.rotation_deg /= error.pairs;
+  }
+  return error;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) return Fail("usage: optimization_tool DATASET --poses ICP_TRAJ --out OPT_TRAJ [options]");
+  const std::string dataset_path = argv[1];
+  std::string poses_path, out_path;
+  bool key_frames_only = false, use_loops = true;
+  double sigma_t = 0.01, sigma_r_deg = 0.5;
+  rgbd::DatasetOptions dataset_options;
+  rgbd::JointOptimizationOptions options;
+  rgbd::RgbFrontEndOptions front_end_options;
+  rgbd::LoopClosureOptions loop_options;
+  for (int k = 2; k < argc; ++k) {
+    const std::string arg = argv[k];
+    auto next = [&]() -> std::string {
+      if (k + 1 >= argc) return "";
+      return argv[++k];
+    };
+    if (arg == "--poses") poses_path = next();
+    else if (arg == "--out") out_path = next();
+    else if (arg == "--key-frames-only") key_frames_only = true;
+    else if (arg == "--no-loops") use_loops = false;
+    else if (arg == "--sigma-t") sigma_t = std::stod(next());
+    else if (arg == "--sigma-r") sigma_r_deg = std::stod(next());
+    else if (arg == "--loss-scale") options.loss_scale = std::stod(next());
+    else if (arg == "--pair-offset") options.max_pair_offset = std::stoi(next());
+    else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
+    else if (arg == "--loss") {
+      const std::string loss = next();
+      if (loss == "none") options.loss = rgbd::RobustLoss::kNone;
+      else if (loss == "huber") options.loss = rgbd::RobustLoss::kHuber;
+      else if (loss == "cauchy") options.loss = rgbd::RobustLoss::kCauchy;
+      else return Fail("unknown loss " + loss);
+    } else return Fail("unknown argument " + arg);
+  }
+  if (poses_path.empty() || out_path.empty()) return Fail("--poses and --out are required");
+
+  absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
+  if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
+  absl::StatusOr<std::vector<rgbd::StampedPose>> icp = rgbd::ReadTumTrajectory(poses_path);
+  if (!icp.ok()) return Fail(std::string(icp.status().message()));
+
+  // The frames with an ICP pose, in order.
+  std::vector<double> frame_times, pose_times;
+  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
+  for (const rgbd::StampedPose& p : *icp) pose_times.push_back(p.timestamp);
+  std::vector<size_t> frame_of;
+  std::vector<rgbd::Rigid3d> initial;
+  for (const rgbd::TimestampMatch& m : rgbd::AssociateTimestamps(frame_times, pose_times, 0.02)) {
+    frame_of.push_back(m.first);
+    initial.push_back((*icp)[m.second].world_from_camera);
+  }
+  const int num_frames = static_cast<int>(frame_of.size());
+  if (num_frames == 0) return Fail("no frame has an ICP pose");
+
+  const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
+  absl::StatusOr<rgbd::RgbFrontEndResult> front_end =
+      rgbd::RunRgbFrontEnd(num_frames, loader, dataset->calibration(), initial, front_end_options);
+  if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
+
+  std::vector<rgbd::LoopEdge> loops;
+  rgbd::LoopClosureStats loop_stats;
+  double loop_seconds = 0.0;
+  if (use_loops) {
+    const auto start = std::chrono::steady_clock::now();
+    std::vector<rgbd::LoopKeyFrame> key_frames;
+    for (int frame : front_end->key_frames) {
+      absl::StatusOr<rgbd::RgbdFrame> image = loader(frame);
+      if (!image.ok()) return Fail(std::string(image.status().message()));
+      absl::StatusOr<rgbd::LoopKeyFrame> key_frame = rgbd::MakeLoopKeyFrame(
+          *image, frame, dataset->calibration(), front_end_options.sift, front_end_options.rejection.max_depth_m);
+      if (!key_frame.ok()) return Fail(std::string(key_frame.status().message()));
+      key_frames.push_back(std::move(*key_frame));
+    }
+    absl::StatusOr<std::vector<rgbd::LoopEdge>> detected =
+        rgbd::DetectLoopClosures(key_frames, initial, loop_options, &loop_stats);
+    if (!detected.ok()) return Fail(std::string(detected.status().message()));
+    loops = std::move(*detected);
+    loop_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  }
+
+  options.focal_length_px = front_end->camera.fx;
+  if (key_frames_only) options.problem_frames = front_end->key_frames;
+  const std::vector<rgbd::OdometryEdge> odometry =
+      rgbd::ConsecutiveOdometryEdges(initial, sigma_t, sigma_r_deg * M_PI / 180.0);
+  absl::StatusOr<rgbd::JointOptimizationResult> result =
+      rgbd::OptimizeTrajectory(initial, front_end->tracks, odometry, loops, options);
+  if (!result.ok()) return Fail(std::string(result.status().message()));
+
+  std::vector<rgbd::StampedPose> out;
+  for (int i = 0; i < num_frames; ++i) {
+    out.push_back({dataset->records()[frame_of[i]].color_timestamp, result->world_from_camera[i]});
+  }
+  if (absl::Status status = rgbd::WriteTumTrajectory(out_path, out); !status.ok()) {
+    return Fail(std::string(status.message()));
+  }
+
+  const rgbd::JointOptimizationSummary& s = result->summary;
+  nlohmann::json json;
+  json["frames"] = num_frames;
+  json["key_frames"] = front_end->key_frames.size();
+  json["tracks"] = front_end->tracks.size();
+  json["optimization"] = {{"residual_blocks", s.num_residual_blocks}, {"point_residuals", s.num_point_residuals},
+                          {"odometry_residuals", s.num_odometry_residuals}, {"loop_residuals", s.num_loop_residuals},
+                          {"problem_frames", s.num_problem_frames}, {"iterations", s.num_iterations},
+                          {"solves", s.num_solves}, {"initial_cost", s.initial_cost}, {"final_cost", s.final_cost},
+                          {"loops_accepted", s.loops_accepted}, {"loops_rejected", s.loops_rejected},
+                          {"converged", s.converged}, {"seconds", s.seconds}};
+  json["loop_detection"] = {{"pairs_considered", loop_stats.pairs_considered},
+                            {"pose_candidates", loop_stats.pose_candidates},
+                            {"appearance_candidates", loop_stats.appearance_candidates},
+                            {"verified", loop_stats.verified}, {"rejected_ransac", loop_stats.rejected_ransac},
+                            {"rejected_disagreement", loop_stats.rejected_disagreement}, {"seconds", loop_seconds}};
+  json["seconds_front_end"] = front_end->seconds_total;
+
+  // Table 3 against the ground truth, when there is one.
+  const std::vector<rgbd::StampedPose>& gt = dataset->ground_truth();
+  if (!gt.empty()) {
+    std::vector<double> gt_times;
+    for (const rgbd::StampedPose& p : gt) gt_times.push_back(p.timestamp);
+    std::vector<double> times;
+    for (size_t f : frame_of) times.push_back(dataset->records()[f].color_timestamp);
+    std::vector<rgbd::Rigid3d> truth(num_frames, rgbd::Rigid3d::Identity());
+    std::vector<bool> has_truth(num_frames, false);
+    for (const rgbd::TimestampMatch& m : rgbd::AssociateTimestamps(times, gt_times, 0.02)) {
+      truth[m.first] = gt[m.second].world_from_camera;
+      has_truth[m.first] = true;
+    }
+    const AdjacentError before = AdjacentKeyFrameError(front_end->key_frames, initial, truth, has_truth);
+    const AdjacentError after = AdjacentKeyFrameError(front_end->key_frames, result->world_from_camera, truth, has_truth);
+    json["table3"] = {{"key_frame_pairs", before.pairs},
+                      {"icp", {{"translation_m", before.translation_m}, {"rotation_deg", before.rotation_deg}}},
+                      {"optimized", {{"translation_m", after.translation_m}, {"rotation_deg", after.rotation_deg}}}};
+  }
+  json["peak_rss_mb"] = rgbd::PeakRssMb();
+  std::printf("%s\n", json.dump(2).c_str());
+  return 0;
+}
