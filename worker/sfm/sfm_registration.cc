@@ -1,0 +1,182 @@
+#include "worker/sfm/sfm_registration.h"
+
+#include <algorithm>
+#include <chrono>
+#include <limits>
+#include <map>
+#include <numeric>
+#include <random>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_format.h"
+#include "common/util/status_macros.h"
+
+namespace rgbd {
+
+bool ControlPointOptions::Check(std::string* why) const {
+  if (!(check_fraction >= 0.0 && check_fraction < 1.0)) {
+    if (why) *why = "control_points.check_fraction must be in [0, 1)";
+    return false;
+  }
+  if (!(max_check_depth_m > 0.0)) {
+    if (why) *why = "control_points.max_check_depth_m must be > 0";
+    return false;
+  }
+  return true;
+}
+
+bool SfmRegistrationOptions::Check(std::string* why) const {
+  if (min_track_views < 2) {
+    if (why) *why = "min_track_views must be >= 2";
+    return false;
+  }
+  return sfm.Check(why) && control_points.Check(why) && registration.Check(why);
+}
+
+absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const std::vector<Track>& tracks,
+                                                  const std::vector<Rigid3d>& world_from_camera,
+                                                  const ControlPointOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  ControlPoints out;
+  out.num_sfm_points = static_cast<int>(sfm.points.size());
+  auto depth_in = [&](int frame, const Eigen::Vector3d& point_in_world) {
+    if (frame < 0 || frame >= static_cast<int>(world_from_camera.size())) return std::numeric_limits<double>::infinity();
+    return (world_from_camera[frame].inverse() * point_in_world).z();
+  };
+  // The depth observation of SfM point k in frame f, or nullptr.
+  auto depth_observation = [&](const SfmPoint& point, int frame) -> const TrackObservation* {
+    if (point.track < 0 || point.track >= static_cast<int>(tracks.size())) return nullptr;
+    for (const TrackObservation& o : tracks[point.track].observations) {
+      if (o.frame == frame && o.has_point) return &o;
+    }
+    return nullptr;
+  };
+  if (options.source == DepthPointSource::kBestDepthFrame) {
+    std::map<int, int> count;
+    for (const SfmPoint& p : sfm.points) {
+      for (int frame : p.frames) count[frame] += depth_observation(p, frame) != nullptr;
+    }
+    int best = 0;
+    for (const auto& [frame, n] : count) {
+      if (n > best) {
+        best = n;
+        out.depth_frame = frame;
+      }
+    }
+  }
+  struct Pair {
+    Eigen::Vector3d sfm, depth;
+    int track;
+    double depth_m;
+  };
+  std::vector<Pair> pairs;
+  for (const SfmPoint& p : sfm.points) {
+    if (p.track < 0 || p.track >= static_cast<int>(tracks.size())) {
+      return absl::InvalidArgumentError(absl::StrFormat("SfM point refers to track %d of %d", p.track, tracks.size()));
+    }
+    const Track& track = tracks[p.track];
+    Pair pair{p.point_in_sfm, Eigen::Vector3d::Zero(), p.track, std::numeric_limits<double>::infinity()};
+    if (options.source == DepthPointSource::kTrackDepthMean) {
+      if (!(track.has_point && track.point_from_depth)) {
+        ++out.num_without_depth;
+        continue;
+      }
+      pair.depth = track.point_in_world;
+      for (int frame : p.frames) pair.depth_m = std::min(pair.depth_m, std::max(0.0, depth_in(frame, pair.depth)));
+    } else {
+      const TrackObservation* o = out.depth_frame >= 0 ? depth_observation(p, out.depth_frame) : nullptr;
+      if (o == nullptr) {
+        ++out.num_without_depth;
+        continue;
+      }
+      pair.depth = o->point_in_world;
+      pair.depth_m = depth_in(out.depth_frame, pair.depth);
+    }
+    pairs.push_back(pair);
+  }
+  std::vector<int> order(pairs.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::mt19937_64 rng(options.random_seed);
+  std::shuffle(order.begin(), order.end(), rng);
+  const size_t num_check = static_cast<size_t>(options.check_fraction * static_cast<double>(pairs.size()));
+  for (size_t k = 0; k < order.size(); ++k) {
+    const Pair& pair = pairs[order[k]];
+    if (k < num_check) {
+      if (pair.depth_m > options.max_check_depth_m) {
+        ++out.num_check_beyond_depth;
+        continue;
+      }
+      out.check_sfm.push_back(pair.sfm);
+      out.check_depth.push_back(pair.depth);
+      out.check_tracks.push_back(pair.track);
+    } else {
+      out.control_sfm.push_back(pair.sfm);
+      out.control_depth.push_back(pair.depth);
+      out.control_tracks.push_back(pair.track);
+    }
+  }
+  return out;
+}
+
+std::string SfmRegistrationResult::BriefReport() const {
+  std::string text = sfm.BriefReport();
+  text += absl::StrFormat("; control points %d, check points %d (%d without depth)",
+                          static_cast<int>(control_points.control_sfm.size()),
+                          static_cast<int>(control_points.check_sfm.size()), control_points.num_without_depth);
+  if (success) {
+    text += "; " + registration.BriefReport() + "; " + check_points.BriefReport();
+  } else {
+    text += "; failed: " + message;
+  }
+  return text;
+}
+
+absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult& front_end,
+                                                        const std::vector<Rigid3d>& world_from_camera,
+                                                        const SfmRegistrationOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  for (int frame : front_end.key_frames) {
+    if (frame < 0 || frame >= static_cast<int>(world_from_camera.size())) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("key frame %d has no initial pose (%d poses)", frame, world_from_camera.size()));
+    }
+  }
+  const auto start = std::chrono::steady_clock::now();
+  SfmRegistrationResult result;
+  const std::vector<Track> tracks = front_end.KeyFrameTracks(options.min_track_views);
+  ASSIGN_OR_RETURN(result.sfm, RunIncrementalSfm(tracks, front_end.camera, front_end.key_frames, options.sfm));
+  auto finish = [&]() {
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+  };
+  if (!result.sfm.success) {
+    result.message = std::string("sfm: ") + ToString(result.sfm.status);
+    return finish();
+  }
+  ASSIGN_OR_RETURN(result.control_points,
+                   SelectControlPoints(result.sfm, tracks, world_from_camera, options.control_points));
+  absl::StatusOr<RegistrationReport> registration = RegisterSfmToDepth(
+      result.control_points.control_sfm, result.control_points.control_depth, options.registration);
+  if (!registration.ok()) {
+    result.message = "registration: " + std::string(registration.status().message());
+    return finish();
+  }
+  result.registration = *registration;
+  if (!result.registration.success) {
+    result.message = "registration: no consistent scale / rigid transform";
+    return finish();
+  }
+  result.key_frames = result.sfm.registered_frames;
+  result.depthworld_from_camera = DepthworldFromCameras(result.registration.depthworld_from_sfm, result.sfm.sfm_from_camera);
+  if (!result.control_points.check_sfm.empty()) {
+    absl::StatusOr<CheckPointReport> check = EvaluateCheckPoints(
+        result.registration.depthworld_from_sfm, result.control_points.check_sfm, result.control_points.check_depth);
+    if (check.ok()) result.check_points = *check;
+  }
+  result.success = true;
+  return finish();
+}
+
+}  // namespace rgbd

@@ -1,0 +1,93 @@
+// From the RGB model to the depth model's frame (Tang et al. 2016, §3.4.3 control points, then
+// Algorithms 2-3 and eq. 18-19 of worker/registration): the lead's single call after the front end.
+//
+// Control points (issue 8, "control points as the paper picks them"): every SfM point P_C (sfm frame)
+// is paired with a depth-derived point P_D in the depth world (the frame of the initial poses):
+//  - kTrackDepthMean: the track's point_in_world when Algorithm 1 computed it from depth
+//    (Track::point_from_depth: the robust mean of the track's depth points, eq. 9-10);
+//  - kBestDepthFrame: the paper's literal choice: the key frame whose observations of SfM points
+//    have depth most often ("the registered depth frame with the greatest number of corresponding
+//    points"), and each SfM point's depth point in that frame (TrackObservation::point_in_world).
+// Points without depth are discarded. A seeded share `check_fraction` of the pairs is held out as
+// check points (not used by the registration); only check points whose depth in their key frame
+// (the closest observing registered key frame for kTrackDepthMean) is within max_check_depth_m are
+// kept, as the paper evaluates (3 m).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/statusor.h"
+#include "common/geometry/rigid3.h"
+#include "worker/features/front_end.h"
+#include "worker/registration/registration.h"
+#include "worker/sfm/incremental_sfm.h"
+
+namespace rgbd {
+
+enum class DepthPointSource { kTrackDepthMean, kBestDepthFrame };
+
+struct ControlPointOptions {
+  DepthPointSource source = DepthPointSource::kTrackDepthMean;
+  double check_fraction = 0.2;     // share of the pairs held out as check points, [0, 1)
+  double max_check_depth_m = 3.0;  // check points only with depth within this (paper: 3 m)
+  uint64_t random_seed = 7;        // the control / check split
+
+  bool Check(std::string* why) const;
+};
+
+struct ControlPoints {
+  std::vector<Eigen::Vector3d> control_sfm;    // P_C of the control points, sfm frame
+  std::vector<Eigen::Vector3d> control_depth;  // P_D, depth world, metres
+  std::vector<int> control_tracks;             // track index of each control point
+  std::vector<Eigen::Vector3d> check_sfm;
+  std::vector<Eigen::Vector3d> check_depth;
+  std::vector<int> check_tracks;
+  int depth_frame = -1;            // kBestDepthFrame: the frame id used
+  int num_sfm_points = 0;          // SfM points considered
+  int num_without_depth = 0;       // discarded: no depth point
+  int num_check_beyond_depth = 0;  // held out but beyond max_check_depth_m (neither used nor checked)
+};
+
+// Pairs the SfM points of `sfm` (track indices into `tracks`, the tracks the SfM ran on) with depth
+// points. `world_from_camera[frame]` are the initial poses (depth world), used for the check depth.
+absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const std::vector<Track>& tracks,
+                                                  const std::vector<Rigid3d>& world_from_camera,
+                                                  const ControlPointOptions& options);
+
+struct SfmRegistrationOptions {
+  SfmOptions sfm;
+  int min_track_views = 2;  // KeyFrameTracks(min_track_views) is the SfM's input
+  ControlPointOptions control_points;
+  RegistrationOptions registration;
+
+  bool Check(std::string* why) const;
+};
+
+struct SfmRegistrationResult {
+  bool success = false;            // SfM and registration both succeeded
+  std::string message;             // why not, when !success
+  SfmResult sfm;
+  ControlPoints control_points;
+  RegistrationReport registration; // scale, rotation, translation (depthworld_from_sfm)
+  std::vector<int> key_frames;     // registered key frames (frame ids), as sfm.registered_frames
+  std::vector<Rigid3d> depthworld_from_camera;  // eq. 19, colour camera of each registered key frame
+  CheckPointReport check_points;   // per-axis RMSE and count
+  double seconds = 0.0;
+
+  std::string BriefReport() const;
+};
+
+// Runs the SfM on front_end.KeyFrameTracks(), selects control and check points, registers the
+// model into the depth world (RegisterSfmToDepth) and transfers the key frames' colour cameras
+// (DepthworldFromCameras, eq. 19). `world_from_camera` holds the initial pose of every frame (the
+// one RunRgbFrontEnd got). SfM or registration failures are reported in the result (success =
+// false, message); bad options or a pose count smaller than the key frames need are errors.
+absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult& front_end,
+                                                        const std::vector<Rigid3d>& world_from_camera,
+                                                        const SfmRegistrationOptions& options = {});
+
+}  // namespace rgbd
