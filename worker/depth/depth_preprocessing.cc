@@ -39,7 +39,9 @@ bool DepthPreprocessOptions::Check(std::string* why) const {
   if (!(bilateral_sigma_space > 0.0)) return fail("bilateral_sigma_space must be > 0");
   if (!(bilateral_sigma_depth > 0.0)) return fail("bilateral_sigma_depth must be > 0");
   if (!(pyramid_depth_jump > 0.0)) return fail("pyramid_depth_jump must be > 0");
-  if (!(normal_max_depth_step > 0.0)) return fail("normal_max_depth_step must be > 0");
+  if (!(normal_max_depth_step > 0.0 && normal_max_depth_step < 1.0)) {
+    return fail("normal_max_depth_step must be in (0, 1)");
+  }
   return true;
 }
 
@@ -126,6 +128,50 @@ void ComputeNormalMap(const cv::Mat& vertex_map, double max_depth_step, cv::Mat*
       if (!(norm > 0.0f)) continue;
       n *= 1.0f / norm;
       if (n.dot(row[u]) > 0.0f) n = -n;
+      out[u] = n;
+    }
+  }
+}
+
+void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step,
+                               cv::Mat* normal_map) {
+  normal_map->create(depth_m.size(), CV_32FC3);
+  const float step = static_cast<float>(max_depth_step);
+  const cv::Vec3f invalid(kNaN, kNaN, kNaN);
+  for (int v = 0; v < depth_m.rows; ++v) {
+    cv::Vec3f* out = normal_map->ptr<cv::Vec3f>(v);
+    if (v == 0 || v + 1 == depth_m.rows) {
+      for (int u = 0; u < depth_m.cols; ++u) out[u] = invalid;
+      continue;
+    }
+    const float* up = depth_m.ptr<float>(v - 1);
+    const float* row = depth_m.ptr<float>(v);
+    const float* down = depth_m.ptr<float>(v + 1);
+    const cv::Vec2f* ray_up = rays.rays().ptr<cv::Vec2f>(v - 1);
+    const cv::Vec2f* ray_row = rays.rays().ptr<cv::Vec2f>(v);
+    const cv::Vec2f* ray_down = rays.rays().ptr<cv::Vec2f>(v + 1);
+    out[0] = invalid;
+    out[depth_m.cols - 1] = invalid;
+    for (int u = 1; u + 1 < depth_m.cols; ++u) {
+      out[u] = invalid;
+      const float z = row[u];
+      const float zl = row[u - 1], zr = row[u + 1], zu = up[u], zd = down[u];
+      const float limit = step * z;
+      // Zero (no depth) neighbours fail the test: z > 0 and limit < z for step < 1.
+      if (!(z > 0.0f && std::abs(zl - z) <= limit && std::abs(zr - z) <= limit &&
+            std::abs(zu - z) <= limit && std::abs(zd - z) <= limit)) {
+        continue;
+      }
+      const cv::Vec3f left(zl * ray_row[u - 1][0], zl * ray_row[u - 1][1], zl);
+      const cv::Vec3f right(zr * ray_row[u + 1][0], zr * ray_row[u + 1][1], zr);
+      const cv::Vec3f above(zu * ray_up[u][0], zu * ray_up[u][1], zu);
+      const cv::Vec3f below(zd * ray_down[u][0], zd * ray_down[u][1], zd);
+      cv::Vec3f n = (right - left).cross(below - above);
+      const float norm = std::sqrt(n.dot(n));
+      if (!(norm > 0.0f)) continue;
+      n *= 1.0f / norm;
+      const cv::Vec3f centre(z * ray_row[u][0], z * ray_row[u][1], z);
+      if (n.dot(centre) > 0.0f) n = -n;
       out[u] = n;
     }
   }
@@ -329,8 +375,8 @@ absl::Status DepthPreprocessor::Process(const RgbdFrame& frame, DepthPyramid* py
       if (with_intensity) HalveIntensity(fine.intensity, &out.intensity);
     }
     ComputeVertexMap(out.depth, rays_[level], &out.vertex_map);
-    ComputeVertexMap(smoothed_levels_[level], rays_[level], &smoothed_vertices_);
-    ComputeNormalMap(smoothed_vertices_, options_.normal_max_depth_step, &out.normal_map);
+    ComputeNormalMapFromDepth(smoothed_levels_[level], rays_[level], options_.normal_max_depth_step,
+                              &out.normal_map);
     if (with_intensity) {
       ComputeGradients(out.intensity, &out.intensity_dx, &out.intensity_dy);
     } else {

@@ -1,6 +1,6 @@
 // Depth preprocessing for odometry and fusion: raw depth -> metres -> validity range -> per-pixel
 // 3D points through the calibrated distortion model (Tang et al. 2016, eq. 9) -> edge-aware
-// (bilateral) smoothing for normals -> vertex and normal maps -> a coarse-to-fine pyramid, with the
+// (bilateral) smoothing for normals (optional) -> vertex and normal maps -> a coarse-to-fine pyramid, with the
 // grey intensity image and its gradients for a photometric term.
 //
 // Frames: every map is in the depth camera's frame (x right, y down, z forward, metres).
@@ -39,7 +39,9 @@ struct DepthPreprocessOptions {
   double depth_min = 0.1;            // metres; nearer depth is invalid
   double depth_max = 4.0;            // metres; further depth is invalid
   int pyramid_levels = 3;            // levels incl. full resolution (1..6)
-  int bilateral_diameter = 5;        // bilateral window (pixels, odd, 0 = no smoothing)
+  // Bilateral window for the depth that normals are computed from (pixels, odd; 0 = no smoothing).
+  // Off by default: on TUM fr1/rpy it made the odometry worse (docs/odometry.md).
+  int bilateral_diameter = 0;
   double bilateral_sigma_space = 2.0;   // bilateral spatial sigma, pixels
   double bilateral_sigma_depth = 0.03;  // bilateral range sigma, metres
   // Coarse levels average only depths within this of the block's nearest depth (metres).
@@ -132,6 +134,11 @@ void ComputeVertexMap(const cv::Mat& depth_m, const RayTable& rays, cv::Mat* ver
 // depths differing by more than max_depth_step * z).
 void ComputeNormalMap(const cv::Mat& vertex_map, double max_depth_step, cv::Mat* normal_map);
 
+// The same normals computed straight from a depth image and its rays (no vertex map is written):
+// what Process() uses on the smoothed depth.
+void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step,
+                               cv::Mat* normal_map);
+
 // Halves a depth image: mean of the valid depths of each 2x2 block within `max_jump` metres of the
 // block's nearest valid depth.
 void DownsampleDepth(const cv::Mat& depth_m, double max_jump, cv::Mat* half);
@@ -174,7 +181,7 @@ class DepthPreprocessor {
   std::vector<RayTable> rays_;
   cv::Mat undistort_map_x_, undistort_map_y_;  // CV_32FC1, pinhole pixel -> raw pixel
   // Scratch images, reused across frames.
-  cv::Mat smoothed_vertices_, grey_u8_;
+  cv::Mat grey_u8_;
   std::vector<cv::Mat> smoothed_levels_;
 };
 

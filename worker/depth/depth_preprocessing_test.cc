@@ -71,13 +71,17 @@ TEST(DepthPreprocessingTest, RawDepthToMetresAppliesTheValidityRange) {
   EXPECT_EQ(metres.at<float>(0, 3), 0.0f);
 }
 
-TEST(DepthPreprocessingTest, PlaneGivesPlanarVerticesAndItsNormalOnEveryLevel) {
+class PlaneTest : public ::testing::TestWithParam<int> {};  // bilateral diameter
+
+TEST_P(PlaneTest, PlaneGivesPlanarVerticesAndItsNormalOnEveryLevel) {
   const PinholeCamera camera = DistortedCamera();
   const Eigen::Vector3d normal = Eigen::Vector3d(0.3, -0.2, 1.0).normalized();
   const double distance = 1.5;
   RgbdFrame frame;
   frame.depth = RenderPlane(camera, normal, distance);
-  auto preprocessor = DepthPreprocessor::Create(CalibrationFor(camera), {});
+  DepthPreprocessOptions options;
+  options.bilateral_diameter = GetParam();
+  auto preprocessor = DepthPreprocessor::Create(CalibrationFor(camera), options);
   ASSERT_TRUE(preprocessor.ok()) << preprocessor.status();
   DepthPyramid pyramid;
   ASSERT_TRUE(preprocessor->Process(frame, &pyramid).ok());
@@ -110,6 +114,53 @@ TEST(DepthPreprocessingTest, PlaneGivesPlanarVerticesAndItsNormalOnEveryLevel) {
     EXPECT_LT(angle_sum / checked, 0.5) << "level " << level;
     EXPECT_LT(worst_angle, 6.0) << "level " << level;
   }
+}
+
+INSTANTIATE_TEST_SUITE_P(WithAndWithoutBilateral, PlaneTest, ::testing::Values(0, 5));
+
+TEST(DepthPreprocessingTest, BilateralSmoothingKeepsHolesAndEdges) {
+  const PinholeCamera camera = DistortedCamera();
+  RgbdFrame frame;
+  frame.depth = cv::Mat(camera.height, camera.width, CV_16UC1, cv::Scalar(5000));  // 1 m
+  frame.depth(cv::Rect(160, 0, 160, 240)).setTo(10000);                           // 2 m, an edge
+  frame.depth(cv::Rect(50, 50, 10, 10)).setTo(0);                                 // a hole
+  DepthPreprocessOptions options;
+  options.bilateral_diameter = 5;
+  auto preprocessor = DepthPreprocessor::Create(CalibrationFor(camera), options);
+  ASSERT_TRUE(preprocessor.ok());
+  DepthPyramid pyramid;
+  ASSERT_TRUE(preprocessor->Process(frame, &pyramid).ok());
+  const cv::Mat& normals = pyramid.levels[0].normal_map;
+  EXPECT_TRUE(std::isnan(normals.at<cv::Vec3f>(55, 55)[2]));    // hole stays invalid
+  EXPECT_TRUE(std::isnan(normals.at<cv::Vec3f>(120, 160)[2]));  // no normal across the edge
+  // Flat parts keep normals along the optical axis (no blending across the 1 m step).
+  EXPECT_NEAR(normals.at<cv::Vec3f>(120, 157)[2], -1.0f, 1e-3f);
+  EXPECT_NEAR(normals.at<cv::Vec3f>(120, 163)[2], -1.0f, 1e-3f);
+}
+
+TEST(DepthPreprocessingTest, NormalsFromDepthEqualNormalsFromVertices) {
+  const PinholeCamera camera = DistortedCamera();
+  const RayTable rays(camera);
+  cv::Mat depth;
+  RawDepthToMetres(RenderPlane(camera, Eigen::Vector3d(0.2, 0.4, 1.0).normalized(), 1.2), 5000.0, 0.1,
+                   4.0, &depth);
+  depth(cv::Rect(100, 80, 30, 20)).setTo(0.0f);  // a hole
+  cv::Mat vertices, from_vertices, from_depth;
+  ComputeVertexMap(depth, rays, &vertices);
+  ComputeNormalMap(vertices, 0.05, &from_vertices);
+  ComputeNormalMapFromDepth(depth, rays, 0.05, &from_depth);
+  int valid = 0;
+  for (int v = 0; v < depth.rows; ++v) {
+    for (int u = 0; u < depth.cols; ++u) {
+      const cv::Vec3f a = from_vertices.at<cv::Vec3f>(v, u), b = from_depth.at<cv::Vec3f>(v, u);
+      ASSERT_EQ(std::isnan(a[2]), std::isnan(b[2])) << u << "," << v;
+      if (std::isnan(a[2])) continue;
+      ++valid;
+      EXPECT_NEAR(a.dot(b), 1.0f, 1e-5f);
+    }
+  }
+  EXPECT_GT(valid, 0.9 * depth.total());
+  EXPECT_TRUE(std::isnan(from_depth.at<cv::Vec3f>(90, 115)[2]));
 }
 
 TEST(DepthPreprocessingTest, CoarseLevelsDoNotAverageAcrossDepthEdges) {

@@ -5,7 +5,8 @@
 //   odometry_tool DATASET --out TRAJ [--mode frame|keyframe|model] [--prior identity|velocity]
 // (--mode model, the default when worker/fusion is built, fuses every frame into a TsdfVolume and
 // tracks the next frame against its raycast, with the raycast colour for the photometric term.)
-//                 [--photometric W] [--strides FINEST,...] [--gates M,...] [--max-frames N] [--threads N] [--verbose]
+//                 [--photometric W] [--strides FINEST,...] [--gates M,...]
+//                 [--bilateral DIAMETER (0 = off)] [--max-frames N] [--threads N] [--verbose]
 //                 [--no-distortion] [--iters FINEST,...,COARSEST] [--convergence X] [--loss none|huber|tukey] [--robust-scale M]
 #include <algorithm>
 #include <chrono>
@@ -41,7 +42,7 @@ int main(int argc, char** argv) {
 #endif
   std::string dataset_path, out_path, prior = "velocity";
   double photometric = -1.0;
-  int max_frames = 0, threads = 0;
+  int max_frames = 0, threads = 0, bilateral = -1;
   std::string strides, gates;
   double convergence = 0.0;
   bool verbose = false;
@@ -63,6 +64,7 @@ int main(int argc, char** argv) {
     else if (arg == "--photometric") photometric = std::stod(next());
     else if (arg == "--strides") strides = next();
     else if (arg == "--gates") gates = next();
+    else if (arg == "--bilateral") bilateral = std::stoi(next());
     else if (arg == "--convergence") convergence = std::stod(next());
     else if (arg == "--max-frames") max_frames = std::stoi(next());
     else if (arg == "--threads") threads = std::stoi(next());
@@ -106,6 +108,7 @@ int main(int argc, char** argv) {
       begin = end + 1;
     }
   }
+  if (bilateral >= 0) options.depth.bilateral_diameter = bilateral;
   if (convergence > 0.0) {
     options.icp.convergence_rotation = convergence;
     options.icp.convergence_translation = convergence;
