@@ -49,6 +49,7 @@ int main(int argc, char** argv) {
   rgbd::RgbFrontEndOptions front_options;
   front_options.key_frames.min_correspondence_ratio = 0.05;
   rgbd::SfmRegistrationOptions options;
+  bool sweep = false;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
     auto next = [&]() -> std::string {
@@ -64,6 +65,13 @@ int main(int argc, char** argv) {
     else if (arg == "--uv") front_options.rejection.uv_threshold_px = std::stod(next());
     else if (arg == "--xyz") front_options.rejection.xyz_threshold_m = std::stod(next());
     else if (arg == "--out") out_dir = next();
+    else if (arg == "--min-angle") options.sfm.triangulation.min_triangulation_angle_deg = std::stod(next());
+    else if (arg == "--min-parallax") options.sfm.relative_pose.min_median_parallax_deg = std::stod(next());
+    else if (arg == "--min-pnp") {
+      options.sfm.min_pnp_points = std::stoi(next());
+      options.sfm.min_pnp_inliers = std::min(options.sfm.min_pnp_inliers, options.sfm.min_pnp_points);
+    } else if (arg == "--rigid-threshold") options.registration.rigid.inlier_threshold = std::stod(next());
+    else if (arg == "--sweep") sweep = true;
     else if (arg == "--control") {
       const std::string value = next();
       if (value == "track-mean") options.control_points.source = rgbd::DepthPointSource::kTrackDepthMean;
@@ -165,6 +173,30 @@ int main(int argc, char** argv) {
                            {"checkpoint_rmse_3d_m", result->check_points.rmse_3d}};
   }
   out["seconds_sfm_and_registration"] = result->seconds;
+  if (sweep) {
+    // The same front end under other SfM gates (cheap: the SfM takes well under a second here).
+    nlohmann::json variants = nlohmann::json::array();
+    for (double angle : {1.0, 0.5, 0.25}) {
+      for (int pnp : {12, 8, 6}) {
+        for (double rigid : {0.03, 0.05}) {
+          rgbd::SfmRegistrationOptions v = options;
+          v.sfm.triangulation.min_triangulation_angle_deg = angle;
+          v.sfm.min_pnp_points = pnp;
+          v.sfm.min_pnp_inliers = std::min(v.sfm.min_pnp_inliers, pnp);
+          v.registration.rigid.inlier_threshold = rigid;
+          absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
+          if (!r.ok()) continue;
+          variants.push_back({{"min_angle_deg", angle}, {"min_pnp_points", pnp}, {"rigid_threshold_m", rigid},
+                              {"registered", r->sfm.num_registered_images}, {"points", r->sfm.num_points},
+                              {"rmse_px", r->sfm.reprojection_rmse_px}, {"success", r->success},
+                              {"message", r->message}, {"checkpoints", r->check_points.num_points},
+                              {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
+                              {"scale", r->registration.depthworld_from_sfm.scale}});
+        }
+      }
+    }
+    out["sweep"] = variants;
+  }
   out["peak_rss_mb"] = rgbd::PeakRssMb();
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
