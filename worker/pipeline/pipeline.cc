@@ -28,6 +28,7 @@
 #include "worker/export/draco_codec.h"
 #include "worker/export/file_util.h"
 #include "worker/export/ply_io.h"
+#include "worker/features/front_end.h"
 #include "worker/fusion/tsdf_volume.h"
 #include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
@@ -182,7 +183,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   const RgbdCalibration& calibration = source.calibration();
   StageTimes stages;
   Progress progress(callback);
-  RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, 0.80));
+  const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
+  RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, depth_share));
 
   // Odometry and fusion, frame by frame: frame-to-model tracking needs the model of the frames so far.
   DepthOdometryOptions odometry_options;
@@ -220,7 +222,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   trajectory.reserve(frame_count);
   int fallbacks = 0;
   double inlier_fraction_sum = 0.0;
-  cv::Mat depth_m, colour_undistorted;
+  cv::Mat depth_m, colour_undistorted, model_grey, model_intensity;
   {
     FramePrefetcher prefetcher(source, frame_count, 4);
     for (size_t i = 0; i < frame_count; ++i) {
@@ -230,9 +232,16 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
 
       Stopwatch watch;
       if (frame_to_model && i > 0) {
-        const RaycastResult prediction = volume.Raycast(fusion_camera, odometry.world_from_camera());
+        // The model as the last camera sees it; its colour gives the photometric term a target
+        // (docs/odometry.md: 2.6 cm ATE with it, 4.0 cm without, on fr1/rpy).
+        const RaycastResult prediction = volume.Raycast(fusion_camera, odometry.world_from_camera(), colour_registered);
+        model_intensity.release();
+        if (!prediction.color_map.empty()) {
+          cv::cvtColor(prediction.color_map, model_grey, cv::COLOR_BGR2GRAY);
+          model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
+        }
         RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, fusion_camera,
-                                                odometry.world_from_camera()));
+                                                odometry.world_from_camera(), model_intensity));
       }
       ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
       stages.Add("odometry", watch.Seconds());
@@ -251,8 +260,45 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       }
       volume.Integrate(depth_m, colour_undistorted, fusion_camera, tracked.world_from_camera);
       stages.Add("fusion", watch.Seconds());
-      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, 0.80));
+      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, depth_share));
     }
+  }
+
+  // The RGB side (§3.3): SIFT, matching, F/H RANSAC, tracks, Algorithm 1 with the depth and the
+  // odometry poses, key frames by eq. 8. It reads the frames a second time (one at a time).
+  const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
+  std::vector<size_t> keyframes;
+  nlohmann::json rejection = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
+  nlohmann::json rgb_report;
+  if (!options.no_rgb) {
+    RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
+    Stopwatch features_watch;
+    std::vector<Rigid3d> world_from_color;
+    for (const StampedPose& pose : trajectory) world_from_color.push_back(pose.world_from_camera * depth_from_color);
+    RgbFrontEndOptions front_end_options;
+    // eq. 8 alone starves a rotation-dominant scan of key frames (docs/rgb_side.md): keep
+    // consecutive key frames sharing at least 5 % of their features.
+    front_end_options.key_frames.min_correspondence_ratio = 0.05;
+    front_end_options.rejection.random_seed = options.random_seed;
+    absl::Status progress_status;
+    auto load = [&](int index) -> absl::StatusOr<RgbdFrame> {
+      progress_status.Update(progress.Report("features", static_cast<double>(index) / frame_count, 0.55, 0.80));
+      if (!progress_status.ok()) return progress_status;
+      return source.LoadFrame(static_cast<size_t>(index));
+    };
+    auto front_end = RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration, world_from_color,
+                                    front_end_options);
+    RETURN_IF_ERROR(progress_status);
+    RETURN_IF_ERROR(front_end.status());
+    for (int k : front_end->key_frames) keyframes.push_back(static_cast<size_t>(k));
+    rejection = {{"matches_in", front_end->rejection.matches_in},
+                 {"rejected_ransac", front_end->rejection.rejected_ransac},
+                 {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
+    rgb_report["tracks"] = front_end->tracks.size();
+    rgb_report["front_end"] = front_end->BriefReport();
+    stages.Add("features", features_watch.Seconds());
+  } else {
+    keyframes = SelectKeyframes(trajectory);
   }
 
   // Meshing.
@@ -288,10 +334,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
 
   // Colour-camera poses of the key frames (eq. 19 with S = 1, R = I, t = 0 until the RGB model is
   // registered): world_from_color = world_from_depth * depth_from_color.
-  const std::vector<size_t> keyframes = SelectKeyframes(trajectory);
   std::vector<StampedPose> color_trajectory;
   std::vector<Eigen::Vector3d> camera_centres;
-  const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
   for (size_t k : keyframes) {
     color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
   }
@@ -306,14 +350,17 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["stages"] = stages.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();
-  report["rejection"] = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
+  report["rejection"] = rejection;
   report["registration"] = {{"scale", 1.0},
                             {"rotation_deg", {0.0, 0.0, 0.0}},
                             {"translation_m", {0.0, 0.0, 0.0}},
                             {"checkpoints", 0},
                             {"checkpoint_rmse_m", {0.0, 0.0, 0.0}}};
-  report["rgb"] = {{"status", "not run: the RGB stages (SIFT, SfM, registration, dense) are not implemented yet; "
-                              "trajectory_rgb.txt holds the key frames' colour-camera poses from the depth odometry"}};
+  rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
+                                        : "front end only (SIFT, Algorithm 1, key frames); SfM, registration and the "
+                                          "dense RGB model are not implemented yet: trajectory_rgb.txt holds the key "
+                                          "frames' colour-camera poses from the depth odometry";
+  report["rgb"] = rgb_report;
   report["mesh"] = {{"vertices", mesh.positions.size()},
                     {"triangles", mesh.triangles.size()},
                     {"vertices_depth_only", mesh.positions.size()},
