@@ -32,6 +32,21 @@ constexpr float kFreeSpace = 0.999f;
 // The raycast's coarse occupancy level: regions of 4^3 blocks (32^3 voxels).
 constexpr int kRegionShift = 5;
 
+// A small direct-mapped cache of block lookups (including misses) for one ray-casting thread:
+// neighbouring rays visit the same few blocks, so most lookups avoid the hash map's cache misses.
+struct BlockCache {
+  static constexpr int kSize = 256;
+  struct Entry {
+    uint64_t key = ~uint64_t{0};
+    const TsdfBlock* block = nullptr;
+  };
+  Entry entries[kSize];
+  static int SlotOf(int bx, int by, int bz) {
+    return static_cast<int>((static_cast<unsigned>(bx) * 73856093u ^ static_cast<unsigned>(by) * 19349663u ^
+                             static_cast<unsigned>(bz) * 83492791u) & (kSize - 1));
+  }
+};
+
 }  // namespace
 
 bool TsdfOptions::Check(std::string* why) const {
@@ -42,6 +57,9 @@ bool TsdfOptions::Check(std::string* why) const {
   if (!(max_weight > 0.0f)) error << "max_weight must be > 0; ";
   if (threads < 0) error << "threads must be >= 0; ";
   if (allocation_pixel_stride < 1) error << "allocation_pixel_stride must be >= 1; ";
+  if (raycast_coarse_levels < 0 || raycast_coarse_levels > 6) {
+    error << "raycast_coarse_levels must be in [0, 6]; ";
+  }
   if (why != nullptr) *why = error.str();
   return error.str().empty();
 }
@@ -58,6 +76,18 @@ struct TsdfVolume::Impl {
     const int32_t slot = index.Find(internal::PackBlockKey(bx, by, bz));
     return slot < 0 ? nullptr : blocks[slot].get();
   }
+  // Block() through a thread's cache (cache may be nullptr).
+  const TsdfBlock* Block(int bx, int by, int bz, BlockCache* cache) const {
+    if (cache == nullptr) return Block(bx, by, bz);
+    const uint64_t key = internal::PackBlockKey(bx, by, bz);
+    BlockCache::Entry& entry = cache->entries[BlockCache::SlotOf(bx, by, bz)];
+    if (entry.key != key) {
+      const int32_t slot = index.Find(key);
+      entry.block = slot < 0 ? nullptr : blocks[slot].get();
+      entry.key = key;
+    }
+    return entry.block;
+  }
   const TsdfVoxel* Voxel(int x, int y, int z) const {
     const TsdfBlock* block = Block(BlockOf(x), BlockOf(y), BlockOf(z));
     return block == nullptr ? nullptr : &block->voxels[LocalIndex(x, y, z)];
@@ -67,7 +97,7 @@ struct TsdfVolume::Impl {
   // when a corner is missing or unobserved. Optionally returns the gradient (per voxel unit) and
   // the interpolated colour (B, G, R).
   bool Trilinear(const Eigen::Vector3f& p, float* value, Eigen::Vector3f* gradient,
-                 Eigen::Vector3f* color) const;
+                 Eigen::Vector3f* color, BlockCache* cache = nullptr) const;
 
   std::unique_ptr<TsdfBlock> TakeFreshBlock(const Eigen::Vector3i& block_index) {
     std::unique_ptr<TsdfBlock> block;
@@ -110,7 +140,7 @@ struct TsdfVolume::Impl {
 };
 
 bool TsdfVolume::Impl::Trilinear(const Eigen::Vector3f& p, float* value, Eigen::Vector3f* gradient,
-                                 Eigen::Vector3f* color) const {
+                                 Eigen::Vector3f* color, BlockCache* cache) const {
   const int x0 = FloorToInt(p.x()), y0 = FloorToInt(p.y()), z0 = FloorToInt(p.z());
   const float fx = p.x() - x0, fy = p.y() - y0, fz = p.z() - z0;
   // Up to 8 distinct blocks; the corners leave the first block only along axes where the base
@@ -118,7 +148,7 @@ bool TsdfVolume::Impl::Trilinear(const Eigen::Vector3f& p, float* value, Eigen::
   const int bx[2] = {BlockOf(x0), BlockOf(x0 + 1)};
   const int by[2] = {BlockOf(y0), BlockOf(y0 + 1)};
   const int bz[2] = {BlockOf(z0), BlockOf(z0 + 1)};
-  const TsdfBlock* first = Block(bx[0], by[0], bz[0]);
+  const TsdfBlock* first = Block(bx[0], by[0], bz[0], cache);
   const bool same = bx[0] == bx[1] && by[0] == by[1] && bz[0] == bz[1];
   float values[8];
   const TsdfVoxel* voxels[8];
@@ -129,7 +159,7 @@ bool TsdfVolume::Impl::Trilinear(const Eigen::Vector3f& p, float* value, Eigen::
       if (bx[dx] == bx[0] && by[dy] == by[0] && bz[dz] == bz[0]) {
         block = first;
       } else {
-        block = Block(bx[dx], by[dy], bz[dz]);
+        block = Block(bx[dx], by[dy], bz[dz], cache);
       }
     }
     if (block == nullptr) return false;
@@ -429,162 +459,208 @@ RaycastResult TsdfVolume::Raycast(const PinholeCamera& camera, const Rigid3d& wo
     }
   }
 
-  // 2. March every pixel's ray in depth units t (point = camera centre + ray * t, ray.z = 1).
+  // 2. March the rays in depth units t (point = camera centre + ray * t, ray.z = 1), coarse to
+  //    fine: the pixels on a (1 << levels)-pixel grid start at their tile's near bound; each finer
+  //    level's pixels start half a truncation before the nearest hit of the 4 surrounding pixels
+  //    of the coarser grid (the tile's near bound when one of those missed), and restart from the
+  //    tile's bound when that start lies behind a surface.
   const float far_limit = depth_max + truncation;
-  // Rays are traced tile by tile: neighbouring rays visit the same blocks, which stay in cache.
-  internal::ParallelFor(num_tiles, impl.threads, 8, [&](int begin, int end, int) {
-    // Cache of the last block and region looked up by the nearest-voxel probe.
-    uint64_t cached_key = internal::KeyIndexMap::kEmpty;
-    const TsdfBlock* cached_block = nullptr;
-    uint64_t cached_region_key = internal::KeyIndexMap::kEmpty;
-    bool cached_region_occupied = false;
-    for (int tile_id = begin; tile_id < end; ++tile_id) {
-    if (!(tile_near[tile_id] < tile_far[tile_id])) continue;
-    const int tile_u = (tile_id % tiles_x) * kTile, tile_v = (tile_id / tiles_x) * kTile;
-    for (int v = tile_v; v < std::min(height, tile_v + kTile); ++v) {
-      cv::Vec3f* vertex_row = result.vertex_map.ptr<cv::Vec3f>(v);
-      cv::Vec3f* normal_row = result.normal_map.ptr<cv::Vec3f>(v);
-      cv::Vec3b* color_row = with_color ? result.color_map.ptr<cv::Vec3b>(v) : nullptr;
-      for (int u = tile_u; u < std::min(width, tile_u + kTile); ++u) {
-        const int tile = tile_id;
-        float t = std::max(tile_near[tile], depth_min);
-        const float t_end = std::min(tile_far[tile], far_limit);
-        if (!(t < t_end)) continue;
-        const Eigen::Vector3f ray_in_camera((u - cx) / fx, (v - cy) / fy, 1.0f);
-        const float ray_length = ray_in_camera.norm();
-        const float inv_ray_length = 1.0f / ray_length;
-        // Ray in voxel units: p(t) = origin + direction * t.
-        const Eigen::Vector3f origin = camera_in_world * inv_voxel;
-        const Eigen::Vector3f direction = (world_R_camera * ray_in_camera) * inv_voxel;
-        const float fine_step = voxel * inv_ray_length;
-        // Where the ray leaves the axis-aligned cell [lo, lo + size)^3 (voxel units), a little past.
-        auto exit_t = [&](const Eigen::Vector3f& lo, float size, float t_now) {
-          float t_exit = std::numeric_limits<float>::infinity();
-          for (int axis = 0; axis < 3; ++axis) {
-            const float d = direction[axis];
-            if (d > 1e-9f) {
-              t_exit = std::min(t_exit, (lo[axis] + size - origin[axis]) / d);
-            } else if (d < -1e-9f) {
-              t_exit = std::min(t_exit, (lo[axis] - origin[axis]) / d);
-            }
-          }
-          return std::max(t_exit, t_now) + 0.01f * fine_step;
-        };
-        bool previous_valid = false;
-        float previous_t = 0.0f;
-        bool hit = false;
-        float t_hit = 0.0f;
-        Eigen::Vector3f gradient = Eigen::Vector3f::Zero(), color = Eigen::Vector3f::Zero();
-        while (t < t_end) {
-          const Eigen::Vector3f p = origin + direction * t;
-          const int x = FloorToInt(p.x() + 0.5f), y = FloorToInt(p.y() + 0.5f), z = FloorToInt(p.z() + 0.5f);
-          // Empty space is skipped a whole region (kRegionBlocks^3 blocks) or block at a time.
-          const int rx = x >> kRegionShift, ry = y >> kRegionShift, rz = z >> kRegionShift;
-          const uint64_t region_key = internal::PackBlockKey(rx, ry, rz);
-          if (region_key != cached_region_key) {
-            cached_region_occupied = impl.regions.Find(region_key) >= 0;
-            cached_region_key = region_key;
-          }
-          if (!cached_region_occupied) {
-            previous_valid = false;
-            constexpr float kRegionVoxels = static_cast<float>(1 << kRegionShift);
-            t = exit_t(Eigen::Vector3f(rx, ry, rz) * kRegionVoxels - Eigen::Vector3f::Constant(0.5f),
-                       kRegionVoxels, t);
-            continue;
-          }
-          const int bx = BlockOf(x), by = BlockOf(y), bz = BlockOf(z);
-          const uint64_t key = internal::PackBlockKey(bx, by, bz);
-          if (key != cached_key) {
-            const int32_t slot = impl.index.Find(key);
-            cached_block = slot < 0 ? nullptr : impl.blocks[slot].get();
-            cached_key = key;
-          }
-          if (cached_block == nullptr) {
-            previous_valid = false;
-            t = exit_t(Eigen::Vector3f(bx, by, bz) * kBlockSize - Eigen::Vector3f::Constant(0.5f),
-                       static_cast<float>(kBlockSize), t);
-            continue;
-          }
-          const TsdfVoxel& voxel_ref = cached_block->voxels[LocalIndex(x, y, z)];
-          if (voxel_ref.weight <= 0.0f) {
-            // Unobserved voxels of an allocated block lie behind surfaces (or beyond the image).
-            previous_valid = false;
-            t += 0.5f * truncation * inv_ray_length;
-            continue;
-          }
-          const float f = voxel_ref.tsdf;
-          if (f < 0.0f) {
-            if (!previous_valid) break;  // entered the surface from behind or from unknown space
-            // Zero crossing between previous_t and t: refine by regula falsi on the trilinear TSDF.
-            // Bracket the crossing with valid trilinear values: t_b at (or just past) the
-            // negative probe, t_a stepping back from it towards the last positive probe. A gap of
-            // unobserved voxels leaves the pixel NaN (the edge of the observed space).
-            float t_b = t, f_b = 0.0f;
-            bool have_b = false;
-            for (int attempt = 0; attempt < 3 && !have_b; ++attempt) {
-              have_b = impl.Trilinear(origin + direction * t_b, &f_b, nullptr, nullptr) && f_b <= 0.0f;
-              if (!have_b) t_b += 0.5f * fine_step;
-            }
-            if (!have_b) break;
-            float t_a = t_b, f_a = 0.0f;
-            bool have_a = false;
-            // The nearest-voxel probe can be positive where the trilinear value already is not, so
-            // the search may go back past the last probe, by up to one truncation distance.
-            const float t_stop = previous_t - truncation * inv_ray_length;
-            for (float t_try = t_b - fine_step; t_try >= t_stop; t_try -= fine_step) {
-              float value;
-              if (!impl.Trilinear(origin + direction * t_try, &value, nullptr, nullptr)) break;
-              if (value > 0.0f) {
-                t_a = t_try;
-                f_a = value;
-                have_a = true;
-                break;
-              }
-              t_b = t_try;
-              f_b = value;
-            }
-            if (!have_a) break;
-            // One regula falsi step on the trilinear TSDF; that evaluation also gives the normal
-            // and colour (a fraction of a voxel from the final point), then the final linear
-            // interpolation gives the vertex.
-            float t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
-            float value;
-            if (!impl.Trilinear(origin + direction * t_star, &value, &gradient,
-                                with_color ? &color : nullptr)) {
-              break;
-            }
-            if (value > 0.0f) {
-              t_a = t_star;
-              f_a = value;
-            } else {
-              t_b = t_star;
-              f_b = value;
-            }
-            if (f_a > f_b) t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
-            t_hit = t_star;
-            hit = true;
-            break;
-          }
-          previous_valid = true;
-          previous_t = t;
-          t += std::max(fine_step, 0.8f * f * truncation * inv_ray_length);
-        }
-        if (!hit) continue;
-        const float gradient_norm = gradient.norm();
-        if (!(gradient_norm > 1e-6f)) continue;
-        const Eigen::Vector3f normal = camera_R_world * (gradient / gradient_norm);
-        const Eigen::Vector3f vertex = ray_in_camera * t_hit;
-        vertex_row[u] = cv::Vec3f(vertex.x(), vertex.y(), vertex.z());
-        normal_row[u] = cv::Vec3f(normal.x(), normal.y(), normal.z());
-        if (color_row != nullptr) {
-          color_row[u] = cv::Vec3b(cv::saturate_cast<uint8_t>(color.x()),
-                                   cv::saturate_cast<uint8_t>(color.y()),
-                                   cv::saturate_cast<uint8_t>(color.z()));
+  const Eigen::Vector3f origin = camera_in_world * inv_voxel;  // camera centre, voxel units
+  const float hint_margin = 0.5f * truncation;
+  std::vector<float> hit_depth(static_cast<size_t>(width) * height, kNaN);
+  struct ProbeCache {
+    uint64_t block_key = internal::KeyIndexMap::kEmpty;
+    const TsdfBlock* block = nullptr;
+    uint64_t region_key = internal::KeyIndexMap::kEmpty;
+    bool region_occupied = false;
+    BlockCache blocks;
+  };
+  // Marches one ray from t to t_end; on a hit writes the pixel's outputs and returns true.
+  // *started_behind: the first observed probe was already negative (the start lies behind or
+  // inside a surface).
+  auto cast = [&](ProbeCache& cache, int u, int v, float t, float t_end, bool* started_behind) {
+    *started_behind = false;
+    const Eigen::Vector3f ray_in_camera((u - cx) / fx, (v - cy) / fy, 1.0f);
+    const float inv_ray_length = 1.0f / ray_in_camera.norm();
+    // Ray in voxel units: p(t) = origin + direction * t.
+    const Eigen::Vector3f direction = (world_R_camera * ray_in_camera) * inv_voxel;
+    const float fine_step = voxel * inv_ray_length;
+    // Where the ray leaves the axis-aligned cell [lo, lo + size)^3 (voxel units), a little past.
+    auto exit_t = [&](const Eigen::Vector3f& lo, float size, float t_now) {
+      float t_exit = std::numeric_limits<float>::infinity();
+      for (int axis = 0; axis < 3; ++axis) {
+        const float d = direction[axis];
+        if (d > 1e-9f) {
+          t_exit = std::min(t_exit, (lo[axis] + size - origin[axis]) / d);
+        } else if (d < -1e-9f) {
+          t_exit = std::min(t_exit, (lo[axis] - origin[axis]) / d);
         }
       }
+      return std::max(t_exit, t_now) + 0.01f * fine_step;
+    };
+    bool previous_valid = false, any_valid = false;
+    float previous_t = 0.0f;
+    bool hit = false;
+    float t_hit = 0.0f;
+    Eigen::Vector3f gradient = Eigen::Vector3f::Zero(), color = Eigen::Vector3f::Zero();
+    while (t < t_end) {
+      const Eigen::Vector3f p = origin + direction * t;
+      const int x = FloorToInt(p.x() + 0.5f), y = FloorToInt(p.y() + 0.5f), z = FloorToInt(p.z() + 0.5f);
+      // Empty space is skipped a whole region (32^3 voxels) or block at a time.
+      const int rx = x >> kRegionShift, ry = y >> kRegionShift, rz = z >> kRegionShift;
+      const uint64_t region_key = internal::PackBlockKey(rx, ry, rz);
+      if (region_key != cache.region_key) {
+        cache.region_occupied = impl.regions.Find(region_key) >= 0;
+        cache.region_key = region_key;
+      }
+      if (!cache.region_occupied) {
+        previous_valid = false;
+        constexpr float kRegionVoxels = static_cast<float>(1 << kRegionShift);
+        t = exit_t(Eigen::Vector3f(rx, ry, rz) * kRegionVoxels - Eigen::Vector3f::Constant(0.5f),
+                   kRegionVoxels, t);
+        continue;
+      }
+      const int bx = BlockOf(x), by = BlockOf(y), bz = BlockOf(z);
+      const uint64_t key = internal::PackBlockKey(bx, by, bz);
+      if (key != cache.block_key) {
+        cache.block = impl.Block(bx, by, bz, &cache.blocks);
+        cache.block_key = key;
+      }
+      if (cache.block == nullptr) {
+        previous_valid = false;
+        t = exit_t(Eigen::Vector3f(bx, by, bz) * kBlockSize - Eigen::Vector3f::Constant(0.5f),
+                   static_cast<float>(kBlockSize), t);
+        continue;
+      }
+      const TsdfVoxel& voxel_ref = cache.block->voxels[LocalIndex(x, y, z)];
+      if (voxel_ref.weight <= 0.0f) {
+        // Unobserved voxels of an allocated block lie behind surfaces (or beyond the image).
+        previous_valid = false;
+        t += 0.5f * truncation * inv_ray_length;
+        continue;
+      }
+      const float f = voxel_ref.tsdf;
+      if (f < 0.0f) {
+        if (!previous_valid) {  // entered the surface from behind or from unknown space
+          *started_behind = !any_valid;
+          break;
+        }
+        // Zero crossing between previous_t and t: refine by regula falsi on the trilinear TSDF.
+        // Bracket the crossing with valid trilinear values: t_b at (or just past) the negative
+        // probe, t_a stepping back from it towards the last positive probe. A gap of unobserved
+        // voxels leaves the pixel NaN (the edge of the observed space).
+        float t_b = t, f_b = 0.0f;
+        bool have_b = false;
+        for (int attempt = 0; attempt < 3 && !have_b; ++attempt) {
+          have_b = impl.Trilinear(origin + direction * t_b, &f_b, nullptr, nullptr, &cache.blocks) && f_b <= 0.0f;
+          if (!have_b) t_b += 0.5f * fine_step;
+        }
+        if (!have_b) break;
+        float t_a = t_b, f_a = 0.0f;
+        bool have_a = false;
+        // The nearest-voxel probe can be positive where the trilinear value already is not, so
+        // the search may go back past the last probe, by up to one truncation distance.
+        const float t_stop = previous_t - truncation * inv_ray_length;
+        for (float t_try = t_b - fine_step; t_try >= t_stop; t_try -= fine_step) {
+          float value;
+          if (!impl.Trilinear(origin + direction * t_try, &value, nullptr, nullptr, &cache.blocks)) break;
+          if (value > 0.0f) {
+            t_a = t_try;
+            f_a = value;
+            have_a = true;
+            break;
+          }
+          t_b = t_try;
+          f_b = value;
+        }
+        if (!have_a) break;
+        // One regula falsi step on the trilinear TSDF; that evaluation also gives the normal
+        // and colour (a fraction of a voxel from the final point), then the final linear
+        // interpolation gives the vertex.
+        float t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
+        float value;
+        if (!impl.Trilinear(origin + direction * t_star, &value, &gradient,
+                            with_color ? &color : nullptr, &cache.blocks)) {
+          break;
+        }
+        if (value > 0.0f) {
+          t_a = t_star;
+          f_a = value;
+        } else {
+          t_b = t_star;
+          f_b = value;
+        }
+        if (f_a > f_b) t_star = t_a + (t_b - t_a) * f_a / (f_a - f_b);
+        t_hit = t_star;
+        hit = true;
+        break;
+      }
+      previous_valid = any_valid = true;
+      previous_t = t;
+      t += std::max(fine_step, 0.8f * f * truncation * inv_ray_length);
     }
+    if (!hit) return false;
+    const float gradient_norm = gradient.norm();
+    if (!(gradient_norm > 1e-6f)) return false;
+    const Eigen::Vector3f normal = camera_R_world * (gradient / gradient_norm);
+    const Eigen::Vector3f vertex = ray_in_camera * t_hit;
+    result.vertex_map.ptr<cv::Vec3f>(v)[u] = cv::Vec3f(vertex.x(), vertex.y(), vertex.z());
+    result.normal_map.ptr<cv::Vec3f>(v)[u] = cv::Vec3f(normal.x(), normal.y(), normal.z());
+    if (with_color) {
+      result.color_map.ptr<cv::Vec3b>(v)[u] = cv::Vec3b(cv::saturate_cast<uint8_t>(color.x()),
+                                                        cv::saturate_cast<uint8_t>(color.y()),
+                                                        cv::saturate_cast<uint8_t>(color.z()));
     }
-  });
+    hit_depth[static_cast<size_t>(v) * width + u] = t_hit;
+    return true;
+  };
+
+  const int levels = std::clamp(impl.options.raycast_coarse_levels, 0, 6);
+  for (int level = levels; level >= 0; --level) {
+    const int s = 1 << level;       // this level's pixel spacing
+    const int coarse = 2 * s;       // the previous level's spacing
+    const int rows = (height + s - 1) / s;
+    internal::ParallelFor(rows, impl.threads, std::max(1, 16 / s), [&](int begin, int end, int) {
+      ProbeCache cache;
+      for (int row = begin; row < end; ++row) {
+        const int v = row * s;
+        // Pixels of the coarser grid were cast at the previous level.
+        const bool coarse_row = level < levels && v % coarse == 0;
+        const int u_first = coarse_row ? s : 0, u_step = coarse_row ? coarse : s;
+        for (int u = u_first; u < width; u += u_step) {
+          const int tile = (v / kTile) * tiles_x + u / kTile;
+          const float t_tile = std::max(tile_near[tile], depth_min);
+          const float t_end = std::min(tile_far[tile], far_limit);
+          if (!(t_tile < t_end)) continue;
+          float t_start = t_tile;
+          if (level < levels) {
+            const int u0 = u / coarse * coarse, v0 = v / coarse * coarse;
+            const int us[2] = {u0, u0 + coarse}, vs[2] = {v0, v0 + coarse};
+            float nearest = std::numeric_limits<float>::infinity();
+            bool all_hit = true;
+            for (int j = 0; j < 2 && all_hit; ++j) {
+              if (vs[j] >= height) continue;
+              for (int i = 0; i < 2; ++i) {
+                if (us[i] >= width) continue;
+                const float d = hit_depth[static_cast<size_t>(vs[j]) * width + us[i]];
+                if (!(d == d)) {
+                  all_hit = false;
+                  break;
+                }
+                nearest = std::min(nearest, d);
+              }
+            }
+            if (all_hit) t_start = std::max(t_tile, nearest - hint_margin);
+          }
+          bool started_behind = false;
+          if (!cast(cache, u, v, t_start, t_end, &started_behind) && started_behind &&
+              t_start > t_tile) {
+            cast(cache, u, v, t_tile, t_end, &started_behind);
+          }
+        }
+      }
+    });
+  }
   return result;
 }
 

@@ -45,6 +45,13 @@ struct TsdfOptions {
   // Additive: block allocation looks at every n-th depth pixel in x and y (1 = all pixels). A block
   // is 8 voxels wide, far more than the spacing of the sampled pixels at any usable depth.
   int allocation_pixel_stride = 4;
+  // Additive: Raycast() marches coarse to fine. The pixels on a 2^levels grid march from their
+  // 8x8 tile's near bound; each finer level's pixels start half a truncation before the nearest
+  // hit of the 4 surrounding coarser pixels (from the tile's bound when one of them missed, or
+  // when that start is behind a surface). 0 = every ray from its tile's bound (the reference
+  // path). The hint can miss a surface nearer than all 4 coarse hits that none of them saw:
+  // structures thinner than 2^levels pixels standing in front of a farther surface.
+  int raycast_coarse_levels = 3;
   bool Check(std::string* why) const;
 };
 

@@ -298,3 +298,59 @@ TEST(TsdfVolumeTest, PixelWeightsScaleTheContribution) {
 
 }  // namespace
 }  // namespace rgbd
+
+namespace rgbd {
+namespace {
+
+// The coarse-to-fine ray start (the default) against the reference path (every ray marched from
+// its tile's near bound) on a scene with depth discontinuities: a box in front of a wall.
+TEST(TsdfVolumeTest, CoarseToFineRaycastMatchesTheReferencePath) {
+  AnalyticScene scene;
+  scene.planes.push_back({Eigen::Vector3d(1.0, 0.0, 0.0), 2.0});
+  scene.boxes.push_back({Eigen::Vector3d(1.0, -0.25, -0.2), Eigen::Vector3d(1.3, 0.05, 0.15)});
+  scene.boxes.push_back({Eigen::Vector3d(1.4, 0.2, -0.3), Eigen::Vector3d(1.5, 0.24, 0.3)});  // thin post
+  const PinholeCamera camera = TestCamera();
+  TsdfOptions fast_options = TestOptions();
+  TsdfOptions reference_options = TestOptions();
+  reference_options.raycast_coarse_levels = 0;
+  ASSERT_GT(fast_options.raycast_coarse_levels, 0);
+  TsdfVolume fast(fast_options), reference(reference_options);
+  for (int i = 0; i < 4; ++i) {
+    const Rigid3d view = LookAt(Eigen::Vector3d(0.0, -0.1 + 0.07 * i, 0.05 * i),
+                                Eigen::Vector3d(1.5, 0.0, 0.0));
+    const cv::Mat depth = scene.RenderDepth(camera, view);
+    fast.Integrate(depth, cv::Mat(), camera, view);
+    reference.Integrate(depth, cv::Mat(), camera, view);
+  }
+  const Rigid3d view = LookAt(Eigen::Vector3d(0.0, 0.02, 0.08), Eigen::Vector3d(1.5, 0.0, 0.02));
+  const RaycastResult a = fast.Raycast(camera, view);
+  const RaycastResult b = reference.Raycast(camera, view);
+  int both = 0, only_one = 0, depth_off = 0, normal_off = 0;
+  double max_depth_difference = 0.0;
+  for (int v = 0; v < camera.height; ++v) {
+    for (int u = 0; u < camera.width; ++u) {
+      const cv::Vec3f pa = a.vertex_map.at<cv::Vec3f>(v, u), pb = b.vertex_map.at<cv::Vec3f>(v, u);
+      const bool va = pa[2] == pa[2], vb = pb[2] == pb[2];
+      if (va != vb) ++only_one;
+      if (!(va && vb)) continue;
+      ++both;
+      const double difference = std::abs(pa[2] - pb[2]);
+      max_depth_difference = std::max(max_depth_difference, difference);
+      if (difference > 1e-3) ++depth_off;
+      const cv::Vec3f na = a.normal_map.at<cv::Vec3f>(v, u), nb = b.normal_map.at<cv::Vec3f>(v, u);
+      if (na.dot(nb) < std::cos(2.0 * M_PI / 180.0)) ++normal_off;
+    }
+  }
+  const int pixels = camera.width * camera.height;
+  EXPECT_GT(both, 0.8 * pixels);
+  // The same surface on (nearly) every pixel: the start differs, the crossing and its refinement
+  // do not, except where a ray now brackets a different pair of probes.
+  EXPECT_LT(only_one, 0.005 * pixels);
+  EXPECT_LT(depth_off, 0.005 * both);
+  EXPECT_LT(normal_off, 0.005 * both);
+  std::printf("both %d only_one %d depth_off(>1mm) %d normal_off(>2deg) %d max_dz %.4f m\n", both,
+              only_one, depth_off, normal_off, max_depth_difference);
+}
+
+}  // namespace
+}  // namespace rgbd
