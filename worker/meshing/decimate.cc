@@ -40,14 +40,22 @@ uint64_t EdgeKey(uint32_t a, uint32_t b) {
   return (static_cast<uint64_t>(a) << 32) | b;
 }
 
+// The best placement of one edge collapse.
 struct Candidate {
   double key;   // heap order: cost plus a small edge-length term that prefers short edges among
                 // equal costs (planar regions), which keeps the valences and triangles even
   double cost;
   uint32_t a, b;
-  uint32_t stamp_a, stamp_b;
   Eigen::Vector3d position;
-  bool operator>(const Candidate& other) const { return key > other.key; }
+};
+
+// A heap entry (16 bytes): the candidate is re-evaluated when it is popped, so the heap only
+// needs the order and the stamps that tell whether an end point changed since the push.
+struct HeapEntry {
+  float key;
+  uint32_t a, b;
+  uint16_t stamp_a, stamp_b;
+  bool operator>(const HeapEntry& other) const { return key > other.key; }
 };
 
 class Decimator {
@@ -65,6 +73,7 @@ class Decimator {
     faces_ = mesh_.triangles;
     face_alive_.assign(faces_.size(), 1);
     cos_limit_ = std::cos(options_.max_normal_change_deg * M_PI / 180.0);
+    max_cost_ = options_.max_error * options_.max_error;
   }
 
   DecimationReport Run() {
@@ -73,13 +82,14 @@ class Decimator {
     report.triangles_before = mesh_.num_triangles();
     Initialise();
     size_t alive_faces = faces_.size();
-    const double max_cost = options_.max_error * options_.max_error;
+    const double max_cost = max_cost_;
     while (!heap_.empty()) {
       if (options_.target_triangles > 0 && alive_faces <= options_.target_triangles) break;
-      const Candidate candidate = heap_.top();
+      const HeapEntry entry = heap_.top();
       heap_.pop();
-      if (!vertex_alive_[candidate.a] || !vertex_alive_[candidate.b]) continue;
-      if (stamps_[candidate.a] != candidate.stamp_a || stamps_[candidate.b] != candidate.stamp_b) continue;
+      if (!vertex_alive_[entry.a] || !vertex_alive_[entry.b]) continue;
+      if (stamps_[entry.a] != entry.stamp_a || stamps_[entry.b] != entry.stamp_b) continue;
+      const Candidate candidate = Evaluate(entry.a, entry.b);
       if (candidate.cost > max_cost) continue;  // over the bound; may return once its ends move
       const int removed = TryCollapse(candidate);
       if (removed < 0) continue;
@@ -102,13 +112,20 @@ class Decimator {
   }
 
   void Initialise() {
-    std::unordered_map<uint64_t, int> edge_faces;
-    edge_faces.reserve(faces_.size() * 2);
+    std::vector<uint64_t> edge_keys;
+    edge_keys.reserve(faces_.size() * 3);
+    {
+      std::vector<uint32_t> counts(vertex_faces_.size(), 0);
+      for (const auto& face : faces_) {
+        for (const uint32_t v : face) ++counts[v];
+      }
+      for (size_t v = 0; v < counts.size(); ++v) vertex_faces_[v].reserve(counts[v] + 2);
+    }
     for (uint32_t f = 0; f < faces_.size(); ++f) {
       const auto& face = faces_[f];
       for (int k = 0; k < 3; ++k) {
         vertex_faces_[face[k]].push_back(f);
-        ++edge_faces[EdgeKey(face[k], face[(k + 1) % 3])];
+        edge_keys.push_back(EdgeKey(face[k], face[(k + 1) % 3]));
       }
       double area2;
       const Eigen::Vector3d normal = FaceNormal(face, &area2);
@@ -116,12 +133,17 @@ class Decimator {
       const Quadric q = PlaneQuadric(normal, positions_[face[0]]);
       for (int k = 0; k < 3; ++k) quadrics_[face[k]] += q;
     }
+    std::sort(edge_keys.begin(), edge_keys.end());
+    auto face_count = [&](uint64_t key) {
+      const auto range = std::equal_range(edge_keys.begin(), edge_keys.end(), key);
+      return range.second - range.first;
+    };
     // Boundary edges: constraint planes through the edge, perpendicular to its face.
     for (uint32_t f = 0; f < faces_.size(); ++f) {
       const auto& face = faces_[f];
       for (int k = 0; k < 3; ++k) {
         const uint32_t a = face[k], b = face[(k + 1) % 3];
-        if (edge_faces[EdgeKey(a, b)] != 1) continue;
+        if (face_count(EdgeKey(a, b)) != 1) continue;
         boundary_[a] = boundary_[b] = 1;
         if (!options_.preserve_boundary) continue;
         double area2;
@@ -134,18 +156,35 @@ class Decimator {
         quadrics_[b] += q;
       }
     }
-    for (const auto& [key, count] : edge_faces) {
-      (void)count;
-      Push(static_cast<uint32_t>(key >> 32), static_cast<uint32_t>(key & 0xffffffffu));
+    edge_keys.erase(std::unique(edge_keys.begin(), edge_keys.end()), edge_keys.end());
+    std::vector<HeapEntry> entries;
+    entries.reserve(edge_keys.size());
+    for (const uint64_t key : edge_keys) {
+      const uint32_t a = static_cast<uint32_t>(key >> 32), b = static_cast<uint32_t>(key & 0xffffffffu);
+      const Candidate candidate = Evaluate(a, b);
+      if (candidate.cost > max_cost_) continue;  // re-queued when an end point moves
+      entries.push_back(Entry(candidate));
     }
+    heap_ = decltype(heap_)(std::greater<HeapEntry>(), std::move(entries));
   }
 
+  HeapEntry Entry(const Candidate& c) const {
+    return HeapEntry{static_cast<float>(c.key), c.a, c.b, stamps_[c.a], stamps_[c.b]};
+  }
+
+  // Queues the edge unless its collapse is over the bound (it is re-queued whenever one of its
+  // end points changes, the only event that can change its cost).
   void Push(uint32_t a, uint32_t b) {
+    const Candidate candidate = Evaluate(a, b);
+    if (candidate.cost <= max_cost_) heap_.push(Entry(candidate));
+  }
+
+  Candidate Evaluate(uint32_t a, uint32_t b) const {
     const Quadric q = quadrics_[a] + quadrics_[b];
     const Eigen::Vector3d& pa = positions_[a];
     const Eigen::Vector3d& pb = positions_[b];
     const Eigen::Vector3d mid = 0.5 * (pa + pb);
-    Candidate best{0.0, QuadricCost(q, mid), a, b, stamps_[a], stamps_[b], mid};
+    Candidate best{0.0, QuadricCost(q, mid), a, b, mid};
     for (const Eigen::Vector3d& p : {pa, pb}) {
       const double cost = QuadricCost(q, p);
       if (cost < best.cost) {
@@ -153,13 +192,21 @@ class Decimator {
         best.position = p;
       }
     }
-    // The quadric's minimiser, when well conditioned and near the edge.
+    // The quadric's minimiser, when well conditioned and near the edge. A is symmetric positive
+    // semi-definite: det(A) = l0 l1 l2 > 1e-9 trace(A)^3 (>= 1e-9 l2^3) implies l0 > 1e-9 l2.
     const Eigen::Matrix3d A = q.topLeftCorner<3, 3>();
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
-    eigen.computeDirect(A);
-    const Eigen::Vector3d values = eigen.eigenvalues();
-    if (values(2) > 0.0 && values(0) > 1e-6 * values(2)) {
-      const Eigen::Vector3d p = A.ldlt().solve(-q.topRightCorner<3, 1>());
+    const double trace = A.trace();
+    const Eigen::Matrix3d cofactors = [&] {
+      Eigen::Matrix3d c;
+      c.col(0) = A.col(1).cross(A.col(2));
+      c.col(1) = A.col(2).cross(A.col(0));
+      c.col(2) = A.col(0).cross(A.col(1));
+      return c;
+    }();
+    const double det = A.col(0).dot(cofactors.col(0));
+    if (trace > 0.0 && det > 1e-9 * trace * trace * trace) {
+      // A^-1 = cofactors^T / det (A symmetric, so the cofactor matrix is too).
+      const Eigen::Vector3d p = cofactors.transpose() * (-q.topRightCorner<3, 1>()) / det;
       if (p.allFinite() && (p - mid).norm() <= (pb - pa).norm()) {
         const double cost = QuadricCost(q, p);
         if (cost < best.cost) {
@@ -170,7 +217,7 @@ class Decimator {
     }
     constexpr double kLengthWeight = 1e-4;
     best.key = best.cost + kLengthWeight * (pb - pa).squaredNorm();
-    heap_.push(best);
+    return best;
   }
 
   void Neighbours(uint32_t v, std::vector<uint32_t>* out) const {
@@ -282,11 +329,12 @@ class Decimator {
   std::vector<Quadric> quadrics_;
   std::vector<std::vector<uint32_t>> vertex_faces_;
   std::vector<uint8_t> vertex_alive_, boundary_;
-  std::vector<uint32_t> stamps_;
+  std::vector<uint16_t> stamps_;  // wrap-around is harmless: popped candidates are re-evaluated
   std::vector<std::array<uint32_t, 3>> faces_;
   std::vector<uint8_t> face_alive_;
   double cos_limit_ = 0.0;
-  std::priority_queue<Candidate, std::vector<Candidate>, std::greater<Candidate>> heap_;
+  double max_cost_ = 0.0;
+  std::priority_queue<HeapEntry, std::vector<HeapEntry>, std::greater<HeapEntry>> heap_;
   std::vector<uint32_t> scratch_a_, scratch_b_, common_;
 };
 
