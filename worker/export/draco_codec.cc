@@ -1,5 +1,7 @@
 #include "worker/export/draco_codec.h"
 
+#include <array>
+
 #include <memory>
 #include <sstream>
 
@@ -15,6 +17,7 @@ bool DracoOptions::Check(std::string* why) const {
   if (position_bits < 1 || position_bits > 30) error << "position_bits must be in [1, 30]; ";
   if (normal_bits < 0 || normal_bits > 30) error << "normal_bits must be in [0, 30]; ";
   if (compression_level < 0 || compression_level > 10) error << "compression_level must be in [0, 10]; ";
+  if (color_bits < 1 || color_bits > 8) error << "color_bits must be in [1, 8]; ";
   if (why != nullptr) *why = error.str();
   return error.str().empty();
 }
@@ -53,8 +56,12 @@ absl::StatusOr<std::string> EncodeDraco(const TriangleMesh& mesh, const DracoOpt
   if (mesh.has_colors()) {
     const int id = AddAttribute(&out, draco::GeometryAttribute::COLOR, draco::DT_UINT8, true, 1);
     draco::PointAttribute* colors = out.attribute(id);
+    const int shift = 8 - options.color_bits;
+    const int half = shift > 0 ? 1 << (shift - 1) : 0;
     for (uint32_t v = 0; v < mesh.num_vertices(); ++v) {
-      colors->SetAttributeValue(draco::AttributeValueIndex(v), mesh.colors[v].data());
+      std::array<uint8_t, 3> c = mesh.colors[v];
+      for (uint8_t& channel : c) channel = static_cast<uint8_t>(((channel >> shift) << shift) | half);
+      colors->SetAttributeValue(draco::AttributeValueIndex(v), c.data());
     }
   }
   out.SetNumFaces(mesh.num_triangles());

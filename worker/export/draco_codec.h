@@ -15,10 +15,14 @@ struct DracoOptions {
   // Position quantisation, bits per coordinate over the mesh's bounding box (1..30). 14 bits
   // over a 4 m scene is a step of 0.25 mm, well under the 1 cm voxel.
   int position_bits = 14;
-  // Normal quantisation bits (octahedral, 1..30); 0 drops the normals.
-  int normal_bits = 8;
+  // Normal quantisation bits (octahedral, 1..30); 0 drops the normals. 7 bits: within ~1 deg.
+  int normal_bits = 7;
   // 0 (fastest) .. 10 (smallest); Draco's speed options are 10 - level.
   int compression_level = 7;
+  // Additive: colour bits per channel kept (1..8; 8 = lossless). Below 8 each channel is rounded
+  // to the centre of its 2^(8 - bits) bin before encoding (error <= 2^(7 - bits) levels), which
+  // Draco's entropy coder turns into fewer bits; the decoder needs nothing special.
+  int color_bits = 6;
   bool Check(std::string* why) const;
 };
 

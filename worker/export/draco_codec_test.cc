@@ -97,7 +97,10 @@ TEST(DracoCodecTest, RoundTripKeepsGeometryNormalsAndColours) {
   EXPECT_EQ(errors.unmatched, 0u);
   EXPECT_LE(errors.max_position, std::sqrt(3.0) * step);
   EXPECT_LT(errors.max_normal_deg, 2.0);
-  EXPECT_EQ(errors.max_color, 0);
+  // Colours rounded to the centre of their 2^(8 - color_bits) bin.
+  ASSERT_LT(options.color_bits, 8);
+  EXPECT_LE(errors.max_color, 1 << (7 - options.color_bits));
+  EXPECT_GT(errors.max_color, 0);
   // Same orientation: the decoded sphere's triangles still face outwards.
   const Eigen::Vector3d center(0.05, 0.0, -0.1);
   size_t inward = 0;
@@ -111,6 +114,26 @@ TEST(DracoCodecTest, RoundTripKeepsGeometryNormalsAndColours) {
   EXPECT_LT(bytes->size() * 8, PlySize(mesh));
 }
 
+TEST(DracoCodecTest, EightColourBitsAreLossless) {
+  const TriangleMesh mesh = ColouredSphere();
+  DracoOptions lossless;
+  lossless.color_bits = 8;
+  lossless.normal_bits = 10;
+  auto exact = EncodeDraco(mesh, lossless), reduced = EncodeDraco(mesh, DracoOptions{});
+  ASSERT_TRUE(exact.ok() && reduced.ok());
+  EXPECT_LT(reduced->size(), exact->size());
+  auto decoded = DecodeDraco(*exact);
+  ASSERT_TRUE(decoded.ok());
+  const RoundTripErrors errors = Compare(mesh, *decoded, 0.002);
+  EXPECT_EQ(errors.unmatched, 0u);
+  EXPECT_EQ(errors.max_color, 0);
+  EXPECT_LT(errors.max_normal_deg, 0.5);
+  DracoOptions bad;
+  bad.color_bits = 0;
+  std::string why;
+  EXPECT_FALSE(bad.Check(&why));
+}
+
 TEST(DracoCodecTest, FewerBitsAndHigherLevelsGiveSmallerFiles) {
   const TriangleMesh mesh = ColouredSphere();
   DracoOptions coarse;
@@ -122,7 +145,9 @@ TEST(DracoCodecTest, FewerBitsAndHigherLevelsGiveSmallerFiles) {
   EXPECT_LT(small->size(), large->size());
   DracoOptions fast;
   fast.compression_level = 0;
-  auto quick = EncodeDraco(mesh, fast), best = EncodeDraco(mesh, DracoOptions{});
+  DracoOptions smallest;
+  smallest.compression_level = 10;
+  auto quick = EncodeDraco(mesh, fast), best = EncodeDraco(mesh, smallest);
   ASSERT_TRUE(quick.ok() && best.ok());
   EXPECT_LE(best->size(), quick->size());
   auto decoded = DecodeDraco(*quick);
