@@ -197,6 +197,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   DepthOdometry odometry(calibration, odometry_options);
   RETURN_IF_ERROR(odometry.status());
   const PinholeCamera fusion_camera = odometry.undistorted_camera();
+  // The model is ray-cast on a grid 2^-model_raycast_level of the image: the ray cast is the
+  // costliest step per frame (docs/fusion.md), and projective association works on any grid.
+  const PinholeCamera model_camera =
+      options.model_raycast_level > 0 ? fusion_camera.Scaled(options.model_raycast_level) : fusion_camera;
 
   TsdfOptions tsdf_options;
   tsdf_options.voxel_size = options.voxel_size;
@@ -234,13 +238,13 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       if (frame_to_model && i > 0) {
         // The model as the last camera sees it; its colour gives the photometric term a target
         // (docs/odometry.md: 2.6 cm ATE with it, 4.0 cm without, on fr1/rpy).
-        const RaycastResult prediction = volume.Raycast(fusion_camera, odometry.world_from_camera(), colour_registered);
+        const RaycastResult prediction = volume.Raycast(model_camera, odometry.world_from_camera(), colour_registered);
         model_intensity.release();
         if (!prediction.color_map.empty()) {
           cv::cvtColor(prediction.color_map, model_grey, cv::COLOR_BGR2GRAY);
           model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
         }
-        RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, fusion_camera,
+        RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, model_camera,
                                                 odometry.world_from_camera(), model_intensity));
       }
       ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
@@ -325,6 +329,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   DracoOptions draco_options;
   draco_options.position_bits = options.draco_position_bits;
   draco_options.compression_level = options.draco_compression_level;
+  draco_options.normal_bits = options.draco_normal_bits;
   ASSIGN_OR_RETURN(const std::string draco_bytes, EncodeDraco(mesh, draco_options));
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
   // Until the RGB stages land the enhanced model is the depth model.

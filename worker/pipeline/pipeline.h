@@ -48,11 +48,14 @@ struct PipelineOptions {
   // What the odometry aligns each frame to: "model" (the TSDF ray-cast at the last pose,
   // frame-to-model), "keyframe" or "frame" (the previous frame). docs/odometry.md measures them.
   std::string odometry_target = "model";
+  // Frame-to-model: the model is ray-cast at 2^-level of the image resolution (0 = full).
+  int model_raycast_level = 1;  // measured: ATE 2.61 vs 2.57 cm, half the CPU (docs/pipeline.md)
   // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Half a voxel
   // keeps the simplified mesh within the TSDF's own resolution.
   double decimation_error = 0.005;
   int draco_position_bits = 11;  // Draco position quantization
-  int draco_compression_level = 7;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
+  int draco_normal_bits = 6;     // Draco normal quantization (octahedral), 6 bits = about 3 degrees
+  int draco_compression_level = 10;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
   uint64_t random_seed = 42;     // every randomized stage draws from this, so runs repeat
 
   bool Check(std::string* why) const;

@@ -17,10 +17,14 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "decimation_error must be >= 0";
   } else if (odometry_target != "model" && odometry_target != "keyframe" && odometry_target != "frame") {
     *why = "odometry_target must be model, keyframe or frame";
+  } else if (model_raycast_level < 0 || model_raycast_level > 2) {
+    *why = "model_raycast_level must be 0, 1 or 2";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
     *why = "draco_position_bits must be in [1, 30]";
+  } else if (draco_normal_bits < 0 || draco_normal_bits > 30) {
+    *why = "draco_normal_bits must be in [0, 30]";
   } else if (draco_compression_level < 0 || draco_compression_level > 10) {
     *why = "draco_compression_level must be in [0, 10]";
   } else {
@@ -37,9 +41,11 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"truncation", truncation},
           {"threads", threads},
           {"odometry_target", odometry_target},
+          {"model_raycast_level", model_raycast_level},
           {"decimation_error", decimation_error},
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
+          {"draco_normal_bits", draco_normal_bits},
           {"random_seed", random_seed}};
 }
 
@@ -61,12 +67,16 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.truncation = value.get<double>();
       } else if (key == "decimation_error") {
         options.decimation_error = value.get<double>();
+      } else if (key == "model_raycast_level") {
+        options.model_raycast_level = value.get<int>();
       } else if (key == "odometry_target") {
         options.odometry_target = value.get<std::string>();
       } else if (key == "threads") {
         options.threads = value.get<int>();
       } else if (key == "draco_position_bits") {
         options.draco_position_bits = value.get<int>();
+      } else if (key == "draco_normal_bits") {
+        options.draco_normal_bits = value.get<int>();
       } else if (key == "draco_compression_level") {
         options.draco_compression_level = value.get<int>();
       } else if (key == "random_seed") {
