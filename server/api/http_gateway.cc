@@ -1,6 +1,7 @@
 #include "server/api/http_gateway.h"
 
 #include <httplib.h>
+#include <sys/socket.h>
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -61,6 +62,9 @@ std::optional<JobState> ParseState(const std::string& s) {
   return std::nullopt;
 }
 
+constexpr size_t kHttpThreads = 128;  // concurrent HTTP connections served at once
+constexpr int kHttpBacklog = 512;     // pending connects the kernel queues
+
 }  // namespace
 
 HttpGateway::HttpGateway(ServiceDeps deps) : deps_(deps) {}
@@ -75,9 +79,24 @@ absl::StatusOr<int> HttpGateway::Start(const std::string& host, int port,
     server_ = std::make_unique<httplib::Server>();
   }
   if (!server_->is_valid()) return absl::InvalidArgumentError("cannot set up the HTTP server (TLS files?)");
+  // httplib serves each keep-alive connection on one pool thread until it goes idle, so its
+  // default pool (max(8, cores - 1) threads) stalls the 9th concurrent poller for the keep-alive
+  // timeout (measured: p99 ~1 s with 64 pollers). Threads waiting on an idle socket cost no CPU.
+  server_->new_task_queue = [] { return new httplib::ThreadPool(kHttpThreads); };
+  server_->set_keep_alive_timeout(2);
+  // Responses are written as headers then body: without TCP_NODELAY the body waits for the
+  // client's delayed ACK (~40 ms per request on loopback, measured).
+  server_->set_tcp_nodelay(true);
+  // httplib listens with a backlog of 5, so a burst of connects overflows it and the SYNs are
+  // retried after 1 s; remember the socket and listen again with a deeper backlog after bind.
+  server_->set_socket_options([this](int sock) {
+    httplib::default_socket_options(sock);
+    listen_socket_ = sock;
+  });
   Routes();
   int bound = port == 0 ? server_->bind_to_any_port(host) : (server_->bind_to_port(host, port) ? port : -1);
   if (bound <= 0) return absl::UnavailableError(absl::StrCat("cannot bind HTTP ", host, ":", port));
+  if (listen_socket_ >= 0) (void)::listen(listen_socket_, kHttpBacklog);
   thread_ = std::thread([this] { server_->listen_after_bind(); });
   return bound;
 }

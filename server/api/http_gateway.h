@@ -36,6 +36,7 @@ class HttpGateway {
   ServiceDeps deps_;
   std::unique_ptr<httplib::Server> server_;
   std::thread thread_;
+  int listen_socket_ = -1;  // the listening socket, set by the socket-options hook at bind
 };
 
 }  // namespace rgbd::server

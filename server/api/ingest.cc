@@ -1,5 +1,6 @@
 #include "server/api/ingest.h"
 
+#include <algorithm>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -110,7 +111,8 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
     content.reserve(frame.color.size() + frame.depth.size());
     content.append(frame.color);
     content.append(frame.depth);
-    absl::Status put = blobs_.Put(key, content);
+    absl::Status put = limits_.group_commit ? blobs_.PutWithoutDirectorySync(key, content)
+                                            : blobs_.Put(key, content);
     if (!put.ok()) {
       (void)blobs_.Delete(key);
       return Rejected(put);
@@ -126,7 +128,7 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
   record.color_size = static_cast<int64_t>(frame.color.size());
   record.depth_size = static_cast<int64_t>(frame.depth.size());
   record.blob = key;
-  auto inserted = store_.InsertFrame(record);
+  auto inserted = limits_.group_commit ? CommitFrame(record) : store_.InsertFrame(record);
   if (!inserted.ok()) {
     (void)blobs_.Delete(key);
     return Rejected(inserted.status());
@@ -156,6 +158,53 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
     if (job.ok()) (void)store_.SetSessionJob(session.id, job_id);
   }
   return Outcome(IngestOutcome::kStored);
+}
+
+absl::StatusOr<InsertFrameResult> FrameIngestor::CommitFrame(const StoredFrame& record) {
+  PendingFrame self;
+  self.record = &record;
+  std::unique_lock lock(group_mutex_);
+  pending_.push_back(&self);
+  while (!self.done) {
+    if (committing_) {
+      group_done_.wait(lock);
+      continue;
+    }
+    // Lead one group: everything pending now (our own frame included, or an earlier one).
+    committing_ = true;
+    std::vector<PendingFrame*> group;
+    while (!pending_.empty() && group.size() < kMaxGroup) {
+      group.push_back(pending_.front());
+      pending_.pop_front();
+    }
+    lock.unlock();
+    std::vector<StoredFrame> records;
+    records.reserve(group.size());
+    absl::Status synced;
+    std::vector<std::string> dirs;
+    for (PendingFrame* p : group) {
+      records.push_back(*p->record);
+      std::string dir = p->record->blob.substr(0, p->record->blob.rfind('/'));
+      if (std::find(dirs.begin(), dirs.end(), dir) != dirs.end()) continue;
+      dirs.push_back(dir);
+      if (synced.ok()) synced = blobs_.SyncDirectoryOf(p->record->blob);
+    }
+    absl::StatusOr<std::vector<InsertFrameResult>> results =
+        synced.ok() ? store_.InsertFrames(records)
+                    : absl::StatusOr<std::vector<InsertFrameResult>>(synced);
+    lock.lock();
+    for (size_t i = 0; i < group.size(); ++i) {
+      if (results.ok()) {
+        group[i]->result = (*results)[i];
+      } else {
+        group[i]->result = results.status();
+      }
+      group[i]->done = true;
+    }
+    committing_ = false;
+    group_done_.notify_all();
+  }
+  return std::move(self.result);
 }
 
 absl::StatusOr<FramePayloads> ReadFramePayloads(BlobStore& blobs, const StoredFrame& frame) {

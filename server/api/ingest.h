@@ -13,9 +13,18 @@
 //   session unknown / committed                              NOT_FOUND / FAILED_PRECONDITION
 //
 // Thread safety: Ingest() may be called concurrently.
+//
+// Group commit: the frames of concurrent Ingest() calls (all streams) that reach the storage step
+// while a commit is in progress are committed together by one of the callers: one directory
+// fsync per session directory and one SQLite transaction (one WAL fsync) for the whole group;
+// each caller returns once its own frame's blob and row are durable. Each blob file itself is
+// still written to a temporary file, fsync'ed and renamed by its own caller, in parallel.
 #pragma once
 
+#include <condition_variable>
 #include <cstdint>
+#include <deque>
+#include <mutex>
 #include <string>
 #include <string_view>
 
@@ -29,6 +38,9 @@ namespace rgbd::server {
 struct IngestLimits {
   int64_t max_payload_bytes = 16 << 20;     // per colour or depth payload, bytes
   int32_t max_frames_per_session = 100'000; // the largest expected_frames a session may declare
+  // Group commit (see FrameIngestor); false: every frame does its own directory fsync and its own
+  // SQLite transaction (the former path, kept to measure against; equally durable).
+  bool group_commit = true;
   bool Check(std::string* why) const;
 };
 
@@ -63,10 +75,23 @@ class FrameIngestor {
   const IngestLimits& limits() const { return limits_; }
 
  private:
+  struct PendingFrame {
+    const StoredFrame* record = nullptr;
+    absl::StatusOr<InsertFrameResult> result = absl::UnknownError("not committed");
+    bool done = false;
+  };
+  static constexpr size_t kMaxGroup = 64;
+  // Syncs the blob's directory and commits the row, batched with concurrent callers.
+  absl::StatusOr<InsertFrameResult> CommitFrame(const StoredFrame& record);
+
   MetadataStore& store_;
   BlobStore& blobs_;
   JobQueue& queue_;
   IngestLimits limits_;
+  std::mutex group_mutex_;
+  std::condition_variable group_done_;
+  std::deque<PendingFrame*> pending_;  // guarded by group_mutex_
+  bool committing_ = false;            // guarded by group_mutex_: a caller is committing a group
 };
 
 // Splits a stored frame blob into its colour and depth payloads.

@@ -1,5 +1,6 @@
 // Ingest throughput on loopback (issue 3): frames/s and MB/s for 1 and 8 concurrent uploads of
-// the TUM sample (200 frames, JPEG q90 + RVL) into an in-process server with durable storage.
+// the TUM sample (200 frames, JPEG q90 + RVL) into an in-process server with durable storage,
+// with and without group commit (IngestLimits::group_commit).
 //   build/bench/ingest_benchmark --benchmark_min_time=1
 #include <benchmark/benchmark.h>
 
@@ -12,6 +13,7 @@ namespace {
 
 void BM_Ingest(benchmark::State& state) {
   const int streams = static_cast<int>(state.range(0));
+  const bool group_commit = state.range(1) != 0;
   constexpr int kFrames = 200;
   const auto& tum = TumFrames(kFrames);
   auto dir = FreshDir("ingest_bench");
@@ -21,6 +23,7 @@ void BM_Ingest(benchmark::State& state) {
   options.listen = "127.0.0.1:0";
   options.http = "";
   options.workers = 0;
+  options.ingest.group_commit = group_commit;
   auto app = ServerApp::Start(options);
   if (!app.ok()) {
     state.SkipWithError(std::string(app.status().message()).c_str());
@@ -56,7 +59,9 @@ void BM_Ingest(benchmark::State& state) {
   app->reset();
   std::filesystem::remove_all(dir);
 }
-BENCHMARK(BM_Ingest)->Arg(1)->Arg(8)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+// Args: concurrent uploads, group commit (1) or one fsync'ed transaction per frame (0).
+BENCHMARK(BM_Ingest)->ArgNames({"streams", "group"})->Args({1, 0})->Args({1, 1})->Args({8, 0})
+    ->Args({8, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 
 }  // namespace
 }  // namespace rgbd::server::testing

@@ -115,6 +115,11 @@ class MetadataStore {
 
   // Frames. InsertFrame checks the session and the index in the same transaction.
   virtual absl::StatusOr<InsertFrameResult> InsertFrame(const StoredFrame& frame) = 0;
+  // Group commit: the frames in ONE transaction (one WAL fsync), each checked as InsertFrame
+  // does, in order (a later frame of the batch sees the earlier ones). Either every row of the
+  // batch is committed or, on error, none is. out[i] is the result of frames[i].
+  virtual absl::StatusOr<std::vector<InsertFrameResult>> InsertFrames(
+      const std::vector<StoredFrame>& frames) = 0;
   virtual absl::StatusOr<std::optional<StoredFrame>> GetFrame(const std::string& session_id,
                                                               int32_t index) = 0;
   // Frames with begin <= index < end, ascending.

@@ -209,9 +209,27 @@ class SqliteMetadataStore : public MetadataStore {
   }
 
   absl::StatusOr<InsertFrameResult> InsertFrame(const StoredFrame& frame) override {
+    ASSIGN_OR_RETURN(auto results, InsertFrames({frame}));
+    return results.front();
+  }
+
+  absl::StatusOr<std::vector<InsertFrameResult>> InsertFrames(
+      const std::vector<StoredFrame>& frames) override {
     std::lock_guard lock(db_.mutex());
     Transaction txn(db_);
     RETURN_IF_ERROR(txn.begin_status());
+    std::vector<InsertFrameResult> out;
+    out.reserve(frames.size());
+    for (const StoredFrame& frame : frames) {
+      ASSIGN_OR_RETURN(InsertFrameResult r, InsertFrameLocked(frame));
+      out.push_back(r);
+    }
+    RETURN_IF_ERROR(txn.Commit());
+    return out;
+  }
+
+  // Inside the caller's transaction.
+  absl::StatusOr<InsertFrameResult> InsertFrameLocked(const StoredFrame& frame) {
     ASSIGN_OR_RETURN(auto session, GetSessionLocked(frame.session_id));
     if (!session) return InsertFrameResult::kUnknownSession;
     if (session->committed) return InsertFrameResult::kCommitted;
@@ -229,7 +247,6 @@ class SqliteMetadataStore : public MetadataStore {
     st.Bind(7, frame.color_size).Bind(8, frame.depth_size).Bind(9, frame.blob);
     st.Bind(10, clock_.NowMs());
     RETURN_IF_ERROR(st.Run());
-    RETURN_IF_ERROR(txn.Commit());
     return InsertFrameResult::kStored;
   }
 
