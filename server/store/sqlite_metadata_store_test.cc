@@ -130,6 +130,30 @@ TEST_F(MetadataStoreTest, FramesDuplicateConflictAndCommit) {
   EXPECT_FALSE(store_->CommitSession("nope", "j").ok());
 }
 
+TEST_F(MetadataStoreTest, InsertFramesCommitsAGroupInOneTransaction) {
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "")).ok());
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s2", 1, "")).ok());
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 0, 5)), InsertFrameResult::kStored);
+  // Each frame is checked as InsertFrame does, a later one seeing the earlier ones of the group.
+  auto results = store_->InsertFrames({MakeFrame("s1", 1, 6), MakeFrame("s2", 1, 6),
+                                       MakeFrame("s1", 1, 6), MakeFrame("s1", 1, 8),
+                                       MakeFrame("s1", 0, 9), MakeFrame("nope", 0, 1)});
+  ASSERT_TRUE(results.ok()) << results.status();
+  EXPECT_EQ(*results, (std::vector<InsertFrameResult>{
+                          InsertFrameResult::kStored, InsertFrameResult::kStored,
+                          InsertFrameResult::kDuplicate, InsertFrameResult::kConflict,
+                          InsertFrameResult::kConflict, InsertFrameResult::kUnknownSession}));
+  Reopen();
+  EXPECT_EQ(store_->CountFrames("s1")->frames, 2);
+  EXPECT_EQ(store_->CountFrames("s2")->frames, 1);
+  EXPECT_EQ((*store_->GetFrame("s1", 1))->color_xxh64, 6u);
+  ASSERT_TRUE(store_->CommitSession("s2", "j2").ok());
+  results = store_->InsertFrames({MakeFrame("s2", 2, 1), MakeFrame("s1", 2, 1)});
+  ASSERT_TRUE(results.ok());
+  EXPECT_EQ(*results, (std::vector<InsertFrameResult>{InsertFrameResult::kCommitted,
+                                                      InsertFrameResult::kStored}));
+}
+
 TEST_F(MetadataStoreTest, RecordsSurviveReopen) {
   ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "k")).ok());
   ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 0, 5)), InsertFrameResult::kStored);
