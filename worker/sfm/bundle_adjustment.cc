@@ -98,12 +98,19 @@ BundleAdjustmentReport BundleAdjust(const std::vector<BundleObservation>& observ
                              poses[o.camera].rotation, poses[o.camera].translation, adjusted[o.point].data());
   }
   const int num_cameras = static_cast<int>(poses.size());
-  if (gauge.fixed_camera >= 0 && gauge.fixed_camera < num_cameras &&
+  if (!options.refine_poses) {  // structure only: every camera constant
+    for (PoseParameters& pose : poses) {
+      if (!problem.HasParameterBlock(pose.rotation)) continue;
+      problem.SetParameterBlockConstant(pose.rotation);
+      problem.SetParameterBlockConstant(pose.translation);
+    }
+  } else if (gauge.fixed_camera >= 0 && gauge.fixed_camera < num_cameras &&
       problem.HasParameterBlock(poses[gauge.fixed_camera].rotation)) {
     problem.SetParameterBlockConstant(poses[gauge.fixed_camera].rotation);
     problem.SetParameterBlockConstant(poses[gauge.fixed_camera].translation);
   }
-  if (gauge.scale_camera >= 0 && gauge.scale_camera < num_cameras && gauge.scale_camera != gauge.fixed_camera &&
+  if (options.refine_poses && gauge.scale_camera >= 0 && gauge.scale_camera < num_cameras &&
+      gauge.scale_camera != gauge.fixed_camera &&
       problem.HasParameterBlock(poses[gauge.scale_camera].translation)) {
     const Eigen::Map<const Eigen::Vector3d> t(poses[gauge.scale_camera].translation);
     if (t.norm() > 0.0) problem.SetManifold(poses[gauge.scale_camera].translation, new ceres::SphereManifold<3>());

@@ -61,6 +61,8 @@ struct BundleAdjustmentOptions {
   int max_num_iterations = 100;    // Levenberg-Marquardt iterations
   double function_tolerance = 1e-8;
   int num_threads = 1;
+  // false: structure only (every camera held constant, the gauge is moot); BundleAdjust only.
+  bool refine_poses = true;
 
   bool Check(std::string* why) const;
 };

@@ -46,6 +46,26 @@ class Reconstruction {
     registered_[image] = true;
   }
 
+  // Unregisters `image` and drops its observations (points may be left with < 2: FilterObservations).
+  void DropImage(int image) {
+    registered_[image] = false;
+    for (TrackState& t : tracks_) {
+      for (View& v : t.views) {
+        if (v.image == image) v.used = false;
+      }
+    }
+  }
+
+  // Kept observations per image.
+  std::vector<int> UsedObservationsPerImage() const {
+    std::vector<int> count(registered_.size(), 0);
+    for (const TrackState& t : tracks_) {
+      if (!t.has_point) continue;
+      for (const View& v : t.views) count[v.image] += v.used;
+    }
+    return count;
+  }
+
   // Marks the observations in `image` of tracks with a point as used where they reproject well.
   void AddObservationsOf(int image) {
     for (TrackState& t : tracks_) {
@@ -135,6 +155,76 @@ class Reconstruction {
   std::vector<Rigid3d> camera_from_sfm_;
   std::vector<bool> registered_;
 };
+
+// The registered poses, points and statistics of `reconstruction` into `result` (frame ids).
+void FillResult(Reconstruction& reconstruction, const std::vector<int>& registration_order,
+                const std::vector<int>& frame_of_image, const PinholeCamera& camera, SfmResult* out) {
+  SfmResult& result = *out;
+  const int num_images = static_cast<int>(frame_of_image.size());
+  result.unregistered_frames.clear();
+  for (int i = 0; i < num_images; ++i) {
+    if (!reconstruction.registered(i)) result.unregistered_frames.push_back(frame_of_image[i]);
+  }
+  for (int image : registration_order) {
+    result.registered_frames.push_back(frame_of_image[image]);
+    result.sfm_from_camera.push_back(reconstruction.poses()[image].inverse());
+  }
+  double squared = 0.0;
+  for (const TrackState& t : reconstruction.tracks()) {
+    if (!t.has_point) continue;
+    SfmPoint point;
+    point.track = t.track;
+    point.point_in_sfm = t.point;
+    double point_squared = 0.0;
+    for (const View& v : t.views) {
+      if (!v.used) continue;
+      point.frames.push_back(frame_of_image[v.image]);
+      const double e = ReprojectionErrorPx(camera, reconstruction.poses()[v.image], t.point, v.pixel);
+      point_squared += e * e;
+    }
+    squared += point_squared;
+    result.num_observations += static_cast<int>(point.frames.size());
+    point.rmse_px = std::sqrt(point_squared / std::max<size_t>(1, point.frames.size()));
+    result.points.push_back(std::move(point));
+  }
+  result.num_registered_images = static_cast<int>(result.registered_frames.size());
+  result.num_points = static_cast<int>(result.points.size());
+  result.reprojection_rmse_px = result.num_observations > 0 ? std::sqrt(squared / result.num_observations) : 0.0;
+}
+
+// Key-frame image indices and the tracks' views in them (>= 2 distinct key frames per track).
+struct TrackViews {
+  std::vector<int> frame_of_image;
+  std::vector<TrackState> states;
+  std::vector<int> observations_per_image;
+};
+
+TrackViews BuildTrackViews(const std::vector<Track>& tracks, const std::vector<int>& frames) {
+  TrackViews out;
+  std::unordered_map<int, int> image_of_frame;
+  for (int frame : frames) {
+    if (image_of_frame.emplace(frame, static_cast<int>(out.frame_of_image.size())).second) {
+      out.frame_of_image.push_back(frame);
+    }
+  }
+  const int num_images = static_cast<int>(out.frame_of_image.size());
+  out.observations_per_image.assign(num_images, 0);
+  for (size_t k = 0; k < tracks.size(); ++k) {
+    TrackState state;
+    state.track = static_cast<int>(k);
+    std::vector<bool> seen(num_images, false);
+    for (const TrackObservation& o : tracks[k].observations) {
+      const auto it = image_of_frame.find(o.frame);
+      if (it == image_of_frame.end() || seen[it->second] || !o.pixel.allFinite()) continue;
+      seen[it->second] = true;
+      state.views.push_back({it->second, o.pixel, false});
+    }
+    if (state.views.size() < 2) continue;
+    for (const View& v : state.views) ++out.observations_per_image[v.image];
+    out.states.push_back(std::move(state));
+  }
+  return out;
+}
 
 SfmStatus StatusOfFailedPair(RelativePoseStatus status) {
   switch (status) {
@@ -402,35 +492,130 @@ absl::StatusOr<SfmResult> RunIncrementalSfm(const std::vector<Track>& tracks, co
   if (reconstruction.FilterObservations() > 0) reconstruction.Adjust(gauge);
   reconstruction.FilterObservations();
 
-  result.unregistered_frames.clear();
-  for (int i = 0; i < num_images; ++i) {
-    if (!reconstruction.registered(i)) result.unregistered_frames.push_back(frame_of_image[i]);
+  FillResult(reconstruction, registration_order, frame_of_image, camera, &result);
+  result.success = true;
+  result.status = SfmStatus::kOk;
+  return finish();
+}
+
+bool SeededSfmOptions::Check(std::string* why) const {
+  if (!triangulation.Check(why) || !bundle_adjustment.Check(why)) return false;
+  if (min_observations_per_frame < 1) {
+    if (why) *why = "seeded.min_observations_per_frame must be >= 1";
+    return false;
   }
-  for (int image : registration_order) {
-    result.registered_frames.push_back(frame_of_image[image]);
-    result.sfm_from_camera.push_back(reconstruction.poses()[image].inverse());
+  if (rounds < 1) {
+    if (why) *why = "seeded.rounds must be >= 1";
+    return false;
   }
-  double squared = 0.0;
-  for (const TrackState& t : reconstruction.tracks()) {
-    if (!t.has_point) continue;
-    SfmPoint point;
-    point.track = t.track;
-    point.point_in_sfm = t.point;
-    double point_squared = 0.0;
-    for (const View& v : t.views) {
-      if (!v.used) continue;
-      point.frames.push_back(frame_of_image[v.image]);
-      const double e = ReprojectionErrorPx(camera, reconstruction.poses()[v.image], t.point, v.pixel);
-      point_squared += e * e;
+  return true;
+}
+
+absl::StatusOr<std::vector<Rigid3d>> SeedPosesInSfmFrame(const std::vector<Rigid3d>& world_from_camera,
+                                                         const std::vector<int>& frames, double* mean_distance_m) {
+  if (frames.empty()) return absl::InvalidArgumentError("no key frames to seed");
+  for (int frame : frames) {
+    if (frame < 0 || frame >= static_cast<int>(world_from_camera.size())) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("key frame %d has no initial pose (%d poses)", frame, world_from_camera.size()));
     }
-    squared += point_squared;
-    result.num_observations += static_cast<int>(point.frames.size());
-    point.rmse_px = std::sqrt(point_squared / std::max<size_t>(1, point.frames.size()));
-    result.points.push_back(std::move(point));
   }
-  result.num_registered_images = static_cast<int>(result.registered_frames.size());
-  result.num_points = static_cast<int>(result.points.size());
-  result.reprojection_rmse_px = result.num_observations > 0 ? std::sqrt(squared / result.num_observations) : 0.0;
+  const Rigid3d first_from_world = world_from_camera[frames.front()].inverse();
+  std::vector<Rigid3d> first_from_camera;
+  double distance = 0.0;
+  for (int frame : frames) {
+    first_from_camera.push_back(first_from_world * world_from_camera[frame]);
+    distance += first_from_camera.back().translation().norm();
+  }
+  distance /= static_cast<double>(frames.size());
+  if (!(distance > 1e-9)) return absl::FailedPreconditionError("the key frames share one centre: no scale to normalise");
+  for (Rigid3d& pose : first_from_camera) pose.translation() /= distance;
+  if (mean_distance_m != nullptr) *mean_distance_m = distance;
+  return first_from_camera;
+}
+
+absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const PinholeCamera& camera,
+                                       const std::vector<int>& frames, const std::vector<Rigid3d>& sfm_from_camera_seed,
+                                       const SeededSfmOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  if (sfm_from_camera_seed.size() != frames.size()) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%d seed poses for %d key frames", sfm_from_camera_seed.size(), frames.size()));
+  }
+  const auto start = std::chrono::steady_clock::now();
+  SfmResult result;
+  auto finish = [&]() {
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+  };
+  TrackViews views = BuildTrackViews(tracks, frames);
+  const int num_images = static_cast<int>(views.frame_of_image.size());
+  if (std::count_if(views.observations_per_image.begin(), views.observations_per_image.end(),
+                    [](int n) { return n > 0; }) < 2) {
+    result.status = SfmStatus::kTooFewFrames;
+    result.unregistered_frames = views.frame_of_image;
+    return finish();
+  }
+  // Seed pose of each image (first occurrence of its frame id in `frames`).
+  std::vector<Rigid3d> seed(num_images, Rigid3d::Identity());
+  {
+    std::vector<bool> set(num_images, false);
+    for (size_t k = 0; k < frames.size(); ++k) {
+      const int image = static_cast<int>(std::find(views.frame_of_image.begin(), views.frame_of_image.end(), frames[k]) -
+                                         views.frame_of_image.begin());
+      if (!set[image]) seed[image] = sfm_from_camera_seed[k];
+      set[image] = true;
+    }
+  }
+  SfmOptions sfm_options;
+  sfm_options.triangulation = options.triangulation;
+  sfm_options.bundle_adjustment = options.bundle_adjustment;
+  Reconstruction reconstruction(std::move(views.states), num_images, camera, sfm_options);
+  for (int i = 0; i < num_images; ++i) reconstruction.SetPose(i, seed[i].inverse());
+
+  // Gauge: the first key frame fixed; the scale by the farthest key frame's distance.
+  BundleAdjustmentGauge gauge{0, -1};
+  if (options.scale_gauge == SeededScaleGauge::kFarthestFromFirst) {
+    double farthest = 0.0;
+    for (int i = 1; i < num_images; ++i) {
+      const double d = (seed[i].translation() - seed[0].translation()).norm();
+      if (d > farthest) {
+        farthest = d;
+        gauge.scale_camera = i;
+      }
+    }
+  }
+  result.initial_frame_a = views.frame_of_image[0];
+  result.initial_frame_b = gauge.scale_camera >= 0 ? views.frame_of_image[gauge.scale_camera] : -1;
+
+  for (int round = 0; round < options.rounds; ++round) {
+    reconstruction.TriangulateNewTracks(-1);
+    reconstruction.Adjust(gauge);
+    reconstruction.FilterObservations();
+    const std::vector<int> used = reconstruction.UsedObservationsPerImage();
+    bool dropped = false;
+    for (int i = 1; i < num_images; ++i) {  // the gauge's fixed first key frame stays
+      if (reconstruction.registered(i) && used[i] < options.min_observations_per_frame) {
+        reconstruction.DropImage(i);
+        dropped = true;
+        if (i == gauge.scale_camera) gauge.scale_camera = -1;
+      }
+    }
+    if (dropped) reconstruction.FilterObservations();
+  }
+  reconstruction.Adjust(gauge);
+  reconstruction.FilterObservations();
+
+  std::vector<int> order;
+  for (int i = 0; i < num_images; ++i) {
+    if (reconstruction.registered(i)) order.push_back(i);
+  }
+  FillResult(reconstruction, order, views.frame_of_image, camera, &result);
+  if (result.num_points == 0 || result.num_registered_images < 2) {
+    result.status = SfmStatus::kTooFewCorrespondences;
+    return finish();
+  }
   result.success = true;
   result.status = SfmStatus::kOk;
   return finish();

@@ -95,4 +95,76 @@ struct SfmResult {
 absl::StatusOr<SfmResult> RunIncrementalSfm(const std::vector<Track>& tracks, const PinholeCamera& camera,
                                             const std::vector<int>& frames, const SfmOptions& options = {});
 
+// ---------------------------------------------------------------------------------------------
+// SfM seeded by the initial poses: the fallback for sequences where the incremental SfM cannot
+// chain the key frames (a mostly rotating camera, e.g. TUM fr1/rpy). Algorithm 1 of the paper
+// already uses the depth odometry poses as "initial camera poses"; here they also seed the RGB
+// model's camera poses, which the bundle adjustment then refines from the images alone.
+//
+//  1. SeedPosesInSfmFrame: the key frames' colour-camera poses world_from_camera are brought into
+//     an SfM frame of their own: the first key frame is the origin (sfm_from_camera = identity) and
+//     the scale is normalised so that the key frames' mean centre distance from the first is 1. So
+//     the RGB model is up to an unknown similarity of the depth world, as an SfM model is, and the
+//     registration (Algorithms 2-3) has the whole similarity to recover:
+//       sfm_from_camera_k = S (world_from_first^-1 world_from_camera_k),  S = scaling by 1 / mean_k |c_k - c_0|.
+//  2. RunSeededSfm: every track seen in >= 2 of those key frames is triangulated
+//     (TriangulateMultiView, with options.triangulation's gates), then the bundle adjustment over
+//     all poses and points (reprojection only, Huber; gauge: the first key frame fixed, the scale
+//     fixed by options.scale_gauge; with bundle_adjustment.refine_poses = false, the default, the
+//     poses are held and only the points are adjusted), observations over the reprojection gate and points left with
+//     < 2 observations are dropped, the remaining tracks are re-triangulated, and the adjustment
+//     and filter are re-run (options.rounds times in all). Key frames with fewer than
+//     min_observations_per_frame kept observations are left out (unregistered_frames) and their
+//     observations dropped before the next round.
+// Result fields as RunIncrementalSfm's; initial_frame_a is the first key frame, initial_frame_b
+// the scale-gauge frame; initial_pair is left empty (no relative pose is estimated).
+
+enum class SeededScaleGauge {
+  kFarthestFromFirst,  // the key frame farthest from the first keeps its distance to it (its
+                       // translation on its sphere); the best-conditioned choice
+  kNone,               // no scale gauge: the scale is free (only the Levenberg-Marquardt damping holds it)
+};
+
+// Defaults chosen by measurement on TUM fr1/rpy (docs/rgb_side.md): the pose-refining adjustment
+// (bundle_adjustment.refine_poses = true, the paper's BA over poses and points) is unstable on such
+// low-parallax, mostly two-view key-frame tracks (the model's scale drifted by a factor 40 and the
+// registration then found 4-22 rigid inliers), so by default the poses stay the seeds and the
+// adjustment refines the points only; points need a 2 degree ray angle (1 degree: 18 % scale error).
+struct SeededSfmOptions {
+  TriangulationOptions triangulation = DefaultTriangulation();  // gates of the space intersection and filter
+  BundleAdjustmentOptions bundle_adjustment = DefaultBundleAdjustment();
+  SeededScaleGauge scale_gauge = SeededScaleGauge::kFarthestFromFirst;
+  int min_observations_per_frame = 10;       // kept observations a key frame needs to stay registered
+  int rounds = 2;                            // triangulate + adjust + filter rounds (>= 1)
+
+  bool Check(std::string* why) const;
+
+  static TriangulationOptions DefaultTriangulation() {
+    TriangulationOptions options;
+    options.min_triangulation_angle_deg = 2.0;
+    return options;
+  }
+  static BundleAdjustmentOptions DefaultBundleAdjustment() {
+    BundleAdjustmentOptions options;
+    options.refine_poses = false;
+    return options;
+  }
+};
+
+// The key frames' initial poses in a normalised SfM frame (see 1. above); `world_from_camera` is
+// indexed by frame id, the result is parallel to `frames`. `mean_distance_m` (optional) receives the
+// key frames' mean distance from the first in the world's units (the normaliser; the registration's
+// true scale). Fails (InvalidArgument) when a frame has no pose, or FailedPrecondition when all key
+// frames share one centre (no scale to normalise).
+absl::StatusOr<std::vector<Rigid3d>> SeedPosesInSfmFrame(const std::vector<Rigid3d>& world_from_camera,
+                                                         const std::vector<int>& frames,
+                                                         double* mean_distance_m = nullptr);
+
+// Runs the seeded SfM on `tracks` restricted to `frames`, with sfm_from_camera_seed parallel to
+// `frames` (e.g. from SeedPosesInSfmFrame). Too few observations give success = false with
+// status kTooFewFrames / kTooFewCorrespondences; bad options or sizes give InvalidArgument.
+absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const PinholeCamera& camera,
+                                       const std::vector<int>& frames, const std::vector<Rigid3d>& sfm_from_camera_seed,
+                                       const SeededSfmOptions& options = {});
+
 }  // namespace rgbd

@@ -30,7 +30,19 @@ bool SfmRegistrationOptions::Check(std::string* why) const {
     if (why) *why = "min_track_views must be >= 2";
     return false;
   }
-  return sfm.Check(why) && control_points.Check(why) && registration.Check(why);
+  if (!(min_registered_share >= 0.0 && min_registered_share <= 1.0)) {
+    if (why) *why = "min_registered_share must be in [0, 1]";
+    return false;
+  }
+  return sfm.Check(why) && seeded.Check(why) && control_points.Check(why) && registration.Check(why);
+}
+
+const char* ToString(SfmPath path) {
+  switch (path) {
+    case SfmPath::kIncremental: return "incremental";
+    case SfmPath::kSeeded: return "seeded";
+  }
+  return "unknown";
 }
 
 absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const std::vector<Track>& tracks,
@@ -120,7 +132,8 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
 }
 
 std::string SfmRegistrationResult::BriefReport() const {
-  std::string text = sfm.BriefReport();
+  std::string text = absl::StrFormat("%s path (incremental registered %d); ", ToString(sfm_path),
+                                     incremental_registered_images) + sfm.BriefReport();
   text += absl::StrFormat("; control points %d, check points %d (%d without depth)",
                           static_cast<int>(control_points.control_sfm.size()),
                           static_cast<int>(control_points.check_sfm.size()), control_points.num_without_depth);
@@ -147,12 +160,33 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   SfmRegistrationResult result;
   const std::vector<Track> tracks = front_end.KeyFrameTracks(options.min_track_views);
   ASSIGN_OR_RETURN(result.sfm, RunIncrementalSfm(tracks, front_end.camera, front_end.key_frames, options.sfm));
+  result.sfm_path = SfmPath::kIncremental;
+  result.incremental_registered_images = result.sfm.success ? result.sfm.num_registered_images : 0;
+  result.incremental_report = result.sfm.BriefReport();
   auto finish = [&]() {
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
   };
+  const double share = front_end.key_frames.empty()
+                           ? 0.0
+                           : static_cast<double>(result.incremental_registered_images) /
+                                 static_cast<double>(front_end.key_frames.size());
+  if (options.seeded_fallback && (!result.sfm.success || share < options.min_registered_share)) {
+    double mean_distance = 0.0;
+    absl::StatusOr<std::vector<Rigid3d>> seed =
+        SeedPosesInSfmFrame(world_from_camera, front_end.key_frames, &mean_distance);
+    if (!seed.ok()) {
+      if (seed.status().code() != absl::StatusCode::kFailedPrecondition) return seed.status();
+      result.message = "seeded sfm: " + std::string(seed.status().message());
+      result.success = false;
+      return finish();
+    }
+    ASSIGN_OR_RETURN(result.sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, options.seeded));
+    result.sfm_path = SfmPath::kSeeded;
+    result.seed_mean_distance_m = mean_distance;
+  }
   if (!result.sfm.success) {
-    result.message = std::string("sfm: ") + ToString(result.sfm.status);
+    result.message = std::string(ToString(result.sfm_path)) + " sfm: " + ToString(result.sfm.status);
     return finish();
   }
   ASSIGN_OR_RETURN(result.control_points,

@@ -58,9 +58,22 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
                                                   const std::vector<Rigid3d>& world_from_camera,
                                                   const ControlPointOptions& options);
 
+// Which SfM produced the RGB model.
+enum class SfmPath {
+  kIncremental,  // RunIncrementalSfm (five-point initial pair, PnP, BA): images only
+  kSeeded,       // RunSeededSfm: key-frame poses seeded by the initial poses, then triangulation + BA
+};
+const char* ToString(SfmPath path);
+
 struct SfmRegistrationOptions {
   SfmOptions sfm;
   int min_track_views = 2;  // KeyFrameTracks(min_track_views) is the SfM's input
+  // Fallback: when the incremental SfM fails or registers fewer than this share of the key frames,
+  // the seeded SfM (RunSeededSfm on SeedPosesInSfmFrame of the initial poses) is run instead.
+  // 0 never falls back (unless the incremental SfM fails outright and seeded_fallback is on).
+  double min_registered_share = 0.6;
+  bool seeded_fallback = true;  // false: the incremental result is final, whatever it registered
+  SeededSfmOptions seeded;
   ControlPointOptions control_points;
   RegistrationOptions registration;
 
@@ -70,6 +83,10 @@ struct SfmRegistrationOptions {
 struct SfmRegistrationResult {
   bool success = false;            // SfM and registration both succeeded
   std::string message;             // why not, when !success
+  SfmPath sfm_path = SfmPath::kIncremental;  // which SfM produced `sfm`
+  int incremental_registered_images = 0;     // what the incremental SfM registered (both paths)
+  std::string incremental_report;            // its BriefReport (both paths)
+  double seed_mean_distance_m = 0.0;         // kSeeded: the seed normaliser (the true scale, m per unit)
   SfmResult sfm;
   ControlPoints control_points;
   RegistrationReport registration; // scale, rotation, translation (depthworld_from_sfm)
@@ -83,8 +100,13 @@ struct SfmRegistrationResult {
 
 // Runs the SfM on front_end.KeyFrameTracks(), selects control and check points, registers the
 // model into the depth world (RegisterSfmToDepth) and transfers the key frames' colour cameras
-// (DepthworldFromCameras, eq. 19). `world_from_camera` holds the initial pose of every frame (the
-// one RunRgbFrontEnd got). SfM or registration failures are reported in the result (success =
+// (DepthworldFromCameras, eq. 19). `world_from_camera` holds the initial pose of every frame, of
+// the COLOUR camera (the one RunRgbFrontEnd got: world_from_depth * color_from_depth^-1).
+// The SfM is the incremental one; when it fails or registers fewer than min_registered_share of
+// the key frames (and seeded_fallback), the seeded SfM replaces it (sfm_path = kSeeded): the model
+// is then the initial poses normalised to an SfM frame of their own (first key frame at the origin,
+// mean distance 1) and refined by the images' bundle adjustment, and the registration recovers the
+// similarity between that frame and the depth world. SfM or registration failures are reported in the result (success =
 // false, message); bad options or a pose count smaller than the key frames need are errors.
 absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult& front_end,
                                                         const std::vector<Rigid3d>& world_from_camera,

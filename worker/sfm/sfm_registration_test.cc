@@ -1,6 +1,7 @@
 #include "worker/sfm/sfm_registration.h"
 
 #include <cmath>
+#include <random>
 
 #include <gtest/gtest.h>
 
@@ -76,6 +77,101 @@ TEST(SfmRegistrationTest, PointsWithoutDepthAreDiscarded) {
                 points->num_check_beyond_depth,
             static_cast<size_t>(sfm->num_points));
   for (int track : points->control_tracks) EXPECT_TRUE(tracks[track].point_from_depth);
+}
+
+// A mostly rotating camera (as TUM fr1/rpy): 9 key frames turning -20..20 deg in yaw with some
+// pitch and roll while the centre moves 5 cm per key frame.
+std::vector<Rigid3d> RotatingCameras() {
+  std::vector<Rigid3d> cameras;
+  for (int i = 0; i < 9; ++i) {
+    const double s = (i - 4) / 4.0;  // -1 .. 1
+    const Eigen::Vector3d centre(0.2 * s, 0.02 * std::sin(3.0 * s), 0.03 * std::cos(2.0 * s));
+    const double yaw = 20.0 * s * M_PI / 180.0, pitch = 6.0 * std::sin(2.5 * s) * M_PI / 180.0;
+    Rigid3d pose = LookingAt(centre, centre + Eigen::Vector3d(std::sin(yaw), std::sin(pitch), std::cos(yaw)));
+    pose.linear() = pose.linear() * Eigen::AngleAxisd(5.0 * s * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    cameras.push_back(pose);
+  }
+  return cameras;
+}
+
+TEST(SfmRegistrationTest, SeededPathRegistersAMostlyRotatingCamera) {
+  const std::vector<Rigid3d> world_from_camera = RotatingCameras();
+  RgbFrontEndResult front_end;
+  front_end.camera = PinholeCamera{};
+  const std::vector<Eigen::Vector3d> points = RandomPoints(2000, {0, 0, 1.2}, {1.1, 0.7, 0.4}, 41);
+  front_end.tracks = MakeTracks(points, world_from_camera, front_end.camera, 0.5, 0.005, 42);
+  // Short key-frame tracks, as on fr1/rpy: each track keeps 2 consecutive key-frame views, one in
+  // 25 keeps 3, so too few points reach a third key frame for PnP to chain the incremental SfM.
+  std::mt19937_64 rng(43);
+  for (Track& track : front_end.tracks) {
+    const size_t length = rng() % 25 == 0 ? 3 : 2;
+    if (track.observations.size() <= length) continue;
+    const size_t begin = rng() % (track.observations.size() - length + 1);
+    track.observations = std::vector<TrackObservation>(track.observations.begin() + begin,
+                                                       track.observations.begin() + begin + length);
+  }
+  for (size_t i = 0; i < world_from_camera.size(); ++i) front_end.key_frames.push_back(static_cast<int>(i));
+
+  // The initial (depth odometry) poses: the truth with 3 mm / 0.05 deg errors.
+  std::vector<Rigid3d> initial = world_from_camera;
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (size_t i = 1; i < initial.size(); ++i) {
+    initial[i].translation() += 0.003 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    const Eigen::Vector3d w = 0.05 * M_PI / 180.0 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    initial[i].linear() = initial[i].linear() * Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+  }
+  SfmRegistrationOptions options;
+  const absl::StatusOr<SfmRegistrationResult> result = RunSfmAndRegister(front_end, initial, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_TRUE(result->success) << result->BriefReport();
+  EXPECT_EQ(result->sfm_path, SfmPath::kSeeded) << result->incremental_report;
+  EXPECT_LT(result->incremental_registered_images, 0.6 * 9) << result->incremental_report;
+  EXPECT_GE(result->key_frames.size(), 8u) << result->BriefReport();
+  EXPECT_LT(result->sfm.reprojection_rmse_px, 1.0);  // 0.5 px noise + the seeds' errors
+  // The SfM frame is the first key frame's, scaled by 1 / (mean distance from it): the registration
+  // must recover exactly that similarity.
+  double mean_distance = 0.0;
+  for (const Rigid3d& pose : initial) mean_distance += (pose.translation() - initial[0].translation()).norm();
+  mean_distance /= static_cast<double>(initial.size());
+  EXPECT_NEAR(result->seed_mean_distance_m, mean_distance, 1e-9);
+  const Sim3d& s = result->registration.depthworld_from_sfm;
+  EXPECT_NEAR(s.scale, mean_distance, 0.05 * mean_distance) << result->BriefReport();
+  // Tolerances: two-view points under ~2.5 deg rays at 0.8-1.6 m with 0.5 px noise have 2-6 cm depth
+  // errors; the rigid fit over them was measured at 0.6 deg / 2 cm (scale 0.2 %), check points
+  // at (2.1, 1.7, 5.6) cm per axis. A wrong frame or a drifting scale is far outside these.
+  EXPECT_LT(testing_sfm::RotationErrorDeg(s.rotation, world_from_camera[0].linear()), 1.0);
+  EXPECT_LT((s.translation - world_from_camera[0].translation()).norm(), 0.03);
+  for (int axis = 0; axis < 3; ++axis) EXPECT_LT(result->check_points.rmse[axis], 0.08) << axis;
+  EXPECT_GT(result->check_points.num_points, 30);
+  // Eq. 19 colour cameras against the truth.
+  for (size_t k = 0; k < result->key_frames.size(); ++k) {
+    const Rigid3d& truth = world_from_camera[result->key_frames[k]];
+    EXPECT_LT((result->depthworld_from_camera[k].translation() - truth.translation()).norm(), 0.03) << k;
+    EXPECT_LT(RotationAngleDeg(truth.inverse() * result->depthworld_from_camera[k]), 1.0) << k;
+  }
+  // Without the fallback the incremental result stands (and does not cover the key frames).
+  SfmRegistrationOptions incremental_only;
+  incremental_only.seeded_fallback = false;
+  const absl::StatusOr<SfmRegistrationResult> plain = RunSfmAndRegister(front_end, initial, incremental_only);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(plain->sfm_path, SfmPath::kIncremental);
+  EXPECT_LT(plain->key_frames.size(), 0.6 * 9);
+}
+
+TEST(SfmRegistrationTest, SeedPosesAreNormalised) {
+  const std::vector<Rigid3d> world_from_camera = RotatingCameras();
+  double mean_distance = 0.0;
+  const absl::StatusOr<std::vector<Rigid3d>> seed = SeedPosesInSfmFrame(world_from_camera, {0, 3, 8}, &mean_distance);
+  ASSERT_TRUE(seed.ok()) << seed.status();
+  ASSERT_EQ(seed->size(), 3u);
+  EXPECT_LT(RotationAngleDeg((*seed)[0]), 1e-9);
+  EXPECT_LT((*seed)[0].translation().norm(), 1e-12);
+  EXPECT_NEAR(((*seed)[1].translation().norm() + (*seed)[2].translation().norm()) / 3.0, 1.0, 1e-9);
+  const Rigid3d relative = world_from_camera[0].inverse() * world_from_camera[8];
+  EXPECT_NEAR((*seed)[2].translation().norm() * mean_distance, relative.translation().norm(), 1e-9);
+  EXPECT_LT(RotationAngleDeg(relative.inverse() * (*seed)[2]), 1e-6);
+  EXPECT_FALSE(SeedPosesInSfmFrame(world_from_camera, {0, 9}).ok());
+  EXPECT_FALSE(SeedPosesInSfmFrame({Rigid3d::Identity(), Rigid3d::Identity()}, {0, 1}).ok());
 }
 
 TEST(SfmRegistrationTest, FailuresAreReportedNotThrown) {

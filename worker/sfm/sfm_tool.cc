@@ -1,10 +1,12 @@
 // Measures the SfM and its registration into the depth world on a dataset (not a test).
 //
-//   sfm_tool DATASET [--poses TUM_FILE] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M]
+//   sfm_tool DATASET [--poses TUM_FILE | --poses-depth TUM_FILE] [--min-share S] [--no-seeded]
+//            [--seeded-min-angle DEG] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M]
 //            [--control track-mean|best-frame] [--out DIR]
 //
-// Runs RunRgbFrontEnd (initial poses from --poses, a TUM trajectory of the colour camera, or the
-// dataset's ground truth), then RunSfmAndRegister. Writes into DIR (default "."):
+// Runs RunRgbFrontEnd (initial poses from --poses, a TUM trajectory of the colour camera, from
+// --poses-depth, one of the depth camera turned into colour-camera poses by the calibration's
+// color_from_depth, or the dataset's ground truth), then RunSfmAndRegister. Writes into DIR (default "."):
 //   sfm_keyframes.txt      sfm_from_camera of the registered key frames (up to scale; evaluate with
 //                          `rgbd eval --scale`),
 //   trajectory_rgb.txt     eq. 19 depthworld_from_camera of the same key frames (metres),
@@ -50,6 +52,7 @@ int main(int argc, char** argv) {
   front_options.key_frames.min_correspondence_ratio = 0.05;
   rgbd::SfmRegistrationOptions options;
   bool sweep = false;
+  bool poses_are_depth = false;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
     auto next = [&]() -> std::string {
@@ -60,6 +63,13 @@ int main(int argc, char** argv) {
       return argv[++k];
     };
     if (arg == "--poses") poses_path = next();
+    else if (arg == "--poses-depth") {  // a TUM trajectory of the DEPTH camera (e.g. the pipeline's)
+      poses_path = next();
+      poses_are_depth = true;
+    } else if (arg == "--min-share") options.min_registered_share = std::stod(next());
+    else if (arg == "--seeded-points-only") options.seeded.bundle_adjustment.refine_poses = false;
+    else if (arg == "--no-seeded") options.seeded_fallback = false;
+    else if (arg == "--seeded-min-angle") options.seeded.triangulation.min_triangulation_angle_deg = std::stod(next());
     else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
     else if (arg == "--min-overlap") front_options.key_frames.min_correspondence_ratio = std::stod(next());
     else if (arg == "--uv") front_options.rejection.uv_threshold_px = std::stod(next());
@@ -98,9 +108,11 @@ int main(int argc, char** argv) {
   const std::vector<rgbd::TimestampMatch> associated = rgbd::AssociateTimestamps(frame_times, pose_times, 0.02);
   std::vector<size_t> frame_of;
   std::vector<rgbd::Rigid3d> world_from_camera;
+  const rgbd::Rigid3d camera_from_pose =
+      poses_are_depth ? dataset->calibration().color_from_depth.inverse() : rgbd::Rigid3d::Identity();
   for (const rgbd::TimestampMatch& m : associated) {
     frame_of.push_back(m.first);
-    world_from_camera.push_back(poses[m.second].world_from_camera);
+    world_from_camera.push_back(poses[m.second].world_from_camera * camera_from_pose);  // colour camera
   }
   const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
   absl::StatusOr<rgbd::RgbFrontEndResult> front_end = rgbd::RunRgbFrontEnd(
@@ -136,6 +148,10 @@ int main(int argc, char** argv) {
   out["keyframes"] = front_end->key_frames.size();
   out["keyframe_tracks"] = front_end->KeyFrameTracks(2).size();
   out["front_end_seconds"] = front_end->seconds_total;
+  out["sfm_path"] = rgbd::ToString(result->sfm_path);
+  out["incremental_registered_images"] = result->incremental_registered_images;
+  out["incremental_report"] = result->incremental_report;
+  out["seed_mean_distance_m"] = result->seed_mean_distance_m;
   out["sfm"] = {{"success", sfm.success},
                 {"status", rgbd::ToString(sfm.status)},
                 {"initial_pair", {sfm.initial_frame_a, sfm.initial_frame_b}},
@@ -191,11 +207,35 @@ int main(int argc, char** argv) {
                               {"rmse_px", r->sfm.reprojection_rmse_px}, {"success", r->success},
                               {"message", r->message}, {"checkpoints", r->check_points.num_points},
                               {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
-                              {"scale", r->registration.depthworld_from_sfm.scale}});
+                              {"scale", r->registration.depthworld_from_sfm.scale},
+                              {"path", rgbd::ToString(r->sfm_path)}});
         }
       }
     }
     out["sweep"] = variants;
+    // The seeded SfM (forced: min_registered_share 1) under other triangulation gates.
+    nlohmann::json seeded = nlohmann::json::array();
+    for (bool refine : {true, false}) for (double angle : {0.5, 1.0, 2.0, 3.0}) {
+      for (double rigid : {0.02, 0.03, 0.05}) {
+        rgbd::SfmRegistrationOptions v = options;
+        v.seeded.bundle_adjustment.refine_poses = refine;
+        v.min_registered_share = 1.0;
+        v.seeded.triangulation.min_triangulation_angle_deg = angle;
+        v.registration.rigid.inlier_threshold = rigid;
+        absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
+        if (!r.ok()) continue;
+        seeded.push_back({{"refine_poses", refine}, {"seeded_min_angle_deg", angle}, {"rigid_threshold_m", rigid},
+                          {"path", rgbd::ToString(r->sfm_path)},
+                          {"registered", r->sfm.num_registered_images}, {"points", r->sfm.num_points},
+                          {"rmse_px", r->sfm.reprojection_rmse_px}, {"success", r->success},
+                          {"message", r->message}, {"rigid_inliers", r->registration.rigid.num_inliers},
+                          {"checkpoints", r->check_points.num_points},
+                          {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
+                          {"scale", r->registration.depthworld_from_sfm.scale},
+                          {"seed_mean_distance_m", r->seed_mean_distance_m}});
+      }
+    }
+    out["sweep_seeded"] = seeded;
   }
   out["peak_rss_mb"] = rgbd::PeakRssMb();
   std::printf("%s\n", out.dump(2).c_str());
