@@ -1,6 +1,5 @@
 #include "server/api/ingest.h"
 
-#include <algorithm>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -51,6 +50,14 @@ bool SameChecksums(const StoredFrame& stored, const FrameView& frame) {
 }  // namespace
 
 IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView& frame) {
+  PreparedFrame prepared;
+  if (auto done = Prepare(session, frame, &prepared)) return *std::move(done);
+  return Store(session, std::move(prepared));
+}
+
+std::optional<IngestResult> FrameIngestor::Prepare(const SessionRecord& session,
+                                                   const FrameView& frame,
+                                                   PreparedFrame* prepared) {
   if (frame.index < 0 || frame.index >= session.expected_frames) {
     return Rejected(absl::OutOfRangeError(absl::StrCat(
         "frame index ", frame.index, " outside [0, ", session.expected_frames, ")")));
@@ -106,19 +113,11 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
   // Content-addressed name: concurrent resends of the same frame write the same file.
   std::string key = absl::StrFormat("frames/%s/%06d-%016x%016x.bin", session.id, frame.index,
                                     frame.color_xxh64, frame.depth_xxh64);
-  {
-    std::string content;
-    content.reserve(frame.color.size() + frame.depth.size());
-    content.append(frame.color);
-    content.append(frame.depth);
-    absl::Status put = limits_.group_commit ? blobs_.PutWithoutDirectorySync(key, content)
-                                            : blobs_.Put(key, content);
-    if (!put.ok()) {
-      (void)blobs_.Delete(key);
-      return Rejected(put);
-    }
-  }
-  StoredFrame record;
+  prepared->content.clear();
+  prepared->content.reserve(frame.color.size() + frame.depth.size());
+  prepared->content.append(frame.color);
+  prepared->content.append(frame.depth);
+  StoredFrame& record = prepared->record;
   record.session_id = session.id;
   record.index = frame.index;
   record.color_timestamp = frame.color_timestamp;
@@ -128,6 +127,22 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
   record.color_size = static_cast<int64_t>(frame.color.size());
   record.depth_size = static_cast<int64_t>(frame.depth.size());
   record.blob = key;
+  return std::nullopt;
+}
+
+IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame prepared) {
+  const StoredFrame& record = prepared.record;
+  const std::string& key = record.blob;
+  {
+    // The directory fsync stays with each caller, in parallel: one stream has one frame in
+    // Store() at a time, so a group holds frames of different session directories, and syncing
+    // those one after another in the group's leader was measured slower (213 vs 237 frames/s).
+    absl::Status put = blobs_.Put(key, prepared.content);
+    if (!put.ok()) {
+      (void)blobs_.Delete(key);
+      return Rejected(put);
+    }
+  }
   auto inserted = limits_.group_commit ? CommitFrame(record) : store_.InsertFrame(record);
   if (!inserted.ok()) {
     (void)blobs_.Delete(key);
@@ -141,7 +156,7 @@ IngestResult FrameIngestor::Ingest(const SessionRecord& session, const FrameView
     case InsertFrameResult::kConflict:
       (void)blobs_.Delete(key);
       return Rejected(absl::AlreadyExistsError(absl::StrCat(
-          "frame ", frame.index, " is already stored with different checksums")));
+          "frame ", record.index, " is already stored with different checksums")));
     case InsertFrameResult::kUnknownSession:
       (void)blobs_.Delete(key);
       return Rejected(absl::NotFoundError(absl::StrCat("no session ", session.id)), true);
@@ -180,18 +195,8 @@ absl::StatusOr<InsertFrameResult> FrameIngestor::CommitFrame(const StoredFrame& 
     lock.unlock();
     std::vector<StoredFrame> records;
     records.reserve(group.size());
-    absl::Status synced;
-    std::vector<std::string> dirs;
-    for (PendingFrame* p : group) {
-      records.push_back(*p->record);
-      std::string dir = p->record->blob.substr(0, p->record->blob.rfind('/'));
-      if (std::find(dirs.begin(), dirs.end(), dir) != dirs.end()) continue;
-      dirs.push_back(dir);
-      if (synced.ok()) synced = blobs_.SyncDirectoryOf(p->record->blob);
-    }
-    absl::StatusOr<std::vector<InsertFrameResult>> results =
-        synced.ok() ? store_.InsertFrames(records)
-                    : absl::StatusOr<std::vector<InsertFrameResult>>(synced);
+    for (PendingFrame* p : group) records.push_back(*p->record);
+    absl::StatusOr<std::vector<InsertFrameResult>> results = store_.InsertFrames(records);
     lock.lock();
     for (size_t i = 0; i < group.size(); ++i) {
       if (results.ok()) {

@@ -14,17 +14,18 @@
 //
 // Thread safety: Ingest() may be called concurrently.
 //
-// Group commit: the frames of concurrent Ingest() calls (all streams) that reach the storage step
-// while a commit is in progress are committed together by one of the callers: one directory
-// fsync per session directory and one SQLite transaction (one WAL fsync) for the whole group;
-// each caller returns once its own frame's blob and row are durable. Each blob file itself is
-// still written to a temporary file, fsync'ed and renamed by its own caller, in parallel.
+// Group commit: the rows of concurrent Ingest()/Store() calls (all streams) that reach the
+// commit while another commit is in progress are committed together by one of the callers in
+// one SQLite transaction (one WAL fsync; the db mutex is shared with the job queue); each caller
+// returns once its own frame's blob and row are durable. Each blob is still written to a
+// temporary file, fsync'ed, renamed and its directory fsync'ed by its own caller, in parallel.
 #pragma once
 
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -38,8 +39,8 @@ namespace rgbd::server {
 struct IngestLimits {
   int64_t max_payload_bytes = 16 << 20;     // per colour or depth payload, bytes
   int32_t max_frames_per_session = 100'000; // the largest expected_frames a session may declare
-  // Group commit (see FrameIngestor); false: every frame does its own directory fsync and its own
-  // SQLite transaction (the former path, kept to measure against; equally durable).
+  // Group commit of the rows (see FrameIngestor); false: every frame its own SQLite transaction
+  // (the former path, kept to measure against; equally durable).
   bool group_commit = true;
   bool Check(std::string* why) const;
 };
@@ -72,6 +73,20 @@ class FrameIngestor {
       : store_(*store), blobs_(*blobs), queue_(*queue), limits_(limits) {}
 
   IngestResult Ingest(const SessionRecord& session, const FrameView& frame);
+
+  // Ingest() in two steps, so a stream can validate its next frame while the previous one is
+  // being stored: Prepare() runs every check (CPU: checksums, decodes) and, when the frame is to
+  // be stored, copies it into `prepared` (which then owns the bytes; the view may go away).
+  // It returns the final result for a refused or duplicate frame, nullopt when Store() must
+  // follow. Store() writes the blob and commits the row (it re-checks the row, so a frame stored
+  // meanwhile by another stream is still a duplicate or a conflict).
+  struct PreparedFrame {
+    StoredFrame record;
+    std::string content;  // colour bytes then depth bytes
+  };
+  std::optional<IngestResult> Prepare(const SessionRecord& session, const FrameView& frame,
+                                      PreparedFrame* prepared);
+  IngestResult Store(const SessionRecord& session, PreparedFrame prepared);
   const IngestLimits& limits() const { return limits_; }
 
  private:
@@ -81,7 +96,7 @@ class FrameIngestor {
     bool done = false;
   };
   static constexpr size_t kMaxGroup = 64;
-  // Syncs the blob's directory and commits the row, batched with concurrent callers.
+  // Commits the row, batched with concurrent callers (the blob is already durable).
   absl::StatusOr<InsertFrameResult> CommitFrame(const StoredFrame& record);
 
   MetadataStore& store_;

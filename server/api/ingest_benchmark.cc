@@ -29,9 +29,6 @@ void BM_Ingest(benchmark::State& state) {
     state.SkipWithError(std::string(app.status().message()).c_str());
     return;
   }
-  auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string((*app)->grpc_port()),
-                                     grpc::InsecureChannelCredentials());
-  auto stub = v1::Capture::NewStub(channel);
   int64_t bytes_per_upload = 0;
   for (const auto& f : tum) bytes_per_upload += f.color.size() + f.depth.size();
   int64_t frames_done = 0;
@@ -40,6 +37,13 @@ void BM_Ingest(benchmark::State& state) {
     std::atomic<int> stored{0};
     for (int s = 0; s < streams; ++s) {
       threads.emplace_back([&] {
+        // Each upload on its own connection, as separate `rgbd upload` processes would be.
+        grpc::ChannelArguments args;
+        args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+        auto own = grpc::CreateCustomChannel(
+            "127.0.0.1:" + std::to_string((*app)->grpc_port()), grpc::InsecureChannelCredentials(),
+            args);
+        auto stub = v1::Capture::NewStub(own);
         v1::Session session;
         stub->CreateSession(Ctx(token).get(), TumSessionRequest(kFrames), &session);
         std::vector<v1::Frame> frames;

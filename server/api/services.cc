@@ -3,6 +3,7 @@
 #include <xxhash.h>
 
 #include <chrono>
+#include <future>
 #include <set>
 #include <thread>
 
@@ -158,10 +159,41 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
   std::optional<SessionRecord> session;
-  v1::Frame frame;  // one frame in memory at a time: memory per stream is bounded
+  // Two frames in memory at most: the one being validated (the message just read) and the one
+  // being stored in the background, so decoding overlaps the fsyncs of the previous frame.
+  // Acks still go out in order, each after its frame is durable.
+  v1::Frame frame;
+  std::future<IngestResult> storing;  // the previous frame's Store(), when one is running
+  int32_t storing_index = 0;
+  // Sends the ack of `result`; false: stop reading (an error ends the stream, or the client left).
+  grpc::Status end;
+  auto send = [&](int32_t index, const IngestResult& result) {
+    v1::FrameAck ack;
+    ack.set_index(index);
+    switch (result.outcome) {
+      case IngestOutcome::kStored: ack.set_result(v1::FrameAck::RESULT_STORED); break;
+      case IngestOutcome::kDuplicate: ack.set_result(v1::FrameAck::RESULT_DUPLICATE); break;
+      case IngestOutcome::kRejected:
+        ack.set_result(v1::FrameAck::RESULT_REJECTED);
+        ack.set_code(static_cast<int>(result.status.code()));
+        ack.set_message(std::string(result.status.message()));
+        break;
+    }
+    if (result.end_stream) {
+      end = ToGrpc(result.status);
+      return false;
+    }
+    return stream->Write(ack);
+  };
+  auto finish_storing = [&] {
+    if (!storing.valid()) return true;
+    IngestResult stored = storing.get();
+    return send(storing_index, stored);
+  };
   while (stream->Read(&frame)) {
     if (!session || (!frame.session_id().empty() && frame.session_id() != session->id)) {
       if (session) {
+        if (!finish_storing()) return end;
         return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                             "one stream carries the frames of one session");
       }
@@ -176,6 +208,7 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
       }
     }
     if (Draining(deps_)) {
+      (void)finish_storing();
       return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is draining; resend later");
     }
     FrameView view;
@@ -186,21 +219,20 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
     view.depth = std::string_view(frame.depth().data(), frame.depth().size());
     view.color_xxh64 = frame.color_xxh64();
     view.depth_xxh64 = frame.depth_xxh64();
-    IngestResult result = deps_.ingestor->Ingest(*session, view);
-    v1::FrameAck ack;
-    ack.set_index(frame.index());
-    switch (result.outcome) {
-      case IngestOutcome::kStored: ack.set_result(v1::FrameAck::RESULT_STORED); break;
-      case IngestOutcome::kDuplicate: ack.set_result(v1::FrameAck::RESULT_DUPLICATE); break;
-      case IngestOutcome::kRejected:
-        ack.set_result(v1::FrameAck::RESULT_REJECTED);
-        ack.set_code(static_cast<int>(result.status.code()));
-        ack.set_message(std::string(result.status.message()));
-        break;
+    FrameIngestor::PreparedFrame prepared;
+    std::optional<IngestResult> done = deps_.ingestor->Prepare(*session, view, &prepared);
+    if (!finish_storing()) return end;
+    if (done) {
+      if (!send(frame.index(), *done)) return end;
+      continue;
     }
-    if (result.end_stream) return ToGrpc(result.status);
-    if (!stream->Write(ack)) break;
+    storing_index = frame.index();
+    storing = std::async(std::launch::async,
+                         [this, &session, p = std::move(prepared)]() mutable {
+                           return deps_.ingestor->Store(*session, std::move(p));
+                         });
   }
+  if (!finish_storing()) return end;
   return grpc::Status::OK;
 }
 

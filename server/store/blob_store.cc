@@ -69,7 +69,6 @@ class FileBlobWriter : public BlobWriter {
  public:
   FileBlobWriter(int fd, std::string temp, std::string final_path)
       : fd_(fd), temp_(std::move(temp)), final_(std::move(final_path)) {}
-  void set_sync_directory(bool sync) { sync_directory_ = sync; }
   ~FileBlobWriter() override {
     if (fd_ >= 0) ::close(fd_);
     if (!committed_) ::unlink(temp_.c_str());
@@ -88,7 +87,6 @@ class FileBlobWriter : public BlobWriter {
     fd_ = -1;
     if (::rename(temp_.c_str(), final_.c_str()) != 0) return Errno("rename", final_);
     committed_ = true;
-    if (!sync_directory_) return absl::OkStatus();
     return FsyncPath(fs::path(final_).parent_path().string(), O_RDONLY | O_DIRECTORY);
   }
 
@@ -98,7 +96,6 @@ class FileBlobWriter : public BlobWriter {
   std::string final_;
   int64_t size_ = 0;
   bool committed_ = false;
-  bool sync_directory_ = true;
 };
 
 class FileBlobStore : public BlobStore {
@@ -112,18 +109,6 @@ class FileBlobStore : public BlobStore {
     ASSIGN_OR_RETURN(auto writer, NewWriter(key));
     RETURN_IF_ERROR(writer->Append(bytes));
     return writer->Commit();
-  }
-
-  absl::Status PutWithoutDirectorySync(const std::string& key, std::string_view bytes) override {
-    ASSIGN_OR_RETURN(auto writer, NewWriter(key));
-    static_cast<FileBlobWriter*>(writer.get())->set_sync_directory(false);
-    RETURN_IF_ERROR(writer->Append(bytes));
-    return writer->Commit();
-  }
-
-  absl::Status SyncDirectoryOf(const std::string& key) override {
-    if (!ValidKey(key)) return absl::InvalidArgumentError(absl::StrCat("bad blob key ", key));
-    return FsyncPath(fs::path(Path(key)).parent_path().string(), O_RDONLY | O_DIRECTORY);
   }
 
   absl::StatusOr<std::unique_ptr<BlobWriter>> NewWriter(const std::string& key) override {

@@ -36,12 +36,6 @@ class BlobStore {
   virtual ~BlobStore() = default;
   // Writes `bytes` under `key` durably (replacing any blob of that key).
   virtual absl::Status Put(const std::string& key, std::string_view bytes) = 0;
-  // Group commit, half of Put(): writes a temporary file, fsyncs it and renames it into place,
-  // but does NOT fsync the directory; the blob is durable only after SyncDirectoryOf(key)
-  // returned OK (one directory fsync then covers every blob renamed into it before).
-  virtual absl::Status PutWithoutDirectorySync(const std::string& key, std::string_view bytes) = 0;
-  // fsyncs the directory that holds `key`.
-  virtual absl::Status SyncDirectoryOf(const std::string& key) = 0;
   virtual absl::StatusOr<std::unique_ptr<BlobWriter>> NewWriter(const std::string& key) = 0;
   // Reads `length` bytes from `offset` (length < 0: to the end).
   virtual absl::StatusOr<std::string> Read(const std::string& key, int64_t offset = 0,

@@ -42,19 +42,6 @@ TEST_F(BlobStoreTest, PutReadRangeDelete) {
   EXPECT_EQ(store_->Read("frames/s1/000001.bin").status().code(), absl::StatusCode::kNotFound);
 }
 
-TEST_F(BlobStoreTest, PutWithoutDirectorySyncThenSyncDirectory) {
-  ASSERT_TRUE(store_->PutWithoutDirectorySync("frames/s2/000001.bin", "abc").ok());
-  ASSERT_TRUE(store_->PutWithoutDirectorySync("frames/s2/000002.bin", "defg").ok());
-  EXPECT_EQ(*store_->Read("frames/s2/000001.bin"), "abc");
-  EXPECT_EQ(*store_->Size("frames/s2/000002.bin"), 4);
-  EXPECT_TRUE(store_->SyncDirectoryOf("frames/s2/000001.bin").ok());
-  EXPECT_FALSE(store_->SyncDirectoryOf("../evil").ok());
-  EXPECT_EQ(store_->SyncDirectoryOf("frames/missing/x.bin").code(), absl::StatusCode::kUnavailable);
-  EXPECT_FALSE(store_->PutWithoutDirectorySync("a/b.tmp", "x").ok());
-  EXPECT_EQ(store_->RemoveTemporaries(), 0);  // the files were renamed into place
-  EXPECT_EQ(store_->List("frames/")->size(), 2u);
-}
-
 TEST_F(BlobStoreTest, RejectsKeysEscapingTheRoot) {
   EXPECT_FALSE(store_->Put("../evil", "x").ok());
   EXPECT_FALSE(store_->Put("/abs", "x").ok());
