@@ -30,6 +30,7 @@
 #include "worker/export/ply_io.h"
 #include "worker/features/front_end.h"
 #include "worker/fusion/tsdf_volume.h"
+#include "worker/sfm/sfm_registration.h"
 #include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
 #include "worker/meshing/mesh_cleanup.h"
@@ -145,6 +146,14 @@ double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& 
   const size_t k = static_cast<size_t>(0.999 * (ranges.size() - 1));
   std::nth_element(ranges.begin(), ranges.begin() + k, ranges.end());
   return ranges[k];
+}
+
+// Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as Table 4 lists the
+// registration's rotation angles.
+std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
+  const double to_deg = 180.0 / M_PI;
+  return {std::atan2(r(2, 1), r(2, 2)) * to_deg, std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
+          std::atan2(r(1, 0), r(0, 0)) * to_deg};
 }
 
 // Key frames by the paper's baseline criterion (§3.3.2, eq. 8: baseline over 10 cm from the
@@ -274,6 +283,13 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   std::vector<size_t> keyframes;
   nlohmann::json rejection = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
   nlohmann::json rgb_report;
+  nlohmann::json registration = {{"scale", 1.0},
+                                 {"rotation_deg", {0.0, 0.0, 0.0}},
+                                 {"translation_m", {0.0, 0.0, 0.0}},
+                                 {"checkpoints", 0},
+                                 {"checkpoint_rmse_m", {0.0, 0.0, 0.0}},
+                                 {"success", false}};
+  std::vector<StampedPose> color_trajectory;  // trajectory_rgb.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
@@ -301,6 +317,32 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
     stages.Add("features", features_watch.Seconds());
+
+    // SfM of the key frames (§3.3.2), then Algorithms 2-3 register it into the depth model and
+    // eq. 19 gives the colour cameras' absolute poses (§3.4.3).
+    RETURN_IF_ERROR(progress.Report("registration", 0.0, 0.80, 0.82));
+    Stopwatch sfm_watch;
+    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm, RunSfmAndRegister(*front_end, world_from_color));
+    stages.Add("registration", sfm_watch.Seconds());
+    rgb_report["sfm"] = sfm.BriefReport();
+    rgb_report["sfm_path"] = ToString(sfm.sfm_path);
+    if (sfm.success) {
+      const Sim3d& similarity = sfm.registration.depthworld_from_sfm;
+      registration = {{"scale", similarity.scale},
+                      {"rotation_deg", RollPitchYawDeg(similarity.rotation)},
+                      {"translation_m", {similarity.translation.x(), similarity.translation.y(), similarity.translation.z()}},
+                      {"checkpoints", sfm.check_points.num_points},
+                      {"checkpoint_rmse_m", {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(), sfm.check_points.rmse.z()}},
+                      {"success", true},
+                      {"registered_keyframes", sfm.key_frames.size()}};
+      for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
+        color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
+      }
+      std::sort(color_trajectory.begin(), color_trajectory.end(),
+                [](const StampedPose& a, const StampedPose& b) { return a.timestamp < b.timestamp; });
+    } else {
+      registration["message"] = sfm.message;
+    }
   } else {
     keyframes = SelectKeyframes(trajectory);
   }
@@ -337,12 +379,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(WritePly((out / "mesh.ply").string(), mesh));
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 
-  // Colour-camera poses of the key frames (eq. 19 with S = 1, R = I, t = 0 until the RGB model is
-  // registered): world_from_color = world_from_depth * depth_from_color.
-  std::vector<StampedPose> color_trajectory;
+  // Without a registered RGB model (--no-rgb, or the registration failed), trajectory_rgb.txt holds
+  // the key frames' colour-camera poses from the depth odometry: world_from_depth * depth_from_color
+  // (eq. 19 with S = 1, R = I, t = 0); report.json "registration.success" tells which.
   std::vector<Eigen::Vector3d> camera_centres;
-  for (size_t k : keyframes) {
-    color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
+  if (color_trajectory.empty()) {
+    for (size_t k : keyframes) {
+      color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
+    }
   }
   for (const StampedPose& pose : trajectory) camera_centres.push_back(pose.world_from_camera.translation());
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
@@ -356,15 +400,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();
   report["rejection"] = rejection;
-  report["registration"] = {{"scale", 1.0},
-                            {"rotation_deg", {0.0, 0.0, 0.0}},
-                            {"translation_m", {0.0, 0.0, 0.0}},
-                            {"checkpoints", 0},
-                            {"checkpoint_rmse_m", {0.0, 0.0, 0.0}}};
+  report["registration"] = registration;
   rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
-                                        : "front end only (SIFT, Algorithm 1, key frames); SfM, registration and the "
-                                          "dense RGB model are not implemented yet: trajectory_rgb.txt holds the key "
-                                          "frames' colour-camera poses from the depth odometry";
+                                        : "SIFT, Algorithm 1, key frames, SfM and registration ran; the dense RGB "
+                                          "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
   report["rgb"] = rgb_report;
   report["mesh"] = {{"vertices", mesh.positions.size()},
                     {"triangles", mesh.triangles.size()},
