@@ -5,8 +5,9 @@
 //                       4 benchmark threads acting as workers over the Worker service:
 //                       LeaseJob -> CompleteJob. Reports the round trip per job (p50/p99, ms)
 //                       and the dispatch overhead per job = wall time x workers / jobs.
-//   BM_StatusGrpc/64    64 concurrent pollers calling Jobs.GetJob on random jobs of the 500.
-//   BM_StatusHttp/64    64 concurrent pollers doing GET /v1/jobs/{id} (one keep-alive
+//   BM_StatusGrpc/64/I  64 concurrent pollers calling Jobs.GetJob on random jobs of the 500,
+//                       back to back (I = 0, saturation) or each every I ms (I = 20).
+//   BM_StatusHttp/64/I  64 concurrent pollers doing GET /v1/jobs/{id} (one keep-alive
 //                       connection each). Target: p99 < 10 ms on loopback.
 //   p50/p99 are over the steady-state polls; each poller's first call (which connects) is
 //   reported apart as first_poll_*. All pollers, the server and the workers share the CPUs.
@@ -208,6 +209,7 @@ void BM_Dispatch(benchmark::State& state) {
 template <typename MakePoller>
 void RunPollers(benchmark::State& state, Bench& b, MakePoller make_poller) {
   const int pollers = static_cast<int>(state.range(0));
+  const int interval_ms = static_cast<int>(state.range(1));
   std::vector<double> all, connect_ms;
   std::atomic<int> failures{0};
   double wall_ms = 0.0;
@@ -229,8 +231,16 @@ void RunPollers(benchmark::State& state, Bench& b, MakePoller make_poller) {
         first[p] = Ms(Clock::now() - c0);
         ++ready;
         while (!go) std::this_thread::yield();
+        // Paced pollers (interval > 0) poll every `interval` ms from a random phase; closed
+        // loop (0) poll back to back, which measures saturation (latency = pollers / rate).
+        auto next = Clock::now() + std::chrono::microseconds(
+                                       interval_ms > 0 ? rng() % (interval_ms * 1000) : 0);
         for (int i = 0; i < kPollsPerPoller; ++i) {
           const std::string& id = b.jobs[pick(rng)];
+          if (interval_ms > 0) {
+            std::this_thread::sleep_until(next);
+            next += std::chrono::milliseconds(interval_ms);
+          }
           auto t0 = Clock::now();
           if (!poll(id)) ++failures;
           lat[p].push_back(Ms(Clock::now() - t0));
@@ -294,8 +304,11 @@ void BM_StatusHttp(benchmark::State& state) {
 }
 
 // Status first (the 500 jobs are queued), then dispatch drains them.
-BENCHMARK(BM_StatusGrpc)->Arg(64)->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_StatusHttp)->Arg(64)->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
+// Args: pollers, interval between a poller's polls in ms (0: back to back).
+BENCHMARK(BM_StatusGrpc)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})
+    ->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_StatusHttp)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})
+    ->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Dispatch)->Arg(4)->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 
 }  // namespace
