@@ -334,7 +334,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                       {"checkpoints", sfm.check_points.num_points},
                       {"checkpoint_rmse_m", {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(), sfm.check_points.rmse.z()}},
                       {"success", true},
-                      {"registered_keyframes", sfm.key_frames.size()}};
+                      {"registered_keyframes", sfm.key_frames.size()},
+                      // For the seeded SfM the model's true scale is known (the normaliser of its
+                      // seed poses): a check on Algorithm 2's estimate.
+                      {"seed_scale", sfm.seed_mean_distance_m}};
       for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
         color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
       }
