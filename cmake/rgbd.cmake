@@ -1,6 +1,10 @@
 # Project-wide helpers: warnings, sanitizers, and one-line library/test/benchmark registration.
 
 set(RGBD_WARNINGS -Wall -Wextra -Wno-unused-parameter)
+# GCC 12 reports a false -Wrestrict inside std::string's inlined copies at -O2/-O3 (GCC bug 105329).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  list(APPEND RGBD_WARNINGS -Wno-restrict)
+endif()
 if(RGBD_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)

@@ -280,12 +280,18 @@ class SqliteMetadataStore : public MetadataStore {
     std::lock_guard lock(db_.mutex());
     Transaction txn(db_);
     RETURN_IF_ERROR(txn.begin_status());
-    std::optional<std::string> old;
+    // A plain string and a flag, not std::optional<std::string>: GCC 12 reports a false
+    // -Wmaybe-uninitialized on moving the optional out at -O3.
+    std::string old_blob;
+    bool had_old = false;
     {
       Statement find(db_, "SELECT blob FROM artifacts WHERE job_id = ? AND name = ?");
       find.Bind(1, a.job_id).Bind(2, a.name);
       ASSIGN_OR_RETURN(bool row, find.Step());
-      if (row) old = find.Text(0);
+      if (row) {
+        old_blob = find.Text(0);
+        had_old = true;
+      }
     }
     Statement st(db_,
                  "INSERT OR REPLACE INTO artifacts(job_id, name, size, xxh64, content_type, blob, "
@@ -294,8 +300,8 @@ class SqliteMetadataStore : public MetadataStore {
     st.Bind(6, a.blob).Bind(7, clock_.NowMs());
     RETURN_IF_ERROR(st.Run());
     RETURN_IF_ERROR(txn.Commit());
-    if (old && *old == a.blob) old.reset();
-    return old;
+    if (!had_old || old_blob == a.blob) return std::optional<std::string>();
+    return std::optional<std::string>(std::move(old_blob));
   }
 
   absl::StatusOr<std::vector<ArtifactRecord>> ListArtifacts(const std::string& job_id) override {
