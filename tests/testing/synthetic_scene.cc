@@ -94,7 +94,7 @@ Eigen::Vector3d SyntheticScene::TextureAt(const Eigen::Vector3d& point) const {
   Eigen::Vector3d colour = Eigen::Vector3d::Zero();
   double amplitude = 1.0, total = 0.0;
   double scale = options_.texture_scale;
-  for (int octave = 0; octave < 2; ++octave) {
+  for (int octave = 0; octave < options_.texture_octaves; ++octave) {
     const Eigen::Vector3d cell = point / scale;
     const int64_t cx = static_cast<int64_t>(std::floor(cell.x()));
     const int64_t cy = static_cast<int64_t>(std::floor(cell.y()));

@@ -33,6 +33,10 @@ struct SyntheticSceneOptions {
   double max_depth = 0.0;              // depth beyond this (metres) is 0 (no measurement); 0 = none
   double hole_fraction = 0.0;          // share of depth pixels zeroed in random blobs
   double texture_scale = 0.15;         // metres per texture cell
+  // Additive: octaves of hashed cells in the texture, each 0.37x the previous cell size and half
+  // its amplitude. 2 (the default) is the original texture; more give fine detail everywhere
+  // (dense photometric matching needs texture within a few pixels at every range).
+  int texture_octaves = 2;
   uint64_t seed = 1;
 };
 

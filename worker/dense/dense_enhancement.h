@@ -1,0 +1,170 @@
+// The enhanced model of the paper (Tang et al. 2016, §3.4.4 end, Figures 9-10):
+// dense geometry from the registered colour key frames, fused with the depth
+// model where the depth sensor has none.
+//
+// Steps (docs/dense.md has the maths, the measured numbers and the commands):
+//  1. Views. Each key frame's colour image is undistorted (calibration.color,
+//  eq. 2) and scaled by
+//     2^-pyramid_level; its depth (possibly cut) is carried into the colour
+//     camera's undistorted grid (eq. 9 back-projection through
+//     calibration.depth, color_from_depth, nearest depth per pixel), so "the
+//     sensor measured this pixel" is known on the matching grid.
+//  2. Neighbours. For each reference key frame, the `neighbours` other key
+//  frames with the highest
+//     score b * cos(angle) among those with baseline b >= min_baseline and an
+//     angle between the optical axes <= max_viewing_angle_deg.
+//  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the
+//  sensor's depth
+//     bounding the search where it exists; per-pixel uncertainty sigma_z = z^2
+//     sigma_px / (f b).
+//  4. Geometric consistency. A reference depth survives when at least
+//  min_consistent_views - 1
+//     neighbours' depth maps agree: the point, moved into the neighbour, has
+//     depth z_n' and the neighbour's map has z_n at the projected pixel with
+//       |z_n' - z_n| <= consistency_sigmas * sqrt(sigma_r^2 + sigma_n^2) +
+//       consistency_floor * z_n.
+//     The surviving depth is the inverse-variance mean of the agreeing depths
+//     (in the reference frame), its sigma 1 / sqrt(sum of the inverse
+//     variances).
+//  5. Fusion, never over good depth. A pixel's RGB depth is used only where the
+//  sensor has no
+//     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the
+//     depth model, ray-cast from the key frame, shows no surface there. Such
+//     pixels nearer than sensor_depth_max - near_margin are integrated into the
+//     depth model's TSDF (`depth_model`) with the per-pixel weight
+//     min(near_weight_max, (sigma_sensor(z) / sigma_z)^2), sigma_sensor
+//     = 1.43e-3 z^2 (Khoshelham & Elberink's Kinect model; a sensor pixel has
+//     weight 1). The rest (far geometry the 1 cm TSDF cannot hold) goes into a
+//     coarse TSDF (far_voxel_size) with weight min(1, (far_voxel_size /
+//     sigma_z)^2), meshed by marching cubes, small pieces removed.
+// The enhanced mesh is the depth model's mesh (re-extracted after the near
+// fill) merged with `far_mesh` (MergeMeshes).
+//
+// Threads: views, matching and consistency run on `threads` std::threads (one
+// reference key frame at a time each, one PlaneSweepWorkspace per thread); the
+// TSDFs parallelise internally.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "absl/status/statusor.h"
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+#include "worker/dense/plane_sweep.h"
+#include "worker/fusion/tsdf_volume.h"
+#include "worker/meshing/triangle_mesh.h"
+
+namespace rgbd {
+
+// One registered key frame as the pipeline hands it over.
+struct KeyFrameView {
+  double timestamp = 0.0;
+  cv::Mat
+      color; // CV_8UC3 BGR as captured (distorted), calibration.color's size
+  // CV_16UC1 raw depth (calibration.depth_units_per_metre; 0 = none), possibly
+  // cut at a range; calibration.depth's size. May be empty (no sensor depth for
+  // this frame).
+  cv::Mat depth;
+  // The colour camera in the depth model's world frame (registered RGB pose,
+  // eq. 19, or the depth odometry's pose times depth_from_color).
+  Rigid3d world_from_camera = Rigid3d::Identity();
+};
+
+struct DenseOptions {
+  int pyramid_level = 1;   // matching at 2^-level of the colour resolution
+  PlaneSweepOptions sweep; // hypotheses, cost, depth prior, sigma model
+  int neighbours = 4; // matched neighbours per reference (>= 2 for consistency)
+  double min_baseline = 0.03;          // metres
+  double max_viewing_angle_deg = 30.0; // between the optical axes
+  int min_consistent_views =
+      3; // views agreeing on a depth, the reference included
+  double consistency_sigmas = 2.0;  // agreement bound in combined sigmas ...
+  double consistency_floor = 0.005; // ... plus this share of the depth
+  double max_relative_sigma =
+      0.04; // consistent depths with sigma_z / z above are not fused
+  double sensor_depth_max =
+      4.0; // metres: the depth model's range (its TSDF depth_max)
+  double near_margin =
+      0.1; // metres below sensor_depth_max that stay in the fine TSDF
+  float near_weight_max =
+      0.5; // RGB weight cap in the depth TSDF (a sensor pixel is 1)
+  double far_voxel_size = 0.04; // metres, the coarse TSDF for far geometry
+  double far_truncation_voxels = 5.0; // its truncation in voxels
+  size_t far_min_triangles =
+      50; // far mesh pieces smaller than this are removed
+  bool fuse_near =
+      true;        // integrate near RGB depth into depth_model (when given)
+  int threads = 2; // std::threads for views, matching and consistency
+  bool keep_depth_maps =
+      false; // return the consistent depth maps (tools, tests)
+  bool Check(std::string *why) const;
+};
+
+struct DenseStats {
+  int key_frames = 0;
+  int matched_key_frames = 0; // key frames with enough neighbours to be matched
+  long matched_pixels = 0;    // plane-sweep depths (before consistency)
+  long consistent_pixels = 0; // after the >= min_consistent_views check
+  long near_pixels_fused = 0; // into the depth model's TSDF
+  long far_pixels_fused = 0;  // into the coarse TSDF
+  size_t far_vertices = 0;
+  double rgb_max_range_m =
+      0.0; // 99.9th percentile distance of fused RGB points to their camera
+  double seconds_views = 0.0; // wall seconds per step
+  double seconds_matching = 0.0;
+  double seconds_consistency = 0.0;
+  double seconds_fusion = 0.0;
+  double matching_cpu_seconds_per_key_frame =
+      0.0; // one thread's time per reference
+  double mean_planes = 0.0;
+  std::string BriefReport() const;
+};
+
+struct DenseResult {
+  TriangleMesh far_mesh; // world metres, coloured, from the coarse TSDF
+  PinholeCamera camera;  // the working-level pinhole camera of the depth maps
+  // With keep_depth_maps: per key frame (input order), the consistent depth map
+  // (CV_32FC1 metres, 0 = none), its sigma and whether the pixel was fused
+  // (CV_8UC1: 0 no, 1 near, 2 far).
+  std::vector<DenseDepthMap> depth_maps;
+  std::vector<cv::Mat> fused_masks;
+  DenseStats stats;
+};
+
+// Runs steps 1-5 above. `depth_model` (may be null) is the depth TSDF in the
+// key frames' world frame: it masks the pixels it already explains and receives
+// the near RGB depth. Fails on inconsistent inputs (image sizes or types
+// against the calibration, bad options).
+absl::StatusOr<DenseResult>
+RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
+                    const RgbdCalibration &calibration,
+                    const DenseOptions &options,
+                    TsdfVolume *depth_model = nullptr);
+
+// The views of step 1 (exposed for tests and tools): undistorted, scaled, the
+// sensor depth carried into the colour grid.
+absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView &key_frame,
+                                           const RgbdCalibration &calibration,
+                                           int pyramid_level,
+                                           double sensor_depth_max);
+
+// Indices of the neighbours of key frame `reference` (step 2), best first.
+std::vector<int>
+SelectNeighbours(const std::vector<Rigid3d> &world_from_cameras, int reference,
+                 const DenseOptions &options);
+
+// One mesh with both meshes' vertices and triangles; normals and colours are
+// kept when both have them.
+TriangleMesh MergeMeshes(const TriangleMesh &a, const TriangleMesh &b);
+
+// The model's range as report.json's "mesh.max_range_m": the 99.9th percentile
+// over the vertices of the distance to the nearest camera centre (metres); 0
+// for an empty mesh or no centres.
+double MeshMaxRange(const TriangleMesh &mesh,
+                    const std::vector<Eigen::Vector3d> &camera_centres);
+
+} // namespace rgbd

@@ -1,0 +1,117 @@
+// Multi-view dense matching of registered colour key frames by plane sweep
+// (Collins 1996; Gallup et al. 2007): the dense RGB model of the paper's
+// §3.4.4, where Tang et al. used CMPMVS.
+//
+// A reference view gets a depth map from its neighbours. Hypotheses are
+// fronto-parallel planes z = d_k of the reference camera, spaced uniformly in
+// inverse depth rho = 1 / d so that successive planes move a reference pixel by
+// at most `max_disparity_step_px` in the neighbour with the longest baseline.
+// Plane k maps a reference pixel x (homogeneous, undistorted) into neighbour n
+// by the plane-induced homography
+//   H_nk = K_n (R_nr + t_nr n^T / d_k) K_r^-1,   n = (0, 0, 1),
+// with (R_nr, t_nr) = n_from_r = (world_from_n)^-1 world_from_r. The
+// neighbour's grey image is sampled bilinearly there and compared with the
+// reference by zero-mean normalised cross correlation over a (2 r + 1)^2 window
+// (robust to gain and offset changes of auto-exposure):
+//   ZNCC = cov(I, J) / sqrt(var(I) var(J)),   cost_n = 1 - ZNCC in [0, 2].
+// The pixel's cost at plane k is the mean of its `views_in_cost` lowest
+// neighbour costs (occlusion in the others is tolerated). The best plane is
+// refined to sub-plane precision by a parabola through the costs at k - 1, k, k
+// + 1.
+//
+// Depth prior: where the depth sensor measured d (and `use_depth_prior`), only
+// the planes within d (1 +- prior_band_relative) (and one more on each side,
+// for the parabola) are tested, and the refined depth is clamped to that band,
+// so the RGB depth there never strays from the sensor's.
+//
+// Uncertainty of a matched depth (documented in docs/dense.md): the disparity
+// error of a match, in pixels, grows with its cost,
+//   sigma_px = disparity_sigma_px (1 + cost_sigma_gain * cost),
+// and maps to depth through the triangulation derivative dz / d(disparity) =
+// z^2 / (f b):
+//   sigma_z = z^2 sigma_px / (f b),
+// with f the working-level focal length (pixels) and b the baseline (metres) of
+// the neighbour that matched best at the chosen plane.
+//
+// Units: metres, pixels of the working level (the images are scaled by
+// 2^-pyramid_level).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/statusor.h"
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+
+namespace rgbd {
+
+struct PlaneSweepOptions {
+  double depth_min = 0.4;  // metres, the nearest plane
+  double depth_max = 12.0; // metres, the farthest plane
+  double max_disparity_step_px =
+      1.0; // plane spacing, pixels of disparity at the longest baseline
+  int min_planes = 24; // plane count bounds
+  int max_planes = 192;
+  int window_radius = 3; // ZNCC window (2 r + 1)^2, working-level pixels
+  double min_window_std =
+      3.0; // grey levels (0..255); flatter windows are not matched
+  double max_cost =
+      0.4; // matches with a higher aggregated 1 - ZNCC are dropped
+  int views_in_cost = 2; // neighbours averaged per pixel (the best ones)
+  bool use_depth_prior =
+      true; // bound the search by the sensor's depth where it exists
+  double prior_band_relative =
+      0.03; // +- band around the sensor depth (share of the depth)
+  double disparity_sigma_px = 0.25; // matching noise at cost 0, pixels
+  double cost_sigma_gain = 4.0; // growth of the matching noise with the cost
+  bool Check(std::string *why) const;
+};
+
+// One key frame prepared for matching, at the working level, undistorted.
+struct DenseView {
+  PinholeCamera camera; // pinhole (no distortion) of the working level
+  Rigid3d world_from_camera = Rigid3d::Identity();
+  cv::Mat grey;         // CV_32FC1, 0..255
+  cv::Mat color;        // CV_8UC3 BGR
+  cv::Mat sensor_depth; // CV_32FC1 metres along the optical axis, 0 = no
+                        // measurement
+};
+
+// A depth map of a reference view (same grid as its DenseView).
+struct DenseDepthMap {
+  cv::Mat depth;          // CV_32FC1 metres, 0 = no depth
+  cv::Mat sigma;          // CV_32FC1 metres (sigma_z above), 0 where no depth
+  cv::Mat cost;           // CV_32FC1 aggregated 1 - ZNCC at the chosen plane
+  int planes = 0;         // hypotheses tested
+  int matched_pixels = 0; // pixels with a depth
+};
+
+// Buffers reused between PlaneSweepDepth() calls of one thread, so the
+// per-pixel loops never allocate (they are re-created only when the image size
+// or neighbour count changes).
+struct PlaneSweepWorkspace {
+  cv::Mat mean_ref, std_ref; // reference window statistics (CV_32FC1)
+  cv::Mat warped, warped_sq, product,
+      valid; // one neighbour at one plane (CV_32FC1)
+  cv::Mat sum_warped, sum_warped_sq, sum_product, sum_valid,
+      row_sums; // window sums
+  std::vector<cv::Mat>
+      neighbour_cost; // per neighbour, 1 - ZNCC at the current plane
+  cv::Mat best_cost, cost_before, cost_after,
+      previous_cost; // sweep state (CV_32FC1)
+  cv::Mat best_plane, best_neighbour, plane_lo,
+      plane_hi; // sweep state (CV_32SC1)
+};
+
+// The depth map of `reference` from `neighbours` (at least one; all on grids of
+// the same size). Fails on empty or mismatched images and on invalid options.
+absl::StatusOr<DenseDepthMap>
+PlaneSweepDepth(const DenseView &reference,
+                const std::vector<const DenseView *> &neighbours,
+                const PlaneSweepOptions &options,
+                PlaneSweepWorkspace *workspace);
+
+} // namespace rgbd
