@@ -5,7 +5,7 @@ rgbd_library(rgbd_dense SOURCES plane_sweep.cc dense_enhancement.cc
        absl::status absl::statusor absl::strings Threads::Threads)
 if(TARGET rgbd_testing)
   rgbd_test(plane_sweep_test SOURCES plane_sweep_test.cc DEPS rgbd_dense rgbd_testing)
-  rgbd_test(dense_enhancement_test SOURCES dense_enhancement_test.cc DEPS rgbd_dense rgbd_testing)
+  rgbd_test(dense_enhancement_test SOURCES dense_enhancement_test.cc DEPS rgbd_dense rgbd_testing rgbd_export)
 endif()
 add_executable(dense_tool dense_tool.cc)
 target_compile_options(dense_tool PRIVATE ${RGBD_WARNINGS})

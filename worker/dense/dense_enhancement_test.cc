@@ -3,11 +3,14 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
 
 #include "tests/testing/synthetic_scene.h"
+#include "worker/export/ply_io.h"
 #include "worker/meshing/marching_cubes.h"
 
 namespace rgbd {
@@ -145,6 +148,15 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   const TriangleMesh near_enhanced = ExtractMesh(volume, meshing);
   const TriangleMesh enhanced = MergeMeshes(near_enhanced, dense->far_mesh);
   ASSERT_TRUE(enhanced.IsValid());
+  // For the picture in docs/dense.md: RGBD_DENSE_TEST_OUT=DIR writes both
+  // meshes there.
+  if (const char *dump = std::getenv("RGBD_DENSE_TEST_OUT"); dump != nullptr) {
+    EXPECT_TRUE(
+        WritePly(std::string(dump) + "/synthetic_depth_only.ply", depth_only)
+            .ok());
+    EXPECT_TRUE(
+        WritePly(std::string(dump) + "/synthetic_enhanced.ply", enhanced).ok());
+  }
   EXPECT_EQ(dense->stats.matched_key_frames, static_cast<int>(poses.size()))
       << dense->stats.BriefReport();
   EXPECT_GT(dense->stats.near_pixels_fused, 0);
