@@ -8,3 +8,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
   target_compile_options(rgbd-server PRIVATE ${RGBD_WARNINGS})
   target_link_libraries(rgbd-server PRIVATE rgbd_server_app)
 endif()
+# libFuzzer targets (clang only; server/fuzz/CMakeLists.txt says how to build and run them).
+if(RGBD_BUILD_FUZZERS AND CMAKE_CXX_COMPILER_ID STREQUAL "Clang" AND TARGET rgbd_server_app)
+  add_subdirectory(fuzz)
+endif()

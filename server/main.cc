@@ -2,6 +2,7 @@
 //   rgbd-server --data DIR [--listen 127.0.0.1:50051] [--http 127.0.0.1:8080] [--workers N]
 //               [--tls-cert FILE --tls-key FILE] [--config FILE]
 //   rgbd-server token create --data DIR --name NAME [--role client|worker|admin]
+//   rgbd-server token revoke --data DIR --name NAME
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -39,10 +40,15 @@ int main(int argc, char** argv) {
   create->add_option("--role", token_role, "client, worker or admin")
       ->check(CLI::IsMember({"client", "worker", "admin"}))
       ->capture_default_str();
+  auto* revoke = token->add_subcommand("revoke", "revoke every token of a name");
+  std::string revoke_data, revoke_name;
+  revoke->add_option("--data", revoke_data, "data directory")->required();
+  revoke->add_option("--name", revoke_name, "token name")->required();
   token->require_subcommand(1);
 
   CLI11_PARSE(app, argc, argv);
   if (create->parsed()) return rgbd::server::RunTokenCreate(token_data, token_name, token_role);
+  if (revoke->parsed()) return rgbd::server::RunTokenRevoke(revoke_data, revoke_name);
   if (!config.empty()) {
     int flag_workers = options.workers;
     absl::Status loaded = rgbd::server::LoadConfigFile(config, &options);

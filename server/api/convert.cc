@@ -2,7 +2,59 @@
 
 #include <nlohmann/json.hpp>
 
+#include "absl/strings/str_cat.h"
+#include "server/auth/auth.h"
+
 namespace rgbd::server {
+
+absl::StatusOr<SessionRecord> SessionFromProto(const v1::CreateSessionRequest& request,
+                                               int32_t max_frames_per_session, int64_t owner) {
+  const auto& calib = request.calibration();
+  const auto& color = calib.color();
+  const auto& depth = calib.has_depth() && calib.depth().width() > 0 ? calib.depth() : color;
+  auto in_range = [](int v) { return v >= 1 && v <= 16384; };
+  if (!in_range(color.width()) || !in_range(color.height())) {
+    return absl::InvalidArgumentError("calibration.color width and height must be in 1..16384");
+  }
+  // A depth camera given with a width needs a valid height too (before, a depth height of 0 or
+  // below passed, and every frame of such a session was then undecodable).
+  if (!in_range(depth.width()) || !in_range(depth.height())) {
+    return absl::InvalidArgumentError("calibration.depth width and height must be in 1..16384");
+  }
+  if (request.expected_frames() <= 0) return absl::InvalidArgumentError("expected_frames must be > 0");
+  if (request.expected_frames() > max_frames_per_session) {
+    return absl::ResourceExhaustedError(absl::StrCat("expected_frames ", request.expected_frames(),
+                                                     " exceeds max_frames_per_session ",
+                                                     max_frames_per_session));
+  }
+  if (request.color_codec() != v1::COLOR_CODEC_JPEG && request.color_codec() != v1::COLOR_CODEC_PNG) {
+    return absl::InvalidArgumentError("color_codec must be JPEG or PNG");
+  }
+  if (request.depth_codec() < v1::DEPTH_CODEC_RVL || request.depth_codec() > v1::DEPTH_CODEC_PNG16) {
+    return absl::InvalidArgumentError("depth_codec must be RVL, ZSTD_DELTA or PNG16");
+  }
+  if (request.client_key().size() > 256 || request.name().size() > 1024 ||
+      request.device().size() > 1024 || request.pipeline_options_json().size() > 65536) {
+    return absl::InvalidArgumentError("client_key, name, device or pipeline_options_json too long");
+  }
+  SessionRecord s;
+  s.id = NewId("s");
+  s.owner = owner;
+  s.client_key = request.client_key();
+  s.name = request.name();
+  s.device = request.device();
+  calib.SerializeToString(&s.calibration);
+  s.expected_frames = request.expected_frames();
+  s.color_codec = request.color_codec();
+  s.depth_codec = request.depth_codec();
+  s.color_width = color.width();
+  s.color_height = color.height();
+  s.depth_width = depth.width();
+  s.depth_height = depth.height();
+  s.pipeline_options_json = request.pipeline_options_json();
+  s.live = request.live();
+  return s;
+}
 
 grpc::Status ToGrpc(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
@@ -64,12 +116,27 @@ v1::Artifact ToProto(const ArtifactRecord& a) {
   return out;
 }
 
+namespace {
+
+// A fraction from the wire: NaN and out-of-range values become 0..1 (NaN would be stored as
+// SQL NULL, or as JSON null in the stages list, which then failed to read back).
+double Fraction(double v) { return v >= 0.0 ? (v <= 1.0 ? v : 1.0) : 0.0; }
+double Seconds(double v) { return v >= 0.0 && v < 1e9 ? v : 0.0; }
+
+}  // namespace
+
 ProgressUpdate FromProto(const v1::HeartbeatRequest& request) {
+  // Bounded: the stage list and names are stored with the job and sent with every status.
+  constexpr int kMaxStages = 64;
+  constexpr size_t kMaxName = 128;
   ProgressUpdate u;
-  u.stage = request.stage();
-  u.stage_progress = request.stage_progress();
-  u.progress = request.progress();
-  for (const auto& s : request.stages()) u.stages.push_back({s.name(), s.fraction(), s.seconds()});
+  u.stage = request.stage().substr(0, kMaxName);
+  u.stage_progress = Fraction(request.stage_progress());
+  u.progress = Fraction(request.progress());
+  for (const auto& s : request.stages()) {
+    if (static_cast<int>(u.stages.size()) >= kMaxStages) break;
+    u.stages.push_back({s.name().substr(0, kMaxName), Fraction(s.fraction()), Seconds(s.seconds())});
+  }
   return u;
 }
 

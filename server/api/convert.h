@@ -5,6 +5,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "proto/rgbd/v1/rgbd.pb.h"
 #include "server/queue/job_queue.h"
 #include "server/store/metadata_store.h"
@@ -18,6 +19,12 @@ v1::Job ToProto(const JobRecord& job);
 v1::Session ToProto(const SessionRecord& session, const SessionCounts& counts);
 v1::Artifact ToProto(const ArtifactRecord& artifact);
 ProgressUpdate FromProto(const v1::HeartbeatRequest& request);
+// Checks a CreateSessionRequest from a client and builds the session record of `owner` (a fresh
+// id; times are the store's): colour and depth sizes in 1..16384 pixels, expected_frames in
+// 1..max_frames_per_session (RESOURCE_EXHAUSTED above it), known codecs, bounded string
+// lengths; INVALID_ARGUMENT otherwise. Fuzzed by server/fuzz/proto_request_fuzzer.cc.
+absl::StatusOr<SessionRecord> SessionFromProto(const v1::CreateSessionRequest& request,
+                                               int32_t max_frames_per_session, int64_t owner);
 // Sorted indices -> disjoint half-open ranges [begin, end).
 std::vector<v1::IndexRange> ToRanges(const std::vector<int32_t>& sorted_indices);
 // The JSON of a job for the HTTP gateway: job, session, name, state (queued|running|...), stage,

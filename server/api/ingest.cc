@@ -18,6 +18,11 @@ bool IngestLimits::Check(std::string* why) const {
     *why = "max_frames_per_session must be >= 1";
     return false;
   }
+  if (max_sessions_per_token < 0 || max_bytes_per_token < 0 || max_streams_per_token < 0 ||
+      idle_stream_timeout_ms < 0) {
+    *why = "the per-token limits and idle_stream_timeout_ms must be >= 0 (0 = none)";
+    return false;
+  }
   return true;
 }
 
@@ -73,6 +78,17 @@ std::optional<IngestResult> FrameIngestor::Prepare(const SessionRecord& session,
       return Rejected(absl::ResourceExhaustedError(
           absl::StrCat("frame ", frame.index, ": ", name, " payload of ", payload.size(),
                        " bytes exceeds max_payload_bytes ", limits_.max_payload_bytes)));
+    }
+  }
+  if (limits_.max_bytes_per_token > 0) {
+    auto used = BytesOf(session.owner);
+    if (!used.ok()) return Rejected(used.status());
+    const int64_t size = static_cast<int64_t>(frame.color.size() + frame.depth.size());
+    if (*used + size > limits_.max_bytes_per_token) {
+      return Rejected(absl::ResourceExhaustedError(
+          absl::StrCat("frame ", frame.index, ": the token has stored ", *used,
+                       " bytes; this frame's ", size, " would exceed max_bytes_per_token ",
+                       limits_.max_bytes_per_token)));
     }
   }
   if (codec::Xxh64(frame.color) != frame.color_xxh64) {
@@ -166,6 +182,7 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
                           absl::StrCat("session ", session.id, " is committed")),
                       true);
   }
+  AddBytes(session.owner, record.color_size + record.depth_size);
   if (session.live) {
     // A live session's job starts with its first frame.
     std::string job_id = JobIdForSession(session.id);
@@ -173,6 +190,26 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
     if (job.ok()) (void)store_.SetSessionJob(session.id, job_id);
   }
   return Outcome(IngestOutcome::kStored);
+}
+
+absl::StatusOr<int64_t> FrameIngestor::BytesOf(int64_t owner) {
+  {
+    std::lock_guard lock(usage_mutex_);
+    auto it = bytes_by_owner_.find(owner);
+    if (it != bytes_by_owner_.end()) return it->second;
+  }
+  ASSIGN_OR_RETURN(OwnerUsage usage, store_.UsageOf(owner));
+  std::lock_guard lock(usage_mutex_);
+  // A concurrent Store() may have counted a frame meanwhile: keep the larger figure.
+  int64_t& bytes = bytes_by_owner_[owner];
+  bytes = std::max(bytes, usage.bytes);
+  return bytes;
+}
+
+void FrameIngestor::AddBytes(int64_t owner, int64_t bytes) {
+  std::lock_guard lock(usage_mutex_);
+  auto it = bytes_by_owner_.find(owner);
+  if (it != bytes_by_owner_.end()) it->second += bytes;  // else: read from the store when needed
 }
 
 absl::StatusOr<InsertFrameResult> FrameIngestor::CommitFrame(const StoredFrame& record) {

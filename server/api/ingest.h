@@ -10,7 +10,10 @@
 //   index already stored with other checksums                ALREADY_EXISTS (same: duplicate)
 //   depth does not decode to the session's depth size        INVALID_ARGUMENT
 //   colour does not decode to the session's colour size      INVALID_ARGUMENT
+//   the token's stored bytes would pass max_bytes_per_token  RESOURCE_EXHAUSTED
 //   session unknown / committed                              NOT_FOUND / FAILED_PRECONDITION
+// (max_bytes_per_token is checked before each frame against the token's stored bytes, so
+// concurrent streams of one token may pass it by the frames they have in flight.)
 //
 // Thread safety: Ingest() may be called concurrently.
 //
@@ -28,6 +31,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <unordered_map>
 
 #include "absl/status/status.h"
 #include "server/queue/job_queue.h"
@@ -39,6 +43,11 @@ namespace rgbd::server {
 struct IngestLimits {
   int64_t max_payload_bytes = 16 << 20;     // per colour or depth payload, bytes
   int32_t max_frames_per_session = 100'000; // the largest expected_frames a session may declare
+  // Per token (issue 11; exceeding one is RESOURCE_EXHAUSTED naming the limit; 0 = no limit):
+  int64_t max_sessions_per_token = 10'000;     // sessions a token may create
+  int64_t max_bytes_per_token = int64_t{1} << 40;  // colour + depth payload bytes stored, all its sessions
+  int32_t max_streams_per_token = 16;          // concurrent StreamFrames calls of one token
+  int64_t idle_stream_timeout_ms = 60'000;     // a StreamFrames call with no frame for this long is cancelled
   // Group commit of the rows (see FrameIngestor); false: every frame its own SQLite transaction
   // (the former path, kept to measure against; equally durable).
   bool group_commit = true;
@@ -96,6 +105,11 @@ class FrameIngestor {
     bool done = false;
   };
   static constexpr size_t kMaxGroup = 64;
+  // The stored payload bytes of a token, read from the store once and then kept up to date here.
+  absl::StatusOr<int64_t> BytesOf(int64_t owner);
+  void AddBytes(int64_t owner, int64_t bytes);
+  std::mutex usage_mutex_;
+  std::unordered_map<int64_t, int64_t> bytes_by_owner_;  // guarded by usage_mutex_
   // Commits the row, batched with concurrent callers (the blob is already durable).
   absl::StatusOr<InsertFrameResult> CommitFrame(const StoredFrame& record);
 

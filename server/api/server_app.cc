@@ -75,8 +75,8 @@ bool ServerOptions::Check(std::string* why) const {
     *why = "--tls-cert and --tls-key go together";
     return false;
   }
-  if (drain_seconds < 0) {
-    *why = "drain_seconds must be >= 0";
+  if (drain_seconds < 0 || token_cache_ms < 0) {
+    *why = "drain_seconds and token_cache_ms must be >= 0";
     return false;
   }
   return queue.Check(why) && ingest.Check(why);
@@ -96,6 +96,11 @@ absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
       else if (key == "drain_seconds") options->drain_seconds = value.get<int>();
       else if (key == "workers") options->workers = value.get<int>();
       else if (key == "worker_binary") options->worker_binary = value.get<std::string>();
+      else if (key == "token_cache_ms") options->token_cache_ms = value.get<int>();
+      else if (key == "max_sessions_per_token") options->ingest.max_sessions_per_token = value.get<int64_t>();
+      else if (key == "max_bytes_per_token") options->ingest.max_bytes_per_token = value.get<int64_t>();
+      else if (key == "max_streams_per_token") options->ingest.max_streams_per_token = value.get<int32_t>();
+      else if (key == "idle_stream_timeout_ms") options->ingest.idle_stream_timeout_ms = value.get<int64_t>();
       else return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key '", key, "'"));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -185,7 +190,7 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   s.store = NewSqliteMetadataStore(s.db.get(), &s.clock);
   ASSIGN_OR_RETURN(s.blobs, NewFileBlobStore((fs::path(options.data_dir) / "blobs").string()));
   s.queue = NewSqliteJobQueue(s.db.get(), &s.clock, options.queue);
-  s.auth = std::make_unique<Authenticator>(s.store.get());
+  s.auth = std::make_unique<Authenticator>(s.store.get(), std::chrono::milliseconds(options.token_cache_ms));
   s.ingestor = std::make_unique<FrameIngestor>(s.store.get(), s.blobs.get(), s.queue.get(), options.ingest);
   RETURN_IF_ERROR(s.Recover());
 
@@ -323,6 +328,32 @@ int RunTokenCreate(const std::string& data_dir, const std::string& name, const s
     return 1;
   }
   std::cout << *token << std::endl;
+  return 0;
+}
+
+int RunTokenRevoke(const std::string& data_dir, const std::string& name) {
+  auto db = SqliteDb::Open((fs::path(data_dir) / "rgbd.db").string());
+  if (!db.ok()) {
+    std::cerr << "rgbd-server: " << db.status().message() << std::endl;
+    return 1;
+  }
+  absl::Status migrated = (*db)->Migrate(ServerMigrations());
+  if (!migrated.ok()) {
+    std::cerr << "rgbd-server: " << migrated.message() << std::endl;
+    return 1;
+  }
+  SystemClock clock;
+  auto store = NewSqliteMetadataStore(db->get(), &clock);
+  auto revoked = store->RevokeTokens(name);
+  if (!revoked.ok()) {
+    std::cerr << "rgbd-server: " << revoked.status().message() << std::endl;
+    return 1;
+  }
+  std::cout << *revoked << std::endl;
+  if (*revoked == 0) {
+    std::cerr << "rgbd-server: no live token named '" << name << "'" << std::endl;
+    return 1;
+  }
   return 0;
 }
 

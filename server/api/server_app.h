@@ -26,11 +26,15 @@ struct ServerOptions {
   IngestLimits ingest;                       // max_payload_bytes, max_frames_per_session
   int64_t max_artifact_bytes = int64_t{4} << 30;
   int drain_seconds = 10;                    // how long SIGTERM waits for running calls
+  int token_cache_ms = 1000;                 // a valid token's lookup is reused this long (0 = off);
+                                             // a revocation takes effect within it
   bool Check(std::string* why) const;
 };
 
 // Reads a JSON config file: {"lease_ms", "max_attempts", "max_payload_bytes",
-// "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary"};
+// "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary",
+// "token_cache_ms", "max_sessions_per_token", "max_bytes_per_token", "max_streams_per_token",
+// "idle_stream_timeout_ms"};
 // unknown keys are an error (typos should not pass silently).
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options);
 
@@ -58,5 +62,8 @@ class ServerApp {
 int RunServer(const ServerOptions& options);
 // `rgbd-server token create --data DIR --name NAME --role ROLE`: prints the token.
 int RunTokenCreate(const std::string& data_dir, const std::string& name, const std::string& role);
+// `rgbd-server token revoke --data DIR --name NAME`: revokes every token of that name (a running
+// server stops accepting them within its token_cache_ms); prints how many. Exit 1 when none.
+int RunTokenRevoke(const std::string& data_dir, const std::string& name);
 
 }  // namespace rgbd::server

@@ -3,7 +3,10 @@
 #include <xxhash.h>
 
 #include <chrono>
+#include <condition_variable>
 #include <future>
+#include <map>
+#include <mutex>
 #include <set>
 #include <thread>
 
@@ -97,54 +100,102 @@ absl::StatusOr<Principal> Caller(const ServiceDeps& deps, grpc::ServerContext* c
 // ---------------------------------------------------------------------------------------------
 // Capture
 
+// Counts each token's open StreamFrames calls (max_streams_per_token) and cancels a call whose
+// handler has waited in Read() for a frame longer than idle_stream_timeout_ms: a client that
+// opens streams and goes silent must not hold server threads and slots forever. One thread for
+// all streams; TryCancel is called under the registry mutex, and a stream leaves the registry
+// (under the same mutex) before its handler returns, so no context is used after its call.
+class StreamGuard {
+ public:
+  StreamGuard(int32_t max_per_token, int64_t idle_timeout_ms)
+      : max_per_token_(max_per_token), idle_timeout_ms_(idle_timeout_ms) {
+    if (idle_timeout_ms_ > 0) thread_ = std::thread([this] { Loop(); });
+  }
+  ~StreamGuard() {
+    {
+      std::lock_guard lock(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+
+  struct Slot {
+    grpc::ServerContext* context = nullptr;
+    int64_t owner = 0;
+    std::atomic<int64_t> reading_since_ms{0};  // steady ms when the handler entered Read(); 0: not reading
+  };
+
+  // Takes a stream slot of `owner`; RESOURCE_EXHAUSTED when it has max_per_token open.
+  absl::Status Enter(Slot* slot) {
+    std::lock_guard lock(mutex_);
+    int& open = open_[slot->owner];
+    if (max_per_token_ > 0 && open >= max_per_token_) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "the token has ", open, " open frame streams: max_streams_per_token ", max_per_token_));
+    }
+    ++open;
+    slots_.insert(slot);
+    return absl::OkStatus();
+  }
+  void Leave(Slot* slot) {
+    std::lock_guard lock(mutex_);
+    slots_.erase(slot);
+    if (--open_[slot->owner] <= 0) open_.erase(slot->owner);
+  }
+  static int64_t NowMs() {
+    return std::chrono::duration_cast<std::chrono::milliseconds>(
+               std::chrono::steady_clock::now().time_since_epoch())
+        .count();
+  }
+  int64_t idle_timeout_ms() const { return idle_timeout_ms_; }
+
+ private:
+  void Loop() {
+    const auto period = std::chrono::milliseconds(std::clamp<int64_t>(idle_timeout_ms_ / 4, 10, 1000));
+    std::unique_lock lock(mutex_);
+    while (!stop_) {
+      cv_.wait_for(lock, period, [&] { return stop_; });
+      const int64_t now = NowMs();
+      for (Slot* slot : slots_) {
+        const int64_t since = slot->reading_since_ms.load();
+        if (since > 0 && now - since > idle_timeout_ms_) {
+          slot->reading_since_ms = 0;
+          slot->context->TryCancel();
+        }
+      }
+    }
+  }
+
+  const int32_t max_per_token_;
+  const int64_t idle_timeout_ms_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;
+  std::map<int64_t, int> open_;
+  std::set<Slot*> slots_;
+  std::thread thread_;
+};
+
+CaptureService::CaptureService(ServiceDeps deps)
+    : deps_(deps),
+      guard_(std::make_unique<StreamGuard>(deps.ingestor->limits().max_streams_per_token,
+                                           deps.ingestor->limits().idle_stream_timeout_ms)) {}
+
+CaptureService::~CaptureService() = default;
+
 grpc::Status CaptureService::CreateSession(grpc::ServerContext* context,
                                            const v1::CreateSessionRequest* request,
                                            v1::Session* response) {
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
   if (Draining(deps_)) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is draining");
-  const auto& calib = request->calibration();
-  const auto& color = calib.color();
-  const auto& depth = calib.has_depth() && calib.depth().width() > 0 ? calib.depth() : color;
-  auto bad = [](const std::string& m) { return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, m); };
-  if (color.width() <= 0 || color.height() <= 0 || color.width() > 16384 ||
-      color.height() > 16384 || depth.width() > 16384 || depth.height() > 16384) {
-    return bad("calibration.color width and height must be in 1..16384");
-  }
-  if (request->expected_frames() <= 0) return bad("expected_frames must be > 0");
-  if (request->expected_frames() > deps_.ingestor->limits().max_frames_per_session) {
-    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                        absl::StrCat("expected_frames ", request->expected_frames(),
-                                     " exceeds max_frames_per_session ",
-                                     deps_.ingestor->limits().max_frames_per_session));
-  }
-  if (request->color_codec() != v1::COLOR_CODEC_JPEG && request->color_codec() != v1::COLOR_CODEC_PNG) {
-    return bad("color_codec must be JPEG or PNG");
-  }
-  if (request->depth_codec() < v1::DEPTH_CODEC_RVL || request->depth_codec() > v1::DEPTH_CODEC_PNG16) {
-    return bad("depth_codec must be RVL, ZSTD_DELTA or PNG16");
-  }
-  if (request->client_key().size() > 256 || request->name().size() > 1024 ||
-      request->pipeline_options_json().size() > 65536) {
-    return bad("client_key, name or pipeline_options_json too long");
-  }
-  SessionRecord s;
-  s.id = NewId("s");
-  s.owner = who.token_id;
-  s.client_key = request->client_key();
-  s.name = request->name();
-  s.device = request->device();
-  calib.SerializeToString(&s.calibration);
-  s.expected_frames = request->expected_frames();
-  s.color_codec = request->color_codec();
-  s.depth_codec = request->depth_codec();
-  s.color_width = color.width();
-  s.color_height = color.height();
-  s.depth_width = depth.width();
-  s.depth_height = depth.height();
-  s.pipeline_options_json = request->pipeline_options_json();
-  s.live = request->live();
-  RGBD_GRPC_ASSIGN_OR_RETURN(auto created, deps_.store->CreateSession(s));
+  RGBD_GRPC_ASSIGN_OR_RETURN(
+      SessionRecord s,
+      SessionFromProto(*request, deps_.ingestor->limits().max_frames_per_session, who.token_id));
+  RGBD_GRPC_ASSIGN_OR_RETURN(
+      auto created,
+      deps_.store->CreateSession(s, deps_.ingestor->limits().max_sessions_per_token));
   RGBD_GRPC_ASSIGN_OR_RETURN(auto counts, Counts(deps_, created.session.id));
   *response = ToProto(created.session, counts);
   if (created.created) {
@@ -158,6 +209,21 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
                                           grpc::ServerReaderWriter<v1::FrameAck, v1::Frame>* stream) {
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
+  StreamGuard::Slot slot;
+  slot.context = context;
+  slot.owner = who.token_id;
+  RGBD_GRPC_RETURN_IF_ERROR(guard_->Enter(&slot));
+  struct LeaveOnReturn {
+    StreamGuard& guard;
+    StreamGuard::Slot* slot;
+    ~LeaveOnReturn() { guard.Leave(slot); }
+  } leave{*guard_, &slot};
+  auto read = [&](v1::Frame* f) {
+    slot.reading_since_ms = StreamGuard::NowMs();
+    const bool got = stream->Read(f);
+    slot.reading_since_ms = 0;
+    return got;
+  };
   std::optional<SessionRecord> session;
   // Two frames in memory at most: the one being validated (the message just read) and the one
   // being stored in the background, so decoding overlaps the fsyncs of the previous frame.
@@ -190,7 +256,7 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
     IngestResult stored = storing.get();
     return send(storing_index, stored);
   };
-  while (stream->Read(&frame)) {
+  while (read(&frame)) {
     if (!session || (!frame.session_id().empty() && frame.session_id() != session->id)) {
       if (session) {
         if (!finish_storing()) return end;

@@ -30,9 +30,13 @@ struct ServiceDeps {
 // Resolves the caller of a gRPC call from its `authorization` metadata.
 absl::StatusOr<Principal> Caller(const ServiceDeps& deps, grpc::ServerContext* context);
 
+// The per-token stream slots and the idle-stream watchdog of StreamFrames (issue 11 limits).
+class StreamGuard;
+
 class CaptureService final : public v1::Capture::Service {
  public:
-  explicit CaptureService(ServiceDeps deps) : deps_(deps) {}
+  explicit CaptureService(ServiceDeps deps);
+  ~CaptureService() override;
   grpc::Status CreateSession(grpc::ServerContext*, const v1::CreateSessionRequest*,
                              v1::Session*) override;
   grpc::Status StreamFrames(grpc::ServerContext*,
@@ -46,6 +50,7 @@ class CaptureService final : public v1::Capture::Service {
 
  private:
   ServiceDeps deps_;
+  std::unique_ptr<StreamGuard> guard_;
 };
 
 class JobsService final : public v1::Jobs::Service {

@@ -1,6 +1,7 @@
 #include "server/api/worker_pool.h"
 
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -28,8 +29,13 @@ WorkerPool::~WorkerPool() { Stop(); }
 
 pid_t WorkerPool::Spawn(int slot) {
   std::string worker_id = "local-" + std::to_string(::getpid()) + "-" + std::to_string(slot);
+  const pid_t parent = ::getpid();
   pid_t pid = ::fork();
   if (pid == 0) {
+    // A local worker dies with its server (kill -9 included): its token is revoked at the next
+    // start anyway, and the restarted server's own workers take the job once its lease expires.
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (::getppid() != parent) ::_exit(0);  // the server died before prctl took effect
     // Child: default signal dispositions and mask, then exec.
     sigset_t all;
     sigemptyset(&all);

@@ -50,13 +50,28 @@ absl::StatusOr<Principal> Authenticator::Authenticate(std::string_view authoriza
   }
   token = absl::StripAsciiWhitespace(token);
   if (token.empty() || token.size() > 256) return absl::UnauthenticatedError("bad token");
-  ASSIGN_OR_RETURN(auto record, store_.FindToken(HashToken(std::string_view(token.data(), token.size()))));
+  const std::string hash = HashToken(std::string_view(token.data(), token.size()));
+  const auto now = std::chrono::steady_clock::now();
+  if (cache_ttl_.count() > 0) {
+    std::lock_guard lock(cache_mutex_);
+    auto it = cache_.find(hash);
+    if (it != cache_.end()) {
+      if (now < it->second.expiry) return it->second.principal;
+      cache_.erase(it);
+    }
+  }
+  ASSIGN_OR_RETURN(auto record, store_.FindToken(hash));
   if (!record) return absl::UnauthenticatedError("unknown token");
   if (record->revoked) return absl::UnauthenticatedError("revoked token");
   Principal p;
   p.token_id = record->id;
   p.name = record->name;
   p.role = record->role;
+  if (cache_ttl_.count() > 0) {
+    std::lock_guard lock(cache_mutex_);
+    if (cache_.size() >= 4096) cache_.clear();  // bounded; only valid tokens get here
+    cache_[hash] = Cached{p, now + cache_ttl_};
+  }
   return p;
 }
 

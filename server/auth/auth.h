@@ -6,8 +6,11 @@
 //   admin:  everything, everyone's sessions and jobs
 #pragma once
 
+#include <chrono>
+#include <mutex>
 #include <string>
 #include <string_view>
+#include <unordered_map>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -34,9 +37,15 @@ struct Principal {
   bool CanSee(int64_t owner) const { return is_admin() || owner == token_id; }
 };
 
+// Resolves bearer tokens against the store. With `cache_ttl` > 0 a known token's principal is
+// remembered for that long (by its hash), so every poll does not cost a SQLite lookup; the price
+// is that a revocation (`rgbd-server token revoke`, possibly from another process) takes effect
+// within `cache_ttl`. Unknown and revoked tokens are never cached. Thread-safe.
 class Authenticator {
  public:
-  explicit Authenticator(MetadataStore* store) : store_(*store) {}
+  explicit Authenticator(MetadataStore* store,
+                         std::chrono::milliseconds cache_ttl = std::chrono::milliseconds(0))
+      : store_(*store), cache_ttl_(cache_ttl) {}
   // Resolves an `authorization` header value ("Bearer <token>"). UNAUTHENTICATED when missing,
   // malformed, unknown or revoked.
   absl::StatusOr<Principal> Authenticate(std::string_view authorization) const;
@@ -44,7 +53,14 @@ class Authenticator {
   absl::StatusOr<std::string> CreateToken(const std::string& name, Role role) const;
 
  private:
+  struct Cached {
+    Principal principal;
+    std::chrono::steady_clock::time_point expiry;
+  };
   MetadataStore& store_;
+  const std::chrono::milliseconds cache_ttl_;
+  mutable std::mutex cache_mutex_;
+  mutable std::unordered_map<std::string, Cached> cache_;
 };
 
 // PERMISSION_DENIED unless the principal's role is one of the allowed.

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <set>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -78,6 +79,22 @@ TEST_F(AuthenticatorTest, MissingMalformedUnknownAndRevokedAreUnauthenticated) {
   ASSERT_EQ(*store_->RevokeTokens("phone"), 1);
   EXPECT_EQ(auth_->Authenticate("Bearer " + *token).status().code(),
             absl::StatusCode::kUnauthenticated);
+}
+
+TEST_F(AuthenticatorTest, CachedTokensExpireSoARevocationTakesEffectWithinTheTtl) {
+  Authenticator cached(store_.get(), std::chrono::milliseconds(200));
+  auto token = cached.CreateToken("phone", Role::kClient);
+  ASSERT_TRUE(token.ok());
+  ASSERT_TRUE(cached.Authenticate("Bearer " + *token).ok());
+  ASSERT_EQ(*store_->RevokeTokens("phone"), 1);
+  // Within the TTL the cached principal is still served; the uncached authenticator sees the
+  // revocation at once.
+  EXPECT_TRUE(cached.Authenticate("Bearer " + *token).ok());
+  EXPECT_EQ(auth_->Authenticate("Bearer " + *token).status().code(), absl::StatusCode::kUnauthenticated);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_EQ(cached.Authenticate("Bearer " + *token).status().code(), absl::StatusCode::kUnauthenticated);
+  // Unknown tokens are never cached: one created after a failed lookup works at once.
+  EXPECT_EQ(cached.Authenticate("Bearer rgbd_later").status().code(), absl::StatusCode::kUnauthenticated);
 }
 
 TEST(PrincipalTest, OwnershipRules) {

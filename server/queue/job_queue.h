@@ -10,6 +10,9 @@
 //   the lease holder is told at its next heartbeat (HeartbeatResult::cancel).
 // - Every transition is one transaction and takes its time from the injected Clock.
 //
+// Get() is served from an in-memory status cache, invalidated by every transition of this queue
+// (the only writer of the jobs table), so status polls do not touch SQLite.
+//
 // Thread safety: all methods may be called concurrently.
 #pragma once
 

@@ -2,6 +2,8 @@
 #include <chrono>
 #include <condition_variable>
 #include <random>
+#include <shared_mutex>
+#include <unordered_map>
 
 #include <nlohmann/json.hpp>
 
@@ -60,10 +62,16 @@ std::vector<StageRecord> StagesFromJson(const std::string& text) {
   if (!j.is_array()) return out;
   for (const auto& e : j) {
     if (!e.is_object()) continue;
+    // Field by field with type checks: value() throws on a null (a NaN written as JSON).
+    auto number = [&](const char* key) {
+      auto it = e.find(key);
+      return it != e.end() && it->is_number() ? it->get<double>() : 0.0;
+    };
     StageRecord s;
-    s.name = e.value("name", "");
-    s.fraction = e.value("fraction", 0.0);
-    s.seconds = e.value("seconds", 0.0);
+    auto name = e.find("name");
+    if (name != e.end() && name->is_string()) s.name = name->get<std::string>();
+    s.fraction = number("fraction");
+    s.seconds = number("seconds");
     out.push_back(std::move(s));
   }
   return out;
@@ -96,7 +104,8 @@ JobRecord ReadJob(const Statement& st) {
   return j;
 }
 
-double Clamp01(double v) { return v < 0.0 ? 0.0 : (v > 1.0 ? 1.0 : v); }
+// NaN -> 0 (a NaN bound to SQLite is NULL, which the NOT NULL columns refuse).
+double Clamp01(double v) { return v >= 0.0 ? (v > 1.0 ? 1.0 : v) : 0.0; }
 
 class SqliteJobQueue : public JobQueue {
  public:
@@ -122,6 +131,7 @@ class SqliteJobQueue : public JobQueue {
       st.Bind(8, now);
       RETURN_IF_ERROR(st.Run());
       RETURN_IF_ERROR(txn.Commit());
+      Forget(job.id);
     }
     Bump();
     ASSIGN_OR_RETURN(auto created, Get(job.id));
@@ -129,9 +139,18 @@ class SqliteJobQueue : public JobQueue {
     return *created;
   }
 
+  // Served from the status cache when it holds the job (status polls are most of the traffic and
+  // must not queue behind the writers' fsyncs on the database mutex); else read and remembered.
   absl::StatusOr<std::optional<JobRecord>> Get(const std::string& id) override {
+    {
+      std::shared_lock cached(cache_mutex_);
+      auto it = cache_.find(id);
+      if (it != cache_.end()) return std::optional<JobRecord>(it->second);
+    }
     std::lock_guard lock(db_.mutex());
-    return GetLocked(id);
+    ASSIGN_OR_RETURN(auto job, GetLocked(id));
+    if (job) Remember(*job);
+    return job;
   }
 
   absl::StatusOr<std::vector<JobRecord>> List(int64_t owner, std::optional<JobState> state,
@@ -178,6 +197,7 @@ class SqliteJobQueue : public JobQueue {
       if (sqlite3_changes(db_.handle()) != 1) return grant;
       ASSIGN_OR_RETURN(auto job, GetLocked(id));
       RETURN_IF_ERROR(txn.Commit());
+      Forget(id);
       grant = LeaseGrant{*job, lease_id, options_.lease_ms};
     }
     Bump();
@@ -235,6 +255,7 @@ class SqliteJobQueue : public JobQueue {
       st.Bind(8, id);
       RETURN_IF_ERROR(st.Run());
       RETURN_IF_ERROR(txn.Commit());
+      Forget(id);
       result.lease_ms = options_.lease_ms;
     }
     Bump();
@@ -269,6 +290,7 @@ class SqliteJobQueue : public JobQueue {
       RETURN_IF_ERROR(st.Run());
       ASSIGN_OR_RETURN(auto done, GetLocked(id));
       RETURN_IF_ERROR(txn.Commit());
+      Forget(id);
       out = *done;
     }
     Bump();
@@ -302,6 +324,7 @@ class SqliteJobQueue : public JobQueue {
       RETURN_IF_ERROR(st.Run());
       ASSIGN_OR_RETURN(auto done, GetLocked(id));
       RETURN_IF_ERROR(txn.Commit());
+      Forget(id);
       out = *done;
     }
     Bump();
@@ -326,6 +349,7 @@ class SqliteJobQueue : public JobQueue {
       RETURN_IF_ERROR(st.Run());
       ASSIGN_OR_RETURN(auto done, GetLocked(id));
       RETURN_IF_ERROR(txn.Commit());
+      Forget(id);
       out = *done;
     }
     Bump();
@@ -338,6 +362,7 @@ class SqliteJobQueue : public JobQueue {
       Statement st(db_, "UPDATE jobs SET frames = ?, updated_ms = ? WHERE id = ?");
       st.Bind(1, frames).Bind(2, clock_.NowMs()).Bind(3, id);
       RETURN_IF_ERROR(st.Run());
+      Forget(id);
     }
     Bump();
     return absl::OkStatus();
@@ -374,6 +399,7 @@ class SqliteJobQueue : public JobQueue {
       RETURN_IF_ERROR(requeue.Run());
       changed += sqlite3_changes(db_.handle());
       RETURN_IF_ERROR(txn.Commit());
+      if (changed > 0) ForgetAll();
     }
     if (changed > 0) Bump();
     return changed;
@@ -415,6 +441,24 @@ class SqliteJobQueue : public JobQueue {
     return absl::OkStatus();
   }
 
+  // The status cache. Fills and invalidations both happen under the database mutex (fills right
+  // after their SELECT, invalidations right after their COMMIT), so a fill never reinstates a
+  // record older than the last committed change. Bounded: cleared when it grows past kCacheMax.
+  static constexpr size_t kCacheMax = 8192;
+  void Remember(const JobRecord& job) {
+    std::unique_lock lock(cache_mutex_);
+    if (cache_.size() >= kCacheMax) cache_.clear();
+    cache_[job.id] = job;
+  }
+  void Forget(const std::string& id) {
+    std::unique_lock lock(cache_mutex_);
+    cache_.erase(id);
+  }
+  void ForgetAll() {
+    std::unique_lock lock(cache_mutex_);
+    cache_.clear();
+  }
+
   absl::StatusOr<std::optional<JobRecord>> GetLocked(const std::string& id) {
     Statement st(db_, absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE id = ?"));
     st.Bind(1, id);
@@ -437,6 +481,8 @@ class SqliteJobQueue : public JobQueue {
   std::condition_variable cv_;
   std::atomic<uint64_t> version_{0};
   std::atomic<bool> shutdown_{false};
+  std::shared_mutex cache_mutex_;
+  std::unordered_map<std::string, JobRecord> cache_;
 };
 
 }  // namespace

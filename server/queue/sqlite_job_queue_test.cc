@@ -1,4 +1,5 @@
 #include <filesystem>
+#include <limits>
 #include <set>
 #include <thread>
 
@@ -116,6 +117,48 @@ TEST_F(JobQueueTest, HeartbeatExtendsLeaseAndProgressIsMonotonic) {
   EXPECT_DOUBLE_EQ(job.stages[0].seconds, 3.0);
   EXPECT_TRUE(queue_->CheckLease("a", grant.lease_id).ok());
   EXPECT_EQ(queue_->CheckLease("a", "lease-other").code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST_F(JobQueueTest, StatusCacheFollowsEveryTransition) {
+  Add("a");
+  Add("b");
+  // Each Get below may be served from the status cache filled by the Get before it.
+  EXPECT_EQ(StateOf("a"), JobState::kQueued);
+  auto grant = **queue_->TryLease("w1");
+  ASSERT_EQ(grant.job.id, "a");
+  EXPECT_EQ(StateOf("a"), JobState::kRunning);
+  ASSERT_TRUE(queue_->Heartbeat("a", grant.lease_id, {"fusion", 0.5, 0.25, {}}).ok());
+  EXPECT_DOUBLE_EQ((*queue_->Get("a"))->progress, 0.25);
+  EXPECT_EQ((*queue_->Get("a"))->stage, "fusion");
+  ASSERT_TRUE(queue_->SetFrames("a", 77).ok());
+  EXPECT_EQ((*queue_->Get("a"))->frames, 77);
+  ASSERT_TRUE(queue_->Cancel("a").ok());
+  EXPECT_EQ(StateOf("a"), JobState::kCanceled);
+  auto second = **queue_->TryLease("w2");
+  ASSERT_EQ(second.job.id, "b");
+  EXPECT_EQ(StateOf("b"), JobState::kRunning);
+  clock_.AdvanceMs(options_.lease_ms + 1);
+  ASSERT_EQ(*queue_->ExpireLeases(), 1);
+  EXPECT_EQ(StateOf("b"), JobState::kQueued);
+  auto third = **queue_->TryLease("w3");
+  ASSERT_TRUE(queue_->Fail("b", third.lease_id, "bad scan", false).ok());
+  EXPECT_EQ(StateOf("b"), JobState::kFailed);
+  EXPECT_EQ((*queue_->Get("b"))->error, "bad scan");
+}
+
+TEST_F(JobQueueTest, NanProgressFromAWorkerIsStoredAsZeroAndReadsBack) {
+  Add("a");
+  auto grant = **queue_->TryLease("w1");
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  ProgressUpdate update{"odometry", nan, nan, {{"odometry", nan, nan}}};
+  ASSERT_TRUE(queue_->Heartbeat("a", grant.lease_id, update).ok());
+  auto job = queue_->Get("a");
+  ASSERT_TRUE(job.ok() && job->has_value());
+  EXPECT_EQ((*job)->stage_progress, 0.0);
+  EXPECT_EQ((*job)->progress, 0.0);
+  ASSERT_EQ((*job)->stages.size(), 1u);
+  EXPECT_EQ((*job)->stages[0].name, "odometry");
+  EXPECT_EQ((*job)->stages[0].fraction, 0.0);  // JSON null read back as 0, not an exception
 }
 
 TEST_F(JobQueueTest, ExpiredLeaseRequeuesThenFailsAfterMaxAttempts) {

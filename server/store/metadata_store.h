@@ -66,6 +66,13 @@ struct SessionCounts {
   int64_t bytes = 0;                 // colour + depth payload bytes
 };
 
+// What one token has stored: its sessions and the colour + depth payload bytes of their frames
+// (the per-token limits of docs/api.md).
+struct OwnerUsage {
+  int64_t sessions = 0;
+  int64_t bytes = 0;
+};
+
 struct ArtifactRecord {
   std::string job_id;
   std::string name;
@@ -96,12 +103,16 @@ class MetadataStore {
   virtual absl::StatusOr<int> RevokeTokens(const std::string& name) = 0;
 
   // Sessions. CreateSession returns the existing session when the owner already used
-  // session.client_key (the bool is false then).
+  // session.client_key (the bool is false then). With max_sessions_of_owner > 0 a new session
+  // that would give the owner more than that many is refused (RESOURCE_EXHAUSTED, the limit
+  // named), in the same transaction; resuming an existing one by its key is always allowed.
   struct Created {
     SessionRecord session;
     bool created = false;
   };
-  virtual absl::StatusOr<Created> CreateSession(const SessionRecord& session) = 0;
+  virtual absl::StatusOr<Created> CreateSession(const SessionRecord& session,
+                                                int64_t max_sessions_of_owner = 0) = 0;
+  virtual absl::StatusOr<OwnerUsage> UsageOf(int64_t owner) = 0;
   virtual absl::StatusOr<std::optional<SessionRecord>> GetSession(const std::string& id) = 0;
   // Newest first; owner < 0 lists everyone's.
   virtual absl::StatusOr<std::vector<SessionRecord>> ListSessions(int64_t owner, int limit) = 0;

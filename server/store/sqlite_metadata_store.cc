@@ -123,7 +123,8 @@ class SqliteMetadataStore : public MetadataStore {
     return sqlite3_changes(db_.handle());
   }
 
-  absl::StatusOr<Created> CreateSession(const SessionRecord& session) override {
+  absl::StatusOr<Created> CreateSession(const SessionRecord& session,
+                                        int64_t max_sessions_of_owner) override {
     std::lock_guard lock(db_.mutex());
     Transaction txn(db_);
     RETURN_IF_ERROR(txn.begin_status());
@@ -133,6 +134,16 @@ class SqliteMetadataStore : public MetadataStore {
       find.Bind(1, session.owner).Bind(2, session.client_key);
       ASSIGN_OR_RETURN(bool row, find.Step());
       if (row) return Created{ReadSession(find), false};
+    }
+    if (max_sessions_of_owner > 0) {
+      Statement count(db_, "SELECT COUNT(*) FROM sessions WHERE owner = ?");
+      count.Bind(1, session.owner);
+      ASSIGN_OR_RETURN(bool row, count.Step());
+      if (row && count.Int(0) >= max_sessions_of_owner) {
+        return absl::ResourceExhaustedError(absl::StrCat(
+            "the token has ", count.Int(0), " sessions: max_sessions_per_token ",
+            max_sessions_of_owner));
+      }
     }
     SessionRecord s = session;
     s.created_ms = clock_.NowMs();
@@ -168,6 +179,22 @@ class SqliteMetadataStore : public MetadataStore {
       out.push_back(ReadSession(st));
     }
     return out;
+  }
+
+  absl::StatusOr<OwnerUsage> UsageOf(int64_t owner) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_,
+                 "SELECT (SELECT COUNT(*) FROM sessions WHERE owner = ?1), "
+                 "(SELECT COALESCE(SUM(f.color_size + f.depth_size), 0) FROM sessions s "
+                 "JOIN frames f ON f.session_id = s.id WHERE s.owner = ?1)");
+    st.Bind(1, owner);
+    ASSIGN_OR_RETURN(bool row, st.Step());
+    OwnerUsage usage;
+    if (row) {
+      usage.sessions = st.Int(0);
+      usage.bytes = st.Int(1);
+    }
+    return usage;
   }
 
   absl::StatusOr<SessionCounts> CountFrames(const std::string& session_id) override {

@@ -101,6 +101,27 @@ TEST_F(MetadataStoreTest, ClientKeyIsIdempotentPerOwner) {
   EXPECT_EQ(store_->ListSessions(-1, 100)->size(), 4u);
 }
 
+TEST_F(MetadataStoreTest, SessionsPerOwnerLimitAndUsage) {
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "a"), 2).ok());
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s2", 1, "b"), 2).ok());
+  auto third = store_->CreateSession(MakeSession("s3", 1, "c"), 2);
+  EXPECT_EQ(third.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(third.status().message().find("max_sessions_per_token 2"), std::string::npos);
+  // Resuming by key at the limit is allowed; another owner has its own count.
+  auto resumed = store_->CreateSession(MakeSession("s4", 1, "b"), 2);
+  ASSERT_TRUE(resumed.ok());
+  EXPECT_EQ(resumed->session.id, "s2");
+  EXPECT_TRUE(store_->CreateSession(MakeSession("s5", 2, "c"), 2).ok());
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 0, 1)), InsertFrameResult::kStored);
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s2", 0, 1)), InsertFrameResult::kStored);
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s5", 0, 1)), InsertFrameResult::kStored);
+  auto usage = store_->UsageOf(1);
+  ASSERT_TRUE(usage.ok());
+  EXPECT_EQ(usage->sessions, 2);
+  EXPECT_EQ(usage->bytes, 300);  // two frames of 100 + 50 bytes
+  EXPECT_EQ(store_->UsageOf(3)->sessions, 0);
+}
+
 TEST_F(MetadataStoreTest, FramesDuplicateConflictAndCommit) {
   ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "")).ok());
   EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 3, 0x8000000000000001ull)),

@@ -44,3 +44,21 @@ if(TARGET rgbd_client_sdk)
     endif()
   endforeach()
 endif()
+# Service (issue 4): kill -9 the server mid-job with real workers, restart, the job still succeeds.
+if(TARGET rgbd_client_sdk)
+  rgbd_test(e2e_server_crash_test SOURCES e2e_server_crash_test.cc DEPS rgbd_util nlohmann_json::nlohmann_json
+    LABELS integration e2e TIMEOUT 600)
+  foreach(program IN ITEMS rgbd rgbd-server rgbd-worker)
+    if(TARGET e2e_server_crash_test AND TARGET ${program})
+      add_dependencies(e2e_server_crash_test ${program})
+    endif()
+  endforeach()
+endif()
+# Service (issue 11): auth rules and per-token limits; the crash test (8 uploads, kill -9 at random).
+rgbd_test(server_trust_test SOURCES server_trust_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration TIMEOUT 300)
+if(TARGET server_crash_test AND TARGET rgbd-server)
+  add_dependencies(server_crash_test rgbd-server)
+endif()

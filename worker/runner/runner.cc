@@ -56,6 +56,8 @@ class Heartbeater {
         call_timeout_(call_timeout) {
     SetPeriod(period, lease.lease_ms());
     configured_period_ = period;
+    lease_ms_ = lease.lease_ms();
+    last_ok_ = Clock::now();
     thread_ = std::thread([this] { Loop(); });
   }
   ~Heartbeater() { Stop(); }
@@ -92,6 +94,15 @@ class Heartbeater {
   }
 
   bool cancel() const { return cancel_.load(); }
+  // False once the lease is known lost or canceled, or when no heartbeat got through for longer
+  // than the lease (plus a grace second): the server has then expired it, or will at its next
+  // look. While true, a transfer that fails with a transient error (the server restarting) is
+  // worth retrying: the server keeps the lease in SQLite, so it outlives a restart.
+  bool LeaseMayBeLive() {
+    if (cancel_ || lease_lost_) return false;
+    std::lock_guard<std::mutex> lock(mutex_);
+    return lease_ms_ <= 0 || Clock::now() - last_ok_ < std::chrono::milliseconds(lease_ms_ + 1000);
+  }
   bool lease_lost() const { return lease_lost_.load(); }
   int sent() const { return sent_.load(); }
 
@@ -144,12 +155,19 @@ class Heartbeater {
     std::lock_guard<std::mutex> lock(mutex_);
     if (status.ok()) {
       ++sent_;
+      last_ok_ = Clock::now();
       if (response.cancel()) cancel_ = true;
       if (response.lease_lost()) lease_lost_ = true;
-      if (response.lease_ms() > 0) SetPeriod(configured_period_, response.lease_ms());
+      if (response.lease_ms() > 0) {
+        SetPeriod(configured_period_, response.lease_ms());
+        lease_ms_ = response.lease_ms();
+      }
     } else if (status.error_code() == grpc::StatusCode::NOT_FOUND ||
                status.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
-               status.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
+               status.error_code() == grpc::StatusCode::PERMISSION_DENIED ||
+               status.error_code() == grpc::StatusCode::UNAUTHENTICATED) {
+      // UNAUTHENTICATED: the token was revoked (e.g. a restarted server replaced its local
+      // workers' token): nothing this worker uploads would be accepted.
       // The server no longer knows this lease as ours.
       spdlog::warn("job {}: heartbeat refused ({}), treating the lease as lost", job_id_, status.error_message());
       lease_lost_ = true;
@@ -166,6 +184,8 @@ class Heartbeater {
   const std::chrono::milliseconds call_timeout_;
   std::chrono::milliseconds configured_period_{1000};
   std::chrono::milliseconds period_{1000};
+  int64_t lease_ms_ = 0;
+  Clock::time_point last_ok_;
   std::mutex mutex_;
   std::condition_variable cv_;
   bool stopped_ = false;
@@ -385,7 +405,9 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
           ++report.artifacts;
           break;
         }
-        if (!client::IsTransient(artifact.status()) || attempt >= options_.max_retries) {
+        // Transient failures (the server restarting) are retried while the lease may be live.
+        if (!client::IsTransient(artifact.status()) ||
+            (attempt >= options_.max_retries && !heartbeater.LeaseMayBeLive())) {
           upload_status = artifact.status();
           break;
         }
@@ -415,7 +437,10 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
       for (int attempt = 0;; ++attempt) {
         auto context = connection.NewContext(options_.call_timeout);
         done = client::FromGrpc(stub->CompleteJob(context.get(), complete, &job));
-        if (done.ok() || !client::IsTransient(done) || attempt >= options_.max_retries) break;
+        if (done.ok() || !client::IsTransient(done) ||
+            (attempt >= options_.max_retries && !heartbeater.LeaseMayBeLive())) {
+          break;
+        }
         std::this_thread::sleep_for(backoff.Next());
       }
       if (done.ok()) {
