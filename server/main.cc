@@ -9,6 +9,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "server/api/metrics.h"
 #include "server/api/server_app.h"
 
 int main(int argc, char** argv) {
@@ -63,5 +64,6 @@ int main(int argc, char** argv) {
     std::cerr << "rgbd-server: " << why << std::endl;
     return 2;
   }
+  rgbd::server::GlobalServerCounters().workers = options.workers;  // GET /metrics rgbd_workers
   return rgbd::server::RunServer(options);
 }

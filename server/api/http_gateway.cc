@@ -10,6 +10,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "server/api/convert.h"
+#include "server/api/metrics.h"
+#include "server/api/viewer.h"
 
 namespace rgbd::server {
 namespace {
@@ -110,6 +112,9 @@ void HttpGateway::Routes() {
   server_->Get("/healthz", [](const httplib::Request&, httplib::Response& res) {
     res.set_content("ok\n", "text/plain");
   });
+  // GET /metrics (Prometheus text, no token) and the browser viewer (viewer.h).
+  RegisterMetricsRoute(*server_, deps_.queue);
+  RegisterViewerRoutes(*server_);
 
   server_->Get("/v1/jobs", [this](const httplib::Request& req, httplib::Response& res) {
     auto who = HttpCaller(deps_, req);
