@@ -1,7 +1,9 @@
 #include "worker/features/front_end.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <utility>
 #include <map>
 #include <unordered_map>
 
@@ -17,6 +19,10 @@ bool RgbFrontEndOptions::Check(std::string* why) const {
     return false;
   }
   if (match_window < 1) return *why = "match_window must be >= 1", false;
+  if (key_frame_match_count < 0) return *why = "key_frame_match_count must be >= 0", false;
+  if (!(key_frame_match_max_angle_deg > 0.0 && key_frame_match_max_angle_deg <= 180.0)) {
+    return *why = "key_frame_match_max_angle_deg must be in (0, 180]", false;
+  }
   return true;
 }
 
@@ -43,7 +49,8 @@ std::string RgbFrontEndResult::BriefReport() const {
   for (const RgbFrameStats& f : frames) features += f.num_features;
   return absl::StrCat("frames=", frames.size(), " key_frames=", key_frames.size(), " features/frame=",
                       frames.empty() ? 0 : features / static_cast<int64_t>(frames.size()),
-                      " pairs=", matched_pairs, " matches_in=", rejection.matches_in,
+                      " pairs=", matched_pairs, " key_frame_pairs=", key_frame_pairs,
+                      " key_frame_pair_matches=", key_frame_pair_matches, " matches_in=", rejection.matches_in,
                       " rejected_ransac=", rejection.rejected_ransac,
                       " rejected_depth_aided=", rejection.rejected_depth_aided,
                       " tracks_in=", false_match_stats.tracks_in, " tracks_kept=", false_match_stats.tracks_kept,
@@ -73,6 +80,23 @@ struct PairMatch {
   int frame_a, keypoint_a, frame_b, keypoint_b;
 };
 
+// The pose at time t from poses[0..count) taken at ascending times[0..count): translation linear,
+// rotation slerp on the bracketing segment; before the first or after the last time the end
+// segment is extended (constant velocity), by at most one segment. A single pose is returned as is.
+Rigid3d PoseAtTime(const std::vector<double>& times, const std::vector<Rigid3d>& poses, int count, double t) {
+  if (count <= 1) return poses[0];
+  int j = 0;
+  while (j + 2 < count && times[j + 1] < t) ++j;
+  const double span = times[j + 1] - times[j];
+  if (!(span > 0.0)) return poses[t < times[j + 1] ? j : j + 1];
+  const double w = std::clamp((t - times[j]) / span, -1.0, 2.0);
+  const Eigen::Quaterniond a(poses[j].rotation()), b(poses[j + 1].rotation());
+  Rigid3d out = Rigid3d::Identity();
+  out.linear() = a.slerp(w, b).normalized().toRotationMatrix();
+  out.translation() = (1.0 - w) * poses[j].translation() + w * poses[j + 1].translation();
+  return out;
+}
+
 }  // namespace
 
 absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
@@ -90,6 +114,9 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
   result.camera = calibration.color.WithoutDistortion();
   result.frames.resize(num_frames);
   std::vector<FrameData> data(num_frames);
+  // Re-timing (options.pose_time): the instants of the input poses and of each frame's images.
+  std::vector<double> pose_times(num_frames, 0.0), color_times(num_frames, 0.0), depth_times(num_frames, 0.0);
+  bool distinct_times = false;
   TrackBuilder track_builder;
   std::vector<PairMatch> verified;
   int previous_key = -1;
@@ -121,15 +148,39 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     const int n = current.features.size();
     current.has_point.assign(n, 0);
     current.point_in_camera.assign(n, Eigen::Vector3d::Zero());
+    color_times[i] = frame.color_timestamp;
+    depth_times[i] = frame.depth_timestamp;
+    pose_times[i] = options.pose_time == InitialPoseTime::kDepthTimestamp ? depth_times[i] : color_times[i];
+    distinct_times |= color_times[i] != depth_times[i];
+    // The depth image was taken while the camera was turned by depth_from_color_time against the
+    // colour image (from the poses so far: the last segment is extended when the other instant is
+    // still ahead); a key point's ray is turned by it to find its depth pixel.
+    Eigen::Matrix3d depth_from_color_time = Eigen::Matrix3d::Identity();
+    const bool retime_here = options.retime_poses && color_times[i] != depth_times[i] && i > 0 &&
+                             pose_times[i] > pose_times[i - 1];
+    if (retime_here) {
+      const Rigid3d at_color = PoseAtTime(pose_times, world_from_camera, i + 1, color_times[i]);
+      const Rigid3d at_depth = PoseAtTime(pose_times, world_from_camera, i + 1, depth_times[i]);
+      depth_from_color_time = at_depth.rotation().transpose() * at_color.rotation();
+    }
     if (use_depth && !frame.depth.empty() && frame.depth.type() == CV_16UC1) {
       for (int k = 0; k < n; ++k) {
-        const Eigen::Vector2d& raw = current.features.raw_pixels[k];
+        Eigen::Vector2d raw = current.features.raw_pixels[k];
+        if (retime_here) {
+          const Eigen::Vector2d& ideal = current.features.undistorted_pixels[k];
+          const Eigen::Vector3d ray((ideal.x() - result.camera.cx) / result.camera.fx,
+                                    (ideal.y() - result.camera.cy) / result.camera.fy, 1.0);
+          const Eigen::Vector3d turned = depth_from_color_time * ray;
+          if (!(turned.z() > 0)) continue;
+          raw = calibration.color.Project(turned);
+        }
         const int u = static_cast<int>(std::lround(raw.x())), v = static_cast<int>(std::lround(raw.y()));
         if (u < 0 || v < 0 || u >= frame.depth.cols || v >= frame.depth.rows) continue;
         const double z = frame.depth.at<uint16_t>(v, u) / calibration.depth_units_per_metre;
         if (!(z > 0) || z > options.rejection.max_depth_m) continue;  // no depth / out of range
         current.has_point[k] = 1;
-        current.point_in_camera[k] = calibration.color.Unproject(raw, z);  // eq. 9
+        // eq. 9, in the camera at the depth image's time (the same as the colour time without re-timing)
+        current.point_in_camera[k] = calibration.color.Unproject(raw, z);
       }
     }
     frame = RgbdFrame();  // the images are not needed any more
@@ -157,15 +208,54 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     }
     const int old_key = previous_key;
     if (stats.is_key_frame) {
+      if (options.key_frame_match_count > 0 && previous_key >= 0) {
+        // Earlier key frames looking the same way (initial poses), closest direction first; the
+        // previous key frame and the sequential window are matched already.
+        const Eigen::Vector3d axis = world_from_camera[i].rotation() * Eigen::Vector3d::UnitZ();
+        std::vector<std::pair<double, int>> candidates;
+        for (int k : result.key_frames) {
+          if (k == previous_key || i - k <= options.match_window) continue;
+          const Eigen::Vector3d other = world_from_camera[k].rotation() * Eigen::Vector3d::UnitZ();
+          const double angle = std::acos(std::clamp(axis.dot(other), -1.0, 1.0)) * 180.0 / M_PI;
+          if (angle <= options.key_frame_match_max_angle_deg) candidates.push_back({angle, k});
+        }
+        std::sort(candidates.begin(), candidates.end());
+        if (static_cast<int>(candidates.size()) > options.key_frame_match_count) {
+          candidates.resize(options.key_frame_match_count);
+        }
+        for (const auto& [angle, k] : candidates) {
+          ++result.key_frame_pairs;
+          result.key_frame_pair_matches += match_pair(k, i);
+        }
+      }
       result.key_frames.push_back(i);
       previous_key = i;
     }
-    // Release descriptors no longer needed: the frame leaving the window (unless it is the key
-    // frame) and the key frame that was just replaced (unless it is still in the window).
+    // Release descriptors no longer needed: the frame leaving the window (unless it is a key frame
+    // still to be matched) and the key frame that was just replaced (unless it is still in the
+    // window or key frames keep theirs).
+    const bool keep_key_descriptors = options.key_frame_match_count > 0;
     const int leaving = i - options.match_window;
-    if (leaving >= 0 && leaving != previous_key) data[leaving].features.ReleaseDescriptors();
-    if (old_key >= 0 && old_key != previous_key && old_key <= leaving) data[old_key].features.ReleaseDescriptors();
+    if (leaving >= 0 && leaving != previous_key && !(keep_key_descriptors && result.frames[leaving].is_key_frame)) {
+      data[leaving].features.ReleaseDescriptors();
+    }
+    if (old_key >= 0 && old_key != previous_key && old_key <= leaving && !keep_key_descriptors) {
+      data[old_key].features.ReleaseDescriptors();
+    }
     stats.seconds = Seconds(frame_start);
+  }
+
+  // The poses at the colour times (the tracks' pixels) and at the depth times (eq. 10).
+  bool increasing = num_frames > 1;
+  for (int i = 1; i < num_frames; ++i) increasing &= pose_times[i] > pose_times[i - 1];
+  result.poses_retimed = options.retime_poses && distinct_times && increasing;
+  result.world_from_camera = world_from_camera;
+  std::vector<Rigid3d> world_from_depth_time = world_from_camera;
+  if (result.poses_retimed) {
+    for (int i = 0; i < num_frames; ++i) {
+      result.world_from_camera[i] = PoseAtTime(pose_times, world_from_camera, num_frames, color_times[i]);
+      world_from_depth_time[i] = PoseAtTime(pose_times, world_from_camera, num_frames, depth_times[i]);
+    }
   }
 
   // Tracks with their depth points, then Algorithm 1.
@@ -181,13 +271,13 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
       o.pixel = data[e.frame].features.undistorted_pixels[e.keypoint];
       if (data[e.frame].has_point[e.keypoint]) {
         o.has_point = true;
-        o.point_in_world = world_from_camera[e.frame] * data[e.frame].point_in_camera[e.keypoint];  // eq. 10
+        o.point_in_world = world_from_depth_time[e.frame] * data[e.frame].point_in_camera[e.keypoint];  // eq. 10
       }
       tracks[i].observations.push_back(o);
     }
   }
   ASSIGN_OR_RETURN(FalseMatchResult rejection,
-                   RejectFalseMatches(tracks, result.camera, world_from_camera, options.rejection));
+                   RejectFalseMatches(tracks, result.camera, result.world_from_camera, options.rejection));
   result.false_match_stats = rejection.stats;
   result.tracks = std::move(rejection.tracks);
 

@@ -38,6 +38,16 @@
 
 namespace rgbd {
 
+// The instant the initial poses describe. A depth odometry gives frame i's pose at its DEPTH image's
+// time (world_from_depth_i * depth_from_color is then the colour camera where it was when the depth
+// image was taken); ground truth (TUM) gives the colour camera at its COLOUR image's time. The two
+// images of a TUM frame are up to 20 ms apart (fr1/rpy: median 7 ms), i.e. 0.3 deg median and up to
+// 1.2 deg of rotation on fr1/rpy, 3-10 px: far more than the SfM's pixel noise.
+enum class InitialPoseTime {
+  kDepthTimestamp,  // world_from_camera[i] is the colour camera at frame i's depth timestamp
+  kColorTimestamp,  // world_from_camera[i] is the colour camera at frame i's colour timestamp
+};
+
 struct RgbFrontEndOptions {
   SiftOptions sift;
   MatchOptions match;
@@ -45,6 +55,23 @@ struct RgbFrontEndOptions {
   FalseMatchOptions rejection;  // Algorithm 1, including the 8 m depth range
   KeyFrameOptions key_frames;
   int match_window = 2;  // frame i is matched with the previous match_window frames (>= 1)
+  // Key-frame matching (beyond the paper's sequential matching): a new key frame is also matched
+  // with up to key_frame_match_count earlier key frames (other than the previous one) whose initial
+  // viewing directions lie within key_frame_match_max_angle_deg of its own, the closest directions
+  // first. On a camera that turns back and forth (fr1/rpy) this joins the tracks of a revisited
+  // scene part across key frames far apart in time, i.e. across the camera's whole baseline, which
+  // sequential tracks (a few frames of the same 1-3 cm) never reach. 0 turns it off. Key frames then
+  // keep their descriptors (~1 MB each).
+  int key_frame_match_count = 10;
+  double key_frame_match_max_angle_deg = 40.0;
+  // Re-timing (off when the frames carry no distinct colour / depth timestamps, e.g. synthetic
+  // data): the poses are interpolated (translation linearly, rotation by slerp, between the frames
+  // bracketing the instant) to each frame's colour time, for Algorithm 1 and the SfM
+  // (RgbFrontEndResult::world_from_camera), and to its depth time for eq. 10; and the depth of a
+  // key point is read where the colour pixel's ray lay at the depth image's time (the rotation
+  // between the two instants applied to the ray; their < 2 mm translation is ignored).
+  InitialPoseTime pose_time = InitialPoseTime::kDepthTimestamp;
+  bool retime_poses = true;
 
   bool Check(std::string* why) const;
 };
@@ -70,12 +97,19 @@ struct RgbFrontEndResult {
   std::vector<Track> tracks;         // Algorithm 1's kept tracks: undistorted pixels in all frames,
                                      // point_in_world in the initial poses' world frame
   PinholeCamera camera;              // the ideal (undistorted) colour camera of the tracks' pixels
+  // The colour camera's pose at each frame's colour timestamp (the input poses re-timed, or the
+  // input poses themselves without re-timing): the poses the tracks' pixels belong to. Pass these
+  // (not the input poses) to RunSfmAndRegister.
+  std::vector<Rigid3d> world_from_camera;
+  bool poses_retimed = false;        // the re-timing ran (distinct colour and depth timestamps)
   RejectionCounts rejection;
   TrackBuildStats track_stats;       // before Algorithm 1
   FalseMatchStats false_match_stats;
   std::vector<RgbFrameStats> frames;
   int64_t matched_pairs = 0;
   int64_t pairs_without_model = 0;   // pairs rejected as a whole (too few matches / no model)
+  int64_t key_frame_pairs = 0;       // of matched_pairs: the extra key-frame pairs (key_frame_match_count)
+  int64_t key_frame_pair_matches = 0;  // their verified matches
   double seconds_features = 0.0;     // SIFT
   double seconds_matching = 0.0;     // FLANN + F/H RANSAC
   double seconds_rejection = 0.0;    // tracks + Algorithm 1

@@ -68,6 +68,7 @@ bool BundleAdjustmentOptions::Check(std::string* why) const {
   if (max_num_iterations < 0) return fail("bundle_adjustment.max_num_iterations must be >= 0");
   if (!(function_tolerance > 0.0)) return fail("bundle_adjustment.function_tolerance must be > 0");
   if (num_threads < 1) return fail("bundle_adjustment.num_threads must be >= 1");
+  if (!(centre_prior_sigma >= 0.0)) return fail("bundle_adjustment.centre_prior_sigma must be >= 0");
   return true;
 }
 
@@ -80,7 +81,8 @@ double ReprojectionErrorPx(const PinholeCamera& camera, const Rigid3d& camera_fr
 
 BundleAdjustmentReport BundleAdjust(const std::vector<BundleObservation>& observations, const PinholeCamera& camera,
                                     const BundleAdjustmentGauge& gauge, const BundleAdjustmentOptions& options,
-                                    std::vector<Rigid3d>* camera_from_sfm, std::vector<Eigen::Vector3d>* points) {
+                                    std::vector<Rigid3d>* camera_from_sfm, std::vector<Eigen::Vector3d>* points,
+                                    const std::vector<Eigen::Vector3d>* prior_centres) {
   BundleAdjustmentReport report;
   report.num_residuals = 2 * static_cast<int>(observations.size());
   report.initial_rmse_px = Rmse(observations, camera, *camera_from_sfm, *points);
@@ -114,6 +116,17 @@ BundleAdjustmentReport BundleAdjust(const std::vector<BundleObservation>& observ
       problem.HasParameterBlock(poses[gauge.scale_camera].translation)) {
     const Eigen::Map<const Eigen::Vector3d> t(poses[gauge.scale_camera].translation);
     if (t.norm() > 0.0) problem.SetManifold(poses[gauge.scale_camera].translation, new ceres::SphereManifold<3>());
+  }
+  if (options.refine_poses && options.centre_prior_sigma > 0.0) {
+    for (int k = 0; k < num_cameras; ++k) {
+      if (!problem.HasParameterBlock(poses[k].rotation) || problem.IsParameterBlockConstant(poses[k].rotation)) continue;
+      const Rigid3d& seed = (*camera_from_sfm)[k];
+      const Eigen::Vector3d centre = prior_centres != nullptr && k < static_cast<int>(prior_centres->size())
+                                         ? (*prior_centres)[k]
+                                         : Eigen::Vector3d(-(seed.rotation().transpose() * seed.translation()));
+      problem.AddResidualBlock(CameraCentrePrior::Create(centre, options.centre_prior_sigma), nullptr,
+                               poses[k].rotation, poses[k].translation);
+    }
   }
   ceres::Solver::Options solver = SolverOptions(options, true);
   ceres::Solver::Summary summary;

@@ -56,6 +56,30 @@ struct ReprojectionError {
   const double fx, fy, cx, cy;
 };
 
+// Ceres cost functor of a prior on a camera's centre c = -R^T t (sfm frame): r = (c - c0) / sigma.
+// It lets the adjustment turn the cameras freely (the images fix rotations far better than an
+// odometry does) while the centres stay near their seeds within sigma, which removes the
+// bas-relief drift that small baselines allow (RunSeededSfm).
+struct CameraCentrePrior {
+  CameraCentrePrior(const Eigen::Vector3d& centre, double sigma) : centre(centre), inverse_sigma(1.0 / sigma) {}
+
+  template <typename T>
+  bool operator()(const T* rotation_angle_axis, const T* translation, T* residual) const {
+    const T inverse_rotation[3] = {-rotation_angle_axis[0], -rotation_angle_axis[1], -rotation_angle_axis[2]};
+    T rotated[3];
+    ceres::AngleAxisRotatePoint(inverse_rotation, translation, rotated);  // R^T t = -c
+    for (int k = 0; k < 3; ++k) residual[k] = (-rotated[k] - T(centre[k])) * T(inverse_sigma);
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector3d& centre, double sigma) {
+    return new ceres::AutoDiffCostFunction<CameraCentrePrior, 3, 3, 3>(new CameraCentrePrior(centre, sigma));
+  }
+
+  const Eigen::Vector3d centre;
+  const double inverse_sigma;
+};
+
 struct BundleAdjustmentOptions {
   double huber_loss_px = 1.0;      // Huber loss scale on the pixel residuals (> 0)
   int max_num_iterations = 100;    // Levenberg-Marquardt iterations
@@ -63,6 +87,9 @@ struct BundleAdjustmentOptions {
   int num_threads = 1;
   // false: structure only (every camera held constant, the gauge is moot); BundleAdjust only.
   bool refine_poses = true;
+  // > 0: every refined camera's centre gets a prior at its initial position with this standard
+  // deviation (sfm units; CameraCentrePrior); 0: no prior (the gauge alone holds the model).
+  double centre_prior_sigma = 0.0;
 
   bool Check(std::string* why) const;
 };
@@ -90,9 +117,13 @@ struct BundleAdjustmentReport {
 
 // Adjusts `camera_from_sfm` and `points` (in place) to minimise the robust reprojection error of
 // `observations` under `gauge`. Cameras or points without observations are left untouched.
+// With options.centre_prior_sigma > 0 each refined camera's centre is held near
+// (*prior_centres)[camera] (sfm frame; parallel to camera_from_sfm), or near its initial centre when
+// prior_centres is null.
 BundleAdjustmentReport BundleAdjust(const std::vector<BundleObservation>& observations, const PinholeCamera& camera,
                                     const BundleAdjustmentGauge& gauge, const BundleAdjustmentOptions& options,
-                                    std::vector<Rigid3d>* camera_from_sfm, std::vector<Eigen::Vector3d>* points);
+                                    std::vector<Rigid3d>* camera_from_sfm, std::vector<Eigen::Vector3d>* points,
+                                    const std::vector<Eigen::Vector3d>* prior_centres = nullptr);
 
 // Motion-only LM refinement of one pose against fixed points (points_in_sfm[i] seen at pixels[i]).
 BundleAdjustmentReport RefinePose(const std::vector<Eigen::Vector3d>& points_in_sfm,

@@ -41,6 +41,9 @@ class Reconstruction {
   const std::vector<Rigid3d>& poses() const { return camera_from_sfm_; }
   bool registered(int image) const { return registered_[image]; }
 
+  // Centre priors of the adjustment (sfm frame, one per image), when options' centre_prior_sigma > 0.
+  void SetCentrePriors(std::vector<Eigen::Vector3d> centres) { prior_centres_ = std::move(centres); }
+
   void SetPose(int image, const Rigid3d& camera_from_sfm) {
     camera_from_sfm_[image] = camera_from_sfm;
     registered_[image] = true;
@@ -119,7 +122,8 @@ class Reconstruction {
       }
     }
     const BundleAdjustmentReport report =
-        BundleAdjust(observations, camera_, gauge, options_.bundle_adjustment, &camera_from_sfm_, &points);
+        BundleAdjust(observations, camera_, gauge, options_.bundle_adjustment, &camera_from_sfm_, &points,
+                     prior_centres_.empty() ? nullptr : &prior_centres_);
     for (size_t i = 0; i < points.size(); ++i) tracks_[track_of[i]].point = points[i];
     return report;
   }
@@ -154,6 +158,7 @@ class Reconstruction {
   const SfmOptions& options_;
   std::vector<Rigid3d> camera_from_sfm_;
   std::vector<bool> registered_;
+  std::vector<Eigen::Vector3d> prior_centres_;
 };
 
 // The registered poses, points and statistics of `reconstruction` into `result` (frame ids).
@@ -573,6 +578,11 @@ absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const P
   sfm_options.bundle_adjustment = options.bundle_adjustment;
   Reconstruction reconstruction(std::move(views.states), num_images, camera, sfm_options);
   for (int i = 0; i < num_images; ++i) reconstruction.SetPose(i, seed[i].inverse());
+  {
+    std::vector<Eigen::Vector3d> centres(num_images);
+    for (int i = 0; i < num_images; ++i) centres[i] = seed[i].translation();
+    reconstruction.SetCentrePriors(std::move(centres));  // used when bundle_adjustment.centre_prior_sigma > 0
+  }
 
   // Gauge: the first key frame fixed; the scale by the farthest key frame's distance.
   BundleAdjustmentGauge gauge{0, -1};

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <limits>
 #include <map>
 #include <numeric>
@@ -22,12 +23,20 @@ bool ControlPointOptions::Check(std::string* why) const {
     if (why) *why = "control_points.max_check_depth_m must be > 0";
     return false;
   }
+  if (!(min_ray_angle_deg >= 0.0 && min_ray_angle_deg < 180.0)) {
+    if (why) *why = "control_points.min_ray_angle_deg must be in [0, 180)";
+    return false;
+  }
   return true;
 }
 
 bool SfmRegistrationOptions::Check(std::string* why) const {
   if (min_track_views < 2) {
     if (why) *why = "min_track_views must be >= 2";
+    return false;
+  }
+  if (!(seeded_centre_prior_m >= 0.0)) {
+    if (why) *why = "seeded_centre_prior_m must be >= 0";
     return false;
   }
   if (!(min_registered_share >= 0.0 && min_registered_share <= 1.0)) {
@@ -88,6 +97,23 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
       return absl::InvalidArgumentError(absl::StrFormat("SfM point refers to track %d of %d", p.track, tracks.size()));
     }
     const Track& track = tracks[p.track];
+    if (options.min_ray_angle_deg > 0.0) {
+      double max_angle = 0.0;
+      std::vector<Eigen::Vector3d> rays;
+      for (int frame : p.frames) {
+        const Rigid3d* pose = sfm.SfmFromCamera(frame);
+        if (pose != nullptr) rays.push_back((p.point_in_sfm - pose->translation()).normalized());
+      }
+      for (size_t a = 0; a < rays.size(); ++a) {
+        for (size_t b = a + 1; b < rays.size(); ++b) {
+          max_angle = std::max(max_angle, std::acos(std::clamp(rays[a].dot(rays[b]), -1.0, 1.0)));
+        }
+      }
+      if (max_angle * 180.0 / M_PI < options.min_ray_angle_deg) {
+        ++out.num_small_angle;
+        continue;
+      }
+    }
     Pair pair{p.point_in_sfm, Eigen::Vector3d::Zero(), p.track, std::numeric_limits<double>::infinity()};
     if (options.source == DepthPointSource::kTrackDepthMean) {
       if (!(track.has_point && track.point_from_depth)) {
@@ -134,9 +160,10 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
 std::string SfmRegistrationResult::BriefReport() const {
   std::string text = absl::StrFormat("%s path (incremental registered %d); ", ToString(sfm_path),
                                      incremental_registered_images) + sfm.BriefReport();
-  text += absl::StrFormat("; control points %d, check points %d (%d without depth)",
+  text += absl::StrFormat("; control points %d, check points %d (%d without depth, %d below the ray angle)",
                           static_cast<int>(control_points.control_sfm.size()),
-                          static_cast<int>(control_points.check_sfm.size()), control_points.num_without_depth);
+                          static_cast<int>(control_points.check_sfm.size()), control_points.num_without_depth,
+                          control_points.num_small_angle);
   if (success) {
     text += "; " + registration.BriefReport() + "; " + check_points.BriefReport();
   } else {
@@ -146,8 +173,13 @@ std::string SfmRegistrationResult::BriefReport() const {
 }
 
 absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult& front_end,
-                                                        const std::vector<Rigid3d>& world_from_camera,
+                                                        const std::vector<Rigid3d>& initial_world_from_camera,
                                                         const SfmRegistrationOptions& options) {
+  // The front end's re-timed poses (colour camera at the colour timestamps) when it made them.
+  const std::vector<Rigid3d>& world_from_camera =
+      front_end.poses_retimed && front_end.world_from_camera.size() == initial_world_from_camera.size()
+          ? front_end.world_from_camera
+          : initial_world_from_camera;
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
   for (int frame : front_end.key_frames) {
@@ -181,7 +213,12 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
       result.success = false;
       return finish();
     }
-    ASSIGN_OR_RETURN(result.sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, options.seeded));
+    SeededSfmOptions seeded = options.seeded;
+    if (options.seeded_centre_prior_m > 0.0 && mean_distance > 0.0) {
+      seeded.bundle_adjustment.refine_poses = true;
+      seeded.bundle_adjustment.centre_prior_sigma = options.seeded_centre_prior_m / mean_distance;
+    }
+    ASSIGN_OR_RETURN(result.sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, seeded));
     result.sfm_path = SfmPath::kSeeded;
     result.seed_mean_distance_m = mean_distance;
   }

@@ -35,6 +35,11 @@ struct ControlPointOptions {
   double check_fraction = 0.2;     // share of the pairs held out as check points, [0, 1)
   double max_check_depth_m = 3.0;  // check points only with depth within this (paper: 3 m)
   uint64_t random_seed = 7;        // the control / check split
+  // Only SfM points whose largest ray angle between two registered views reaches this become control
+  // or check points (0: all). A point's depth error grows as 1 / angle; on fr1/rpy (docs/rgb_side.md)
+  // points at 2-4 deg are 5-15 cm off their depth points, at >= 4 deg 2-4 cm: the registration and
+  // its check should not be dominated by points the images cannot place.
+  double min_ray_angle_deg = 4.0;
 
   bool Check(std::string* why) const;
 };
@@ -50,6 +55,7 @@ struct ControlPoints {
   int num_sfm_points = 0;          // SfM points considered
   int num_without_depth = 0;       // discarded: no depth point
   int num_check_beyond_depth = 0;  // held out but beyond max_check_depth_m (neither used nor checked)
+  int num_small_angle = 0;         // discarded: ray angle below min_ray_angle_deg
 };
 
 // Pairs the SfM points of `sfm` (track indices into `tracks`, the tracks the SfM ran on) with depth
@@ -74,6 +80,14 @@ struct SfmRegistrationOptions {
   double min_registered_share = 0.6;
   bool seeded_fallback = true;  // false: the incremental result is final, whatever it registered
   SeededSfmOptions seeded;
+  // > 0: the seeded adjustment refines the poses (seeded.bundle_adjustment.refine_poses) with a prior
+  // on every camera centre at its seed, of this standard deviation in metres (converted to sfm
+  // units by the seed normaliser; it overrides seeded.bundle_adjustment.centre_prior_sigma). The
+  // images then fix the rotations, which the initial poses get wrong by 0.2-0.7 deg on fr1/rpy
+  // (2-6 px, as much as a 4 deg ray angle's parallax error budget), while the centres, which the
+  // small baselines cannot fix from the images (bas-relief: the model collapsed without a prior),
+  // stay within about this of the depth poses. 0: seeded.bundle_adjustment as given.
+  double seeded_centre_prior_m = 0.002;
   ControlPointOptions control_points;
   RegistrationOptions registration;
 
@@ -108,6 +122,9 @@ struct SfmRegistrationResult {
 // mean distance 1) and refined by the images' bundle adjustment, and the registration recovers the
 // similarity between that frame and the depth world. SfM or registration failures are reported in the result (success =
 // false, message); bad options or a pose count smaller than the key frames need are errors.
+// When the front end re-timed the poses (front_end.poses_retimed: the input poses were taken at the
+// depth images' instants, RgbFrontEndOptions::pose_time), its front_end.world_from_camera (colour
+// camera at the colour timestamps) replace `world_from_camera`, which must then have the same size.
 absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult& front_end,
                                                         const std::vector<Rigid3d>& world_from_camera,
                                                         const SfmRegistrationOptions& options = {});

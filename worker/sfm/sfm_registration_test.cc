@@ -73,8 +73,8 @@ TEST(SfmRegistrationTest, PointsWithoutDepthAreDiscarded) {
   const absl::StatusOr<ControlPoints> points = SelectControlPoints(*sfm, tracks, world_from_camera, {});
   ASSERT_TRUE(points.ok());
   EXPECT_GT(points->num_without_depth, sfm->num_points / 3);
-  EXPECT_EQ(points->num_without_depth + points->control_sfm.size() + points->check_sfm.size() +
-                points->num_check_beyond_depth,
+  EXPECT_EQ(points->num_without_depth + points->num_small_angle + points->control_sfm.size() +
+                points->check_sfm.size() + points->num_check_beyond_depth,
             static_cast<size_t>(sfm->num_points));
   for (int track : points->control_tracks) EXPECT_TRUE(tracks[track].point_from_depth);
 }
@@ -142,7 +142,9 @@ TEST(SfmRegistrationTest, SeededPathRegistersAMostlyRotatingCamera) {
   EXPECT_LT(testing_sfm::RotationErrorDeg(s.rotation, world_from_camera[0].linear()), 1.0);
   EXPECT_LT((s.translation - world_from_camera[0].translation()).norm(), 0.03);
   for (int axis = 0; axis < 3; ++axis) EXPECT_LT(result->check_points.rmse[axis], 0.08) << axis;
-  EXPECT_GT(result->check_points.num_points, 30);
+  // The 4-degree ray-angle gate of the control points leaves out most of these ~2.5-degree points.
+  EXPECT_GT(result->check_points.num_points, 10);
+  EXPECT_GT(result->control_points.num_small_angle, 0);
   // Eq. 19 colour cameras against the truth.
   for (size_t k = 0; k < result->key_frames.size(); ++k) {
     const Rigid3d& truth = world_from_camera[result->key_frames[k]];

@@ -38,6 +38,148 @@ int Fail(const std::string& message) {
 
 nlohmann::json Vec(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
 
+// The front end's result (what the SfM needs: key frames, camera, tracks) as text, so SfM and
+// registration experiments can rerun in a second instead of the front end's minutes.
+bool SaveFrontEnd(const std::string& path, const rgbd::RgbFrontEndResult& r) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr) return false;
+  const rgbd::PinholeCamera& c = r.camera;
+  std::fprintf(f, "camera %d %d %.17g %.17g %.17g %.17g\nframes %zu\nkey_frames %zu", c.width, c.height, c.fx, c.fy,
+               c.cx, c.cy, r.frames.size(), r.key_frames.size());
+  for (int k : r.key_frames) std::fprintf(f, " %d", k);
+  std::fprintf(f, "\nposes %zu %d\n", r.world_from_camera.size(), r.poses_retimed ? 1 : 0);
+  for (const rgbd::Rigid3d& pose : r.world_from_camera) {
+    const Eigen::Quaterniond q(pose.rotation());
+    std::fprintf(f, "%.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", pose.translation().x(), pose.translation().y(),
+                 pose.translation().z(), q.x(), q.y(), q.z(), q.w());
+  }
+  std::fprintf(f, "tracks %zu\n", r.tracks.size());
+  for (const rgbd::Track& t : r.tracks) {
+    std::fprintf(f, "%d %d %.17g %.17g %.17g %zu\n", t.has_point ? 1 : 0, t.point_from_depth ? 1 : 0,
+                 t.point_in_world.x(), t.point_in_world.y(), t.point_in_world.z(), t.observations.size());
+    for (const rgbd::TrackObservation& o : t.observations) {
+      std::fprintf(f, "%d %d %.17g %.17g %d %.17g %.17g %.17g\n", o.frame, o.keypoint, o.pixel.x(), o.pixel.y(),
+                   o.has_point ? 1 : 0, o.point_in_world.x(), o.point_in_world.y(), o.point_in_world.z());
+    }
+  }
+  return std::fclose(f) == 0;
+}
+
+bool LoadFrontEnd(const std::string& path, rgbd::RgbFrontEndResult* r) {
+  std::ifstream in(path);
+  std::string word;
+  size_t n = 0;
+  rgbd::PinholeCamera& c = r->camera;
+  if (!(in >> word >> c.width >> c.height >> c.fx >> c.fy >> c.cx >> c.cy) || word != "camera") return false;
+  if (!(in >> word >> n) || word != "frames") return false;
+  r->frames.resize(n);
+  if (!(in >> word >> n) || word != "key_frames") return false;
+  r->key_frames.resize(n);
+  for (int& k : r->key_frames) in >> k;
+  if (!(in >> word >> n)) return false;
+  if (word == "poses") {  // absent in files of the first version
+    int retimed = 0;
+    in >> retimed;
+    r->poses_retimed = retimed != 0;
+    r->world_from_camera.resize(n);
+    for (rgbd::Rigid3d& pose : r->world_from_camera) {
+      Eigen::Vector3d t;
+      Eigen::Quaterniond q;
+      in >> t.x() >> t.y() >> t.z() >> q.x() >> q.y() >> q.z() >> q.w();
+      pose = rgbd::MakeRigid3d(q.normalized(), t);
+    }
+    if (!(in >> word >> n)) return false;
+  }
+  if (word != "tracks") return false;
+  r->tracks.resize(n);
+  for (rgbd::Track& t : r->tracks) {
+    int has = 0, from_depth = 0;
+    size_t m = 0;
+    in >> has >> from_depth >> t.point_in_world.x() >> t.point_in_world.y() >> t.point_in_world.z() >> m;
+    t.has_point = has != 0;
+    t.point_from_depth = from_depth != 0;
+    t.observations.resize(m);
+    for (rgbd::TrackObservation& o : t.observations) {
+      in >> o.frame >> o.keypoint >> o.pixel.x() >> o.pixel.y() >> has >> o.point_in_world.x() >> o.point_in_world.y() >>
+          o.point_in_world.z();
+      o.has_point = has != 0;
+    }
+  }
+  for (size_t i = 0; i < r->frames.size(); ++i) r->frames[i].is_key_frame = false;
+  for (int k : r->key_frames) r->frames[k].is_key_frame = true;
+  return static_cast<bool>(in);
+}
+
+// Why the check points miss (diagnostics): every SfM point with a depth point, its largest ray
+// angle over the registered cameras and its depth, and |P_D - sim P_C| binned by both.
+nlohmann::json PointDiagnostics(const rgbd::SfmRegistrationResult& r, const std::vector<rgbd::Track>& tracks,
+                                const std::vector<rgbd::Rigid3d>& world_from_camera) {
+  nlohmann::json out;
+  const rgbd::SfmResult& sfm = r.sfm;
+  std::vector<int> views_hist(8, 0);
+  for (const rgbd::Track& t : tracks) views_hist[std::min<size_t>(t.observations.size(), 7)]++;
+  out["keyframe_track_views_hist_0_to_7plus"] = views_hist;
+  std::vector<int> point_views_hist(8, 0);
+  const double angle_edges[] = {0, 1, 2, 4, 8, 1e9};
+  const double depth_edges[] = {0, 1, 1.5, 2, 3, 1e9};
+  struct Bin {
+    int n = 0;
+    Eigen::Vector3d sq = Eigen::Vector3d::Zero();
+  };
+  std::vector<Bin> by_angle(5), by_depth(5);
+  std::vector<double> angles;
+  for (const rgbd::SfmPoint& p : sfm.points) {
+    point_views_hist[std::min<size_t>(p.frames.size(), 7)]++;
+    double max_angle = 0.0, min_depth = 1e9;
+    std::vector<Eigen::Vector3d> rays;
+    for (int frame : p.frames) {
+      const rgbd::Rigid3d* pose = sfm.SfmFromCamera(frame);
+      if (pose == nullptr) continue;
+      rays.push_back((p.point_in_sfm - pose->translation()).normalized());
+      if (frame < static_cast<int>(world_from_camera.size())) {
+        min_depth = std::min(min_depth, (world_from_camera[frame].inverse() * tracks[p.track].point_in_world).z());
+      }
+    }
+    for (size_t a = 0; a < rays.size(); ++a) {
+      for (size_t b = a + 1; b < rays.size(); ++b) {
+        max_angle = std::max(max_angle, std::acos(std::clamp(rays[a].dot(rays[b]), -1.0, 1.0)) * 180.0 / M_PI);
+      }
+    }
+    angles.push_back(max_angle);
+    const rgbd::Track& t = tracks[p.track];
+    if (!r.success || !(t.has_point && t.point_from_depth)) continue;
+    const Eigen::Vector3d e = t.point_in_world - r.registration.depthworld_from_sfm * p.point_in_sfm;
+    for (int k = 0; k < 5; ++k) {
+      if (max_angle >= angle_edges[k] && max_angle < angle_edges[k + 1]) {
+        by_angle[k].n++;
+        by_angle[k].sq += e.cwiseAbs2();
+      }
+      if (min_depth >= depth_edges[k] && min_depth < depth_edges[k + 1]) {
+        by_depth[k].n++;
+        by_depth[k].sq += e.cwiseAbs2();
+      }
+    }
+  }
+  out["sfm_point_views_hist_0_to_7plus"] = point_views_hist;
+  std::sort(angles.begin(), angles.end());
+  if (!angles.empty()) {
+    out["ray_angle_deg_p10_p50_p90"] = {angles[angles.size() / 10], angles[angles.size() / 2],
+                                        angles[angles.size() * 9 / 10]};
+  }
+  auto bins = [](const std::vector<Bin>& bins, const double* edges) {
+    nlohmann::json j = nlohmann::json::array();
+    for (int k = 0; k < 5; ++k) {
+      const Bin& b = bins[k];
+      j.push_back({{"from", edges[k]}, {"to", edges[k + 1]}, {"n", b.n},
+                   {"rmse_m", b.n ? Vec((b.sq / b.n).cwiseSqrt()) : Vec(Eigen::Vector3d::Zero())}});
+    }
+    return j;
+  };
+  out["all_depth_points_error_by_ray_angle_deg"] = bins(by_angle, angle_edges);
+  out["all_depth_points_error_by_depth_m"] = bins(by_depth, depth_edges);
+  return out;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -53,6 +195,7 @@ int main(int argc, char** argv) {
   rgbd::SfmRegistrationOptions options;
   bool sweep = false;
   bool poses_are_depth = false;
+  std::string save_front_end, load_front_end;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
     auto next = [&]() -> std::string {
@@ -67,7 +210,22 @@ int main(int argc, char** argv) {
       poses_path = next();
       poses_are_depth = true;
     } else if (arg == "--min-share") options.min_registered_share = std::stod(next());
-    else if (arg == "--seeded-points-only") options.seeded.bundle_adjustment.refine_poses = false;
+    else if (arg == "--seeded-points-only") {
+      options.seeded.bundle_adjustment.refine_poses = false;
+      options.seeded_centre_prior_m = 0.0;
+    }
+    else if (arg == "--seeded-refine") options.seeded.bundle_adjustment.refine_poses = true;
+    else if (arg == "--centre-prior") {  // sfm units, instead of --centre-prior-m
+      options.seeded.bundle_adjustment.centre_prior_sigma = std::stod(next());
+      options.seeded_centre_prior_m = 0.0;
+    }
+    else if (arg == "--centre-prior-m") options.seeded_centre_prior_m = std::stod(next());
+    else if (arg == "--control-angle") options.control_points.min_ray_angle_deg = std::stod(next());
+    else if (arg == "--kf-match") front_options.key_frame_match_count = std::stoi(next());
+    else if (arg == "--kf-angle") front_options.key_frame_match_max_angle_deg = std::stod(next());
+    else if (arg == "--no-retime") front_options.retime_poses = false;
+    else if (arg == "--min-track-views") options.min_track_views = std::stoi(next());
+    else if (arg == "--check-fraction") options.control_points.check_fraction = std::stod(next());
     else if (arg == "--no-seeded") options.seeded_fallback = false;
     else if (arg == "--seeded-min-angle") options.seeded.triangulation.min_triangulation_angle_deg = std::stod(next());
     else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
@@ -82,6 +240,8 @@ int main(int argc, char** argv) {
       options.sfm.min_pnp_inliers = std::min(options.sfm.min_pnp_inliers, options.sfm.min_pnp_points);
     } else if (arg == "--rigid-threshold") options.registration.rigid.inlier_threshold = std::stod(next());
     else if (arg == "--sweep") sweep = true;
+    else if (arg == "--save-front-end") save_front_end = next();
+    else if (arg == "--load-front-end") load_front_end = next();
     else if (arg == "--control") {
       const std::string value = next();
       if (value == "track-mean") options.control_points.source = rgbd::DepthPointSource::kTrackDepthMean;
@@ -102,6 +262,9 @@ int main(int argc, char** argv) {
     poses = dataset->ground_truth();
   }
   if (poses.empty()) return Fail("no poses (no --poses and no ground truth)");
+  // A depth trajectory is the depth images' instants; ground truth and --poses the colour images'.
+  front_options.pose_time =
+      poses_are_depth ? rgbd::InitialPoseTime::kDepthTimestamp : rgbd::InitialPoseTime::kColorTimestamp;
   std::vector<double> frame_times, pose_times;
   for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
   for (const rgbd::StampedPose& p : poses) pose_times.push_back(p.timestamp);
@@ -115,13 +278,23 @@ int main(int argc, char** argv) {
     world_from_camera.push_back(poses[m.second].world_from_camera * camera_from_pose);  // colour camera
   }
   const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
-  absl::StatusOr<rgbd::RgbFrontEndResult> front_end = rgbd::RunRgbFrontEnd(
-      static_cast<int>(frame_of.size()), loader, dataset->calibration(), world_from_camera, front_options);
+  absl::StatusOr<rgbd::RgbFrontEndResult> front_end;
+  if (!load_front_end.empty()) {
+    front_end = rgbd::RgbFrontEndResult();
+    if (!LoadFrontEnd(load_front_end, &*front_end)) return Fail("cannot read " + load_front_end);
+  } else {
+    front_end = rgbd::RunRgbFrontEnd(static_cast<int>(frame_of.size()), loader, dataset->calibration(),
+                                     world_from_camera, front_options);
+  }
   if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
+  if (!save_front_end.empty() && !SaveFrontEnd(save_front_end, *front_end)) return Fail("cannot write " + save_front_end);
   absl::StatusOr<rgbd::SfmRegistrationResult> result = rgbd::RunSfmAndRegister(*front_end, world_from_camera, options);
   if (!result.ok()) return Fail(std::string(result.status().message()));
 
   const rgbd::SfmResult& sfm = result->sfm;
+  const std::vector<rgbd::Rigid3d>& used_poses =
+      front_end->poses_retimed && front_end->world_from_camera.size() == world_from_camera.size()
+          ? front_end->world_from_camera : world_from_camera;
   std::vector<rgbd::StampedPose> sfm_poses, rgb_poses, initial_poses;
   std::ofstream images(out_dir + "/keyframe_images.txt");
   for (int frame : front_end->key_frames) images << dataset->records()[frame_of[frame]].color_path << "\n";
@@ -129,7 +302,7 @@ int main(int argc, char** argv) {
     const int frame = sfm.registered_frames[k];
     const double t = dataset->records()[frame_of[frame]].color_timestamp;
     sfm_poses.push_back({t, sfm.sfm_from_camera[k]});
-    initial_poses.push_back({t, world_from_camera[frame]});
+    initial_poses.push_back({t, used_poses[frame]});
     if (result->success) rgb_poses.push_back({t, result->depthworld_from_camera[k]});
   }
   auto by_time = [](const rgbd::StampedPose& a, const rgbd::StampedPose& b) { return a.timestamp < b.timestamp; };
@@ -170,7 +343,8 @@ int main(int argc, char** argv) {
                            {"control", cp.control_sfm.size()},
                            {"check", cp.check_sfm.size()},
                            {"without_depth", cp.num_without_depth},
-                           {"check_beyond_depth", cp.num_check_beyond_depth}};
+                           {"check_beyond_depth", cp.num_check_beyond_depth},
+                           {"small_angle", cp.num_small_angle}};
   out["success"] = result->success;
   out["message"] = result->message;
   if (result->success) {
@@ -189,6 +363,25 @@ int main(int argc, char** argv) {
                            {"checkpoint_rmse_3d_m", result->check_points.rmse_3d}};
   }
   out["seconds_sfm_and_registration"] = result->seconds;
+  out["poses_retimed"] = front_end->poses_retimed;
+  {
+    // The check-point RMSE under other control / check splits (its spread over random splits).
+    nlohmann::json splits = nlohmann::json::array();
+    for (uint64_t seed : {1, 2, 3, 4, 5}) {
+      rgbd::SfmRegistrationOptions v = options;
+      v.control_points.random_seed = seed;
+      absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
+      if (!r.ok() || !r->success) {
+        splits.push_back({{"seed", seed}, {"success", false}});
+        continue;
+      }
+      splits.push_back({{"seed", seed}, {"checkpoints", r->check_points.num_points},
+                        {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
+                        {"scale", r->registration.depthworld_from_sfm.scale}});
+    }
+    out["check_splits"] = splits;
+  }
+  out["diagnostics"] = PointDiagnostics(*result, front_end->KeyFrameTracks(options.min_track_views), used_poses);
   if (sweep) {
     // The same front end under other SfM gates (cheap: the SfM takes well under a second here).
     nlohmann::json variants = nlohmann::json::array();
