@@ -19,30 +19,27 @@
 
 namespace {
 
-void Write(const std::filesystem::path &path, std::string_view bytes) {
+void Write(const std::filesystem::path& path, std::string_view bytes) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
 }
 
-} // namespace
+}  // namespace
 
-extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const std::filesystem::path dir = [] {
     const std::filesystem::path shm = "/dev/shm";
-    const auto root = std::filesystem::exists(shm)
-                          ? shm
-                          : std::filesystem::temp_directory_path();
+    const auto root = std::filesystem::exists(shm) ? shm : std::filesystem::temp_directory_path();
     auto d = root / ("rgbd_tum_fuzz_" + std::to_string(::getpid()));
     std::filesystem::create_directories(d);
     return d;
   }();
-  std::string_view input(reinterpret_cast<const char *>(data), size);
+  std::string_view input(reinterpret_cast<const char*>(data), size);
   std::string_view parts[3];
   for (int i = 0; i < 2; ++i) {
     const size_t nul = input.find('\0');
     parts[i] = input.substr(0, nul);
-    input = nul == std::string_view::npos ? std::string_view()
-                                          : input.substr(nul + 1);
+    input = nul == std::string_view::npos ? std::string_view() : input.substr(nul + 1);
   }
   parts[2] = input;
   Write(dir / "rgb.txt", parts[0]);
@@ -53,8 +50,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     // Every associated frame names two image files (they do not exist here:
     // loading must fail cleanly, naming the file).
     for (size_t i = 0; i < dataset->size() && i < 4; ++i) {
-      if (dataset->LoadFrame(i).ok())
-        std::abort();
+      if (dataset->LoadFrame(i).ok()) std::abort();
     }
   }
   (void)rgbd::ReadTumTrajectory((dir / "groundtruth.txt").string());

@@ -40,24 +40,20 @@ constexpr int kInjectEvery = 50;
 using Clock = std::chrono::steady_clock;
 
 double Percentile(std::vector<double> v, double p) {
-  if (v.empty())
-    return 0.0;
+  if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
   size_t i = static_cast<size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
   return v[std::min(i, v.size() - 1)];
 }
 
-std::string RunCapture(const std::string &command) {
+std::string RunCapture(const std::string& command) {
   std::string out;
-  FILE *pipe = ::popen(command.c_str(), "r");
-  if (!pipe)
-    return out;
+  FILE* pipe = ::popen(command.c_str(), "r");
+  if (!pipe) return out;
   char buffer[256];
-  while (std::fgets(buffer, sizeof(buffer), pipe))
-    out += buffer;
+  while (std::fgets(buffer, sizeof(buffer), pipe)) out += buffer;
   ::pclose(pipe);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r'))
-    out.pop_back();
+  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
   return out;
 }
 
@@ -77,10 +73,10 @@ double PeakRssMb(pid_t pid) {
   return 0.0;
 }
 
-void BM_Load(benchmark::State &state) {
-  const char *env = std::getenv("RGBD_LOAD_SECONDS");
+void BM_Load(benchmark::State& state) {
+  const char* env = std::getenv("RGBD_LOAD_SECONDS");
   const double seconds = env ? std::atof(env) : 60.0;
-  const auto &tum = TumFrames(kFramesPerSession);
+  const auto& tum = TumFrames(kFramesPerSession);
   if (static_cast<int>(tum.size()) < kFramesPerSession) {
     state.SkipWithError("no TUM frames in ../shared/data");
     return;
@@ -89,33 +85,28 @@ void BM_Load(benchmark::State &state) {
   const std::string bin = BinaryDir() + "/bin/rgbd-server";
   std::vector<std::string> tokens;
   for (int c = 0; c < kClients; ++c) {
-    tokens.push_back(RunCapture(bin + " token create --data " + dir.string() +
-                                " --name load-" + std::to_string(c) +
+    tokens.push_back(RunCapture(bin + " token create --data " + dir.string() + " --name load-" + std::to_string(c) +
                                 " --role client"));
   }
   int fds[2];
-  if (::pipe(fds) != 0)
-    return;
+  if (::pipe(fds) != 0) return;
   pid_t pid = ::fork();
   if (pid == 0) {
     ::dup2(fds[1], 1);
     ::close(fds[0]);
     ::close(fds[1]);
     const std::string log = dir.string() + "/server.log";
-    FILE *err = std::fopen(log.c_str(), "a");
-    if (err)
-      ::dup2(::fileno(err), 2);
-    ::execl(bin.c_str(), bin.c_str(), "--data", dir.c_str(), "--listen",
-            "127.0.0.1:0", "--http", "", "--workers", "0",
-            static_cast<char *>(nullptr));
+    FILE* err = std::fopen(log.c_str(), "a");
+    if (err) ::dup2(::fileno(err), 2);
+    ::execl(bin.c_str(), bin.c_str(), "--data", dir.c_str(), "--listen", "127.0.0.1:0", "--http", "", "--workers", "0",
+            static_cast<char*>(nullptr));
     ::_exit(127);
   }
   ::close(fds[1]);
-  FILE *out = ::fdopen(fds[0], "r");
+  FILE* out = ::fdopen(fds[0], "r");
   char line[512] = {0};
   int port = 0;
-  if (std::fgets(line, sizeof(line), out))
-    std::sscanf(line, "listening grpc=127.0.0.1:%d", &port);
+  if (std::fgets(line, sizeof(line), out)) std::sscanf(line, "listening grpc=127.0.0.1:%d", &port);
   std::fclose(out);
   if (port <= 0) {
     ::kill(pid, SIGKILL);
@@ -125,24 +116,21 @@ void BM_Load(benchmark::State &state) {
   }
 
   std::atomic<bool> stop{false};
-  std::atomic<int64_t> stored{0}, stored_bytes{0}, sessions{0}, injected{0},
-      injected_seen{0}, errors{0};
+  std::atomic<int64_t> stored{0}, stored_bytes{0}, sessions{0}, injected{0}, injected_seen{0}, errors{0};
   std::mutex lat_mutex;
   std::vector<double> status_ms;
   std::mutex error_mutex;
   std::string first_error;
-  auto error = [&](const std::string &what) {
+  auto error = [&](const std::string& what) {
     ++errors;
     std::lock_guard lock(error_mutex);
-    if (first_error.empty())
-      first_error = what;
+    if (first_error.empty()) first_error = what;
   };
   for (auto _ : state) {
     std::vector<std::thread> threads;
     const auto start = Clock::now();
     for (int c = 0; c < kClients; ++c) {
-      auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port),
-                                         grpc::InsecureChannelCredentials());
+      auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials());
       auto latest = std::make_shared<std::string>();
       auto latest_mutex = std::make_shared<std::mutex>();
       threads.emplace_back([&, c, channel, latest, latest_mutex] {
@@ -150,9 +138,7 @@ void BM_Load(benchmark::State &state) {
         int sent = 0;
         while (!stop) {
           v1::Session session;
-          grpc::Status s = capture->CreateSession(
-              Ctx(tokens[c]).get(), TumSessionRequest(kFramesPerSession),
-              &session);
+          grpc::Status s = capture->CreateSession(Ctx(tokens[c]).get(), TumSessionRequest(kFramesPerSession), &session);
           if (!s.ok()) {
             error("CreateSession: " + s.error_message());
             continue;
@@ -168,34 +154,25 @@ void BM_Load(benchmark::State &state) {
             }
           }
           auto result = Stream(*capture, tokens[c], frames);
-          if (!result.status.ok())
-            error("StreamFrames: " + result.status.error_message());
+          if (!result.status.ok()) error("StreamFrames: " + result.status.error_message());
           std::vector<v1::Frame> resend;
-          for (const auto &ack : result.acks) {
+          for (const auto& ack : result.acks) {
             if (ack.result() == v1::FrameAck::RESULT_STORED) {
               ++stored;
-              stored_bytes +=
-                  static_cast<int64_t>(tum[ack.index()].color.size() +
-                                       tum[ack.index()].depth.size());
-            } else if (bad[ack.index()] &&
-                       ack.code() ==
-                           static_cast<int>(grpc::StatusCode::DATA_LOSS)) {
+              stored_bytes += static_cast<int64_t>(tum[ack.index()].color.size() + tum[ack.index()].depth.size());
+            } else if (bad[ack.index()] && ack.code() == static_cast<int>(grpc::StatusCode::DATA_LOSS)) {
               ++injected_seen;
-              resend.push_back(
-                  ToFrame(session.session_id(), ack.index(), tum[ack.index()]));
+              resend.push_back(ToFrame(session.session_id(), ack.index(), tum[ack.index()]));
             } else {
-              error("frame " + std::to_string(ack.index()) + ": " +
-                    ack.message());
+              error("frame " + std::to_string(ack.index()) + ": " + ack.message());
             }
           }
           if (!resend.empty()) {
             auto again = Stream(*capture, tokens[c], resend);
-            for (const auto &ack : again.acks) {
+            for (const auto& ack : again.acks) {
               if (ack.result() == v1::FrameAck::RESULT_STORED) {
                 ++stored;
-                stored_bytes +=
-                    static_cast<int64_t>(tum[ack.index()].color.size() +
-                                         tum[ack.index()].depth.size());
+                stored_bytes += static_cast<int64_t>(tum[ack.index()].color.size() + tum[ack.index()].depth.size());
               } else {
                 error("resent frame: " + ack.message());
               }
@@ -206,8 +183,7 @@ void BM_Load(benchmark::State &state) {
           v1::CommitSessionResponse committed;
           s = capture->CommitSession(Ctx(tokens[c]).get(), commit, &committed);
           if (!s.ok()) {
-            if (!stop)
-              error("CommitSession: " + s.error_message());
+            if (!stop) error("CommitSession: " + s.error_message());
             continue;
           }
           ++sessions;
@@ -227,18 +203,14 @@ void BM_Load(benchmark::State &state) {
             std::lock_guard lock(*latest_mutex);
             id = *latest;
           }
-          if (id.empty())
-            continue;
+          if (id.empty()) continue;
           v1::GetJobRequest req;
           req.set_job_id(id);
           v1::Job job;
           const auto t0 = Clock::now();
           grpc::Status s = jobs->GetJob(Ctx(tokens[c]).get(), req, &job);
-          mine.push_back(
-              std::chrono::duration<double, std::milli>(Clock::now() - t0)
-                  .count());
-          if (!s.ok() || job.job_id() != id)
-            error("GetJob: " + s.error_message());
+          mine.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+          if (!s.ok() || job.job_id() != id) error("GetJob: " + s.error_message());
         }
         std::lock_guard lock(lat_mutex);
         status_ms.insert(status_ms.end(), mine.begin(), mine.end());
@@ -246,14 +218,11 @@ void BM_Load(benchmark::State &state) {
     }
     std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
     stop = true;
-    for (auto &t : threads)
-      t.join();
-    const double wall =
-        std::chrono::duration<double>(Clock::now() - start).count();
+    for (auto& t : threads) t.join();
+    const double wall = std::chrono::duration<double>(Clock::now() - start).count();
     state.counters["seconds"] = wall;
     state.counters["frames/s"] = static_cast<double>(stored.load()) / wall;
-    state.counters["MB/s"] =
-        static_cast<double>(stored_bytes.load()) / 1e6 / wall;
+    state.counters["MB/s"] = static_cast<double>(stored_bytes.load()) / 1e6 / wall;
     state.counters["sessions"] = static_cast<double>(sessions.load());
   }
   state.counters["status_calls"] = static_cast<double>(status_ms.size());
@@ -262,11 +231,9 @@ void BM_Load(benchmark::State &state) {
   state.counters["status_max_ms"] = Percentile(status_ms, 1.0);
   state.counters["server_peak_rss_mb"] = PeakRssMb(pid);
   state.counters["injected"] = static_cast<double>(injected.load());
-  state.counters["injected_answered"] =
-      static_cast<double>(injected_seen.load());
+  state.counters["injected_answered"] = static_cast<double>(injected_seen.load());
   state.counters["errors"] = static_cast<double>(errors.load());
-  if (!first_error.empty())
-    std::fprintf(stderr, "first error: %s\n", first_error.c_str());
+  if (!first_error.empty()) std::fprintf(stderr, "first error: %s\n", first_error.c_str());
   ::kill(pid, SIGTERM);
   ::waitpid(pid, nullptr, 0);
   std::filesystem::remove_all(dir);
@@ -274,5 +241,5 @@ void BM_Load(benchmark::State &state) {
 
 BENCHMARK(BM_Load)->Iterations(1)->UseRealTime()->Unit(benchmark::kSecond);
 
-} // namespace
-} // namespace rgbd::server::testing
+}  // namespace
+}  // namespace rgbd::server::testing

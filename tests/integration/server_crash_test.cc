@@ -31,50 +31,44 @@ std::string ServerBinary() { return BinaryDir() + "/bin/rgbd-server"; }
 // The rgbd-server binary as a child; killed (SIGKILL) and reaped by the
 // destructor.
 class ServerChild {
-public:
+ public:
   ~ServerChild() { Kill(); }
   // Starts on `port` (0: a free one); returns the port it listens on, 0 on
   // failure.
-  int Start(const std::string &data_dir, int port) {
+  int Start(const std::string& data_dir, int port) {
     int fds[2];
-    if (::pipe(fds) != 0)
-      return 0;
+    if (::pipe(fds) != 0) return 0;
     pid_ = ::fork();
     if (pid_ == 0) {
       ::dup2(fds[1], 1);
       ::close(fds[0]);
       ::close(fds[1]);
       const std::string log = data_dir + "/../server.log";
-      FILE *err = std::fopen(log.c_str(), "a");
-      if (err)
-        ::dup2(::fileno(err), 2);
+      FILE* err = std::fopen(log.c_str(), "a");
+      if (err) ::dup2(::fileno(err), 2);
       const std::string bin = ServerBinary();
       const std::string listen = "127.0.0.1:" + std::to_string(port);
-      ::execl(bin.c_str(), bin.c_str(), "--data", data_dir.c_str(), "--listen",
-              listen.c_str(), "--http", "", "--workers", "0",
-              static_cast<char *>(nullptr));
+      ::execl(bin.c_str(), bin.c_str(), "--data", data_dir.c_str(), "--listen", listen.c_str(), "--http", "",
+              "--workers", "0", static_cast<char*>(nullptr));
       ::_exit(127);
     }
     ::close(fds[1]);
-    FILE *out = ::fdopen(fds[0], "r");
+    FILE* out = ::fdopen(fds[0], "r");
     char line[512] = {0};
     int bound = 0;
-    if (std::fgets(line, sizeof(line), out))
-      std::sscanf(line, "listening grpc=127.0.0.1:%d", &bound);
+    if (std::fgets(line, sizeof(line), out)) std::sscanf(line, "listening grpc=127.0.0.1:%d", &bound);
     std::fclose(out);
     return bound;
   }
   void Kill() {
-    if (pid_ <= 0)
-      return;
+    if (pid_ <= 0) return;
     ::kill(pid_, SIGKILL);
     ::waitpid(pid_, nullptr, 0);
     pid_ = -1;
   }
   // SIGTERM (drain) and the exit code.
   int Stop() {
-    if (pid_ <= 0)
-      return -1;
+    if (pid_ <= 0) return -1;
     ::kill(pid_, SIGTERM);
     int status = 0;
     ::waitpid(pid_, &status, 0);
@@ -82,35 +76,30 @@ public:
     return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   }
 
-private:
+ private:
   pid_t pid_ = -1;
 };
 
-std::string RunCapture(const std::string &command) {
+std::string RunCapture(const std::string& command) {
   std::string out;
-  FILE *pipe = ::popen(command.c_str(), "r");
-  if (!pipe)
-    return out;
+  FILE* pipe = ::popen(command.c_str(), "r");
+  if (!pipe) return out;
   char buffer[256];
-  while (std::fgets(buffer, sizeof(buffer), pipe))
-    out += buffer;
+  while (std::fgets(buffer, sizeof(buffer), pipe)) out += buffer;
   ::pclose(pipe);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r'))
-    out.pop_back();
+  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
   return out;
 }
 
-std::set<int> StoredIndices(v1::Capture::Stub &capture,
-                            const std::string &token,
-                            const std::string &session, grpc::Status *status) {
+std::set<int> StoredIndices(v1::Capture::Stub& capture, const std::string& token, const std::string& session,
+                            grpc::Status* status) {
   v1::GetSessionRequest get;
   get.set_session_id(session);
   v1::SessionStatus response;
   *status = capture.GetSession(Ctx(token, 10).get(), get, &response);
   std::set<int> out;
-  for (const auto &r : response.stored()) {
-    for (int i = r.begin(); i < r.end(); ++i)
-      out.insert(i);
+  for (const auto& r : response.stored()) {
+    for (int i = r.begin(); i < r.end(); ++i) out.insert(i);
   }
   return out;
 }
@@ -120,27 +109,22 @@ std::set<int> StoredIndices(v1::Capture::Stub &capture,
 struct Upload {
   std::mutex mutex;
   std::string session;
-  std::set<int> acked; // STORED or DUPLICATE acknowledgements received
+  std::set<int> acked;  // STORED or DUPLICATE acknowledgements received
   bool committed = false;
   int attempts = 0;
 };
 
-void RunUpload(int which, const std::string &token,
-               const std::atomic<int> &port, const std::atomic<bool> &give_up,
-               Upload *upload) {
-  const auto &tum = TumFrames(kFrames);
+void RunUpload(int which, const std::string& token, const std::atomic<int>& port, const std::atomic<bool>& give_up,
+               Upload* upload) {
+  const auto& tum = TumFrames(kFrames);
   while (!give_up) {
     ++upload->attempts;
-    auto channel =
-        grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()),
-                            grpc::InsecureChannelCredentials());
+    auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()), grpc::InsecureChannelCredentials());
     auto capture = v1::Capture::NewStub(channel);
     v1::Session session;
     if (!capture
-             ->CreateSession(
-                 Ctx(token, 5).get(),
-                 TumSessionRequest(kFrames, "crash-" + std::to_string(which)),
-                 &session)
+             ->CreateSession(Ctx(token, 5).get(), TumSessionRequest(kFrames, "crash-" + std::to_string(which)),
+                             &session)
              .ok()) {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
       continue;
@@ -150,37 +134,31 @@ void RunUpload(int which, const std::string &token,
       upload->session = session.session_id();
     }
     grpc::Status got;
-    std::set<int> stored =
-        StoredIndices(*capture, token, session.session_id(), &got);
-    if (!got.ok())
-      continue;
+    std::set<int> stored = StoredIndices(*capture, token, session.session_id(), &got);
+    if (!got.ok()) continue;
     std::vector<v1::Frame> missing;
     for (int i = 0; i < kFrames; ++i) {
-      if (!stored.count(i))
-        missing.push_back(ToFrame(session.session_id(), i, tum[i]));
+      if (!stored.count(i)) missing.push_back(ToFrame(session.session_id(), i, tum[i]));
     }
     if (!missing.empty()) {
       auto ctx = Ctx(token, 30);
       auto stream = capture->StreamFrames(ctx.get());
       std::thread writer([&] {
-        for (const auto &f : missing) {
-          if (!stream->Write(f))
-            break;
+        for (const auto& f : missing) {
+          if (!stream->Write(f)) break;
         }
         stream->WritesDone();
       });
       v1::FrameAck ack;
       while (stream->Read(&ack)) {
-        if (ack.result() == v1::FrameAck::RESULT_STORED ||
-            ack.result() == v1::FrameAck::RESULT_DUPLICATE) {
+        if (ack.result() == v1::FrameAck::RESULT_STORED || ack.result() == v1::FrameAck::RESULT_DUPLICATE) {
           std::lock_guard lock(upload->mutex);
           upload->acked.insert(ack.index());
         }
       }
       writer.join();
-      if (!stream->Finish().ok())
-        continue; // the server went away: resume
-      continue;   // check what is stored, then commit
+      if (!stream->Finish().ok()) continue;  // the server went away: resume
+      continue;                              // check what is stored, then commit
     }
     v1::CommitSessionRequest commit;
     commit.set_session_id(session.session_id());
@@ -195,17 +173,14 @@ void RunUpload(int which, const std::string &token,
 
 TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
   ASSERT_EQ(::access(ServerBinary().c_str(), X_OK), 0) << ServerBinary();
-  const auto &tum = TumFrames(kFrames);
+  const auto& tum = TumFrames(kFrames);
   ASSERT_EQ(static_cast<int>(tum.size()), kFrames);
   const auto root = FreshDir("crash");
   const std::string data = (root / "data").string();
   std::filesystem::create_directories(data);
   const std::string client =
-      RunCapture(ServerBinary() + " token create --data " + data +
-                 " --name phone --role client");
-  const std::string worker =
-      RunCapture(ServerBinary() + " token create --data " + data +
-                 " --name w --role worker");
+      RunCapture(ServerBinary() + " token create --data " + data + " --name phone --role client");
+  const std::string worker = RunCapture(ServerBinary() + " token create --data " + data + " --name w --role worker");
   ASSERT_EQ(client.rfind("rgbd_", 0), 0u) << client;
 
   ServerChild server;
@@ -215,18 +190,16 @@ TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
   std::vector<Upload> uploads(kUploads);
   std::vector<std::thread> threads;
   for (int i = 0; i < kUploads; ++i) {
-    threads.emplace_back(
-        [&, i] { RunUpload(i, client, port, give_up, &uploads[i]); });
+    threads.emplace_back([&, i] { RunUpload(i, client, port, give_up, &uploads[i]); });
   }
   // Join the threads whatever happens below.
   struct Joiner {
-    std::vector<std::thread> &threads;
-    std::atomic<bool> &give_up;
+    std::vector<std::thread>& threads;
+    std::atomic<bool>& give_up;
     ~Joiner() {
       give_up = true;
-      for (auto &t : threads) {
-        if (t.joinable())
-          t.join();
+      for (auto& t : threads) {
+        if (t.joinable()) t.join();
       }
     }
   } joiner{threads, give_up};
@@ -250,43 +223,34 @@ TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
       total_acked_at_kills += static_cast<int>(acked[i].size());
     }
     const int restarted = server.Start(data, port.load());
-    ASSERT_EQ(restarted, port.load())
-        << "restart " << k << " could not listen on the same port";
+    ASSERT_EQ(restarted, port.load()) << "restart " << k << " could not listen on the same port";
     // Every acknowledged frame survived the kill.
     auto capture = v1::Capture::NewStub(
-        grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()),
-                            grpc::InsecureChannelCredentials()));
+        grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()), grpc::InsecureChannelCredentials()));
     for (int i = 0; i < kUploads; ++i) {
-      if (sessions[i].empty())
-        continue;
+      if (sessions[i].empty()) continue;
       grpc::Status status;
-      const std::set<int> stored =
-          StoredIndices(*capture, client, sessions[i], &status);
+      const std::set<int> stored = StoredIndices(*capture, client, sessions[i], &status);
       ASSERT_TRUE(status.ok()) << status.error_message();
       for (int index : acked[i]) {
-        EXPECT_TRUE(stored.count(index))
-            << "upload " << i << ": acknowledged frame " << index
-            << " lost by kill " << k;
+        EXPECT_TRUE(stored.count(index)) << "upload " << i << ": acknowledged frame " << index << " lost by kill " << k;
       }
     }
   }
 
   // Every upload completes on resume.
-  const auto deadline =
-      std::chrono::steady_clock::now() + std::chrono::seconds(100);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(100);
   for (;;) {
     int done = 0;
-    for (auto &u : uploads) {
+    for (auto& u : uploads) {
       std::lock_guard lock(u.mutex);
       done += u.committed ? 1 : 0;
     }
-    if (done == kUploads || std::chrono::steady_clock::now() > deadline)
-      break;
+    if (done == kUploads || std::chrono::steady_clock::now() > deadline) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   give_up = true;
-  for (auto &t : threads)
-    t.join();
+  for (auto& t : threads) t.join();
   int attempts = 0;
   for (int i = 0; i < kUploads; ++i) {
     EXPECT_TRUE(uploads[i].committed) << "upload " << i << " did not complete";
@@ -296,13 +260,13 @@ TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
   // The kills hit the uploads while frames were in flight (some acknowledged,
   // not all).
   EXPECT_GT(attempts, kUploads) << "no upload was interrupted";
-  std::printf("crash test: %d kills, %d acknowledged frames checked after "
-              "kills, %d upload attempts\n",
-              kills, total_acked_at_kills, attempts);
+  std::printf(
+      "crash test: %d kills, %d acknowledged frames checked after "
+      "kills, %d upload attempts\n",
+      kills, total_acked_at_kills, attempts);
 
   // Byte-identical: lease each job and read its frames back as a worker does.
-  auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()),
-                                     grpc::InsecureChannelCredentials());
+  auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port.load()), grpc::InsecureChannelCredentials());
   auto worker_stub = v1::Worker::NewStub(channel);
   std::set<std::string> sessions_read;
   for (int j = 0; j < kUploads; ++j) {
@@ -310,8 +274,7 @@ TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
     request.set_wait_ms(2000);
     v1::LeaseJobResponse lease;
     ASSERT_TRUE(worker_stub->LeaseJob(Ctx(worker).get(), request, &lease).ok());
-    ASSERT_TRUE(lease.leased())
-        << "job " << j << " of " << kUploads << " is missing";
+    ASSERT_TRUE(lease.leased()) << "job " << j << " of " << kUploads << " is missing";
     EXPECT_EQ(lease.job().frames(), kFrames);
     sessions_read.insert(lease.session().session_id());
     v1::FetchFramesRequest fetch;
@@ -343,18 +306,15 @@ TEST(ServerCrashTest, EightUploadsSurviveRepeatedKillNine) {
     EXPECT_EQ(check.Text(0), "ok");
   }
   int temps = 0, blobs = 0;
-  for (auto &e : std::filesystem::recursive_directory_iterator(
-           std::filesystem::path(data) / "blobs")) {
-    if (!e.is_regular_file())
-      continue;
+  for (auto& e : std::filesystem::recursive_directory_iterator(std::filesystem::path(data) / "blobs")) {
+    if (!e.is_regular_file()) continue;
     ++blobs;
-    if (e.path().extension() == ".tmp")
-      ++temps;
+    if (e.path().extension() == ".tmp") ++temps;
   }
   EXPECT_EQ(temps, 0);
   EXPECT_EQ(blobs, kUploads * kFrames);
   std::filesystem::remove_all(root);
 }
 
-} // namespace
-} // namespace rgbd::server::testing
+}  // namespace
+}  // namespace rgbd::server::testing
