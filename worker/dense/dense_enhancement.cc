@@ -6,13 +6,13 @@
 #include <cmath>
 #include <functional>
 #include <limits>
-#include <thread>
-
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <thread>
 
 #include "absl/strings/str_format.h"
 #include "common/util/status_macros.h"
+#include "worker/dense/pose_refinement.h"
 #include "worker/meshing/marching_cubes.h"
 #include "worker/meshing/mesh_cleanup.h"
 
@@ -24,120 +24,90 @@ namespace {
 constexpr double kSensorSigmaAt1m = 1.43e-3;
 
 double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since)
-      .count();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
 // Calls work(item, thread) for item in [0, count) on `threads` std::threads
 // (work stealing by an atomic counter, so uneven items balance).
-void ParallelFor(int count, int threads,
-                 const std::function<void(int, int)> &work) {
+void ParallelFor(int count, int threads, const std::function<void(int, int)>& work) {
   threads = std::max(1, std::min(threads, count));
   std::atomic<int> next{0};
   auto run = [&](int thread) {
-    for (int item = next++; item < count; item = next++)
-      work(item, thread);
+    for (int item = next++; item < count; item = next++) work(item, thread);
   };
   if (threads == 1) {
     run(0);
     return;
   }
   std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t)
-    pool.emplace_back(run, t);
+  for (int t = 1; t < threads; ++t) pool.emplace_back(run, t);
   run(0);
-  for (std::thread &thread : pool)
-    thread.join();
+  for (std::thread& thread : pool) thread.join();
 }
 
 // Pinhole matrix products without building Eigen matrices per pixel.
-Eigen::Vector2d ProjectPinhole(const PinholeCamera &camera,
-                               const Eigen::Vector3d &point) {
-  return {camera.fx * point.x() / point.z() + camera.cx,
-          camera.fy * point.y() / point.z() + camera.cy};
+Eigen::Vector2d ProjectPinhole(const PinholeCamera& camera, const Eigen::Vector3d& point) {
+  return {camera.fx * point.x() / point.z() + camera.cx, camera.fy * point.y() / point.z() + camera.cy};
 }
-Eigen::Vector3d UnprojectPinhole(const PinholeCamera &camera, double u,
-                                 double v, double z) {
+Eigen::Vector3d UnprojectPinhole(const PinholeCamera& camera, double u, double v, double z) {
   return {(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z};
 }
 
-} // namespace
+}  // namespace
 
-bool DenseOptions::Check(std::string *why) const {
-  auto fail = [why](const char *message) {
-    if (why != nullptr)
-      *why = message;
+bool DenseOptions::Check(std::string* why) const {
+  auto fail = [why](const char* message) {
+    if (why != nullptr) *why = message;
     return false;
   };
-  if (pyramid_level < 0 || pyramid_level > 3)
-    return fail("pyramid_level must be in [0, 3]");
-  if (!sweep.Check(why))
-    return false;
-  if (neighbours < 1 || neighbours > 16)
-    return fail("neighbours must be in [1, 16]");
-  if (min_baseline < 0.0)
-    return fail("min_baseline must be >= 0");
-  if (!(max_viewing_angle_deg > 0.0) || max_viewing_angle_deg > 90.0)
-    return fail("max_viewing_angle_deg in (0, 90]");
-  if (min_consistent_views < 1)
-    return fail("min_consistent_views must be >= 1");
-  if (!(consistency_sigmas > 0.0) || consistency_floor < 0.0)
-    return fail("bad consistency bound");
-  if (!(max_relative_sigma > 0.0))
-    return fail("max_relative_sigma must be positive");
-  if (!(sensor_depth_max > 0.0) || near_margin < 0.0)
-    return fail("bad sensor_depth_max / near_margin");
-  if (!(near_weight_max > 0.0f) || near_weight_max > 1.0f)
-    return fail("near_weight_max must be in (0, 1]");
-  if (!(far_voxel_size > 0.0) || far_truncation_voxels < 2.0)
-    return fail("bad far TSDF voxel or truncation");
-  if (threads < 1)
-    return fail("threads must be >= 1");
+  if (pyramid_level < 0 || pyramid_level > 3) return fail("pyramid_level must be in [0, 3]");
+  if (!sweep.Check(why)) return false;
+  if (!pose_refinement.Check(why)) return false;
+  if (neighbours < 1 || neighbours > 16) return fail("neighbours must be in [1, 16]");
+  if (min_baseline < 0.0) return fail("min_baseline must be >= 0");
+  if (!(max_viewing_angle_deg > 0.0) || max_viewing_angle_deg > 90.0) return fail("max_viewing_angle_deg in (0, 90]");
+  if (min_consistent_views < 1) return fail("min_consistent_views must be >= 1");
+  if (!(consistency_sigmas > 0.0) || consistency_floor < 0.0) return fail("bad consistency bound");
+  if (!(max_relative_sigma > 0.0)) return fail("max_relative_sigma must be positive");
+  if (!(sensor_depth_max > 0.0) || near_margin < 0.0) return fail("bad sensor_depth_max / near_margin");
+  if (!(near_weight_max > 0.0f) || near_weight_max > 1.0f) return fail("near_weight_max must be in (0, 1]");
+  if (!(far_voxel_size > 0.0) || far_truncation_voxels < 2.0) return fail("bad far TSDF voxel or truncation");
+  if (threads < 1) return fail("threads must be >= 1");
   return true;
 }
 
 std::string DenseStats::BriefReport() const {
-  return absl::StrFormat("key frames %d (matched %d), plane-sweep depths %d, "
-                         "consistent %d, fused near %d far %d, far mesh %d "
-                         "vertices, RGB range %.2f m; views %.2f s, matching "
-                         "%.2f s (%.2f s CPU per key frame, %.0f planes), "
-                         "consistency %.2f s, fusion %.2f s",
-                         key_frames, matched_key_frames, matched_pixels,
-                         consistent_pixels, near_pixels_fused, far_pixels_fused,
-                         far_vertices, rgb_max_range_m, seconds_views,
-                         seconds_matching, matching_cpu_seconds_per_key_frame,
-                         mean_planes, seconds_consistency, seconds_fusion);
+  return absl::StrFormat(
+      "key frames %d (matched %d), pairs %d (poses refined %d, mean %.2f deg), plane-sweep depths %d, "
+      "consistent %d, fused near %d far %d, far mesh %d "
+      "vertices, RGB range %.2f m; views %.2f s, matching "
+      "%.2f s (%.2f s CPU per key frame, %.0f planes), "
+      "consistency %.2f s, fusion %.2f s",
+      key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
+      consistent_pixels, near_pixels_fused, far_pixels_fused, far_vertices, rgb_max_range_m, seconds_views,
+      seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency, seconds_fusion);
 }
 
-absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView &key_frame,
-                                           const RgbdCalibration &calibration,
-                                           int pyramid_level,
-                                           double sensor_depth_max) {
-  const PinholeCamera &colour_camera = calibration.color;
-  if (key_frame.color.type() != CV_8UC3 ||
-      key_frame.color.cols != colour_camera.width ||
+absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
+                                           int pyramid_level, double sensor_depth_max) {
+  const PinholeCamera& colour_camera = calibration.color;
+  if (key_frame.color.type() != CV_8UC3 || key_frame.color.cols != colour_camera.width ||
       key_frame.color.rows != colour_camera.height) {
-    return absl::InvalidArgumentError(
-        "key frame colour must be CV_8UC3 of the colour camera's size");
+    return absl::InvalidArgumentError("key frame colour must be CV_8UC3 of the colour camera's size");
   }
   DenseView view;
   view.world_from_camera = key_frame.world_from_camera;
   view.camera = colour_camera.Scaled(pyramid_level);
   cv::Mat undistorted;
   if (colour_camera.HasDistortion()) {
-    const cv::Matx33d k(colour_camera.fx, 0, colour_camera.cx, 0,
-                        colour_camera.fy, colour_camera.cy, 0, 0, 1);
+    const cv::Matx33d k(colour_camera.fx, 0, colour_camera.cx, 0, colour_camera.fy, colour_camera.cy, 0, 0, 1);
     cv::undistort(key_frame.color, undistorted, k,
-                  std::vector<double>(colour_camera.distortion.begin(),
-                                      colour_camera.distortion.end()),
-                  k);
+                  std::vector<double>(colour_camera.distortion.begin(), colour_camera.distortion.end()), k);
   } else {
     undistorted = key_frame.color;
   }
   if (pyramid_level > 0) {
-    cv::resize(undistorted, view.color,
-               cv::Size(view.camera.width, view.camera.height), 0, 0,
-               cv::INTER_AREA);
+    cv::resize(undistorted, view.color, cv::Size(view.camera.width, view.camera.height), 0, 0, cv::INTER_AREA);
   } else {
     view.color = undistorted.clone();
   }
@@ -145,118 +115,86 @@ absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView &key_frame,
   cv::cvtColor(view.color, grey, cv::COLOR_BGR2GRAY);
   grey.convertTo(view.grey, CV_32F);
 
-  view.sensor_depth =
-      cv::Mat(view.camera.height, view.camera.width, CV_32FC1, cv::Scalar(0));
-  if (key_frame.depth.empty())
-    return view;
+  view.sensor_depth = cv::Mat(view.camera.height, view.camera.width, CV_32FC1, cv::Scalar(0));
+  if (key_frame.depth.empty()) return view;
   const bool registered = calibration.depth_registered_to_color;
-  const PinholeCamera &depth_camera =
-      registered ? calibration.color : calibration.depth;
-  if (key_frame.depth.type() != CV_16UC1 ||
-      key_frame.depth.cols != depth_camera.width ||
+  const PinholeCamera& depth_camera = registered ? calibration.color : calibration.depth;
+  if (key_frame.depth.type() != CV_16UC1 || key_frame.depth.cols != depth_camera.width ||
       key_frame.depth.rows != depth_camera.height) {
-    return absl::InvalidArgumentError(
-        "key frame depth must be CV_16UC1 of the depth camera's size");
+    return absl::InvalidArgumentError("key frame depth must be CV_16UC1 of the depth camera's size");
   }
   // Each sensor pixel back-projected (eq. 9) and projected into the undistorted
   // colour grid of the working level; the nearest depth wins per pixel.
-  const Rigid3d colour_from_depth =
-      registered ? Rigid3d::Identity() : calibration.color_from_depth;
+  const Rigid3d colour_from_depth = registered ? Rigid3d::Identity() : calibration.color_from_depth;
   const double metres_per_unit = 1.0 / calibration.depth_units_per_metre;
   for (int v = 0; v < key_frame.depth.rows; ++v) {
-    const uint16_t *raw = key_frame.depth.ptr<uint16_t>(v);
+    const uint16_t* raw = key_frame.depth.ptr<uint16_t>(v);
     for (int u = 0; u < key_frame.depth.cols; ++u) {
-      if (raw[u] == 0)
-        continue;
+      if (raw[u] == 0) continue;
       const double z = raw[u] * metres_per_unit;
-      if (z > sensor_depth_max)
-        continue;
-      const Eigen::Vector3d point =
-          colour_from_depth * depth_camera.Unproject(Eigen::Vector2d(u, v), z);
-      if (point.z() <= 0.0)
-        continue;
+      if (z > sensor_depth_max) continue;
+      const Eigen::Vector3d point = colour_from_depth * depth_camera.Unproject(Eigen::Vector2d(u, v), z);
+      if (point.z() <= 0.0) continue;
       const Eigen::Vector2d pixel = ProjectPinhole(view.camera, point);
-      const int pu = static_cast<int>(std::lround(pixel.x())),
-                pv = static_cast<int>(std::lround(pixel.y()));
-      if (pu < 0 || pv < 0 || pu >= view.camera.width ||
-          pv >= view.camera.height)
-        continue;
-      float &depth = view.sensor_depth.at<float>(pv, pu);
-      if (depth == 0.0f || point.z() < depth)
-        depth = static_cast<float>(point.z());
+      const int pu = static_cast<int>(std::lround(pixel.x())), pv = static_cast<int>(std::lround(pixel.y()));
+      if (pu < 0 || pv < 0 || pu >= view.camera.width || pv >= view.camera.height) continue;
+      float& depth = view.sensor_depth.at<float>(pv, pu);
+      if (depth == 0.0f || point.z() < depth) depth = static_cast<float>(point.z());
     }
   }
   return view;
 }
 
-std::vector<int>
-SelectNeighbours(const std::vector<Rigid3d> &world_from_cameras, int reference,
-                 const DenseOptions &options) {
+std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,
+                                  const DenseOptions& options) {
   struct Candidate {
     int index;
     double score;
   };
   std::vector<Candidate> candidates;
-  const Rigid3d &ref = world_from_cameras[reference];
+  const Rigid3d& ref = world_from_cameras[reference];
   const Eigen::Vector3d ref_axis = ref.rotation().col(2);
   const double max_angle = options.max_viewing_angle_deg * M_PI / 180.0;
   for (int i = 0; i < static_cast<int>(world_from_cameras.size()); ++i) {
-    if (i == reference)
-      continue;
-    const double baseline =
-        (world_from_cameras[i].translation() - ref.translation()).norm();
-    const double angle = std::acos(std::clamp(
-        ref_axis.dot(world_from_cameras[i].rotation().col(2)), -1.0, 1.0));
-    if (baseline < options.min_baseline || angle > max_angle)
-      continue;
+    if (i == reference) continue;
+    const double baseline = (world_from_cameras[i].translation() - ref.translation()).norm();
+    const double angle = std::acos(std::clamp(ref_axis.dot(world_from_cameras[i].rotation().col(2)), -1.0, 1.0));
+    if (baseline < options.min_baseline || angle > max_angle) continue;
     candidates.push_back({i, baseline * std::cos(angle)});
   }
-  std::sort(
-      candidates.begin(), candidates.end(),
-      [](const Candidate &a, const Candidate &b) { return a.score > b.score; });
+  std::sort(candidates.begin(), candidates.end(),
+            [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
   std::vector<int> chosen;
-  for (const Candidate &c : candidates) {
-    if (static_cast<int>(chosen.size()) >= options.neighbours)
-      break;
+  for (const Candidate& c : candidates) {
+    if (static_cast<int>(chosen.size()) >= options.neighbours) break;
     chosen.push_back(c.index);
   }
   return chosen;
 }
 
-TriangleMesh MergeMeshes(const TriangleMesh &a, const TriangleMesh &b) {
-  if (a.empty())
-    return b;
-  if (b.empty())
-    return a;
+TriangleMesh MergeMeshes(const TriangleMesh& a, const TriangleMesh& b) {
+  if (a.empty()) return b;
+  if (b.empty()) return a;
   TriangleMesh merged = a;
   const bool normals = a.has_normals() && b.has_normals();
   const bool colors = a.has_colors() && b.has_colors();
-  if (!normals)
-    merged.normals.clear();
-  if (!colors)
-    merged.colors.clear();
+  if (!normals) merged.normals.clear();
+  if (!colors) merged.colors.clear();
   const uint32_t offset = static_cast<uint32_t>(a.num_vertices());
-  merged.positions.insert(merged.positions.end(), b.positions.begin(),
-                          b.positions.end());
-  if (normals)
-    merged.normals.insert(merged.normals.end(), b.normals.begin(),
-                          b.normals.end());
-  if (colors)
-    merged.colors.insert(merged.colors.end(), b.colors.begin(), b.colors.end());
-  for (const auto &t : b.triangles)
-    merged.triangles.push_back({t[0] + offset, t[1] + offset, t[2] + offset});
+  merged.positions.insert(merged.positions.end(), b.positions.begin(), b.positions.end());
+  if (normals) merged.normals.insert(merged.normals.end(), b.normals.begin(), b.normals.end());
+  if (colors) merged.colors.insert(merged.colors.end(), b.colors.begin(), b.colors.end());
+  for (const auto& t : b.triangles) merged.triangles.push_back({t[0] + offset, t[1] + offset, t[2] + offset});
   return merged;
 }
 
-double MeshMaxRange(const TriangleMesh &mesh,
-                    const std::vector<Eigen::Vector3d> &camera_centres) {
-  if (mesh.positions.empty() || camera_centres.empty())
-    return 0.0;
+double MeshMaxRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres) {
+  if (mesh.positions.empty() || camera_centres.empty()) return 0.0;
   std::vector<float> ranges;
   ranges.reserve(mesh.positions.size());
-  for (const Eigen::Vector3f &vertex : mesh.positions) {
+  for (const Eigen::Vector3f& vertex : mesh.positions) {
     double best = std::numeric_limits<double>::infinity();
-    for (const Eigen::Vector3d &centre : camera_centres) {
+    for (const Eigen::Vector3d& centre : camera_centres) {
       best = std::min(best, (vertex.cast<double>() - centre).squaredNorm());
     }
     ranges.push_back(static_cast<float>(std::sqrt(best)));
@@ -266,19 +204,17 @@ double MeshMaxRange(const TriangleMesh &mesh,
   return ranges[k];
 }
 
-absl::StatusOr<DenseResult>
-RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
-                    const RgbdCalibration &calibration,
-                    const DenseOptions &options, TsdfVolume *depth_model) {
+absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>& key_frames,
+                                                const RgbdCalibration& calibration, const DenseOptions& options,
+                                                TsdfVolume* depth_model) {
   std::string why;
-  if (!options.Check(&why))
-    return absl::InvalidArgumentError("DenseOptions: " + why);
+  if (!options.Check(&why)) return absl::InvalidArgumentError("DenseOptions: " + why);
   const auto start = std::chrono::steady_clock::now();
   const int count = static_cast<int>(key_frames.size());
   DenseResult result;
   result.stats.key_frames = count;
   result.camera = calibration.color.Scaled(options.pyramid_level);
-  const PinholeCamera &camera = result.camera;
+  const PinholeCamera& camera = result.camera;
   const int width = camera.width, height = camera.height;
 
   // 1. Views.
@@ -286,39 +222,52 @@ RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
   std::vector<absl::Status> statuses(count);
   ParallelFor(count, options.threads, [&](int i, int) {
     absl::StatusOr<DenseView> view =
-        PrepareDenseView(key_frames[i], calibration, options.pyramid_level,
-                         options.sensor_depth_max);
+        PrepareDenseView(key_frames[i], calibration, options.pyramid_level, options.sensor_depth_max);
     if (view.ok()) {
       views[i] = *std::move(view);
     } else {
       statuses[i] = view.status();
     }
   });
-  for (const absl::Status &status : statuses)
-    RETURN_IF_ERROR(status);
+  for (const absl::Status& status : statuses) RETURN_IF_ERROR(status);
   result.stats.seconds_views = Seconds(start);
 
   // 2-3. Neighbours and plane sweep, one reference per thread at a time.
   std::vector<Rigid3d> poses(count);
-  for (int i = 0; i < count; ++i)
-    poses[i] = key_frames[i].world_from_camera;
+  for (int i = 0; i < count; ++i) poses[i] = key_frames[i].world_from_camera;
   std::vector<std::vector<int>> neighbours(count);
-  for (int i = 0; i < count; ++i)
-    neighbours[i] = SelectNeighbours(poses, i, options);
+  for (int i = 0; i < count; ++i) neighbours[i] = SelectNeighbours(poses, i, options);
   const int required = std::max(1, options.min_consistent_views - 1);
   std::vector<DenseDepthMap> raw_maps(count);
   std::vector<double> cpu_seconds(count, 0.0);
   std::vector<PlaneSweepWorkspace> workspaces(options.threads);
+  // n_from_r per (reference, neighbour), refined photometrically when enabled.
+  std::vector<std::vector<Rigid3d>> pair_n_from_r(count);
+  std::vector<int> refined_pairs(count, 0);
+  std::vector<double> rotation_changes(count, 0.0);
   const auto matching_start = std::chrono::steady_clock::now();
   ParallelFor(count, options.threads, [&](int i, int thread) {
-    if (static_cast<int>(neighbours[i].size()) < required)
-      return;
+    if (static_cast<int>(neighbours[i].size()) < required) return;
     const auto t0 = std::chrono::steady_clock::now();
-    std::vector<const DenseView *> matched;
-    for (int n : neighbours[i])
-      matched.push_back(&views[n]);
-    absl::StatusOr<DenseDepthMap> map =
-        PlaneSweepDepth(views[i], matched, options.sweep, &workspaces[thread]);
+    std::vector<DenseView> moved;
+    moved.reserve(neighbours[i].size());
+    for (int n : neighbours[i]) {
+      Rigid3d n_from_r = poses[n].inverse() * poses[i];
+      if (options.refine_poses) {
+        PoseRefinementReport report;
+        n_from_r = RefineRelativePose(views[i], views[n], n_from_r, options.pose_refinement, &report);
+        if (report.refined) {
+          ++refined_pairs[i];
+          rotation_changes[i] += report.rotation_change_deg;
+        }
+      }
+      pair_n_from_r[i].push_back(n_from_r);
+      moved.push_back(views[n]);  // shares the images; only the pose differs
+      moved.back().world_from_camera = poses[i] * n_from_r.inverse();
+    }
+    std::vector<const DenseView*> matched;
+    for (const DenseView& view : moved) matched.push_back(&view);
+    absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(views[i], matched, options.sweep, &workspaces[thread]);
     if (map.ok()) {
       raw_maps[i] = *std::move(map);
     } else {
@@ -326,21 +275,27 @@ RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
     }
     cpu_seconds[i] = Seconds(t0);
   });
-  for (const absl::Status &status : statuses)
-    RETURN_IF_ERROR(status);
+  for (const absl::Status& status : statuses) RETURN_IF_ERROR(status);
   result.stats.seconds_matching = Seconds(matching_start);
   double cpu_total = 0.0, planes_total = 0.0;
   for (int i = 0; i < count; ++i) {
-    if (raw_maps[i].depth.empty())
-      continue;
+    if (raw_maps[i].depth.empty()) continue;
     ++result.stats.matched_key_frames;
     result.stats.matched_pixels += raw_maps[i].matched_pixels;
     cpu_total += cpu_seconds[i];
     planes_total += raw_maps[i].planes;
   }
+  double rotation_change_total = 0.0;
+  for (int i = 0; i < count; ++i) {
+    result.stats.refined_pairs += refined_pairs[i];
+    result.stats.matched_pairs += static_cast<int>(pair_n_from_r[i].size());
+    rotation_change_total += rotation_changes[i];
+  }
+  if (result.stats.refined_pairs > 0) {
+    result.stats.mean_rotation_change_deg = rotation_change_total / result.stats.refined_pairs;
+  }
   if (result.stats.matched_key_frames > 0) {
-    result.stats.matching_cpu_seconds_per_key_frame =
-        cpu_total / result.stats.matched_key_frames;
+    result.stats.matching_cpu_seconds_per_key_frame = cpu_total / result.stats.matched_key_frames;
     result.stats.mean_planes = planes_total / result.stats.matched_key_frames;
   }
 
@@ -348,78 +303,65 @@ RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
   const auto consistency_start = std::chrono::steady_clock::now();
   std::vector<DenseDepthMap> maps(count);
   ParallelFor(count, options.threads, [&](int i, int) {
-    if (raw_maps[i].depth.empty())
-      return;
-    DenseDepthMap &out = maps[i];
+    if (raw_maps[i].depth.empty()) return;
+    DenseDepthMap& out = maps[i];
     out.planes = raw_maps[i].planes;
     out.depth = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
     out.sigma = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
     out.cost = raw_maps[i].cost.clone();
     std::vector<Rigid3d> n_from_r, r_from_n;
     std::vector<int> others;
-    for (int n : neighbours[i]) {
-      if (raw_maps[n].depth.empty())
-        continue;
+    for (size_t j = 0; j < neighbours[i].size(); ++j) {
+      const int n = neighbours[i][j];
+      if (raw_maps[n].depth.empty()) continue;
       others.push_back(n);
-      n_from_r.push_back(poses[n].inverse() * poses[i]);
+      n_from_r.push_back(pair_n_from_r[i][j]);
       r_from_n.push_back(n_from_r.back().inverse());
     }
     for (int v = 0; v < height; ++v) {
-      const float *depth = raw_maps[i].depth.ptr<float>(v);
-      const float *sigma = raw_maps[i].sigma.ptr<float>(v);
+      const float* depth = raw_maps[i].depth.ptr<float>(v);
+      const float* sigma = raw_maps[i].sigma.ptr<float>(v);
       for (int u = 0; u < width; ++u) {
-        if (depth[u] <= 0.0f)
-          continue;
+        if (depth[u] <= 0.0f) continue;
         const Eigen::Vector3d point = UnprojectPinhole(camera, u, v, depth[u]);
         double weight_sum = 1.0 / (sigma[u] * sigma[u]);
         double depth_sum = depth[u] * weight_sum;
         int agreeing = 0;
         for (size_t j = 0; j < others.size(); ++j) {
           const Eigen::Vector3d in_n = n_from_r[j] * point;
-          if (in_n.z() <= 0.0)
-            continue;
+          if (in_n.z() <= 0.0) continue;
           const Eigen::Vector2d pixel = ProjectPinhole(camera, in_n);
-          const int pu = static_cast<int>(std::lround(pixel.x())),
-                    pv = static_cast<int>(std::lround(pixel.y()));
-          if (pu < 0 || pv < 0 || pu >= width || pv >= height)
-            continue;
+          const int pu = static_cast<int>(std::lround(pixel.x())), pv = static_cast<int>(std::lround(pixel.y()));
+          if (pu < 0 || pv < 0 || pu >= width || pv >= height) continue;
           const float z_n = raw_maps[others[j]].depth.at<float>(pv, pu);
-          if (z_n <= 0.0f)
-            continue;
+          if (z_n <= 0.0f) continue;
           const float sigma_n = raw_maps[others[j]].sigma.at<float>(pv, pu);
           const double bound =
-              options.consistency_sigmas * std::hypot(sigma[u], sigma_n) +
-              options.consistency_floor * z_n;
-          if (std::abs(in_n.z() - z_n) > bound)
-            continue;
+              options.consistency_sigmas * std::hypot(sigma[u], sigma_n) + options.consistency_floor * z_n;
+          if (std::abs(in_n.z() - z_n) > bound) continue;
           ++agreeing;
           // The neighbour's point back in the reference frame gives its depth
           // estimate here.
-          const double z_back =
-              (r_from_n[j] * UnprojectPinhole(camera, pu, pv, z_n)).z();
+          const double z_back = (r_from_n[j] * UnprojectPinhole(camera, pu, pv, z_n)).z();
           const double w = 1.0 / (static_cast<double>(sigma_n) * sigma_n);
           weight_sum += w;
           depth_sum += z_back * w;
         }
-        if (agreeing < options.min_consistent_views - 1)
-          continue;
+        if (agreeing < options.min_consistent_views - 1) continue;
         out.depth.at<float>(v, u) = static_cast<float>(depth_sum / weight_sum);
-        out.sigma.at<float>(v, u) =
-            static_cast<float>(1.0 / std::sqrt(weight_sum));
+        out.sigma.at<float>(v, u) = static_cast<float>(1.0 / std::sqrt(weight_sum));
         ++out.matched_pixels;
       }
     }
   });
-  for (int i = 0; i < count; ++i)
-    result.stats.consistent_pixels += maps[i].matched_pixels;
+  for (int i = 0; i < count; ++i) result.stats.consistent_pixels += maps[i].matched_pixels;
   result.stats.seconds_consistency = Seconds(consistency_start);
 
   // 5. Fusion where the sensor has nothing and the depth model shows nothing.
   const auto fusion_start = std::chrono::steady_clock::now();
   TsdfOptions far_options;
   far_options.voxel_size = options.far_voxel_size;
-  far_options.truncation =
-      options.far_voxel_size * options.far_truncation_voxels;
+  far_options.truncation = options.far_voxel_size * options.far_truncation_voxels;
   far_options.depth_min = options.sweep.depth_min;
   far_options.depth_max = options.sweep.depth_max * 1.1;
   far_options.threads = options.threads;
@@ -428,74 +370,56 @@ RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
   const bool fuse_near = options.fuse_near && depth_model != nullptr;
   const double near_limit = options.sensor_depth_max - options.near_margin;
   std::vector<float> fused_ranges;
-  cv::Mat near_depth(height, width, CV_32FC1),
-      near_weight(height, width, CV_32FC1);
-  cv::Mat far_depth(height, width, CV_32FC1),
-      far_weight(height, width, CV_32FC1);
-  if (options.keep_depth_maps)
-    result.fused_masks.resize(count);
+  cv::Mat near_depth(height, width, CV_32FC1), near_weight(height, width, CV_32FC1);
+  cv::Mat far_depth(height, width, CV_32FC1), far_weight(height, width, CV_32FC1);
+  if (options.keep_depth_maps) result.fused_masks.resize(count);
   for (int i = 0; i < count; ++i) {
-    if (maps[i].depth.empty())
-      continue;
+    if (maps[i].depth.empty()) continue;
     cv::Mat model_vertices;
-    if (depth_model != nullptr)
-      model_vertices = depth_model->Raycast(camera, poses[i]).vertex_map;
+    if (depth_model != nullptr) model_vertices = depth_model->Raycast(camera, poses[i]).vertex_map;
     near_depth.setTo(0.0f);
     near_weight.setTo(0.0f);
     far_depth.setTo(0.0f);
     far_weight.setTo(0.0f);
     cv::Mat fused_mask;
-    if (options.keep_depth_maps)
-      fused_mask = cv::Mat(height, width, CV_8UC1, cv::Scalar(0));
+    if (options.keep_depth_maps) fused_mask = cv::Mat(height, width, CV_8UC1, cv::Scalar(0));
     long near_count = 0, far_count = 0;
     for (int v = 0; v < height; ++v) {
-      const float *depth = maps[i].depth.ptr<float>(v);
-      const float *sigma = maps[i].sigma.ptr<float>(v);
-      const float *sensor = views[i].sensor_depth.ptr<float>(v);
-      const cv::Vec3f *model =
-          model_vertices.empty() ? nullptr : model_vertices.ptr<cv::Vec3f>(v);
+      const float* depth = maps[i].depth.ptr<float>(v);
+      const float* sigma = maps[i].sigma.ptr<float>(v);
+      const float* sensor = views[i].sensor_depth.ptr<float>(v);
+      const cv::Vec3f* model = model_vertices.empty() ? nullptr : model_vertices.ptr<cv::Vec3f>(v);
       for (int u = 0; u < width; ++u) {
         const float z = depth[u];
-        if (z <= 0.0f || sensor[u] > 0.0f)
-          continue; // the sensor measured it
-        if (model != nullptr && !std::isnan(model[u][2]))
-          continue; // the depth model has it
-        if (sigma[u] > options.max_relative_sigma * z)
-          continue;
+        if (z <= 0.0f || sensor[u] > 0.0f) continue;                 // the sensor measured it
+        if (model != nullptr && !std::isnan(model[u][2])) continue;  // the depth model has it
+        if (sigma[u] > options.max_relative_sigma * z) continue;
         fused_ranges.push_back(z);
         if (fuse_near && z < near_limit) {
           const double sensor_sigma = kSensorSigmaAt1m * z * z;
           near_depth.at<float>(v, u) = z;
-          near_weight.at<float>(v, u) = static_cast<float>(std::min<double>(
-              options.near_weight_max, std::pow(sensor_sigma / sigma[u], 2)));
+          near_weight.at<float>(v, u) =
+              static_cast<float>(std::min<double>(options.near_weight_max, std::pow(sensor_sigma / sigma[u], 2)));
           ++near_count;
-          if (!fused_mask.empty())
-            fused_mask.at<uint8_t>(v, u) = 1;
+          if (!fused_mask.empty()) fused_mask.at<uint8_t>(v, u) = 1;
         } else {
           far_depth.at<float>(v, u) = z;
-          far_weight.at<float>(v, u) = static_cast<float>(
-              std::min(1.0, std::pow(options.far_voxel_size / sigma[u], 2)));
+          far_weight.at<float>(v, u) =
+              static_cast<float>(std::min(1.0, std::pow(options.far_voxel_size / sigma[u], 2)));
           ++far_count;
-          if (!fused_mask.empty())
-            fused_mask.at<uint8_t>(v, u) = 2;
+          if (!fused_mask.empty()) fused_mask.at<uint8_t>(v, u) = 2;
         }
       }
     }
-    if (near_count > 0)
-      depth_model->Integrate(near_depth, views[i].color, camera, poses[i],
-                             near_weight);
-    if (far_count > 0)
-      far_volume.Integrate(far_depth, views[i].color, camera, poses[i],
-                           far_weight);
+    if (near_count > 0) depth_model->Integrate(near_depth, views[i].color, camera, poses[i], near_weight);
+    if (far_count > 0) far_volume.Integrate(far_depth, views[i].color, camera, poses[i], far_weight);
     result.stats.near_pixels_fused += near_count;
     result.stats.far_pixels_fused += far_count;
-    if (options.keep_depth_maps)
-      result.fused_masks[i] = fused_mask;
+    if (options.keep_depth_maps) result.fused_masks[i] = fused_mask;
   }
   if (!fused_ranges.empty()) {
     const size_t k = static_cast<size_t>(0.999 * (fused_ranges.size() - 1));
-    std::nth_element(fused_ranges.begin(), fused_ranges.begin() + k,
-                     fused_ranges.end());
+    std::nth_element(fused_ranges.begin(), fused_ranges.begin() + k, fused_ranges.end());
     result.stats.rgb_max_range_m = fused_ranges[k];
   }
   if (result.stats.far_pixels_fused > 0) {
@@ -508,9 +432,8 @@ RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
   }
   result.stats.far_vertices = result.far_mesh.num_vertices();
   result.stats.seconds_fusion = Seconds(fusion_start);
-  if (options.keep_depth_maps)
-    result.depth_maps = std::move(maps);
+  if (options.keep_depth_maps) result.depth_maps = std::move(maps);
   return result;
 }
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -13,6 +13,8 @@
 //  frames with the highest
 //     score b * cos(angle) among those with baseline b >= min_baseline and an
 //     angle between the optical axes <= max_viewing_angle_deg.
+//  2b. Optionally (refine_poses), each neighbour's pose relative to the reference is refined by
+//     direct photometric alignment through the reference's sensor depth (pose_refinement.h).
 //  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the
 //  sensor's depth
 //     bounding the search where it exists; per-pixel uncertainty sigma_z = z^2
@@ -45,16 +47,16 @@
 // TSDFs parallelise internally.
 #pragma once
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
 #include "worker/dense/plane_sweep.h"
+#include "worker/dense/pose_refinement.h"
 #include "worker/fusion/tsdf_volume.h"
 #include "worker/meshing/triangle_mesh.h"
 
@@ -63,8 +65,7 @@ namespace rgbd {
 // One registered key frame as the pipeline hands it over.
 struct KeyFrameView {
   double timestamp = 0.0;
-  cv::Mat
-      color; // CV_8UC3 BGR as captured (distorted), calibration.color's size
+  cv::Mat color;  // CV_8UC3 BGR as captured (distorted), calibration.color's size
   // CV_16UC1 raw depth (calibration.depth_units_per_metre; 0 = none), possibly
   // cut at a range; calibration.depth's size. May be empty (no sensor depth for
   // this frame).
@@ -75,58 +76,56 @@ struct KeyFrameView {
 };
 
 struct DenseOptions {
-  int pyramid_level = 1;   // matching at 2^-level of the colour resolution
-  PlaneSweepOptions sweep; // hypotheses, cost, depth prior, sigma model
-  int neighbours = 4; // matched neighbours per reference (>= 2 for consistency)
-  double min_baseline = 0.03;          // metres
-  double max_viewing_angle_deg = 30.0; // between the optical axes
-  int min_consistent_views =
-      3; // views agreeing on a depth, the reference included
-  double consistency_sigmas = 2.0;  // agreement bound in combined sigmas ...
-  double consistency_floor = 0.005; // ... plus this share of the depth
-  double max_relative_sigma =
-      0.04; // consistent depths with sigma_z / z above are not fused
-  double sensor_depth_max =
-      4.0; // metres: the depth model's range (its TSDF depth_max)
-  double near_margin =
-      0.1; // metres below sensor_depth_max that stay in the fine TSDF
-  float near_weight_max =
-      0.5; // RGB weight cap in the depth TSDF (a sensor pixel is 1)
-  double far_voxel_size = 0.04; // metres, the coarse TSDF for far geometry
-  double far_truncation_voxels = 5.0; // its truncation in voxels
-  size_t far_min_triangles =
-      50; // far mesh pieces smaller than this are removed
-  bool fuse_near =
-      true;        // integrate near RGB depth into depth_model (when given)
-  int threads = 2; // std::threads for views, matching and consistency
-  bool keep_depth_maps =
-      false; // return the consistent depth maps (tools, tests)
-  bool Check(std::string *why) const;
+  int pyramid_level = 1;    // matching at 2^-level of the colour resolution
+  PlaneSweepOptions sweep;  // hypotheses, cost, depth prior, sigma model
+  // Photometric refinement of each (reference, neighbour) relative pose before matching
+  // (worker/dense/pose_refinement.h), using the reference's sensor depth; the given poses stay the
+  // key frames' poses in the world (fusion uses them).
+  bool refine_poses = true;
+  PoseRefinementOptions pose_refinement;
+  int neighbours = 4;                   // matched neighbours per reference (>= 2 for consistency)
+  double min_baseline = 0.03;           // metres
+  double max_viewing_angle_deg = 30.0;  // between the optical axes
+  int min_consistent_views = 3;         // views agreeing on a depth, the reference included
+  double consistency_sigmas = 2.0;      // agreement bound in combined sigmas ...
+  double consistency_floor = 0.005;     // ... plus this share of the depth
+  double max_relative_sigma = 0.04;     // consistent depths with sigma_z / z above are not fused
+  double sensor_depth_max = 4.0;        // metres: the depth model's range (its TSDF depth_max)
+  double near_margin = 0.1;             // metres below sensor_depth_max that stay in the fine TSDF
+  float near_weight_max = 0.5;          // RGB weight cap in the depth TSDF (a sensor pixel is 1)
+  double far_voxel_size = 0.04;         // metres, the coarse TSDF for far geometry
+  double far_truncation_voxels = 5.0;   // its truncation in voxels
+  size_t far_min_triangles = 50;        // far mesh pieces smaller than this are removed
+  bool fuse_near = true;                // integrate near RGB depth into depth_model (when given)
+  int threads = 2;                      // std::threads for views, matching and consistency
+  bool keep_depth_maps = false;         // return the consistent depth maps (tools, tests)
+  bool Check(std::string* why) const;
 };
 
 struct DenseStats {
   int key_frames = 0;
-  int matched_key_frames = 0; // key frames with enough neighbours to be matched
-  long matched_pixels = 0;    // plane-sweep depths (before consistency)
-  long consistent_pixels = 0; // after the >= min_consistent_views check
-  long near_pixels_fused = 0; // into the depth model's TSDF
-  long far_pixels_fused = 0;  // into the coarse TSDF
+  int matched_key_frames = 0;             // key frames with enough neighbours to be matched
+  int matched_pairs = 0;                  // (reference, neighbour) pairs swept
+  int refined_pairs = 0;                  // ... whose relative pose the photometric refinement changed
+  double mean_rotation_change_deg = 0.0;  // mean rotation correction of the refined pairs
+  long matched_pixels = 0;                // plane-sweep depths (before consistency)
+  long consistent_pixels = 0;             // after the >= min_consistent_views check
+  long near_pixels_fused = 0;             // into the depth model's TSDF
+  long far_pixels_fused = 0;              // into the coarse TSDF
   size_t far_vertices = 0;
-  double rgb_max_range_m =
-      0.0; // 99.9th percentile distance of fused RGB points to their camera
-  double seconds_views = 0.0; // wall seconds per step
+  double rgb_max_range_m = 0.0;  // 99.9th percentile distance of fused RGB points to their camera
+  double seconds_views = 0.0;    // wall seconds per step
   double seconds_matching = 0.0;
   double seconds_consistency = 0.0;
   double seconds_fusion = 0.0;
-  double matching_cpu_seconds_per_key_frame =
-      0.0; // one thread's time per reference
+  double matching_cpu_seconds_per_key_frame = 0.0;  // one thread's time per reference
   double mean_planes = 0.0;
   std::string BriefReport() const;
 };
 
 struct DenseResult {
-  TriangleMesh far_mesh; // world metres, coloured, from the coarse TSDF
-  PinholeCamera camera;  // the working-level pinhole camera of the depth maps
+  TriangleMesh far_mesh;  // world metres, coloured, from the coarse TSDF
+  PinholeCamera camera;   // the working-level pinhole camera of the depth maps
   // With keep_depth_maps: per key frame (input order), the consistent depth map
   // (CV_32FC1 metres, 0 = none), its sigma and whether the pixel was fused
   // (CV_8UC1: 0 no, 1 near, 2 far).
@@ -139,32 +138,26 @@ struct DenseResult {
 // key frames' world frame: it masks the pixels it already explains and receives
 // the near RGB depth. Fails on inconsistent inputs (image sizes or types
 // against the calibration, bad options).
-absl::StatusOr<DenseResult>
-RunDenseEnhancement(const std::vector<KeyFrameView> &key_frames,
-                    const RgbdCalibration &calibration,
-                    const DenseOptions &options,
-                    TsdfVolume *depth_model = nullptr);
+absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>& key_frames,
+                                                const RgbdCalibration& calibration, const DenseOptions& options,
+                                                TsdfVolume* depth_model = nullptr);
 
 // The views of step 1 (exposed for tests and tools): undistorted, scaled, the
 // sensor depth carried into the colour grid.
-absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView &key_frame,
-                                           const RgbdCalibration &calibration,
-                                           int pyramid_level,
-                                           double sensor_depth_max);
+absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
+                                           int pyramid_level, double sensor_depth_max);
 
 // Indices of the neighbours of key frame `reference` (step 2), best first.
-std::vector<int>
-SelectNeighbours(const std::vector<Rigid3d> &world_from_cameras, int reference,
-                 const DenseOptions &options);
+std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,
+                                  const DenseOptions& options);
 
 // One mesh with both meshes' vertices and triangles; normals and colours are
 // kept when both have them.
-TriangleMesh MergeMeshes(const TriangleMesh &a, const TriangleMesh &b);
+TriangleMesh MergeMeshes(const TriangleMesh& a, const TriangleMesh& b);
 
 // The model's range as report.json's "mesh.max_range_m": the 99.9th percentile
 // over the vertices of the distance to the nearest camera centre (metres); 0
 // for an empty mesh or no centres.
-double MeshMaxRange(const TriangleMesh &mesh,
-                    const std::vector<Eigen::Vector3d> &camera_centres);
+double MeshMaxRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres);
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -1,13 +1,13 @@
 #include "worker/dense/dense_enhancement.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "tests/testing/synthetic_scene.h"
 #include "worker/export/ply_io.h"
@@ -16,17 +16,14 @@
 namespace rgbd {
 namespace {
 
-Rigid3d LookingAlongX(const Eigen::Vector3d &position, double yaw_deg) {
-  Eigen::Matrix3d camera_axes; // camera x = world -y, camera y = world -z,
-                               // camera z = world +x
+Rigid3d LookingAlongX(const Eigen::Vector3d& position, double yaw_deg) {
+  Eigen::Matrix3d camera_axes;  // camera x = world -y, camera y = world -z,
+                                // camera z = world +x
   camera_axes.col(0) = Eigen::Vector3d(0, -1, 0);
   camera_axes.col(1) = Eigen::Vector3d(0, 0, -1);
   camera_axes.col(2) = Eigen::Vector3d(1, 0, 0);
   Rigid3d pose = Rigid3d::Identity();
-  pose.linear() =
-      Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Eigen::Vector3d::UnitZ())
-          .toRotationMatrix() *
-      camera_axes;
+  pose.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix() * camera_axes;
   pose.translation() = position;
   return pose;
 }
@@ -38,9 +35,8 @@ constexpr double kSensorRange = 3.0;
 constexpr double kFarWallX = 6.0;
 const Eigen::Vector3d kPatchMin(2.5, -0.6, 0.8), kPatchMax(2.5, -0.2, 1.4);
 
-bool InPatch(const Eigen::Vector3d &p, double margin = 0.0) {
-  return std::abs(p.x() - kPatchMin.x()) < 0.005 &&
-         p.y() > kPatchMin.y() - margin && p.y() < kPatchMax.y() + margin &&
+bool InPatch(const Eigen::Vector3d& p, double margin = 0.0) {
+  return std::abs(p.x() - kPatchMin.x()) < 0.005 && p.y() > kPatchMin.y() - margin && p.y() < kPatchMax.y() + margin &&
          p.z() > kPatchMin.z() - margin && p.z() < kPatchMax.z() + margin;
 }
 
@@ -48,8 +44,7 @@ testing::SyntheticSceneOptions CorridorScene() {
   testing::SyntheticSceneOptions scene;
   scene.room_min = Eigen::Vector3d(-1.0, -1.5, 0.0);
   scene.room_max = Eigen::Vector3d(kFarWallX, 1.5, 2.5);
-  scene.boxes.push_back(
-      {Eigen::Vector3d(2.5, -0.8, 0.5), Eigen::Vector3d(2.9, -0.05, 1.7)});
+  scene.boxes.push_back({Eigen::Vector3d(2.5, -0.8, 0.5), Eigen::Vector3d(2.9, -0.05, 1.7)});
   scene.texture_scale = 0.3;
   scene.texture_octaves = 4;
   scene.max_depth = kSensorRange;
@@ -57,32 +52,25 @@ testing::SyntheticSceneOptions CorridorScene() {
   return scene;
 }
 
-bool Visible(const testing::SyntheticScene &scene,
-             const Rigid3d &world_from_camera, const Eigen::Vector3d &point) {
+bool Visible(const testing::SyntheticScene& scene, const Rigid3d& world_from_camera, const Eigen::Vector3d& point) {
   const Eigen::Vector3d in_camera = world_from_camera.inverse() * point;
-  if (in_camera.z() <= 0.1)
-    return false;
-  const PinholeCamera &camera = scene.options().camera;
+  if (in_camera.z() <= 0.1) return false;
+  const PinholeCamera& camera = scene.options().camera;
   const Eigen::Vector2d pixel = camera.Project(in_camera);
-  if (pixel.x() < 12 || pixel.y() < 12 || pixel.x() > camera.width - 13 ||
-      pixel.y() > camera.height - 13)
-    return false;
+  if (pixel.x() < 12 || pixel.y() < 12 || pixel.x() > camera.width - 13 || pixel.y() > camera.height - 13) return false;
   const Eigen::Vector3d offset = point - world_from_camera.translation();
-  const double distance =
-      scene.CastRay(world_from_camera.translation(), offset.normalized());
+  const double distance = scene.CastRay(world_from_camera.translation(), offset.normalized());
   return std::abs(distance - offset.norm()) < 0.01;
 }
 
 // Share of `samples` with a mesh vertex within `radius`.
-double Coverage(const TriangleMesh &mesh,
-                const std::vector<Eigen::Vector3d> &samples, double radius) {
-  if (samples.empty())
-    return 0.0;
+double Coverage(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& samples, double radius) {
+  if (samples.empty()) return 0.0;
   int covered = 0;
   const float r2 = static_cast<float>(radius * radius);
-  for (const Eigen::Vector3d &sample : samples) {
+  for (const Eigen::Vector3d& sample : samples) {
     const Eigen::Vector3f s = sample.cast<float>();
-    for (const Eigen::Vector3f &p : mesh.positions) {
+    for (const Eigen::Vector3f& p : mesh.positions) {
       if ((p - s).squaredNorm() < r2) {
         ++covered;
         break;
@@ -98,8 +86,7 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   std::vector<Rigid3d> poses;
   int index = 0;
   for (double z : {1.1, 1.4}) {
-    for (double y : {-0.3, -0.1, 0.1, 0.3})
-      poses.push_back(LookingAlongX({0.0, y, z}, (index++ % 3 - 1) * 2.0));
+    for (double y : {-0.3, -0.1, 0.1, 0.3}) poses.push_back(LookingAlongX({0.0, y, z}, (index++ % 3 - 1) * 2.0));
   }
   // Key frames; the patch is never measured (depth zeroed where the pixel's
   // surface is on it).
@@ -110,28 +97,21 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   tsdf_options.depth_max = kSensorRange;
   tsdf_options.threads = 2;
   TsdfVolume volume(tsdf_options);
-  const PinholeCamera &camera = calibration.color;
+  const PinholeCamera& camera = calibration.color;
   for (size_t i = 0; i < poses.size(); ++i) {
     RgbdFrame frame = scene.Render(poses[i], static_cast<int>(i));
     for (int v = 0; v < camera.height; ++v) {
       for (int u = 0; u < camera.width; ++u) {
-        const Eigen::Vector3d ray((u - camera.cx) / camera.fx,
-                                  (v - camera.cy) / camera.fy, 1.0);
-        const Eigen::Vector3d direction =
-            (poses[i].rotation() * ray).normalized();
-        const double distance =
-            scene.CastRay(poses[i].translation(), direction);
-        if (distance > 0 &&
-            InPatch(poses[i].translation() + distance * direction))
-          frame.depth.at<uint16_t>(v, u) = 0;
+        const Eigen::Vector3d ray((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0);
+        const Eigen::Vector3d direction = (poses[i].rotation() * ray).normalized();
+        const double distance = scene.CastRay(poses[i].translation(), direction);
+        if (distance > 0 && InPatch(poses[i].translation() + distance * direction)) frame.depth.at<uint16_t>(v, u) = 0;
       }
     }
     cv::Mat depth_m;
-    frame.depth.convertTo(depth_m, CV_32F,
-                          1.0 / calibration.depth_units_per_metre);
+    frame.depth.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
     volume.Integrate(depth_m, frame.color, camera, poses[i]);
-    key_frames.push_back(
-        {frame.color_timestamp, frame.color, frame.depth, poses[i]});
+    key_frames.push_back({frame.color_timestamp, frame.color, frame.depth, poses[i]});
   }
   MeshingOptions meshing;
   meshing.threads = 2;
@@ -142,23 +122,18 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   options.sweep.depth_max = 9.0;
   options.sensor_depth_max = kSensorRange;
   options.keep_depth_maps = true;
-  const absl::StatusOr<DenseResult> dense =
-      RunDenseEnhancement(key_frames, calibration, options, &volume);
+  const absl::StatusOr<DenseResult> dense = RunDenseEnhancement(key_frames, calibration, options, &volume);
   ASSERT_TRUE(dense.ok()) << dense.status();
   const TriangleMesh near_enhanced = ExtractMesh(volume, meshing);
   const TriangleMesh enhanced = MergeMeshes(near_enhanced, dense->far_mesh);
   ASSERT_TRUE(enhanced.IsValid());
   // For the picture in docs/dense.md: RGBD_DENSE_TEST_OUT=DIR writes both
   // meshes there.
-  if (const char *dump = std::getenv("RGBD_DENSE_TEST_OUT"); dump != nullptr) {
-    EXPECT_TRUE(
-        WritePly(std::string(dump) + "/synthetic_depth_only.ply", depth_only)
-            .ok());
-    EXPECT_TRUE(
-        WritePly(std::string(dump) + "/synthetic_enhanced.ply", enhanced).ok());
+  if (const char* dump = std::getenv("RGBD_DENSE_TEST_OUT"); dump != nullptr) {
+    EXPECT_TRUE(WritePly(std::string(dump) + "/synthetic_depth_only.ply", depth_only).ok());
+    EXPECT_TRUE(WritePly(std::string(dump) + "/synthetic_enhanced.ply", enhanced).ok());
   }
-  EXPECT_EQ(dense->stats.matched_key_frames, static_cast<int>(poses.size()))
-      << dense->stats.BriefReport();
+  EXPECT_EQ(dense->stats.matched_key_frames, static_cast<int>(poses.size())) << dense->stats.BriefReport();
   EXPECT_GT(dense->stats.near_pixels_fused, 0);
   EXPECT_GT(dense->stats.far_pixels_fused, 0);
 
@@ -167,50 +142,40 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   std::vector<double> baselines;
   for (int i = 0; i < static_cast<int>(poses.size()); ++i) {
     for (int n : SelectNeighbours(poses, i, options)) {
-      baselines.push_back(
-          (poses[n].translation() - poses[i].translation()).norm());
+      baselines.push_back((poses[n].translation() - poses[i].translation()).norm());
     }
   }
-  std::nth_element(baselines.begin(), baselines.begin() + baselines.size() / 2,
-                   baselines.end());
+  std::nth_element(baselines.begin(), baselines.begin() + baselines.size() / 2, baselines.end());
   const double baseline = baselines[baselines.size() / 2];
   const double focal = dense->camera.fx;
-  auto stereo_sigma = [&](double z) {
-    return z * z * options.sweep.disparity_sigma_px / (focal * baseline);
-  };
+  auto stereo_sigma = [&](double z) { return z * z * options.sweep.disparity_sigma_px / (focal * baseline); };
 
   // Coverage of the far wall and of the patch, from samples seen by at least 3
   // key frames.
   std::vector<Eigen::Vector3d> wall_samples, patch_samples;
-  auto seen_by_three = [&](const Eigen::Vector3d &p) {
+  auto seen_by_three = [&](const Eigen::Vector3d& p) {
     int views = 0;
-    for (const Rigid3d &pose : poses)
-      views += Visible(scene, pose, p) ? 1 : 0;
+    for (const Rigid3d& pose : poses) views += Visible(scene, pose, p) ? 1 : 0;
     return views >= 3;
   };
   for (double y = -1.3; y <= 1.3; y += 0.1) {
     for (double z = 0.2; z <= 2.3; z += 0.1) {
       const Eigen::Vector3d p(kFarWallX, y, z);
-      if (seen_by_three(p))
-        wall_samples.push_back(p);
+      if (seen_by_three(p)) wall_samples.push_back(p);
     }
   }
   for (double y = kPatchMin.y() + 0.05; y <= kPatchMax.y() - 0.05; y += 0.05) {
-    for (double z = kPatchMin.z() + 0.05; z <= kPatchMax.z() - 0.05;
-         z += 0.05) {
+    for (double z = kPatchMin.z() + 0.05; z <= kPatchMax.z() - 0.05; z += 0.05) {
       const Eigen::Vector3d p(kPatchMin.x(), y, z);
-      if (seen_by_three(p))
-        patch_samples.push_back(p);
+      if (seen_by_three(p)) patch_samples.push_back(p);
     }
   }
   ASSERT_GT(wall_samples.size(), 100u);
   ASSERT_GT(patch_samples.size(), 20u);
   const double wall_radius = 3.0 * stereo_sigma(kFarWallX), patch_radius = 0.05;
-  const double wall_depth_only =
-      Coverage(depth_only, wall_samples, wall_radius);
+  const double wall_depth_only = Coverage(depth_only, wall_samples, wall_radius);
   const double wall_enhanced = Coverage(enhanced, wall_samples, wall_radius);
-  const double patch_depth_only =
-      Coverage(depth_only, patch_samples, patch_radius);
+  const double patch_depth_only = Coverage(depth_only, patch_samples, patch_radius);
   const double patch_enhanced = Coverage(enhanced, patch_samples, patch_radius);
   EXPECT_LT(wall_depth_only, 0.02);
   EXPECT_GT(wall_enhanced, 0.85) << dense->stats.BriefReport();
@@ -222,75 +187,63 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   // voxel.
   double wall_sq = 0.0, patch_sq = 0.0;
   int wall_n = 0, patch_n = 0;
-  for (const Eigen::Vector3f &p : dense->far_mesh.positions) {
-    if (p.x() < kFarWallX - 0.5)
-      continue;
+  for (const Eigen::Vector3f& p : dense->far_mesh.positions) {
+    if (p.x() < kFarWallX - 0.5) continue;
     wall_sq += std::pow(scene.DistanceToSurface(p.cast<double>()), 2);
     ++wall_n;
   }
-  for (const Eigen::Vector3f &p : near_enhanced.positions) {
+  for (const Eigen::Vector3f& p : near_enhanced.positions) {
     const Eigen::Vector3d q = p.cast<double>();
-    if (std::abs(q.x() - kPatchMin.x()) > 0.1 ||
-        !InPatch(Eigen::Vector3d(kPatchMin.x(), q.y(), q.z()), -0.05))
+    if (std::abs(q.x() - kPatchMin.x()) > 0.1 || !InPatch(Eigen::Vector3d(kPatchMin.x(), q.y(), q.z()), -0.05))
       continue;
     patch_sq += std::pow(scene.DistanceToSurface(q), 2);
     ++patch_n;
   }
   ASSERT_GT(wall_n, 100);
   ASSERT_GT(patch_n, 20);
-  const double wall_rmse = std::sqrt(wall_sq / wall_n),
-               patch_rmse = std::sqrt(patch_sq / patch_n);
-  std::printf("far wall coverage %.3f (depth only %.3f), patch coverage %.3f "
-              "(depth only %.3f)\n"
-              "far wall RMSE %.4f m (bound %.4f), patch RMSE %.4f m (bound "
-              "%.4f + half a voxel)\n%s\n",
-              wall_enhanced, wall_depth_only, patch_enhanced, patch_depth_only,
-              wall_rmse, stereo_sigma(kFarWallX), patch_rmse, stereo_sigma(2.5),
-              dense->stats.BriefReport().c_str());
-  EXPECT_LT(wall_rmse, stereo_sigma(kFarWallX))
-      << "bound " << stereo_sigma(kFarWallX);
-  EXPECT_LT(patch_rmse, stereo_sigma(2.5) + 0.5 * tsdf_options.voxel_size)
-      << "bound " << stereo_sigma(2.5);
+  const double wall_rmse = std::sqrt(wall_sq / wall_n), patch_rmse = std::sqrt(patch_sq / patch_n);
+  std::printf(
+      "far wall coverage %.3f (depth only %.3f), patch coverage %.3f "
+      "(depth only %.3f)\n"
+      "far wall RMSE %.4f m (bound %.4f), patch RMSE %.4f m (bound "
+      "%.4f + half a voxel)\n%s\n",
+      wall_enhanced, wall_depth_only, patch_enhanced, patch_depth_only, wall_rmse, stereo_sigma(kFarWallX), patch_rmse,
+      stereo_sigma(2.5), dense->stats.BriefReport().c_str());
+  EXPECT_LT(wall_rmse, stereo_sigma(kFarWallX)) << "bound " << stereo_sigma(kFarWallX);
+  EXPECT_LT(patch_rmse, stereo_sigma(2.5) + 0.5 * tsdf_options.voxel_size) << "bound " << stereo_sigma(2.5);
 
   // Good depth is never overridden: the near model stays as accurate as the
   // depth-only one.
-  auto rmse = [&](const TriangleMesh &mesh) {
+  auto rmse = [&](const TriangleMesh& mesh) {
     double sum = 0.0;
-    for (const Eigen::Vector3f &p : mesh.positions)
-      sum += std::pow(scene.DistanceToSurface(p.cast<double>()), 2);
+    for (const Eigen::Vector3f& p : mesh.positions) sum += std::pow(scene.DistanceToSurface(p.cast<double>()), 2);
     return std::sqrt(sum / std::max<size_t>(1, mesh.num_vertices()));
   };
   EXPECT_LT(rmse(near_enhanced), 1.2 * rmse(depth_only) + 0.002);
   // Only pixels without sensor depth were fused.
   for (size_t i = 0; i < key_frames.size(); ++i) {
     const absl::StatusOr<DenseView> view =
-        PrepareDenseView(key_frames[i], calibration, options.pyramid_level,
-                         options.sensor_depth_max);
+        PrepareDenseView(key_frames[i], calibration, options.pyramid_level, options.sensor_depth_max);
     ASSERT_TRUE(view.ok());
-    cv::Mat fused_on_sensor =
-        (dense->fused_masks[i] > 0) & (view->sensor_depth > 0);
+    cv::Mat fused_on_sensor = (dense->fused_masks[i] > 0) & (view->sensor_depth > 0);
     EXPECT_EQ(cv::countNonZero(fused_on_sensor), 0);
   }
-  EXPECT_GT(MeshMaxRange(enhanced, {poses[0].translation()}),
-            MeshMaxRange(depth_only, {poses[0].translation()}) + 2.0);
+  EXPECT_GT(MeshMaxRange(enhanced, {poses[0].translation()}), MeshMaxRange(depth_only, {poses[0].translation()}) + 2.0);
 }
 
 TEST(DenseEnhancementTest, RejectsBadInput) {
   const testing::SyntheticScene scene(CorridorScene());
   KeyFrameView key_frame;
   key_frame.color = cv::Mat(10, 10, CV_8UC3);
-  EXPECT_FALSE(
-      RunDenseEnhancement({key_frame}, scene.calibration(), DenseOptions())
-          .ok());
+  EXPECT_FALSE(RunDenseEnhancement({key_frame}, scene.calibration(), DenseOptions()).ok());
   DenseOptions bad;
   bad.neighbours = 0;
   EXPECT_FALSE(RunDenseEnhancement({}, scene.calibration(), bad).ok());
   // No key frames: an empty result, not an error.
-  const absl::StatusOr<DenseResult> empty =
-      RunDenseEnhancement({}, scene.calibration(), DenseOptions());
+  const absl::StatusOr<DenseResult> empty = RunDenseEnhancement({}, scene.calibration(), DenseOptions());
   ASSERT_TRUE(empty.ok());
   EXPECT_TRUE(empty->far_mesh.empty());
 }
 
-} // namespace
-} // namespace rgbd
+}  // namespace
+}  // namespace rgbd

@@ -32,19 +32,18 @@
 //      depth-only vs enhanced.
 // Writes DIR/dense_depth_only.ply, DIR/dense_enhanced.ply, DIR/dense_far.ply
 // and prints one JSON object on stdout.
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <string>
-#include <unordered_map>
-#include <vector>
-
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
+#include <unordered_map>
+#include <vector>
 
 #include "common/dataset/associate.h"
 #include "common/dataset/dataset.h"
@@ -56,7 +55,7 @@
 
 namespace {
 
-int Fail(const std::string &message) {
+int Fail(const std::string& message) {
   std::fprintf(stderr, "dense_tool: %s\n", message.c_str());
   return 1;
 }
@@ -64,37 +63,30 @@ int Fail(const std::string &message) {
 // Points hashed into cubic cells, for "is there a point within r" queries (r <=
 // cell).
 class PointGrid {
-public:
-  PointGrid(const std::vector<Eigen::Vector3f> &points, float cell)
-      : cell_(cell) {
-    for (size_t i = 0; i < points.size(); ++i)
-      cells_[Key(Cell(points[i]))].push_back(points[i]);
+ public:
+  PointGrid(const std::vector<Eigen::Vector3f>& points, float cell) : cell_(cell) {
+    for (size_t i = 0; i < points.size(); ++i) cells_[Key(Cell(points[i]))].push_back(points[i]);
   }
   // Distance to the nearest point within one cell's reach; +inf when none.
-  float Nearest(const Eigen::Vector3f &query) const {
+  float Nearest(const Eigen::Vector3f& query) const {
     const Eigen::Vector3i c = Cell(query);
     float best = std::numeric_limits<float>::infinity();
     for (int dx = -1; dx <= 1; ++dx) {
       for (int dy = -1; dy <= 1; ++dy) {
         for (int dz = -1; dz <= 1; ++dz) {
           const auto it = cells_.find(Key(c + Eigen::Vector3i(dx, dy, dz)));
-          if (it == cells_.end())
-            continue;
-          for (const Eigen::Vector3f &p : it->second)
-            best = std::min(best, (p - query).squaredNorm());
+          if (it == cells_.end()) continue;
+          for (const Eigen::Vector3f& p : it->second) best = std::min(best, (p - query).squaredNorm());
         }
       }
     }
     return std::sqrt(best);
   }
 
-private:
-  Eigen::Vector3i Cell(const Eigen::Vector3f &p) const {
-    return (p / cell_).array().floor().cast<int>();
-  }
-  static int64_t Key(const Eigen::Vector3i &c) {
-    return (static_cast<int64_t>(c.x() & 0x1FFFFF) << 42) |
-           (static_cast<int64_t>(c.y() & 0x1FFFFF) << 21) |
+ private:
+  Eigen::Vector3i Cell(const Eigen::Vector3f& p) const { return (p / cell_).array().floor().cast<int>(); }
+  static int64_t Key(const Eigen::Vector3i& c) {
+    return (static_cast<int64_t>(c.x() & 0x1FFFFF) << 42) | (static_cast<int64_t>(c.y() & 0x1FFFFF) << 21) |
            static_cast<int64_t>(c.z() & 0x1FFFFF);
   }
   float cell_;
@@ -104,19 +96,18 @@ private:
 struct ErrorStats {
   std::vector<double> errors;
   nlohmann::json ToJson() const {
-    if (errors.empty())
-      return {{"n", 0}};
+    if (errors.empty()) return {{"n", 0}};
     std::vector<double> abs_errors;
-    double sum_sq = 0.0;
+    double sum_sq = 0.0, sum = 0.0;
     for (double e : errors) {
       abs_errors.push_back(std::abs(e));
       sum_sq += e * e;
+      sum += e;
     }
-    std::nth_element(abs_errors.begin(),
-                     abs_errors.begin() + abs_errors.size() / 2,
-                     abs_errors.end());
+    std::nth_element(abs_errors.begin(), abs_errors.begin() + abs_errors.size() / 2, abs_errors.end());
     return {{"n", errors.size()},
             {"rmse_m", std::sqrt(sum_sq / errors.size())},
+            {"mean_m", sum / errors.size()},
             {"median_abs_m", abs_errors[abs_errors.size() / 2]}};
   }
 };
@@ -125,27 +116,17 @@ struct ErrorStats {
 // between the two poses around t; the nearest pose when t is outside. `poses`
 // sorted by time. With fr1/rpy's fast rotations, the nearest 100 Hz
 // ground-truth pose is up to 5 ms off, a few tenths of a degree.
-rgbd::Rigid3d InterpolatePose(const std::vector<rgbd::StampedPose> &poses,
-                              double t) {
-  const auto after =
-      std::lower_bound(poses.begin(), poses.end(), t,
-                       [](const rgbd::StampedPose &p, double time) {
-                         return p.timestamp < time;
-                       });
-  if (after == poses.begin())
-    return poses.front().world_from_camera;
-  if (after == poses.end())
-    return poses.back().world_from_camera;
-  const rgbd::StampedPose &a = *(after - 1);
-  const rgbd::StampedPose &b = *after;
-  const double s = b.timestamp > a.timestamp
-                       ? (t - a.timestamp) / (b.timestamp - a.timestamp)
-                       : 0.0;
-  const Eigen::Quaterniond qa(a.world_from_camera.rotation()),
-      qb(b.world_from_camera.rotation());
+rgbd::Rigid3d InterpolatePose(const std::vector<rgbd::StampedPose>& poses, double t) {
+  const auto after = std::lower_bound(poses.begin(), poses.end(), t,
+                                      [](const rgbd::StampedPose& p, double time) { return p.timestamp < time; });
+  if (after == poses.begin()) return poses.front().world_from_camera;
+  if (after == poses.end()) return poses.back().world_from_camera;
+  const rgbd::StampedPose& a = *(after - 1);
+  const rgbd::StampedPose& b = *after;
+  const double s = b.timestamp > a.timestamp ? (t - a.timestamp) / (b.timestamp - a.timestamp) : 0.0;
+  const Eigen::Quaterniond qa(a.world_from_camera.rotation()), qb(b.world_from_camera.rotation());
   return rgbd::MakeRigid3d(qa.slerp(s, qb),
-                           (1 - s) * a.world_from_camera.translation() +
-                               s * b.world_from_camera.translation());
+                           (1 - s) * a.world_from_camera.translation() + s * b.world_from_camera.translation());
 }
 
 rgbd::TriangleMesh CleanMesh(rgbd::TriangleMesh mesh) {
@@ -155,63 +136,58 @@ rgbd::TriangleMesh CleanMesh(rgbd::TriangleMesh mesh) {
   return mesh;
 }
 
-} // namespace
+}  // namespace
 
-int main(int argc, char **argv) {
-  CLI::App app{"dense_tool: the range-extension experiment of the enhanced "
-               "model (issue #9)"};
+int main(int argc, char** argv) {
+  CLI::App app{
+      "dense_tool: the range-extension experiment of the enhanced "
+      "model (issue #9)"};
   std::string dataset_path = "../shared/data/tum/rgbd_dataset_freiburg1_rpy";
   std::string trajectory_path, out_dir = ".";
   double depth_cut = 1.5;
   int keyframe_every = 5, max_frames = 0, level = 1, threads = 2;
-  bool no_prior = false;
-  double time_offset = 0.0;
+  bool no_prior = false, no_refine = false;
+  double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
+  int neighbours = 4;
+  double max_refine_deg = 3.0;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
-  app.add_option("--trajectory", trajectory_path,
-                 "TUM trajectory of the colour camera (default: ground truth)");
-  app.add_option("--depth-cut", depth_cut,
-                 "ignore sensor depth beyond this (metres; 0 = no cut)");
-  app.add_option("--keyframe-every", keyframe_every,
-                 "every N-th frame is a key frame");
-  app.add_option("--max-frames", max_frames,
-                 "use at most this many frames (0 = all)");
+  app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
+  app.add_option("--depth-cut", depth_cut, "ignore sensor depth beyond this (metres; 0 = no cut)");
+  app.add_option("--keyframe-every", keyframe_every, "every N-th frame is a key frame");
+  app.add_option("--max-frames", max_frames, "use at most this many frames (0 = all)");
   app.add_option("--level", level, "matching pyramid level");
   app.add_option("--threads", threads, "threads");
-  app.add_flag("--no-depth-prior", no_prior,
-               "match without the sensor depth bounding the search");
-  app.add_option("--time-offset", time_offset,
-                 "seconds added to the frame times before the pose look-up");
+  app.add_flag("--no-depth-prior", no_prior, "match without the sensor depth bounding the search");
+  app.add_option("--min-baseline", min_baseline, "neighbour baseline lower bound (metres)");
+  app.add_option("--max-angle", max_angle, "neighbour viewing angle upper bound (degrees)");
+  app.add_option("--neighbours", neighbours, "neighbours per reference key frame");
+  app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");
+  app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
+  app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
-  if (keyframe_every < 1)
-    return Fail("--keyframe-every must be >= 1");
+  if (keyframe_every < 1) return Fail("--keyframe-every must be >= 1");
   const auto wall_start = std::chrono::steady_clock::now();
 
   rgbd::DatasetOptions dataset_options;
   dataset_options.max_frames = max_frames;
-  absl::StatusOr<rgbd::Dataset> dataset =
-      rgbd::Dataset::Open(dataset_path, dataset_options);
-  if (!dataset.ok())
-    return Fail(std::string(dataset.status().message()));
-  const rgbd::RgbdCalibration &calibration = dataset->calibration();
+  absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
+  if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
+  const rgbd::RgbdCalibration& calibration = dataset->calibration();
   std::vector<rgbd::StampedPose> poses = dataset->ground_truth();
   if (!trajectory_path.empty()) {
-    absl::StatusOr<std::vector<rgbd::StampedPose>> read =
-        rgbd::ReadTumTrajectory(trajectory_path);
-    if (!read.ok())
-      return Fail(std::string(read.status().message()));
+    absl::StatusOr<std::vector<rgbd::StampedPose>> read = rgbd::ReadTumTrajectory(trajectory_path);
+    if (!read.ok()) return Fail(std::string(read.status().message()));
     poses = *read;
   }
   if (poses.empty())
-    return Fail("no poses: the dataset has no ground truth and no --trajectory "
-                "was given");
+    return Fail(
+        "no poses: the dataset has no ground truth and no --trajectory "
+        "was given");
   std::vector<double> frame_times, pose_times;
-  for (const rgbd::FrameRecord &r : dataset->records())
-    frame_times.push_back(r.color_timestamp);
-  for (const rgbd::StampedPose &p : poses)
-    pose_times.push_back(p.timestamp);
-  const std::vector<rgbd::TimestampMatch> matches =
-      rgbd::AssociateTimestamps(frame_times, pose_times, 0.02);
+  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
+  for (const rgbd::StampedPose& p : poses) pose_times.push_back(p.timestamp);
+  const std::vector<rgbd::TimestampMatch> matches = rgbd::AssociateTimestamps(frame_times, pose_times, 0.02);
 
   // The depth model from the cut depth of every posed frame.
   const double sensor_max = depth_cut > 0 ? depth_cut : 4.0;
@@ -219,110 +195,89 @@ int main(int argc, char **argv) {
   tsdf_options.depth_max = sensor_max;
   tsdf_options.threads = threads;
   rgbd::TsdfVolume volume(tsdf_options);
-  const rgbd::PinholeCamera &camera =
-      calibration.color; // TUM depth is registered to colour
+  const rgbd::PinholeCamera& camera = calibration.color;  // TUM depth is registered to colour
   const rgbd::PinholeCamera pinhole = camera.WithoutDistortion();
   cv::Mat map_x, map_y;
-  const cv::Matx33d k(camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0,
-                      1);
-  cv::initUndistortRectifyMap(
-      k,
-      std::vector<double>(camera.distortion.begin(), camera.distortion.end()),
-      cv::noArray(), k, cv::Size(camera.width, camera.height), CV_32FC1, map_x,
-      map_y);
+  const cv::Matx33d k(camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0, 1);
+  cv::initUndistortRectifyMap(k, std::vector<double>(camera.distortion.begin(), camera.distortion.end()), cv::noArray(),
+                              k, cv::Size(camera.width, camera.height), CV_32FC1, map_x, map_y);
   std::vector<rgbd::KeyFrameView> key_frames, key_frames_uncut;
   std::vector<Eigen::Vector3d> centres;
-  const uint16_t cut_raw = static_cast<uint16_t>(
-      std::min(65535.0, sensor_max * calibration.depth_units_per_metre));
+  const uint16_t cut_raw = static_cast<uint16_t>(std::min(65535.0, sensor_max * calibration.depth_units_per_metre));
   for (size_t m = 0; m < matches.size(); ++m) {
-    absl::StatusOr<rgbd::RgbdFrame> frame =
-        dataset->LoadFrame(matches[m].first);
-    if (!frame.ok())
-      return Fail(std::string(frame.status().message()));
-    const rgbd::Rigid3d world_from_camera =
-        InterpolatePose(poses, frame_times[matches[m].first] + time_offset);
+    absl::StatusOr<rgbd::RgbdFrame> frame = dataset->LoadFrame(matches[m].first);
+    if (!frame.ok()) return Fail(std::string(frame.status().message()));
+    const rgbd::Rigid3d world_from_camera = InterpolatePose(poses, frame_times[matches[m].first] + time_offset);
     cv::Mat cut = frame->depth.clone();
     cut.setTo(0, cut > cut_raw);
     cv::Mat depth_m, depth_undistorted, colour_undistorted;
     cut.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
     cv::remap(depth_m, depth_undistorted, map_x, map_y, cv::INTER_NEAREST);
     cv::remap(frame->color, colour_undistorted, map_x, map_y, cv::INTER_LINEAR);
-    volume.Integrate(depth_undistorted, colour_undistorted, pinhole,
-                     world_from_camera);
+    volume.Integrate(depth_undistorted, colour_undistorted, pinhole, world_from_camera);
     centres.push_back(world_from_camera.translation());
     if (m % keyframe_every == 0) {
-      key_frames.push_back(
-          {frame->color_timestamp, frame->color, cut, world_from_camera});
-      key_frames_uncut.push_back({frame->color_timestamp, frame->color,
-                                  frame->depth, world_from_camera});
+      key_frames.push_back({frame->color_timestamp, frame->color, cut, world_from_camera});
+      key_frames_uncut.push_back({frame->color_timestamp, frame->color, frame->depth, world_from_camera});
     }
   }
-  const double fusion_seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() -
-                                    wall_start)
-          .count();
+  const double fusion_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   rgbd::MeshingOptions meshing;
   meshing.threads = threads;
-  const rgbd::TriangleMesh depth_only =
-      CleanMesh(rgbd::ExtractMesh(volume, meshing));
+  const rgbd::TriangleMesh depth_only = CleanMesh(rgbd::ExtractMesh(volume, meshing));
 
   rgbd::DenseOptions options;
   options.pyramid_level = level;
+  options.min_baseline = min_baseline;
+  options.max_viewing_angle_deg = max_angle;
+  options.neighbours = neighbours;
+  options.refine_poses = !no_refine;
+  options.pose_refinement.max_rotation_deg = max_refine_deg;
   options.threads = threads;
   options.sensor_depth_max = sensor_max;
   options.sweep.use_depth_prior = !no_prior;
   options.keep_depth_maps = true;
-  absl::StatusOr<rgbd::DenseResult> dense =
-      rgbd::RunDenseEnhancement(key_frames, calibration, options, &volume);
-  if (!dense.ok())
-    return Fail(std::string(dense.status().message()));
-  const rgbd::TriangleMesh near_enhanced =
-      CleanMesh(rgbd::ExtractMesh(volume, meshing));
-  const rgbd::TriangleMesh enhanced =
-      rgbd::MergeMeshes(near_enhanced, dense->far_mesh);
+  absl::StatusOr<rgbd::DenseResult> dense = rgbd::RunDenseEnhancement(key_frames, calibration, options, &volume);
+  if (!dense.ok()) return Fail(std::string(dense.status().message()));
+  const rgbd::TriangleMesh near_enhanced = CleanMesh(rgbd::ExtractMesh(volume, meshing));
+  const rgbd::TriangleMesh enhanced = rgbd::MergeMeshes(near_enhanced, dense->far_mesh);
 
   // Evaluation against the withheld (uncut) depth on the working-level grid.
   ErrorStats beyond_cut_all, beyond_cut_fused, within_3m;
+  const std::vector<double> bin_edges = {0.0, 1.0, 1.5, 2.0, 3.0, 5.0, 100.0};
+  std::vector<ErrorStats> by_depth(bin_edges.size() - 1);
   std::vector<Eigen::Vector3f> withheld_points;
-  const rgbd::PinholeCamera &grid = dense->camera;
+  const rgbd::PinholeCamera& grid = dense->camera;
   for (size_t i = 0; i < key_frames_uncut.size(); ++i) {
-    absl::StatusOr<rgbd::DenseView> truth =
-        rgbd::PrepareDenseView(key_frames_uncut[i], calibration, level, 100.0);
-    if (!truth.ok())
-      return Fail(std::string(truth.status().message()));
-    const cv::Mat &rgb = dense->depth_maps[i].depth;
-    const cv::Mat &fused = dense->fused_masks[i];
+    absl::StatusOr<rgbd::DenseView> truth = rgbd::PrepareDenseView(key_frames_uncut[i], calibration, level, 100.0);
+    if (!truth.ok()) return Fail(std::string(truth.status().message()));
+    const cv::Mat& rgb = dense->depth_maps[i].depth;
+    const cv::Mat& fused = dense->fused_masks[i];
     for (int v = 0; v < grid.height; ++v) {
       for (int u = 0; u < grid.width; ++u) {
         const float sensor = truth->sensor_depth.at<float>(v, u);
         const float z = rgb.empty() ? 0.0f : rgb.at<float>(v, u);
-        if (sensor <= 0.0f)
-          continue;
+        if (sensor <= 0.0f) continue;
         if (depth_cut > 0 && sensor > depth_cut) {
-          const Eigen::Vector3d in_camera((u - grid.cx) / grid.fx * sensor,
-                                          (v - grid.cy) / grid.fy * sensor,
-                                          sensor);
-          withheld_points.push_back(
-              (key_frames_uncut[i].world_from_camera * in_camera)
-                  .cast<float>());
+          const Eigen::Vector3d in_camera((u - grid.cx) / grid.fx * sensor, (v - grid.cy) / grid.fy * sensor, sensor);
+          withheld_points.push_back((key_frames_uncut[i].world_from_camera * in_camera).cast<float>());
           if (z > 0.0f) {
             beyond_cut_all.errors.push_back(z - sensor);
-            if (!fused.empty() && fused.at<uint8_t>(v, u) > 0)
-              beyond_cut_fused.errors.push_back(z - sensor);
+            if (!fused.empty() && fused.at<uint8_t>(v, u) > 0) beyond_cut_fused.errors.push_back(z - sensor);
           }
         }
-        if (sensor <= 3.0f && z > 0.0f)
-          within_3m.errors.push_back(z - sensor);
+        if (sensor <= 3.0f && z > 0.0f) within_3m.errors.push_back(z - sensor);
+        for (size_t b = 0; z > 0.0f && b + 1 < bin_edges.size(); ++b) {
+          if (sensor >= bin_edges[b] && sensor < bin_edges[b + 1]) by_depth[b].errors.push_back(z - sensor);
+        }
       }
     }
   }
-  auto completeness = [&](const rgbd::TriangleMesh &mesh) {
-    if (withheld_points.empty())
-      return 0.0;
+  auto completeness = [&](const rgbd::TriangleMesh& mesh) {
+    if (withheld_points.empty()) return 0.0;
     const PointGrid vertices(mesh.positions, 0.05f);
     size_t near = 0;
-    for (const Eigen::Vector3f &p : withheld_points)
-      near += vertices.Nearest(p) <= 0.05f ? 1 : 0;
+    for (const Eigen::Vector3f& p : withheld_points) near += vertices.Nearest(p) <= 0.05f ? 1 : 0;
     return static_cast<double>(near) / withheld_points.size();
   };
   // The far mesh against the withheld depth: each far vertex's distance to the
@@ -331,7 +286,7 @@ int main(int argc, char **argv) {
   size_t far_without_reference = 0;
   if (!withheld_points.empty()) {
     const PointGrid withheld(withheld_points, 0.2f);
-    for (const Eigen::Vector3f &p : dense->far_mesh.positions) {
+    for (const Eigen::Vector3f& p : dense->far_mesh.positions) {
       const float d = withheld.Nearest(p);
       if (std::isfinite(d)) {
         far_vertex_distance.errors.push_back(d);
@@ -342,17 +297,31 @@ int main(int argc, char **argv) {
   }
 
   std::filesystem::create_directories(out_dir);
-  for (const auto &[name, mesh] :
-       {std::pair<std::string, const rgbd::TriangleMesh *>{
-            "dense_depth_only.ply", &depth_only},
+  for (const auto& [name, mesh] :
+       {std::pair<std::string, const rgbd::TriangleMesh*>{"dense_depth_only.ply", &depth_only},
         {"dense_enhanced.ply", &enhanced},
         {"dense_far.ply", &dense->far_mesh}}) {
-    const absl::Status written =
-        rgbd::WritePly((std::filesystem::path(out_dir) / name).string(), *mesh);
-    if (!written.ok())
-      return Fail(std::string(written.message()));
+    const absl::Status written = rgbd::WritePly((std::filesystem::path(out_dir) / name).string(), *mesh);
+    if (!written.ok()) return Fail(std::string(written.message()));
   }
-  const rgbd::DenseStats &s = dense->stats;
+  const rgbd::DenseStats& s = dense->stats;
+  // The neighbours' baselines and viewing angles (what limits the stereo precision).
+  std::vector<double> neighbour_baselines, neighbour_angles;
+  {
+    std::vector<rgbd::Rigid3d> key_poses;
+    for (const rgbd::KeyFrameView& kf : key_frames) key_poses.push_back(kf.world_from_camera);
+    for (int i = 0; i < static_cast<int>(key_poses.size()); ++i) {
+      for (int n : rgbd::SelectNeighbours(key_poses, i, options)) {
+        neighbour_baselines.push_back((key_poses[n].translation() - key_poses[i].translation()).norm());
+        neighbour_angles.push_back(rgbd::RotationAngleDeg(key_poses[i].inverse() * key_poses[n]));
+      }
+    }
+  }
+  auto median = [](std::vector<double> values) {
+    if (values.empty()) return 0.0;
+    std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
+    return values[values.size() / 2];
+  };
   nlohmann::json report = {
       {"dataset", dataset_path},
       {"poses", trajectory_path.empty() ? "ground truth" : trajectory_path},
@@ -360,44 +329,56 @@ int main(int argc, char **argv) {
       {"key_frames", key_frames.size()},
       {"depth_cut_m", depth_cut},
       {"depth_prior", !no_prior},
+      {"pose_refinement", !no_refine},
       {"level", level},
       {"threads", threads},
+      {"neighbour_pairs", neighbour_baselines.size()},
+      {"neighbour_baseline_median_m", median(neighbour_baselines)},
+      {"neighbour_rotation_median_deg", median(neighbour_angles)},
       {"mesh",
        {{"vertices_depth_only", depth_only.num_vertices()},
         {"vertices", enhanced.num_vertices()},
         {"vertices_far", dense->far_mesh.num_vertices()},
         {"max_range_depth_only_m", rgbd::MeshMaxRange(depth_only, centres)},
         {"max_range_m", rgbd::MeshMaxRange(enhanced, centres)}}},
-      {"rgb_vs_withheld_depth",
-       {{"all_consistent", beyond_cut_all.ToJson()},
-        {"fused", beyond_cut_fused.ToJson()}}},
+      {"rgb_vs_withheld_depth", {{"all_consistent", beyond_cut_all.ToJson()}, {"fused", beyond_cut_fused.ToJson()}}},
       {"rgb_vs_depth_within_3m", within_3m.ToJson()},
+      {"rgb_vs_depth_by_sensor_depth",
+       [&] {
+         nlohmann::json bins = nlohmann::json::array();
+         for (size_t b = 0; b < by_depth.size(); ++b) {
+           nlohmann::json bin = by_depth[b].ToJson();
+           bin["from_m"] = bin_edges[b];
+           bin["to_m"] = bin_edges[b + 1];
+           bins.push_back(bin);
+         }
+         return bins;
+       }()},
       {"completeness_5cm",
        {{"withheld_pixels", withheld_points.size()},
         {"enhanced", completeness(enhanced)},
         {"depth_only", completeness(depth_only)}}},
       {"far_mesh_to_withheld_points", far_vertex_distance.ToJson()},
-      {"far_vertices_without_withheld_point_within_20cm",
-       far_without_reference},
+      {"far_vertices_without_withheld_point_within_20cm", far_without_reference},
       {"dense",
        {{"matched_key_frames", s.matched_key_frames},
         {"matched_pixels", s.matched_pixels},
+        {"matched_pairs", s.matched_pairs},
+        {"refined_pairs", s.refined_pairs},
+        {"mean_rotation_change_deg", s.mean_rotation_change_deg},
         {"consistent_pixels", s.consistent_pixels},
         {"near_pixels_fused", s.near_pixels_fused},
         {"far_pixels_fused", s.far_pixels_fused},
         {"rgb_max_range_m", s.rgb_max_range_m},
         {"mean_planes", s.mean_planes},
-        {"matching_cpu_seconds_per_key_frame",
-         s.matching_cpu_seconds_per_key_frame},
+        {"matching_cpu_seconds_per_key_frame", s.matching_cpu_seconds_per_key_frame},
         {"seconds",
          {{"views", s.seconds_views},
           {"matching", s.seconds_matching},
           {"consistency", s.seconds_consistency},
           {"fusion", s.seconds_fusion}}}}},
       {"depth_fusion_seconds", fusion_seconds},
-      {"wall_seconds", std::chrono::duration<double>(
-                           std::chrono::steady_clock::now() - wall_start)
-                           .count()}};
+      {"wall_seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count()}};
   std::printf("%s\n", report.dump(2).c_str());
   return 0;
 }

@@ -1,10 +1,9 @@
 #include "worker/dense/plane_sweep.h"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
-#include <Eigen/Core>
 
 namespace rgbd {
 namespace {
@@ -15,109 +14,82 @@ constexpr int kMaxNeighbours = 16;
 // Window sums of `in` over (2 r + 1)^2 (separable running sums, double
 // accumulators); pixels whose window leaves the image get 0. `row_sums` is
 // scratch of the same size.
-void BoxSum(const cv::Mat &in, int r, cv::Mat *row_sums, cv::Mat *out) {
+void BoxSum(const cv::Mat& in, int r, cv::Mat* row_sums, cv::Mat* out) {
   const int width = in.cols, height = in.rows;
   row_sums->create(height, width, CV_32FC1);
   out->create(height, width, CV_32FC1);
   out->setTo(0.0f);
   for (int v = 0; v < height; ++v) {
-    const float *src = in.ptr<float>(v);
-    float *dst = row_sums->ptr<float>(v);
+    const float* src = in.ptr<float>(v);
+    float* dst = row_sums->ptr<float>(v);
     double sum = 0.0;
-    for (int u = 0; u < 2 * r + 1 && u < width; ++u)
-      sum += src[u];
+    for (int u = 0; u < 2 * r + 1 && u < width; ++u) sum += src[u];
     for (int u = r; u + r < width; ++u) {
       dst[u] = static_cast<float>(sum);
-      if (u + r + 1 < width)
-        sum += src[u + r + 1] - src[u - r];
+      if (u + r + 1 < width) sum += src[u + r + 1] - src[u - r];
     }
   }
   // Vertical pass, column-wise running sums kept per column (one double per
   // column would need a buffer; summing the window directly per row is cheap
   // for small r and never allocates).
   for (int v = r; v + r < height; ++v) {
-    float *dst = out->ptr<float>(v);
+    float* dst = out->ptr<float>(v);
     for (int dv = -r; dv <= r; ++dv) {
-      const float *src = row_sums->ptr<float>(v + dv);
-      for (int u = r; u + r < width; ++u)
-        dst[u] += src[u];
+      const float* src = row_sums->ptr<float>(v + dv);
+      for (int u = r; u + r < width; ++u) dst[u] += src[u];
     }
   }
 }
 
-bool SameSize(const cv::Mat &a, const cv::Mat &b) {
-  return a.rows == b.rows && a.cols == b.cols;
-}
+bool SameSize(const cv::Mat& a, const cv::Mat& b) { return a.rows == b.rows && a.cols == b.cols; }
 
-} // namespace
+}  // namespace
 
-bool PlaneSweepOptions::Check(std::string *why) const {
-  auto fail = [why](const char *message) {
-    if (why != nullptr)
-      *why = message;
+bool PlaneSweepOptions::Check(std::string* why) const {
+  auto fail = [why](const char* message) {
+    if (why != nullptr) *why = message;
     return false;
   };
-  if (!(depth_min > 0.0) || !(depth_max > depth_min))
-    return fail("need 0 < depth_min < depth_max");
-  if (!(max_disparity_step_px > 0.0))
-    return fail("max_disparity_step_px must be positive");
-  if (min_planes < 3 || max_planes < min_planes)
-    return fail("need 3 <= min_planes <= max_planes");
-  if (window_radius < 1 || window_radius > 15)
-    return fail("window_radius must be in [1, 15]");
-  if (min_window_std < 0.0)
-    return fail("min_window_std must be >= 0");
-  if (!(max_cost > 0.0) || max_cost > 2.0)
-    return fail("max_cost must be in (0, 2]");
-  if (views_in_cost < 1 || views_in_cost > kMaxNeighbours)
-    return fail("views_in_cost must be in [1, 16]");
+  if (!(depth_min > 0.0) || !(depth_max > depth_min)) return fail("need 0 < depth_min < depth_max");
+  if (!(max_disparity_step_px > 0.0)) return fail("max_disparity_step_px must be positive");
+  if (min_planes < 3 || max_planes < min_planes) return fail("need 3 <= min_planes <= max_planes");
+  if (window_radius < 1 || window_radius > 15) return fail("window_radius must be in [1, 15]");
+  if (min_window_std < 0.0) return fail("min_window_std must be >= 0");
+  if (!(max_cost > 0.0) || max_cost > 2.0) return fail("max_cost must be in (0, 2]");
+  if (views_in_cost < 1 || views_in_cost > kMaxNeighbours) return fail("views_in_cost must be in [1, 16]");
   if (!(prior_band_relative > 0.0) || prior_band_relative >= 0.5)
     return fail("prior_band_relative must be in (0, 0.5)");
-  if (!(disparity_sigma_px > 0.0) || cost_sigma_gain < 0.0)
-    return fail("bad disparity noise model");
+  if (!(disparity_sigma_px > 0.0) || cost_sigma_gain < 0.0) return fail("bad disparity noise model");
   return true;
 }
 
-absl::StatusOr<DenseDepthMap>
-PlaneSweepDepth(const DenseView &reference,
-                const std::vector<const DenseView *> &neighbours,
-                const PlaneSweepOptions &options,
-                PlaneSweepWorkspace *workspace) {
+absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
+                                              const std::vector<const DenseView*>& neighbours,
+                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace) {
   std::string why;
-  if (!options.Check(&why))
-    return absl::InvalidArgumentError("PlaneSweepOptions: " + why);
-  if (neighbours.empty())
-    return absl::InvalidArgumentError(
-        "plane sweep needs at least one neighbour");
+  if (!options.Check(&why)) return absl::InvalidArgumentError("PlaneSweepOptions: " + why);
+  if (neighbours.empty()) return absl::InvalidArgumentError("plane sweep needs at least one neighbour");
   if (neighbours.size() > static_cast<size_t>(kMaxNeighbours)) {
-    return absl::InvalidArgumentError(
-        "plane sweep takes at most 16 neighbours");
+    return absl::InvalidArgumentError("plane sweep takes at most 16 neighbours");
   }
-  const cv::Mat &ref = reference.grey;
-  if (ref.empty() || ref.type() != CV_32FC1)
-    return absl::InvalidArgumentError("reference grey must be CV_32FC1");
-  if (ref.cols != reference.camera.width ||
-      ref.rows != reference.camera.height) {
-    return absl::InvalidArgumentError(
-        "reference grey does not match its camera");
+  const cv::Mat& ref = reference.grey;
+  if (ref.empty() || ref.type() != CV_32FC1) return absl::InvalidArgumentError("reference grey must be CV_32FC1");
+  if (ref.cols != reference.camera.width || ref.rows != reference.camera.height) {
+    return absl::InvalidArgumentError("reference grey does not match its camera");
   }
-  for (const DenseView *n : neighbours) {
+  for (const DenseView* n : neighbours) {
     if (n == nullptr || n->grey.type() != CV_32FC1 || !SameSize(n->grey, ref)) {
-      return absl::InvalidArgumentError(
-          "neighbour grey images must be CV_32FC1 of the reference's size");
+      return absl::InvalidArgumentError("neighbour grey images must be CV_32FC1 of the reference's size");
     }
   }
-  const bool has_prior =
-      options.use_depth_prior && !reference.sensor_depth.empty();
-  if (has_prior && (reference.sensor_depth.type() != CV_32FC1 ||
-                    !SameSize(reference.sensor_depth, ref))) {
-    return absl::InvalidArgumentError(
-        "sensor depth must be CV_32FC1 of the grey image's size");
+  const bool has_prior = options.use_depth_prior && !reference.sensor_depth.empty();
+  if (has_prior && (reference.sensor_depth.type() != CV_32FC1 || !SameSize(reference.sensor_depth, ref))) {
+    return absl::InvalidArgumentError("sensor depth must be CV_32FC1 of the grey image's size");
   }
 
   const int width = ref.cols, height = ref.rows, r = options.window_radius;
   const double window_n = (2.0 * r + 1) * (2.0 * r + 1);
-  PlaneSweepWorkspace &ws = *workspace;
+  PlaneSweepWorkspace& ws = *workspace;
 
   // Neighbour geometry: n_from_r and the baselines.
   const int num_neighbours = static_cast<int>(neighbours.size());
@@ -126,47 +98,40 @@ PlaneSweepDepth(const DenseView &reference,
   std::vector<double> baseline(num_neighbours);
   double max_baseline = 0.0;
   for (int i = 0; i < num_neighbours; ++i) {
-    const Rigid3d n_from_r = neighbours[i]->world_from_camera.inverse() *
-                             reference.world_from_camera;
+    const Rigid3d n_from_r = neighbours[i]->world_from_camera.inverse() * reference.world_from_camera;
     rotation[i] = n_from_r.rotation();
     translation[i] = n_from_r.translation();
     baseline[i] = translation[i].norm();
     max_baseline = std::max(max_baseline, baseline[i]);
   }
-  if (!(max_baseline > 1e-6))
-    return absl::InvalidArgumentError(
-        "the neighbours share the reference's centre");
+  if (!(max_baseline > 1e-6)) return absl::InvalidArgumentError("the neighbours share the reference's centre");
 
   // Planes uniform in inverse depth, k = 0 the farthest.
-  const double rho_min = 1.0 / options.depth_max,
-               rho_max = 1.0 / options.depth_min;
+  const double rho_min = 1.0 / options.depth_max, rho_max = 1.0 / options.depth_min;
   const double focal = 0.5 * (reference.camera.fx + reference.camera.fy);
   const double span_px = focal * max_baseline * (rho_max - rho_min);
-  const int planes = std::clamp(
-      static_cast<int>(std::ceil(span_px / options.max_disparity_step_px)) + 1,
-      options.min_planes, options.max_planes);
+  const int planes = std::clamp(static_cast<int>(std::ceil(span_px / options.max_disparity_step_px)) + 1,
+                                options.min_planes, options.max_planes);
   const double rho_step = (rho_max - rho_min) / (planes - 1);
 
   // Reference window statistics; flat windows are never matched.
   ws.warped.create(height, width, CV_32FC1);
   ws.warped_sq.create(height, width, CV_32FC1);
   for (int v = 0; v < height; ++v) {
-    const float *src = ref.ptr<float>(v);
-    float *sq = ws.warped_sq.ptr<float>(v);
-    for (int u = 0; u < width; ++u)
-      sq[u] = src[u] * src[u];
+    const float* src = ref.ptr<float>(v);
+    float* sq = ws.warped_sq.ptr<float>(v);
+    for (int u = 0; u < width; ++u) sq[u] = src[u] * src[u];
   }
   BoxSum(ref, r, &ws.row_sums, &ws.sum_warped);
   BoxSum(ws.warped_sq, r, &ws.row_sums, &ws.sum_warped_sq);
   ws.mean_ref.create(height, width, CV_32FC1);
   ws.std_ref.create(height, width, CV_32FC1);
-  const float min_var =
-      static_cast<float>(options.min_window_std * options.min_window_std);
+  const float min_var = static_cast<float>(options.min_window_std * options.min_window_std);
   for (int v = 0; v < height; ++v) {
-    const float *s = ws.sum_warped.ptr<float>(v);
-    const float *s2 = ws.sum_warped_sq.ptr<float>(v);
-    float *mean = ws.mean_ref.ptr<float>(v);
-    float *stdev = ws.std_ref.ptr<float>(v);
+    const float* s = ws.sum_warped.ptr<float>(v);
+    const float* s2 = ws.sum_warped_sq.ptr<float>(v);
+    float* mean = ws.mean_ref.ptr<float>(v);
+    float* stdev = ws.std_ref.ptr<float>(v);
     for (int u = 0; u < width; ++u) {
       const bool inside = u >= r && u + r < width && v >= r && v + r < height;
       const float m = static_cast<float>(s[u] / window_n);
@@ -181,26 +146,19 @@ PlaneSweepDepth(const DenseView &reference,
   ws.plane_lo.create(height, width, CV_32SC1);
   ws.plane_hi.create(height, width, CV_32SC1);
   for (int v = 0; v < height; ++v) {
-    int *lo = ws.plane_lo.ptr<int>(v);
-    int *hi = ws.plane_hi.ptr<int>(v);
-    const float *d = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
+    int* lo = ws.plane_lo.ptr<int>(v);
+    int* hi = ws.plane_hi.ptr<int>(v);
+    const float* d = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
     for (int u = 0; u < width; ++u) {
       lo[u] = 0;
       hi[u] = planes - 1;
       if (d != nullptr && d[u] > 0.0f) {
-        const double near_rho =
-            1.0 / (d[u] * (1.0 - options.prior_band_relative));
-        const double far_rho =
-            1.0 / (d[u] * (1.0 + options.prior_band_relative));
-        lo[u] = std::max(
-            0,
-            static_cast<int>(std::floor((far_rho - rho_min) / rho_step)) - 1);
-        hi[u] = std::min(
-            planes - 1,
-            static_cast<int>(std::ceil((near_rho - rho_min) / rho_step)) + 1);
-        if (lo[u] > hi[u])
-          lo[u] = planes,
-          hi[u] = -1; // sensor depth outside the sweep: no match
+        const double near_rho = 1.0 / (d[u] * (1.0 - options.prior_band_relative));
+        const double far_rho = 1.0 / (d[u] * (1.0 + options.prior_band_relative));
+        lo[u] = std::max(0, static_cast<int>(std::floor((far_rho - rho_min) / rho_step)) - 1);
+        hi[u] = std::min(planes - 1, static_cast<int>(std::ceil((near_rho - rho_min) / rho_step)) + 1);
+        if (lo[u] > hi[u]) lo[u] = planes,
+                           hi[u] = -1;  // sensor depth outside the sweep: no match
       }
     }
   }
@@ -220,13 +178,11 @@ PlaneSweepDepth(const DenseView &reference,
   ws.valid.create(height, width, CV_32FC1);
   ws.product.create(height, width, CV_32FC1);
   ws.neighbour_cost.resize(num_neighbours);
-  for (cv::Mat &cost : ws.neighbour_cost)
-    cost.create(height, width, CV_32FC1);
+  for (cv::Mat& cost : ws.neighbour_cost) cost.create(height, width, CV_32FC1);
 
   const Eigen::Matrix3d k_ref_inv = [&] {
     Eigen::Matrix3d k;
-    k << reference.camera.fx, 0, reference.camera.cx, 0, reference.camera.fy,
-        reference.camera.cy, 0, 0, 1;
+    k << reference.camera.fx, 0, reference.camera.cx, 0, reference.camera.fy, reference.camera.cy, 0, 0, 1;
     return Eigen::Matrix3d(k.inverse());
   }();
   const int views_in_cost = std::min(options.views_in_cost, num_neighbours);
@@ -234,39 +190,33 @@ PlaneSweepDepth(const DenseView &reference,
   for (int k = 0; k < planes; ++k) {
     const double rho = rho_min + k * rho_step;
     for (int i = 0; i < num_neighbours; ++i) {
-      const DenseView &nb = *neighbours[i];
+      const DenseView& nb = *neighbours[i];
       Eigen::Matrix3d k_nb;
-      k_nb << nb.camera.fx, 0, nb.camera.cx, 0, nb.camera.fy, nb.camera.cy, 0,
-          0, 1;
+      k_nb << nb.camera.fx, 0, nb.camera.cx, 0, nb.camera.fy, nb.camera.cy, 0, 0, 1;
       // H = K_n (R + t n^T rho) K_r^-1 with n = (0, 0, 1).
       Eigen::Matrix3d plane_part = rotation[i];
       plane_part.col(2) += translation[i] * rho;
       const Eigen::Matrix3d h = k_nb * plane_part * k_ref_inv;
-      const float max_x = static_cast<float>(width - 1),
-                  max_y = static_cast<float>(height - 1);
+      const float max_x = static_cast<float>(width - 1), max_y = static_cast<float>(height - 1);
       for (int v = 0; v < height; ++v) {
-        const float *ref_row = ref.ptr<float>(v);
-        float *warped = ws.warped.ptr<float>(v);
-        float *warped_sq = ws.warped_sq.ptr<float>(v);
-        float *product = ws.product.ptr<float>(v);
-        float *valid = ws.valid.ptr<float>(v);
+        const float* ref_row = ref.ptr<float>(v);
+        float* warped = ws.warped.ptr<float>(v);
+        float* warped_sq = ws.warped_sq.ptr<float>(v);
+        float* product = ws.product.ptr<float>(v);
+        float* valid = ws.valid.ptr<float>(v);
         Eigen::Vector3d p = h * Eigen::Vector3d(0.0, v, 1.0);
         const Eigen::Vector3d step = h.col(0);
         for (int u = 0; u < width; ++u, p += step) {
-          const float x = static_cast<float>(p.x() / p.z()),
-                      y = static_cast<float>(p.y() / p.z());
-          if (!(p.z() > 0.0) ||
-              !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
+          const float x = static_cast<float>(p.x() / p.z()), y = static_cast<float>(p.y() / p.z());
+          if (!(p.z() > 0.0) || !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
             warped[u] = warped_sq[u] = product[u] = valid[u] = 0.0f;
             continue;
           }
-          const int x0 = std::min(static_cast<int>(x), width - 2),
-                    y0 = std::min(static_cast<int>(y), height - 2);
+          const int x0 = std::min(static_cast<int>(x), width - 2), y0 = std::min(static_cast<int>(y), height - 2);
           const float ax = x - x0, ay = y - y0;
-          const float *row0 = nb.grey.ptr<float>(y0) + x0;
-          const float *row1 = nb.grey.ptr<float>(y0 + 1) + x0;
-          const float value = (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) +
-                              ay * ((1 - ax) * row1[0] + ax * row1[1]);
+          const float* row0 = nb.grey.ptr<float>(y0) + x0;
+          const float* row1 = nb.grey.ptr<float>(y0 + 1) + x0;
+          const float value = (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) + ay * ((1 - ax) * row1[0] + ax * row1[1]);
           warped[u] = value;
           warped_sq[u] = value * value;
           product[u] = value * ref_row[u];
@@ -278,38 +228,34 @@ PlaneSweepDepth(const DenseView &reference,
       BoxSum(ws.product, r, &ws.row_sums, &ws.sum_product);
       BoxSum(ws.valid, r, &ws.row_sums, &ws.sum_valid);
       for (int v = 0; v < height; ++v) {
-        const float *sj = ws.sum_warped.ptr<float>(v);
-        const float *sjj = ws.sum_warped_sq.ptr<float>(v);
-        const float *sij = ws.sum_product.ptr<float>(v);
-        const float *sv = ws.sum_valid.ptr<float>(v);
-        const float *mean_i = ws.mean_ref.ptr<float>(v);
-        const float *std_i = ws.std_ref.ptr<float>(v);
-        float *cost = ws.neighbour_cost[i].ptr<float>(v);
+        const float* sj = ws.sum_warped.ptr<float>(v);
+        const float* sjj = ws.sum_warped_sq.ptr<float>(v);
+        const float* sij = ws.sum_product.ptr<float>(v);
+        const float* sv = ws.sum_valid.ptr<float>(v);
+        const float* mean_i = ws.mean_ref.ptr<float>(v);
+        const float* std_i = ws.std_ref.ptr<float>(v);
+        float* cost = ws.neighbour_cost[i].ptr<float>(v);
         for (int u = 0; u < width; ++u) {
           cost[u] = kNaN;
-          if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5)
-            continue;
+          if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5) continue;
           const float mean_j = static_cast<float>(sj[u] / window_n);
-          const float var_j =
-              static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
-          if (var_j < min_var)
-            continue;
-          const float cov =
-              static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
+          const float var_j = static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
+          if (var_j < min_var) continue;
+          const float cov = static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
           cost[u] = 1.0f - cov / (std_i[u] * std::sqrt(var_j));
         }
       }
     }
     // Aggregate over the neighbours and update the running minimum.
     for (int v = 0; v < height; ++v) {
-      const int *lo = ws.plane_lo.ptr<int>(v);
-      const int *hi = ws.plane_hi.ptr<int>(v);
-      float *best = ws.best_cost.ptr<float>(v);
-      float *before = ws.cost_before.ptr<float>(v);
-      float *after = ws.cost_after.ptr<float>(v);
-      float *previous = ws.previous_cost.ptr<float>(v);
-      int *best_plane = ws.best_plane.ptr<int>(v);
-      int *best_neighbour = ws.best_neighbour.ptr<int>(v);
+      const int* lo = ws.plane_lo.ptr<int>(v);
+      const int* hi = ws.plane_hi.ptr<int>(v);
+      float* best = ws.best_cost.ptr<float>(v);
+      float* before = ws.cost_before.ptr<float>(v);
+      float* after = ws.cost_after.ptr<float>(v);
+      float* previous = ws.previous_cost.ptr<float>(v);
+      int* best_plane = ws.best_plane.ptr<int>(v);
+      int* best_neighbour = ws.best_neighbour.ptr<int>(v);
       for (int u = 0; u < width; ++u) {
         float aggregated = kNaN;
         int lowest_neighbour = -1;
@@ -318,25 +264,21 @@ PlaneSweepDepth(const DenseView &reference,
           int count = 0;
           for (int i = 0; i < num_neighbours; ++i) {
             const float c = ws.neighbour_cost[i].ptr<float>(v)[u];
-            if (std::isnan(c))
-              continue;
+            if (std::isnan(c)) continue;
             // Insertion into the sorted list of the lowest costs.
             int j = std::min(count, views_in_cost - 1);
-            if (count == views_in_cost && c >= lowest[j])
-              continue;
+            if (count == views_in_cost && c >= lowest[j]) continue;
             while (j > 0 && lowest[j - 1] > c) {
               lowest[j] = lowest[j - 1];
               --j;
             }
             lowest[j] = c;
-            if (j == 0)
-              lowest_neighbour = i;
+            if (j == 0) lowest_neighbour = i;
             count = std::min(count + 1, views_in_cost);
           }
           if (count > 0) {
             float sum = 0.0f;
-            for (int j = 0; j < count; ++j)
-              sum += lowest[j];
+            for (int j = 0; j < count; ++j) sum += lowest[j];
             aggregated = sum / count;
           }
         }
@@ -360,30 +302,27 @@ PlaneSweepDepth(const DenseView &reference,
   result.sigma = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
   result.cost = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
   for (int v = 0; v < height; ++v) {
-    const float *best = ws.best_cost.ptr<float>(v);
-    const float *before = ws.cost_before.ptr<float>(v);
-    const float *after = ws.cost_after.ptr<float>(v);
-    const int *best_plane = ws.best_plane.ptr<int>(v);
-    const int *best_neighbour = ws.best_neighbour.ptr<int>(v);
-    const int *lo = ws.plane_lo.ptr<int>(v);
-    const int *hi = ws.plane_hi.ptr<int>(v);
-    float *depth = result.depth.ptr<float>(v);
-    float *sigma = result.sigma.ptr<float>(v);
-    float *cost = result.cost.ptr<float>(v);
+    const float* best = ws.best_cost.ptr<float>(v);
+    const float* before = ws.cost_before.ptr<float>(v);
+    const float* after = ws.cost_after.ptr<float>(v);
+    const int* best_plane = ws.best_plane.ptr<int>(v);
+    const int* best_neighbour = ws.best_neighbour.ptr<int>(v);
+    const int* lo = ws.plane_lo.ptr<int>(v);
+    const int* hi = ws.plane_hi.ptr<int>(v);
+    float* depth = result.depth.ptr<float>(v);
+    float* sigma = result.sigma.ptr<float>(v);
+    float* cost = result.cost.ptr<float>(v);
     for (int u = 0; u < width; ++u) {
       const int k = best_plane[u];
-      if (k < 0 || !(best[u] <= options.max_cost))
-        continue;
+      if (k < 0 || !(best[u] <= options.max_cost)) continue;
       const bool bounded = lo[u] > 0 || hi[u] < planes - 1;
       double offset = 0.0;
       if (!std::isnan(before[u]) && !std::isnan(after[u])) {
         const double curvature = before[u] - 2.0 * best[u] + after[u];
-        if (curvature > 1e-6)
-          offset =
-              std::clamp(0.5 * (before[u] - after[u]) / curvature, -0.5, 0.5);
+        if (curvature > 1e-6) offset = std::clamp(0.5 * (before[u] - after[u]) / curvature, -0.5, 0.5);
       } else if (!bounded) {
-        continue; // a minimum at the end of the whole sweep: the surface is
-                  // outside it
+        continue;  // a minimum at the end of the whole sweep: the surface is
+                   // outside it
       }
       const double rho = rho_min + (k + offset) * rho_step;
       double z = 1.0 / rho;
@@ -392,16 +331,12 @@ PlaneSweepDepth(const DenseView &reference,
         // depth itself stays inside the sensor's band.
         const float prior = reference.sensor_depth.at<float>(v, u);
         if (prior > 0.0f) {
-          z = std::clamp(z, prior * (1.0 - options.prior_band_relative),
-                         prior * (1.0 + options.prior_band_relative));
+          z = std::clamp(z, prior * (1.0 - options.prior_band_relative), prior * (1.0 + options.prior_band_relative));
         }
       }
-      const double b =
-          best_neighbour[u] >= 0 ? baseline[best_neighbour[u]] : max_baseline;
-      if (!(b > 1e-6))
-        continue;
-      const double sigma_px = options.disparity_sigma_px *
-                              (1.0 + options.cost_sigma_gain * best[u]);
+      const double b = best_neighbour[u] >= 0 ? baseline[best_neighbour[u]] : max_baseline;
+      if (!(b > 1e-6)) continue;
+      const double sigma_px = options.disparity_sigma_px * (1.0 + options.cost_sigma_gain * best[u]);
       depth[u] = static_cast<float>(z);
       sigma[u] = static_cast<float>(z * z * sigma_px / (focal * b));
       cost[u] = best[u];
@@ -411,4 +346,4 @@ PlaneSweepDepth(const DenseView &reference,
   return result;
 }
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -37,10 +37,9 @@
 // 2^-pyramid_level).
 #pragma once
 
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/camera.h"
@@ -49,69 +48,61 @@
 namespace rgbd {
 
 struct PlaneSweepOptions {
-  double depth_min = 0.4;  // metres, the nearest plane
-  double depth_max = 12.0; // metres, the farthest plane
-  double max_disparity_step_px =
-      1.0; // plane spacing, pixels of disparity at the longest baseline
-  int min_planes = 24; // plane count bounds
+  double depth_min = 0.4;              // metres, the nearest plane
+  double depth_max = 12.0;             // metres, the farthest plane
+  double max_disparity_step_px = 1.0;  // plane spacing, pixels of disparity at the longest baseline
+  int min_planes = 24;                 // plane count bounds
   int max_planes = 192;
-  int window_radius = 3; // ZNCC window (2 r + 1)^2, working-level pixels
-  double min_window_std =
-      3.0; // grey levels (0..255); flatter windows are not matched
-  double max_cost =
-      0.4; // matches with a higher aggregated 1 - ZNCC are dropped
-  int views_in_cost = 2; // neighbours averaged per pixel (the best ones)
-  bool use_depth_prior =
-      true; // bound the search by the sensor's depth where it exists
-  double prior_band_relative =
-      0.03; // +- band around the sensor depth (share of the depth)
-  double disparity_sigma_px = 0.25; // matching noise at cost 0, pixels
-  double cost_sigma_gain = 4.0; // growth of the matching noise with the cost
-  bool Check(std::string *why) const;
+  int window_radius = 3;              // ZNCC window (2 r + 1)^2, working-level pixels
+  double min_window_std = 3.0;        // grey levels (0..255); flatter windows are not matched
+  double max_cost = 0.4;              // matches with a higher aggregated 1 - ZNCC are dropped
+  int views_in_cost = 2;              // neighbours averaged per pixel (the best ones)
+  bool use_depth_prior = true;        // bound the search by the sensor's depth where it exists
+  double prior_band_relative = 0.03;  // +- band around the sensor depth (share of the depth)
+  double disparity_sigma_px = 0.25;   // matching noise at cost 0, pixels
+  double cost_sigma_gain = 4.0;       // growth of the matching noise with the cost
+  bool Check(std::string* why) const;
 };
 
 // One key frame prepared for matching, at the working level, undistorted.
 struct DenseView {
-  PinholeCamera camera; // pinhole (no distortion) of the working level
+  PinholeCamera camera;  // pinhole (no distortion) of the working level
   Rigid3d world_from_camera = Rigid3d::Identity();
-  cv::Mat grey;         // CV_32FC1, 0..255
-  cv::Mat color;        // CV_8UC3 BGR
-  cv::Mat sensor_depth; // CV_32FC1 metres along the optical axis, 0 = no
-                        // measurement
+  cv::Mat grey;          // CV_32FC1, 0..255
+  cv::Mat color;         // CV_8UC3 BGR
+  cv::Mat sensor_depth;  // CV_32FC1 metres along the optical axis, 0 = no
+                         // measurement
 };
 
 // A depth map of a reference view (same grid as its DenseView).
 struct DenseDepthMap {
-  cv::Mat depth;          // CV_32FC1 metres, 0 = no depth
-  cv::Mat sigma;          // CV_32FC1 metres (sigma_z above), 0 where no depth
-  cv::Mat cost;           // CV_32FC1 aggregated 1 - ZNCC at the chosen plane
-  int planes = 0;         // hypotheses tested
-  int matched_pixels = 0; // pixels with a depth
+  cv::Mat depth;           // CV_32FC1 metres, 0 = no depth
+  cv::Mat sigma;           // CV_32FC1 metres (sigma_z above), 0 where no depth
+  cv::Mat cost;            // CV_32FC1 aggregated 1 - ZNCC at the chosen plane
+  int planes = 0;          // hypotheses tested
+  int matched_pixels = 0;  // pixels with a depth
 };
 
 // Buffers reused between PlaneSweepDepth() calls of one thread, so the
 // per-pixel loops never allocate (they are re-created only when the image size
 // or neighbour count changes).
 struct PlaneSweepWorkspace {
-  cv::Mat mean_ref, std_ref; // reference window statistics (CV_32FC1)
+  cv::Mat mean_ref, std_ref;  // reference window statistics (CV_32FC1)
   cv::Mat warped, warped_sq, product,
-      valid; // one neighbour at one plane (CV_32FC1)
+      valid;  // one neighbour at one plane (CV_32FC1)
   cv::Mat sum_warped, sum_warped_sq, sum_product, sum_valid,
-      row_sums; // window sums
-  std::vector<cv::Mat>
-      neighbour_cost; // per neighbour, 1 - ZNCC at the current plane
+      row_sums;                         // window sums
+  std::vector<cv::Mat> neighbour_cost;  // per neighbour, 1 - ZNCC at the current plane
   cv::Mat best_cost, cost_before, cost_after,
-      previous_cost; // sweep state (CV_32FC1)
+      previous_cost;  // sweep state (CV_32FC1)
   cv::Mat best_plane, best_neighbour, plane_lo,
-      plane_hi; // sweep state (CV_32SC1)
+      plane_hi;  // sweep state (CV_32SC1)
 };
 
 // The depth map of `reference` from `neighbours` (at least one; all on grids of
 // the same size). Fails on empty or mismatched images and on invalid options.
-absl::StatusOr<DenseDepthMap>
-PlaneSweepDepth(const DenseView &reference,
-                const std::vector<const DenseView *> &neighbours,
-                const PlaneSweepOptions &options,
-                PlaneSweepWorkspace *workspace);
+absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
+                                              const std::vector<const DenseView*>& neighbours,
+                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace);
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -1,11 +1,11 @@
 #include "worker/dense/plane_sweep.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
-#include <vector>
-
-#include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
+#include <vector>
 
 #include "tests/testing/synthetic_scene.h"
 #include "worker/dense/dense_enhancement.h"
@@ -15,7 +15,7 @@ namespace {
 
 // A camera at `position` looking along world +x (camera x = world -y, camera y
 // = world -z).
-Rigid3d LookingAlongX(const Eigen::Vector3d &position) {
+Rigid3d LookingAlongX(const Eigen::Vector3d& position) {
   Eigen::Matrix3d rotation;
   rotation.col(0) = Eigen::Vector3d(0, -1, 0);
   rotation.col(1) = Eigen::Vector3d(0, 0, -1);
@@ -29,8 +29,7 @@ Rigid3d LookingAlongX(const Eigen::Vector3d &position) {
 testing::SyntheticSceneOptions WallScene() {
   testing::SyntheticSceneOptions scene;
   scene.room_min = Eigen::Vector3d(-1.0, -2.0, 0.0);
-  scene.room_max =
-      Eigen::Vector3d(3.0, 2.0, 2.5); // the wall facing the cameras is at x = 3
+  scene.room_max = Eigen::Vector3d(3.0, 2.0, 2.5);  // the wall facing the cameras is at x = 3
   scene.texture_scale = 0.3;
   scene.texture_octaves = 4;
   return scene;
@@ -38,11 +37,10 @@ testing::SyntheticSceneOptions WallScene() {
 
 struct Views {
   std::vector<DenseView> views;
-  std::vector<double> true_depth_of_reference; // row-major, working level
+  std::vector<double> true_depth_of_reference;  // row-major, working level
 };
 
-Views MakeViews(const testing::SyntheticScene &scene,
-                const std::vector<Rigid3d> &poses) {
+Views MakeViews(const testing::SyntheticScene& scene, const std::vector<Rigid3d>& poses) {
   Views out;
   const RgbdCalibration calibration = scene.calibration();
   for (size_t i = 0; i < poses.size(); ++i) {
@@ -50,20 +48,17 @@ Views MakeViews(const testing::SyntheticScene &scene,
     const RgbdFrame frame = scene.Render(poses[i], static_cast<int>(i));
     key_frame.color = frame.color;
     key_frame.world_from_camera = poses[i];
-    absl::StatusOr<DenseView> view =
-        PrepareDenseView(key_frame, calibration, 1, 10.0);
+    absl::StatusOr<DenseView> view = PrepareDenseView(key_frame, calibration, 1, 10.0);
     EXPECT_TRUE(view.ok()) << view.status();
     out.views.push_back(*view);
   }
-  const PinholeCamera &camera = out.views[0].camera;
+  const PinholeCamera& camera = out.views[0].camera;
   for (int v = 0; v < camera.height; ++v) {
     for (int u = 0; u < camera.width; ++u) {
-      const Eigen::Vector3d ray((u - camera.cx) / camera.fx,
-                                (v - camera.cy) / camera.fy, 1.0);
+      const Eigen::Vector3d ray((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0);
       const Eigen::Vector3d direction = poses[0].rotation() * ray.normalized();
       const double distance = scene.CastRay(poses[0].translation(), direction);
-      out.true_depth_of_reference.push_back(distance > 0 ? distance / ray.norm()
-                                                         : 0.0);
+      out.true_depth_of_reference.push_back(distance > 0 ? distance / ray.norm() : 0.0);
     }
   }
   return out;
@@ -71,17 +66,15 @@ Views MakeViews(const testing::SyntheticScene &scene,
 
 TEST(PlaneSweepTest, RecoversTheWallWithinItsUncertainty) {
   const testing::SyntheticScene scene(WallScene());
-  const std::vector<Rigid3d> poses = {
-      LookingAlongX({0.0, 0.0, 1.25}), LookingAlongX({0.0, 0.15, 1.25}),
-      LookingAlongX({0.0, -0.15, 1.25}), LookingAlongX({0.0, 0.0, 1.4})};
+  const std::vector<Rigid3d> poses = {LookingAlongX({0.0, 0.0, 1.25}), LookingAlongX({0.0, 0.15, 1.25}),
+                                      LookingAlongX({0.0, -0.15, 1.25}), LookingAlongX({0.0, 0.0, 1.4})};
   const Views views = MakeViews(scene, poses);
   PlaneSweepOptions options;
   options.depth_min = 0.8;
   options.depth_max = 8.0;
   PlaneSweepWorkspace workspace;
-  const absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(
-      views.views[0], {&views.views[1], &views.views[2], &views.views[3]},
-      options, &workspace);
+  const absl::StatusOr<DenseDepthMap> map =
+      PlaneSweepDepth(views.views[0], {&views.views[1], &views.views[2], &views.views[3]}, options, &workspace);
   ASSERT_TRUE(map.ok()) << map.status();
   const int width = map->depth.cols, height = map->depth.rows;
   int matched = 0, within_3_sigma = 0;
@@ -90,8 +83,7 @@ TEST(PlaneSweepTest, RecoversTheWallWithinItsUncertainty) {
     for (int u = 0; u < width; ++u) {
       const float z = map->depth.at<float>(v, u);
       const double truth = views.true_depth_of_reference[v * width + u];
-      if (z <= 0.0f || truth <= 0.0)
-        continue;
+      if (z <= 0.0f || truth <= 0.0) continue;
       ++matched;
       const double error = std::abs(z - truth);
       within_3_sigma += error <= 3.0 * map->sigma.at<float>(v, u) ? 1 : 0;
@@ -101,8 +93,7 @@ TEST(PlaneSweepTest, RecoversTheWallWithinItsUncertainty) {
   EXPECT_EQ(matched, map->matched_pixels);
   // Most of the textured view is matched (borders and flat windows are not).
   EXPECT_GT(matched, 0.6 * width * height);
-  std::nth_element(relative_errors.begin(),
-                   relative_errors.begin() + relative_errors.size() / 2,
+  std::nth_element(relative_errors.begin(), relative_errors.begin() + relative_errors.size() / 2,
                    relative_errors.end());
   EXPECT_LT(relative_errors[relative_errors.size() / 2], 0.01);
   // The uncertainty model holds: >= 90 % of the depths are within 3 sigma of
@@ -112,19 +103,17 @@ TEST(PlaneSweepTest, RecoversTheWallWithinItsUncertainty) {
 
 TEST(PlaneSweepTest, SensorDepthBoundsTheSearch) {
   const testing::SyntheticScene scene(WallScene());
-  const std::vector<Rigid3d> poses = {LookingAlongX({0.0, 0.0, 1.25}),
-                                      LookingAlongX({0.0, 0.15, 1.25}),
+  const std::vector<Rigid3d> poses = {LookingAlongX({0.0, 0.0, 1.25}), LookingAlongX({0.0, 0.15, 1.25}),
                                       LookingAlongX({0.0, -0.15, 1.25})};
   Views views = MakeViews(scene, poses);
   // A sensor depth 10 % too far over the left half: the search may not leave
   // its band there.
-  DenseView &reference = views.views[0];
+  DenseView& reference = views.views[0];
   const int width = reference.camera.width, height = reference.camera.height;
   reference.sensor_depth = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
   for (int v = 0; v < height; ++v) {
     for (int u = 0; u < width / 2; ++u) {
-      reference.sensor_depth.at<float>(v, u) = static_cast<float>(
-          1.1 * views.true_depth_of_reference[v * width + u]);
+      reference.sensor_depth.at<float>(v, u) = static_cast<float>(1.1 * views.true_depth_of_reference[v * width + u]);
     }
   }
   PlaneSweepOptions options;
@@ -132,15 +121,14 @@ TEST(PlaneSweepTest, SensorDepthBoundsTheSearch) {
   options.depth_max = 8.0;
   options.prior_band_relative = 0.03;
   PlaneSweepWorkspace workspace;
-  const absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(
-      reference, {&views.views[1], &views.views[2]}, options, &workspace);
+  const absl::StatusOr<DenseDepthMap> map =
+      PlaneSweepDepth(reference, {&views.views[1], &views.views[2]}, options, &workspace);
   ASSERT_TRUE(map.ok()) << map.status();
   int bounded = 0, free_matched = 0;
   for (int v = 0; v < height; ++v) {
     for (int u = 0; u < width; ++u) {
       const float z = map->depth.at<float>(v, u);
-      if (z <= 0.0f)
-        continue;
+      if (z <= 0.0f) continue;
       if (u < width / 2) {
         const float prior = reference.sensor_depth.at<float>(v, u);
         EXPECT_NEAR(z, prior, 0.0301 * prior) << u << "," << v;
@@ -159,17 +147,12 @@ TEST(PlaneSweepTest, RejectsBadInput) {
   DenseView reference;
   reference.camera = PinholeCamera().Scaled(1);
   reference.grey = cv::Mat(240, 320, CV_32FC1, cv::Scalar(0));
-  EXPECT_FALSE(
-      PlaneSweepDepth(reference, {}, PlaneSweepOptions(), &workspace).ok());
+  EXPECT_FALSE(PlaneSweepDepth(reference, {}, PlaneSweepOptions(), &workspace).ok());
   DenseView wrong_size = reference;
   wrong_size.grey = cv::Mat(100, 100, CV_32FC1, cv::Scalar(0));
-  EXPECT_FALSE(
-      PlaneSweepDepth(reference, {&wrong_size}, PlaneSweepOptions(), &workspace)
-          .ok());
+  EXPECT_FALSE(PlaneSweepDepth(reference, {&wrong_size}, PlaneSweepOptions(), &workspace).ok());
   DenseView same_centre = reference;
-  EXPECT_FALSE(PlaneSweepDepth(reference, {&same_centre}, PlaneSweepOptions(),
-                               &workspace)
-                   .ok());
+  EXPECT_FALSE(PlaneSweepDepth(reference, {&same_centre}, PlaneSweepOptions(), &workspace).ok());
   PlaneSweepOptions bad;
   bad.depth_max = bad.depth_min;
   std::string why;
@@ -177,5 +160,5 @@ TEST(PlaneSweepTest, RejectsBadInput) {
   EXPECT_FALSE(why.empty());
 }
 
-} // namespace
-} // namespace rgbd
+}  // namespace
+}  // namespace rgbd

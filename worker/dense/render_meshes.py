@@ -35,7 +35,9 @@ def splat(points, colours, eye, target, width=640, height=480, focal=420.0):
     u, v, zk, ck = u[inside], v[inside], zk[inside], ck[inside]
     order = np.argsort(-zk)  # far first, near overwrite
     image = np.full((height, width, 3), 1.0)
-    image[v[order], u[order]] = ck[order]
+    for du in (0, 1):  # 2x2 splats, so the vertex spacing does not show as gaps
+        for dv in (0, 1):
+            image[np.minimum(v[order] + dv, height - 1), np.minimum(u[order] + du, width - 1)] = ck[order]
     return image
 
 
