@@ -77,6 +77,8 @@ struct NewJob {
 struct QueueOptions {
   int64_t lease_ms = 30'000;   // a lease not renewed by a heartbeat within this expires
   int max_attempts = 3;        // leases a job may use before it fails (lease expiry or retryable failure)
+  bool status_cache = true;    // Get() from the in-memory status cache; false: every Get reads SQLite
+                               // (kept to measure against, tests/bench/jobs_benchmark.cc)
   bool Check(std::string* why) const;
 };
 

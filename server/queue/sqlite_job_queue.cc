@@ -142,6 +142,10 @@ class SqliteJobQueue : public JobQueue {
   // Served from the status cache when it holds the job (status polls are most of the traffic and
   // must not queue behind the writers' fsyncs on the database mutex); else read and remembered.
   absl::StatusOr<std::optional<JobRecord>> Get(const std::string& id) override {
+    if (!options_.status_cache) {
+      std::lock_guard lock(db_.mutex());
+      return GetLocked(id);
+    }
     {
       std::shared_lock cached(cache_mutex_);
       auto it = cache_.find(id);

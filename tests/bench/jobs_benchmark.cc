@@ -6,7 +6,9 @@
 //                       LeaseJob -> CompleteJob. Reports the round trip per job (p50/p99, ms)
 //                       and the dispatch overhead per job = wall time x workers / jobs.
 //   BM_StatusGrpc/64/I  64 concurrent pollers calling Jobs.GetJob on random jobs of the 500,
-//                       back to back (I = 0, saturation) or each every I ms (I = 20).
+//                       back to back (I = 0, saturation) or each every I ms (I = 20, 100).
+//   RGBD_BENCH_NO_CACHE=1   turns the job status cache and the token cache off (the server
+//                       before them), to compare on the same binary and machine.
 //   BM_StatusHttp/64/I  64 concurrent pollers doing GET /v1/jobs/{id} (one keep-alive
 //                       connection each). Target: p99 < 10 ms on loopback.
 //   p50/p99 are over the steady-state polls; each poller's first call (which connects) is
@@ -79,6 +81,11 @@ struct Bench {
     options.http = "127.0.0.1:0";
     options.workers = 0;
     options.drain_seconds = 1;
+    // RGBD_BENCH_NO_CACHE=1: the server as it was before the status and token caches.
+    if (const char* off = std::getenv("RGBD_BENCH_NO_CACHE"); off && std::string(off) == "1") {
+      options.queue.status_cache = false;
+      options.token_cache_ms = 0;
+    }
     auto started = ServerApp::Start(options);
     if (!started.ok()) {
       error = std::string(started.status().message());
@@ -305,9 +312,9 @@ void BM_StatusHttp(benchmark::State& state) {
 
 // Status first (the 500 jobs are queued), then dispatch drains them.
 // Args: pollers, interval between a poller's polls in ms (0: back to back).
-BENCHMARK(BM_StatusGrpc)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})
+BENCHMARK(BM_StatusGrpc)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})->Args({64, 100})
     ->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_StatusHttp)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})
+BENCHMARK(BM_StatusHttp)->ArgNames({"pollers", "interval_ms"})->Args({64, 0})->Args({64, 20})->Args({64, 100})
     ->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Dispatch)->Arg(4)->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 
