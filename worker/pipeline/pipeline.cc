@@ -1,11 +1,14 @@
 // The pipeline's stages in order (docs/pipeline.md):
-//   decode    frames are read (and decoded) one ahead by a prefetch thread, so the CPU-bound
+//   decode    frames are read (and decoded) one ahead by a prefetch thread, so
+//   the CPU-bound
 //             stages never wait for PNG/JPEG decoding;
-//   odometry  the initial pose of every frame (paper §3.4.2, first paragraph): point-to-plane ICP
-//             against the model ray-cast from the TSDF (frame-to-model, KinectFusion style);
-//   fusion    every frame's undistorted depth (eq. 9) and colour into the sparse TSDF;
-//   meshing   marching cubes, removal of small pieces, quadric decimation;
-//   export    Draco, PLY, TUM trajectories, report.json.
+//   odometry  the initial pose of every frame (paper §3.4.2, first paragraph):
+//   point-to-plane ICP
+//             against the model ray-cast from the TSDF (frame-to-model,
+//             KinectFusion style);
+//   fusion    every frame's undistorted depth (eq. 9) and colour into the
+//   sparse TSDF; meshing   marching cubes, removal of small pieces, quadric
+//   decimation; export    Draco, PLY, TUM trajectories, report.json.
 // The paper's RGB stages (§3.3, §3.4.2-3.4.4) come after odometry as they land.
 #include "worker/pipeline/pipeline.h"
 
@@ -14,6 +17,7 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -30,11 +34,11 @@
 #include "worker/export/ply_io.h"
 #include "worker/features/front_end.h"
 #include "worker/fusion/tsdf_volume.h"
-#include "worker/sfm/sfm_registration.h"
 #include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
 #include "worker/meshing/mesh_cleanup.h"
 #include "worker/odometry/depth_odometry.h"
+#include "worker/sfm/sfm_registration.h"
 
 namespace rgbd {
 namespace {
@@ -43,28 +47,31 @@ namespace fs = std::filesystem;
 
 // Seconds spent per stage, in the order stages first ran.
 class StageTimes {
- public:
-  void Add(const std::string& stage, double seconds) {
-    if (!seconds_.count(stage)) order_.push_back(stage);
+public:
+  void Add(const std::string &stage, double seconds) {
+    if (!seconds_.count(stage))
+      order_.push_back(stage);
     seconds_[stage] += seconds;
   }
   nlohmann::json ToJson() const {
     nlohmann::json json = nlohmann::json::object();
-    for (const std::string& stage : order_) json[stage] = {{"seconds", seconds_.at(stage)}};
+    for (const std::string &stage : order_)
+      json[stage] = {{"seconds", seconds_.at(stage)}};
     return json;
   }
 
- private:
+private:
   std::vector<std::string> order_;
   std::map<std::string, double> seconds_;
 };
 
-// Reads frames in order on a background thread, at most `capacity` ahead of the consumer.
-// The source is only ever called from that thread.
+// Reads frames in order on a background thread, at most `capacity` ahead of the
+// consumer. The source is only ever called from that thread.
 class FramePrefetcher {
- public:
-  FramePrefetcher(FrameSource& source, size_t count, size_t capacity)
-      : source_(source), count_(count), capacity_(capacity), thread_([this] { Run(); }) {}
+public:
+  FramePrefetcher(FrameSource &source, size_t count, size_t capacity)
+      : source_(source), count_(count), capacity_(capacity),
+        thread_([this] { Run(); }) {}
   ~FramePrefetcher() {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -75,7 +82,7 @@ class FramePrefetcher {
   }
 
   // The next frame in order, or its loading error.
-  absl::StatusOr<RgbdFrame> Next(double* decode_seconds) {
+  absl::StatusOr<RgbdFrame> Next(double *decode_seconds) {
     std::unique_lock<std::mutex> lock(mutex_);
     changed_.wait(lock, [this] { return !queue_.empty(); });
     Item item = std::move(queue_.front());
@@ -85,7 +92,7 @@ class FramePrefetcher {
     return std::move(item.frame);
   }
 
- private:
+private:
   struct Item {
     absl::StatusOr<RgbdFrame> frame;
     double seconds;
@@ -96,15 +103,18 @@ class FramePrefetcher {
       absl::StatusOr<RgbdFrame> frame = source_.LoadFrame(i);
       const bool failed = !frame.ok();
       std::unique_lock<std::mutex> lock(mutex_);
-      changed_.wait(lock, [this] { return stop_ || queue_.size() < capacity_; });
-      if (stop_) return;
+      changed_.wait(lock,
+                    [this] { return stop_ || queue_.size() < capacity_; });
+      if (stop_)
+        return;
       queue_.push_back({std::move(frame), watch.Seconds()});
       changed_.notify_all();
-      if (failed) return;
+      if (failed)
+        return;
     }
   }
 
-  FrameSource& source_;
+  FrameSource &source_;
   const size_t count_;
   const size_t capacity_;
   std::mutex mutex_;
@@ -114,31 +124,121 @@ class FramePrefetcher {
   std::thread thread_;
 };
 
+// Integrates frames into the TSDF on its own thread, so that fusing frame i
+// overlaps tracking frame i+1 (which reads only the last model prediction).
+// Drain() waits until every queued frame is in the volume: called before each
+// ray cast, it keeps frame-to-model tracking identical to the serial order.
+class FusionThread {
+public:
+  struct Item {
+    cv::Mat depth_m; // undistorted depth, metres
+    cv::Mat colour;  // raw colour (undistorted here), or empty
+    Rigid3d world_from_camera;
+  };
+  FusionThread(TsdfVolume &volume, const PinholeCamera &camera,
+               const cv::Mat &undistort_x, const cv::Mat &undistort_y)
+      : volume_(volume), camera_(camera), undistort_x_(undistort_x),
+        undistort_y_(undistort_y), thread_([this] { Run(); }) {}
+  ~FusionThread() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+  }
+  // Queues a frame; blocks while `kCapacity` frames wait already.
+  void Push(Item item) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [this] { return queue_.size() < kCapacity; });
+    queue_.push_back(std::move(item));
+    ++pending_;
+    changed_.notify_all();
+  }
+  // Blocks until every pushed frame is integrated; returns the seconds spent
+  // integrating so far.
+  double Drain() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [this] { return pending_ == 0; });
+    return seconds_;
+  }
+
+private:
+  static constexpr size_t kCapacity = 2;
+  void Run() {
+    cv::Mat colour_undistorted;
+    while (true) {
+      Item item;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        changed_.wait(lock, [this] { return stop_ || !queue_.empty(); });
+        if (queue_.empty())
+          return; // stop_ with nothing left
+        item = std::move(queue_.front());
+        queue_.pop_front();
+        changed_.notify_all();
+      }
+      Stopwatch watch;
+      if (!item.colour.empty() && !undistort_x_.empty()) {
+        cv::remap(item.colour, colour_undistorted, undistort_x_, undistort_y_,
+                  cv::INTER_LINEAR);
+      } else {
+        colour_undistorted = item.colour;
+      }
+      volume_.Integrate(item.depth_m, colour_undistorted, camera_,
+                        item.world_from_camera);
+      std::lock_guard<std::mutex> lock(mutex_);
+      seconds_ += watch.Seconds();
+      --pending_;
+      changed_.notify_all();
+    }
+  }
+
+  TsdfVolume &volume_;
+  const PinholeCamera camera_;
+  const cv::Mat &undistort_x_;
+  const cv::Mat &undistort_y_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::deque<Item> queue_;
+  size_t pending_ = 0;
+  double seconds_ = 0.0;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
 // Reports progress and turns a "stop" answer into a cancellation.
 class Progress {
- public:
-  explicit Progress(const ProgressCallback& callback) : callback_(callback) {}
+public:
+  explicit Progress(const ProgressCallback &callback) : callback_(callback) {}
   // `stage_begin`..`stage_end` is the stage's share of the overall run.
-  absl::Status Report(const std::string& stage, double fraction, double stage_begin, double stage_end) {
-    overall_ = std::max(overall_, stage_begin + (stage_end - stage_begin) * std::clamp(fraction, 0.0, 1.0));
-    if (callback_ && !callback_(stage, fraction, overall_)) return absl::CancelledError("canceled");
+  absl::Status Report(const std::string &stage, double fraction,
+                      double stage_begin, double stage_end) {
+    overall_ =
+        std::max(overall_, stage_begin + (stage_end - stage_begin) *
+                                             std::clamp(fraction, 0.0, 1.0));
+    if (callback_ && !callback_(stage, fraction, overall_))
+      return absl::CancelledError("canceled");
     return absl::OkStatus();
   }
 
- private:
-  const ProgressCallback& callback_;
+private:
+  const ProgressCallback &callback_;
   double overall_ = 0.0;
 };
 
-// The farthest a mesh vertex lies from the nearest camera centre: the model's range. The 99.9th
-// percentile, so that a handful of stray vertices do not define it.
-double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres) {
-  if (mesh.positions.empty() || camera_centres.empty()) return 0.0;
+// The farthest a mesh vertex lies from the nearest camera centre: the model's
+// range. The 99.9th percentile, so that a handful of stray vertices do not
+// define it.
+double ModelRange(const TriangleMesh &mesh,
+                  const std::vector<Eigen::Vector3d> &camera_centres) {
+  if (mesh.positions.empty() || camera_centres.empty())
+    return 0.0;
   std::vector<float> ranges;
   ranges.reserve(mesh.positions.size());
-  for (const Eigen::Vector3f& vertex : mesh.positions) {
+  for (const Eigen::Vector3f &vertex : mesh.positions) {
     double best = std::numeric_limits<double>::infinity();
-    for (const Eigen::Vector3d& centre : camera_centres) {
+    for (const Eigen::Vector3d &centre : camera_centres) {
       best = std::min(best, (vertex.cast<double>() - centre).squaredNorm());
     }
     ranges.push_back(static_cast<float>(std::sqrt(best)));
@@ -148,68 +248,85 @@ double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& 
   return ranges[k];
 }
 
-// Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as Table 4 lists the
-// registration's rotation angles.
-std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
+// Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
+// Table 4 lists the registration's rotation angles.
+std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d &r) {
   const double to_deg = 180.0 / M_PI;
-  return {std::atan2(r(2, 1), r(2, 2)) * to_deg, std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
+  return {std::atan2(r(2, 1), r(2, 2)) * to_deg,
+          std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
           std::atan2(r(1, 0), r(0, 0)) * to_deg};
 }
 
-// Key frames by the paper's baseline criterion (§3.3.2, eq. 8: baseline over 10 cm from the
-// initial poses); a rotation over 15 degrees also starts one, since a pure rotation sees new
-// surfaces without a baseline. The correspondence-ratio half of eq. 8 needs the features of §3.3.1.
-std::vector<size_t> SelectKeyframes(const std::vector<StampedPose>& poses) {
-  constexpr double kMinBaseline = 0.10;      // metres
-  constexpr double kMinRotationDeg = 15.0;   // degrees
+// Key frames by the paper's baseline criterion (§3.3.2, eq. 8: baseline over 10
+// cm from the initial poses); a rotation over 15 degrees also starts one, since
+// a pure rotation sees new surfaces without a baseline. The
+// correspondence-ratio half of eq. 8 needs the features of §3.3.1.
+std::vector<size_t> SelectKeyframes(const std::vector<StampedPose> &poses) {
+  constexpr double kMinBaseline = 0.10;    // metres
+  constexpr double kMinRotationDeg = 15.0; // degrees
   std::vector<size_t> keyframes;
   for (size_t i = 0; i < poses.size(); ++i) {
     if (keyframes.empty()) {
       keyframes.push_back(i);
       continue;
     }
-    const Rigid3d motion = poses[keyframes.back()].world_from_camera.inverse() * poses[i].world_from_camera;
-    if (motion.translation().norm() > kMinBaseline || RotationAngleDeg(motion) > kMinRotationDeg) {
+    const Rigid3d motion = poses[keyframes.back()].world_from_camera.inverse() *
+                           poses[i].world_from_camera;
+    if (motion.translation().norm() > kMinBaseline ||
+        RotationAngleDeg(motion) > kMinRotationDeg) {
       keyframes.push_back(i);
     }
   }
   return keyframes;
 }
 
-}  // namespace
+} // namespace
 
-absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
-                                           const std::string& output_dir, const ProgressCallback& callback) {
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
+                                           const PipelineOptions &options,
+                                           const std::string &output_dir,
+                                           const ProgressCallback &callback) {
   Stopwatch wall;
   std::string why;
-  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  if (!options.Check(&why))
+    return absl::InvalidArgumentError(why);
   const size_t frame_count = source.size();
-  if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
+  if (frame_count == 0)
+    return absl::InvalidArgumentError("the scan has no frames");
   std::error_code error;
   fs::create_directories(output_dir, error);
-  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
+  if (error)
+    return absl::PermissionDeniedError(
+        absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
-  const RgbdCalibration& calibration = source.calibration();
+  const RgbdCalibration &calibration = source.calibration();
   StageTimes stages;
   Progress progress(callback);
-  const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
+  const double depth_share =
+      options.no_rgb ? 0.80 : 0.55; // of the overall progress
   RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, depth_share));
 
-  // Odometry and fusion, frame by frame: frame-to-model tracking needs the model of the frames so far.
+  // Odometry and fusion, frame by frame: frame-to-model tracking needs the
+  // model of the frames so far.
   DepthOdometryOptions odometry_options;
   odometry_options.depth.depth_min = options.depth_min;
   odometry_options.depth.depth_max = options.depth_max;
   odometry_options.icp.threads = options.threads;
+  odometry_options.icp.iterations_per_level = options.icp_iterations;
   const bool frame_to_model = options.odometry_target == "model";
-  odometry_options.target_mode =
-      options.odometry_target == "keyframe" ? OdometryTargetMode::kKeyframe : OdometryTargetMode::kPreviousFrame;
+  odometry_options.target_mode = options.odometry_target == "keyframe"
+                                     ? OdometryTargetMode::kKeyframe
+                                     : OdometryTargetMode::kPreviousFrame;
   DepthOdometry odometry(calibration, odometry_options);
   RETURN_IF_ERROR(odometry.status());
   const PinholeCamera fusion_camera = odometry.undistorted_camera();
-  // The model is ray-cast on a grid 2^-model_raycast_level of the image: the ray cast is the
-  // costliest step per frame (docs/fusion.md), and projective association works on any grid.
+  // The model is ray-cast on a grid 2^-model_raycast_level of the image: the
+  // ray cast is the costliest step per frame (docs/fusion.md), and projective
+  // association works on any grid.
   const PinholeCamera model_camera =
-      options.model_raycast_level > 0 ? fusion_camera.Scaled(options.model_raycast_level) : fusion_camera;
+      options.model_raycast_level > 0
+          ? fusion_camera.Scaled(options.model_raycast_level)
+          : fusion_camera;
 
   TsdfOptions tsdf_options;
   tsdf_options.voxel_size = options.voxel_size;
@@ -217,27 +334,33 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   tsdf_options.depth_min = options.depth_min;
   tsdf_options.depth_max = options.depth_max;
   tsdf_options.threads = options.threads;
-  if (!tsdf_options.Check(&why)) return absl::InvalidArgumentError(why);
+  if (!tsdf_options.Check(&why))
+    return absl::InvalidArgumentError(why);
   TsdfVolume volume(tsdf_options);
 
-  // Colour is undistorted onto the same pinhole grid as the depth (the depth of a registered sensor
-  // shares the colour camera's pixels).
+  // Colour is undistorted onto the same pinhole grid as the depth (the depth of
+  // a registered sensor shares the colour camera's pixels).
   cv::Mat undistort_x, undistort_y;
   const bool colour_registered = calibration.depth_registered_to_color;
   if (calibration.depth.HasDistortion()) {
-    const PinholeCamera& c = calibration.depth;
+    const PinholeCamera &c = calibration.depth;
     const cv::Matx33d k(c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
-    cv::initUndistortRectifyMap(k, std::vector<double>(c.distortion.begin(), c.distortion.end()), cv::noArray(), k,
-                                cv::Size(c.width, c.height), CV_32FC1, undistort_x, undistort_y);
+    cv::initUndistortRectifyMap(
+        k, std::vector<double>(c.distortion.begin(), c.distortion.end()),
+        cv::noArray(), k, cv::Size(c.width, c.height), CV_32FC1, undistort_x,
+        undistort_y);
   }
 
   std::vector<StampedPose> trajectory;
   trajectory.reserve(frame_count);
   int fallbacks = 0;
   double inlier_fraction_sum = 0.0;
-  cv::Mat depth_m, colour_undistorted, model_grey, model_intensity;
+  cv::Mat model_grey, model_intensity;
+  RaycastResult prediction; // the last model prediction (frame-to-model)
+  Rigid3d world_from_prediction = Rigid3d::Identity();
   {
     FramePrefetcher prefetcher(source, frame_count, 4);
+    FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y);
     for (size_t i = 0; i < frame_count; ++i) {
       double decode_seconds = 0.0;
       ASSIGN_OR_RETURN(RgbdFrame frame, prefetcher.Next(&decode_seconds));
@@ -245,43 +368,54 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
 
       Stopwatch watch;
       if (frame_to_model && i > 0) {
-        // The model as the last camera sees it; its colour gives the photometric term a target
-        // (docs/odometry.md: 2.6 cm ATE with it, 4.0 cm without, on fr1/rpy).
-        const RaycastResult prediction = volume.Raycast(model_camera, odometry.world_from_camera(), colour_registered);
-        model_intensity.release();
-        if (!prediction.color_map.empty()) {
-          cv::cvtColor(prediction.color_map, model_grey, cv::COLOR_BGR2GRAY);
-          model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
+        // The model as the last camera sees it; its colour gives the
+        // photometric term a target (docs/odometry.md: 2.6 cm ATE with it, 4.0
+        // cm without, on fr1/rpy). Between ray casts the last prediction stays
+        // the target, seen from where it was cast.
+        if ((i - 1) % static_cast<size_t>(options.model_raycast_every) == 0) {
+          fusion.Drain();
+          watch.Restart(); // waiting for the fusion is the fusion's time, not
+                           // the odometry's
+          prediction = volume.Raycast(
+              model_camera, odometry.world_from_camera(), colour_registered);
+          world_from_prediction = odometry.world_from_camera();
+          model_intensity.release();
+          if (!prediction.color_map.empty()) {
+            cv::cvtColor(prediction.color_map, model_grey, cv::COLOR_BGR2GRAY);
+            model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
+          }
         }
-        RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, model_camera,
-                                                odometry.world_from_camera(), model_intensity));
+        RETURN_IF_ERROR(odometry.SetModelTarget(
+            prediction.vertex_map, prediction.normal_map, model_camera,
+            world_from_prediction, model_intensity));
       }
       ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
-      stages.Add("odometry", watch.Seconds());
       fallbacks += tracked.fell_back ? 1 : 0;
       inlier_fraction_sum += tracked.inlier_fraction;
       trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
 
-      watch.Restart();
-      odometry.UndistortedDepth(&depth_m);
-      if (!colour_registered) {
-        colour_undistorted.release();
-      } else if (!undistort_x.empty()) {
-        cv::remap(frame.color, colour_undistorted, undistort_x, undistort_y, cv::INTER_LINEAR);
-      } else {
-        colour_undistorted = frame.color;
-      }
-      volume.Integrate(depth_m, colour_undistorted, fusion_camera, tracked.world_from_camera);
-      stages.Add("fusion", watch.Seconds());
-      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, depth_share));
+      FusionThread::Item item;
+      odometry.UndistortedDepth(&item.depth_m);
+      if (colour_registered)
+        item.colour = std::move(frame.color);
+      item.world_from_camera = tracked.world_from_camera;
+      stages.Add("odometry", watch.Seconds());
+      fusion.Push(std::move(item));
+      RETURN_IF_ERROR(progress.Report("odometry",
+                                      static_cast<double>(i + 1) / frame_count,
+                                      0.0, depth_share));
     }
+    // Seconds the fusion thread spent integrating (overlapping the odometry).
+    stages.Add("fusion", fusion.Drain());
   }
 
-  // The RGB side (§3.3): SIFT, matching, F/H RANSAC, tracks, Algorithm 1 with the depth and the
-  // odometry poses, key frames by eq. 8. It reads the frames a second time (one at a time).
+  // The RGB side (§3.3): SIFT, matching, F/H RANSAC, tracks, Algorithm 1 with
+  // the depth and the odometry poses, key frames by eq. 8. It reads the frames
+  // a second time (one at a time).
   const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
   std::vector<size_t> keyframes;
-  nlohmann::json rejection = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
+  nlohmann::json rejection = {
+      {"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
   nlohmann::json rgb_report;
   nlohmann::json registration = {{"scale", 1.0},
                                  {"rotation_deg", {0.0, 0.0, 0.0}},
@@ -289,60 +423,76 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                                  {"checkpoints", 0},
                                  {"checkpoint_rmse_m", {0.0, 0.0, 0.0}},
                                  {"success", false}};
-  std::vector<StampedPose> color_trajectory;  // trajectory_rgb.txt
+  std::vector<StampedPose> color_trajectory; // trajectory_rgb.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
     std::vector<Rigid3d> world_from_color;
-    for (const StampedPose& pose : trajectory) world_from_color.push_back(pose.world_from_camera * depth_from_color);
+    for (const StampedPose &pose : trajectory)
+      world_from_color.push_back(pose.world_from_camera * depth_from_color);
     RgbFrontEndOptions front_end_options;
-    // eq. 8 alone starves a rotation-dominant scan of key frames (docs/rgb_side.md): keep
-    // consecutive key frames sharing at least 5 % of their features.
+    // eq. 8 alone starves a rotation-dominant scan of key frames
+    // (docs/rgb_side.md): keep consecutive key frames sharing at least 5 % of
+    // their features.
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
     absl::Status progress_status;
     auto load = [&](int index) -> absl::StatusOr<RgbdFrame> {
-      progress_status.Update(progress.Report("features", static_cast<double>(index) / frame_count, 0.55, 0.80));
-      if (!progress_status.ok()) return progress_status;
+      progress_status.Update(progress.Report(
+          "features", static_cast<double>(index) / frame_count, 0.55, 0.80));
+      if (!progress_status.ok())
+        return progress_status;
       return source.LoadFrame(static_cast<size_t>(index));
     };
-    auto front_end = RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration, world_from_color,
-                                    front_end_options);
+    auto front_end =
+        RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration,
+                       world_from_color, front_end_options);
     RETURN_IF_ERROR(progress_status);
     RETURN_IF_ERROR(front_end.status());
-    for (int k : front_end->key_frames) keyframes.push_back(static_cast<size_t>(k));
-    rejection = {{"matches_in", front_end->rejection.matches_in},
-                 {"rejected_ransac", front_end->rejection.rejected_ransac},
-                 {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
+    for (int k : front_end->key_frames)
+      keyframes.push_back(static_cast<size_t>(k));
+    rejection = {
+        {"matches_in", front_end->rejection.matches_in},
+        {"rejected_ransac", front_end->rejection.rejected_ransac},
+        {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
     stages.Add("features", features_watch.Seconds());
 
-    // SfM of the key frames (§3.3.2), then Algorithms 2-3 register it into the depth model and
-    // eq. 19 gives the colour cameras' absolute poses (§3.4.3).
+    // SfM of the key frames (§3.3.2), then Algorithms 2-3 register it into the
+    // depth model and eq. 19 gives the colour cameras' absolute poses (§3.4.3).
     RETURN_IF_ERROR(progress.Report("registration", 0.0, 0.80, 0.82));
     Stopwatch sfm_watch;
-    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm, RunSfmAndRegister(*front_end, world_from_color));
+    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
+                     RunSfmAndRegister(*front_end, world_from_color));
     stages.Add("registration", sfm_watch.Seconds());
     rgb_report["sfm"] = sfm.BriefReport();
     rgb_report["sfm_path"] = ToString(sfm.sfm_path);
     if (sfm.success) {
-      const Sim3d& similarity = sfm.registration.depthworld_from_sfm;
-      registration = {{"scale", similarity.scale},
-                      {"rotation_deg", RollPitchYawDeg(similarity.rotation)},
-                      {"translation_m", {similarity.translation.x(), similarity.translation.y(), similarity.translation.z()}},
-                      {"checkpoints", sfm.check_points.num_points},
-                      {"checkpoint_rmse_m", {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(), sfm.check_points.rmse.z()}},
-                      {"success", true},
-                      {"registered_keyframes", sfm.key_frames.size()},
-                      // For the seeded SfM the model's true scale is known (the normaliser of its
-                      // seed poses): a check on Algorithm 2's estimate.
-                      {"seed_scale", sfm.seed_mean_distance_m}};
+      const Sim3d &similarity = sfm.registration.depthworld_from_sfm;
+      registration = {
+          {"scale", similarity.scale},
+          {"rotation_deg", RollPitchYawDeg(similarity.rotation)},
+          {"translation_m",
+           {similarity.translation.x(), similarity.translation.y(),
+            similarity.translation.z()}},
+          {"checkpoints", sfm.check_points.num_points},
+          {"checkpoint_rmse_m",
+           {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(),
+            sfm.check_points.rmse.z()}},
+          {"success", true},
+          {"registered_keyframes", sfm.key_frames.size()},
+          // For the seeded SfM the model's true scale is known (the normaliser
+          // of its seed poses): a check on Algorithm 2's estimate.
+          {"seed_scale", sfm.seed_mean_distance_m}};
       for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
-        color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
+        color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp,
+                                    sfm.depthworld_from_camera[k]});
       }
       std::sort(color_trajectory.begin(), color_trajectory.end(),
-                [](const StampedPose& a, const StampedPose& b) { return a.timestamp < b.timestamp; });
+                [](const StampedPose &a, const StampedPose &b) {
+                  return a.timestamp < b.timestamp;
+                });
     } else {
       registration["message"] = sfm.message;
     }
@@ -358,11 +508,13 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   TriangleMesh mesh = ExtractMesh(volume, meshing_options);
   const size_t raw_vertices = mesh.num_vertices();
   ComponentOptions component_options;
-  const ComponentReport components = RemoveSmallComponents(&mesh, component_options);
+  const ComponentReport components =
+      RemoveSmallComponents(&mesh, component_options);
   DecimationReport decimation;
   if (options.decimation_error > 0) {
     DecimationOptions decimation_options;
     decimation_options.max_error = options.decimation_error;
+    decimation_options.threads = options.threads;
     decimation = Decimate(&mesh, decimation_options);
   }
   stages.Add("meshing", watch.Seconds());
@@ -375,24 +527,39 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   draco_options.position_bits = options.draco_position_bits;
   draco_options.compression_level = options.draco_compression_level;
   draco_options.normal_bits = options.draco_normal_bits;
-  ASSIGN_OR_RETURN(const std::string draco_bytes, EncodeDraco(mesh, draco_options));
-  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
+  // Draco's encoder is single-threaded: the PLY and the trajectories are
+  // written meanwhile.
+  std::future<absl::StatusOr<std::string>> draco_future =
+      std::async(std::launch::async, [&mesh, &draco_options] {
+        return EncodeDraco(mesh, draco_options);
+      });
+  const absl::Status ply_status = WritePly((out / "mesh.ply").string(), mesh);
+  ASSIGN_OR_RETURN(const std::string draco_bytes, draco_future.get());
+  RETURN_IF_ERROR(ply_status);
+  RETURN_IF_ERROR(
+      internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
   // Until the RGB stages land the enhanced model is the depth model.
-  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), draco_bytes));
-  RETURN_IF_ERROR(WritePly((out / "mesh.ply").string(), mesh));
-  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
+  RETURN_IF_ERROR(internal::WriteFileAtomically(
+      (out / "mesh_depth_only.drc").string(), draco_bytes));
+  RETURN_IF_ERROR(
+      WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 
-  // Without a registered RGB model (--no-rgb, or the registration failed), trajectory_rgb.txt holds
-  // the key frames' colour-camera poses from the depth odometry: world_from_depth * depth_from_color
-  // (eq. 19 with S = 1, R = I, t = 0); report.json "registration.success" tells which.
+  // Without a registered RGB model (--no-rgb, or the registration failed),
+  // trajectory_rgb.txt holds the key frames' colour-camera poses from the depth
+  // odometry: world_from_depth * depth_from_color (eq. 19 with S = 1, R = I, t
+  // = 0); report.json "registration.success" tells which.
   std::vector<Eigen::Vector3d> camera_centres;
   if (color_trajectory.empty()) {
     for (size_t k : keyframes) {
-      color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
+      color_trajectory.push_back(
+          {trajectory[k].timestamp,
+           trajectory[k].world_from_camera * depth_from_color});
     }
   }
-  for (const StampedPose& pose : trajectory) camera_centres.push_back(pose.world_from_camera.translation());
-  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
+  for (const StampedPose &pose : trajectory)
+    camera_centres.push_back(pose.world_from_camera.translation());
+  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(),
+                                     color_trajectory));
   stages.Add("export", watch.Seconds());
 
   const double range = ModelRange(mesh, camera_centres);
@@ -404,9 +571,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["peak_rss_mb"] = PeakRssMb();
   report["rejection"] = rejection;
   report["registration"] = registration;
-  rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
-                                        : "SIFT, Algorithm 1, key frames, SfM and registration ran; the dense RGB "
-                                          "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
+  rgb_report["status"] =
+      options.no_rgb
+          ? "not run (--no-rgb)"
+          : "SIFT, Algorithm 1, key frames, SfM and registration ran; the "
+            "dense RGB "
+            "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
   report["rgb"] = rgb_report;
   report["mesh"] = {{"vertices", mesh.positions.size()},
                     {"triangles", mesh.triangles.size()},
@@ -417,16 +587,19 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                     {"removed_components", components.removed_components},
                     {"decimation_collapses", decimation.collapses},
                     {"draco_bytes", draco_bytes.size()}};
-  report["odometry"] = {{"fallbacks", fallbacks},
-                        {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
-                        {"target", options.odometry_target}};
-  report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
+  report["odometry"] = {
+      {"fallbacks", fallbacks},
+      {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
+      {"target", options.odometry_target}};
+  report["tsdf"] = {{"blocks", volume.num_blocks()},
+                    {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();
-  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "report.json").string(), report.dump(2) + "\n"));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "report.json").string(),
+                                                report.dump(2) + "\n"));
   RETURN_IF_ERROR(progress.Report("export", 1.0, 0.95, 1.0));
   return PipelineResult{report, output_dir};
 }
 
-}  // namespace rgbd
+} // namespace rgbd
