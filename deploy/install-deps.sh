@@ -8,6 +8,7 @@ PKGS=(
   libeigen3-dev libopencv-dev libceres-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libsqlite3-dev libdraco-dev libzstd-dev libxxhash-dev libabsl-dev libpng-dev libjpeg62-turbo-dev
+  libdeflate-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libcpp-httplib-dev libssl-dev
 )

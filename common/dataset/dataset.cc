@@ -10,6 +10,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/ascii.h"
+#include "common/dataset/png_reader.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "common/dataset/associate.h"
@@ -317,9 +318,9 @@ absl::StatusOr<RgbdFrame> Dataset::LoadFrame(size_t i) const {
   for (const std::string* file : {&record.color_path, &record.depth_path}) {
     if (!fs::exists(*file)) return absl::NotFoundError(absl::StrCat("image not found: ", *file));
   }
-  frame.color = cv::imread(record.color_path, cv::IMREAD_COLOR);
+  frame.color = ReadPng(record.color_path, cv::IMREAD_COLOR);
   if (frame.color.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.color_path));
-  frame.depth = cv::imread(record.depth_path, cv::IMREAD_ANYDEPTH);
+  frame.depth = ReadPng(record.depth_path, cv::IMREAD_ANYDEPTH);
   if (frame.depth.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.depth_path));
   if (frame.depth.type() != CV_16UC1) {
     return absl::InvalidArgumentError(absl::StrCat("depth image is not 16-bit single-channel: ", record.depth_path));
