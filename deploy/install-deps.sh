@@ -11,7 +11,15 @@ PKGS=(
   libdeflate-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libcpp-httplib-dev libssl-dev
+  # The Python example client and its test (client/python), the viewer's browser test
+  # (server/api/viewer/browser_test.py: headless Chromium driven by playwright-core from npm).
+  python3-grpcio python3-protobuf python3-xxhash chromium
 )
+# npm fetches the pinned three.js at configure time (server/api/viewer) and playwright-core for
+# the browser test; the machine image may bring its own Node.js with npm, else Debian's.
+if ! command -v npm >/dev/null 2>&1; then
+  PKGS+=(npm)
+fi
 if [[ "${1:-}" == "--with-peers" ]]; then
   PKGS+=(python3-open3d python3-numpy python3-matplotlib)
 fi

@@ -28,3 +28,13 @@ if(RGBD_BUILD_BENCHMARKS AND RGBD_BUILD_TESTS)
 endif()
 rgbd_test(metrics_test SOURCES metrics_test.cc DEPS rgbd_server_app GTest::gmock)
 rgbd_test(viewer_test SOURCES viewer_test.cc DEPS rgbd_server_app PkgConfig::HTTPLIB)
+# The viewer in headless Chromium (viewer/browser_test.py: a real job, then playwright-core from
+# npm drives /usr/bin/chromium; deploy/install-deps.sh installs chromium).
+if(RGBD_BUILD_TESTS AND TARGET rgbd-worker)
+  add_test(NAME server/api/viewer_browser_test
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/viewer/browser_test.py
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(server/api/viewer_browser_test PROPERTIES TIMEOUT 900
+    LABELS "integration;browser"
+    ENVIRONMENT "RGBD_SOURCE_DIR=${PROJECT_SOURCE_DIR};RGBD_BINARY_DIR=${CMAKE_BINARY_DIR}")
+endif()

@@ -75,14 +75,16 @@ function animate() {
 }
 animate();
 
+// Starts at the first camera's viewpoint (our origin, looking along our +z: three's -z after the
+// flip), a little behind it, orbiting around the mesh's centre along that view.
 function frame(object) {
   const box = new THREE.Box3().setFromObject(object);
   if (box.isEmpty()) return;
   const centre = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3()).length();
-  controls.target.copy(centre);
-  // Look from behind the first camera (our -z, the group's +z after the flip), a little above.
-  camera.position.copy(centre).add(new THREE.Vector3(0, size * 0.25, size * 0.9));
+  const distance = Math.max(centre.length(), size * 0.25);
+  controls.target.set(0, 0, -distance);
+  camera.position.set(0, size * 0.05, size * 0.15);
   camera.near = size / 1000;
   camera.far = size * 20;
   camera.updateProjectionMatrix();
