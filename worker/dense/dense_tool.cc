@@ -149,7 +149,7 @@ int main(int argc, char** argv) {
   bool no_prior = false, no_refine = false;
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
   int neighbours = 4;
-  double max_refine_deg = 3.0;
+  double max_refine_deg = 3.0, max_relative_sigma = 0.04, far_voxel = 0.04;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
   app.add_option("--depth-cut", depth_cut, "ignore sensor depth beyond this (metres; 0 = no cut)");
@@ -163,6 +163,8 @@ int main(int argc, char** argv) {
   app.add_option("--neighbours", neighbours, "neighbours per reference key frame");
   app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");
   app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
+  app.add_option("--max-relative-sigma", max_relative_sigma, "RGB depths with sigma_z / z above are not fused");
+  app.add_option("--far-voxel", far_voxel, "voxel of the coarse TSDF for far geometry (metres)");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
@@ -232,6 +234,8 @@ int main(int argc, char** argv) {
   options.max_viewing_angle_deg = max_angle;
   options.neighbours = neighbours;
   options.refine_poses = !no_refine;
+  options.max_relative_sigma = max_relative_sigma;
+  options.far_voxel_size = far_voxel;
   options.pose_refinement.max_rotation_deg = max_refine_deg;
   options.threads = threads;
   options.sensor_depth_max = sensor_max;
