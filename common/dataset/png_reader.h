@@ -7,11 +7,10 @@
 // back to OpenCV.
 #pragma once
 
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 #include <string_view>
-
-#include <opencv2/core.hpp>
 
 namespace rgbd {
 
@@ -26,6 +25,6 @@ std::optional<cv::Mat> DecodePngFast(std::string_view bytes);
 // where it declines. `flags` is cv::IMREAD_COLOR or cv::IMREAD_ANYDEPTH; a
 // fast-path result of the other kind (e.g. a grey image asked for as colour)
 // also falls back. Empty Mat on failure, like imread.
-cv::Mat ReadPng(const std::string &path, int flags);
+cv::Mat ReadPng(const std::string& path, int flags);
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -23,30 +23,25 @@
 namespace rgbd {
 
 struct DecimationOptions {
-  double max_error =
-      0.005; // metres: bound on the distance to the original planes
-  size_t target_triangles =
-      0; // also stop when this few triangles remain (0 = no target)
-  bool preserve_boundary = true; // add the boundary constraint planes
-  double max_normal_change_deg =
-      45.0; // reject collapses that turn a face normal more
+  double max_error = 0.005;             // metres: bound on the distance to the original planes
+  size_t target_triangles = 0;          // also stop when this few triangles remain (0 = no target)
+  bool preserve_boundary = true;        // add the boundary constraint planes
+  double max_normal_change_deg = 45.0;  // reject collapses that turn a face normal more
   // Threads (0 = the cores). Meshes of at least 2 * min_triangles_per_part
   // triangles are cut into up to `threads` slabs decimated in parallel, their
   // shared vertices kept fixed (decimate.cc).
   int threads = 1;
   size_t min_triangles_per_part = 100000;
-  bool Check(std::string *why) const;
+  bool Check(std::string* why) const;
 };
 
 struct DecimationReport {
   size_t vertices_before = 0, triangles_before = 0;
   size_t vertices_after = 0, triangles_after = 0;
   size_t collapses = 0;
-  double max_collapse_error =
-      0.0; // metres, sqrt of the largest accepted quadric cost
+  double max_collapse_error = 0.0;  // metres, sqrt of the largest accepted quadric cost
 };
 
-DecimationReport Decimate(TriangleMesh *mesh,
-                          const DecimationOptions &options = {});
+DecimationReport Decimate(TriangleMesh* mesh, const DecimationOptions& options = {});
 
-} // namespace rgbd
+}  // namespace rgbd

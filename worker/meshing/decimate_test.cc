@@ -11,15 +11,11 @@ namespace {
 
 // Largest distance from the decimated surface (its vertices, edge midpoints and
 // triangle centroids) to the analytic sphere.
-double MaxDistanceToSphere(const TriangleMesh &mesh,
-                           const Eigen::Vector3d &center, double radius) {
+double MaxDistanceToSphere(const TriangleMesh& mesh, const Eigen::Vector3d& center, double radius) {
   double worst = 0.0;
-  auto check = [&](const Eigen::Vector3d &p) {
-    worst = std::max(worst, std::abs((p - center).norm() - radius));
-  };
-  for (const auto &t : mesh.triangles) {
-    const Eigen::Vector3d a = mesh.positions[t[0]].cast<double>(),
-                          b = mesh.positions[t[1]].cast<double>(),
+  auto check = [&](const Eigen::Vector3d& p) { worst = std::max(worst, std::abs((p - center).norm() - radius)); };
+  for (const auto& t : mesh.triangles) {
+    const Eigen::Vector3d a = mesh.positions[t[0]].cast<double>(), b = mesh.positions[t[1]].cast<double>(),
                           c = mesh.positions[t[2]].cast<double>();
     check(a);
     check(0.5 * (a + b));
@@ -33,8 +29,7 @@ double MaxDistanceToSphere(const TriangleMesh &mesh,
 TEST(DecimateTest, SphereKeepsItsErrorBelowTheBound) {
   const Eigen::Vector3d center(0.0, 0.0, 0.0);
   const double radius = 0.3;
-  TriangleMesh mesh =
-      ExtractMesh(internal::SphereVolume(center, radius, 0.01, 0.04));
+  TriangleMesh mesh = ExtractMesh(internal::SphereVolume(center, radius, 0.01, 0.04));
   const double original_error = MaxDistanceToSphere(mesh, center, radius);
   for (const double bound : {0.001, 0.005}) {
     TriangleMesh decimated = mesh;
@@ -48,12 +43,9 @@ TEST(DecimateTest, SphereKeepsItsErrorBelowTheBound) {
     // The bound is on plane distances; on the curved sphere the surface between
     // the vertices stays within it too (plus the marching-cubes error it
     // started with).
-    EXPECT_LT(MaxDistanceToSphere(decimated, center, radius),
-              bound + original_error)
-        << bound;
+    EXPECT_LT(MaxDistanceToSphere(decimated, center, radius), bound + original_error) << bound;
     // Still a closed, consistently oriented sphere.
-    const internal::MeshTopology topology =
-        internal::AnalyseTopology(decimated);
+    const internal::MeshTopology topology = internal::AnalyseTopology(decimated);
     EXPECT_EQ(topology.boundary_edges, 0u);
     EXPECT_EQ(topology.non_manifold_edges, 0u);
     EXPECT_EQ(topology.inconsistent_edges, 0u);
@@ -77,19 +69,17 @@ TEST(DecimateTest, PlaneCollapsesToFewTrianglesAndKeepsItsBoundary) {
   TsdfOptions tsdf;
   tsdf.threads = 2;
   TsdfVolume volume(tsdf);
-  const Rigid3d view = internal::LookAt(Eigen::Vector3d(0.013, 0.021, 1.0),
-                                        Eigen::Vector3d(0.013, 0.021, 0.0),
+  const Rigid3d view = internal::LookAt(Eigen::Vector3d(0.013, 0.021, 1.0), Eigen::Vector3d(0.013, 0.021, 0.0),
                                         Eigen::Vector3d(0, 1, 0));
   volume.Integrate(scene.RenderDepth(camera, view), cv::Mat(), camera, view);
   TriangleMesh mesh = ExtractMesh(volume);
   ASSERT_GT(mesh.num_triangles(), 10000u);
   const Eigen::Vector3f lo = mesh.BoundsMin(), hi = mesh.BoundsMax();
   DecimationOptions options;
-  options.max_error = 0.005; // half a voxel
+  options.max_error = 0.005;  // half a voxel
   const DecimationReport report = Decimate(&mesh, options);
   EXPECT_LT(mesh.num_triangles(), report.triangles_before / 20);
-  for (const auto &p : mesh.positions)
-    EXPECT_LT(std::abs(p.z()), 0.005f + 1e-4f);
+  for (const auto& p : mesh.positions) EXPECT_LT(std::abs(p.z()), 0.005f + 1e-4f);
   // The outline keeps its extent within the bound.
   EXPECT_NEAR(mesh.BoundsMin().x(), lo.x(), 0.005);
   EXPECT_NEAR(mesh.BoundsMax().x(), hi.x(), 0.005);
@@ -102,8 +92,7 @@ TEST(DecimateTest, PlaneCollapsesToFewTrianglesAndKeepsItsBoundary) {
 }
 
 TEST(DecimateTest, ZeroBoundOnlyRemovesExactlyCoplanarDetail) {
-  TriangleMesh mesh = ExtractMesh(
-      internal::SphereVolume(Eigen::Vector3d::Zero(), 0.2, 0.01, 0.04));
+  TriangleMesh mesh = ExtractMesh(internal::SphereVolume(Eigen::Vector3d::Zero(), 0.2, 0.01, 0.04));
   const size_t before = mesh.num_triangles();
   DecimationOptions options;
   options.max_error = 0.0;
@@ -123,8 +112,7 @@ TEST(DecimateTest, ZeroBoundOnlyRemovesExactlyCoplanarDetail) {
 TEST(DecimateTest, InPartsKeepsTheSphereClosedAndTheBound) {
   const Eigen::Vector3d center(0.0, 0.0, 0.0);
   const double radius = 0.3;
-  const TriangleMesh mesh =
-      ExtractMesh(internal::SphereVolume(center, radius, 0.01, 0.04));
+  const TriangleMesh mesh = ExtractMesh(internal::SphereVolume(center, radius, 0.01, 0.04));
   const double original_error = MaxDistanceToSphere(mesh, center, radius);
   DecimationOptions options;
   options.max_error = 0.005;
@@ -139,11 +127,9 @@ TEST(DecimateTest, InPartsKeepsTheSphereClosedAndTheBound) {
     EXPECT_EQ(report.triangles_after, parallel.num_triangles());
     EXPECT_EQ(report.vertices_after, parallel.num_vertices());
     EXPECT_LE(report.max_collapse_error, options.max_error + 1e-12);
-    EXPECT_LT(MaxDistanceToSphere(parallel, center, radius),
-              options.max_error + original_error);
+    EXPECT_LT(MaxDistanceToSphere(parallel, center, radius), options.max_error + original_error);
     // The locked seams cost some reduction, not much.
-    EXPECT_LT(parallel.num_triangles(), serial_report.triangles_after * 13 / 10)
-        << threads;
+    EXPECT_LT(parallel.num_triangles(), serial_report.triangles_after * 13 / 10) << threads;
     const internal::MeshTopology topology = internal::AnalyseTopology(parallel);
     EXPECT_EQ(topology.boundary_edges, 0u) << threads;
     EXPECT_EQ(topology.non_manifold_edges, 0u) << threads;
@@ -163,5 +149,5 @@ TEST(DecimationOptionsTest, Check) {
   EXPECT_FALSE(options.Check(&why));
 }
 
-} // namespace
-} // namespace rgbd
+}  // namespace
+}  // namespace rgbd

@@ -20,10 +20,9 @@
 #include <future>
 #include <map>
 #include <mutex>
-#include <thread>
-
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "common/dataset/trajectory_io.h"
@@ -47,20 +46,18 @@ namespace fs = std::filesystem;
 
 // Seconds spent per stage, in the order stages first ran.
 class StageTimes {
-public:
-  void Add(const std::string &stage, double seconds) {
-    if (!seconds_.count(stage))
-      order_.push_back(stage);
+ public:
+  void Add(const std::string& stage, double seconds) {
+    if (!seconds_.count(stage)) order_.push_back(stage);
     seconds_[stage] += seconds;
   }
   nlohmann::json ToJson() const {
     nlohmann::json json = nlohmann::json::object();
-    for (const std::string &stage : order_)
-      json[stage] = {{"seconds", seconds_.at(stage)}};
+    for (const std::string& stage : order_) json[stage] = {{"seconds", seconds_.at(stage)}};
     return json;
   }
 
-private:
+ private:
   std::vector<std::string> order_;
   std::map<std::string, double> seconds_;
 };
@@ -68,10 +65,9 @@ private:
 // Reads frames in order on a background thread, at most `capacity` ahead of the
 // consumer. The source is only ever called from that thread.
 class FramePrefetcher {
-public:
-  FramePrefetcher(FrameSource &source, size_t count, size_t capacity)
-      : source_(source), count_(count), capacity_(capacity),
-        thread_([this] { Run(); }) {}
+ public:
+  FramePrefetcher(FrameSource& source, size_t count, size_t capacity)
+      : source_(source), count_(count), capacity_(capacity), thread_([this] { Run(); }) {}
   ~FramePrefetcher() {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -82,7 +78,7 @@ public:
   }
 
   // The next frame in order, or its loading error.
-  absl::StatusOr<RgbdFrame> Next(double *decode_seconds) {
+  absl::StatusOr<RgbdFrame> Next(double* decode_seconds) {
     std::unique_lock<std::mutex> lock(mutex_);
     changed_.wait(lock, [this] { return !queue_.empty(); });
     Item item = std::move(queue_.front());
@@ -92,7 +88,7 @@ public:
     return std::move(item.frame);
   }
 
-private:
+ private:
   struct Item {
     absl::StatusOr<RgbdFrame> frame;
     double seconds;
@@ -103,18 +99,15 @@ private:
       absl::StatusOr<RgbdFrame> frame = source_.LoadFrame(i);
       const bool failed = !frame.ok();
       std::unique_lock<std::mutex> lock(mutex_);
-      changed_.wait(lock,
-                    [this] { return stop_ || queue_.size() < capacity_; });
-      if (stop_)
-        return;
+      changed_.wait(lock, [this] { return stop_ || queue_.size() < capacity_; });
+      if (stop_) return;
       queue_.push_back({std::move(frame), watch.Seconds()});
       changed_.notify_all();
-      if (failed)
-        return;
+      if (failed) return;
     }
   }
 
-  FrameSource &source_;
+  FrameSource& source_;
   const size_t count_;
   const size_t capacity_;
   std::mutex mutex_;
@@ -129,16 +122,16 @@ private:
 // Drain() waits until every queued frame is in the volume: called before each
 // ray cast, it keeps frame-to-model tracking identical to the serial order.
 class FusionThread {
-public:
+ public:
   struct Item {
-    cv::Mat depth_m; // undistorted depth, metres
-    cv::Mat colour;  // raw colour (undistorted here), or empty
+    cv::Mat depth_m;  // undistorted depth, metres
+    cv::Mat colour;   // raw colour (undistorted here), or empty
     Rigid3d world_from_camera;
   };
-  FusionThread(TsdfVolume &volume, const PinholeCamera &camera,
-               const cv::Mat &undistort_x, const cv::Mat &undistort_y)
-      : volume_(volume), camera_(camera), undistort_x_(undistort_x),
-        undistort_y_(undistort_y), thread_([this] { Run(); }) {}
+  FusionThread(TsdfVolume& volume, const PinholeCamera& camera, const cv::Mat& undistort_x, const cv::Mat& undistort_y)
+      : volume_(volume), camera_(camera), undistort_x_(undistort_x), undistort_y_(undistort_y), thread_([this] {
+          Run();
+        }) {}
   ~FusionThread() {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -163,7 +156,7 @@ public:
     return seconds_;
   }
 
-private:
+ private:
   static constexpr size_t kCapacity = 2;
   void Run() {
     cv::Mat colour_undistorted;
@@ -172,21 +165,18 @@ private:
       {
         std::unique_lock<std::mutex> lock(mutex_);
         changed_.wait(lock, [this] { return stop_ || !queue_.empty(); });
-        if (queue_.empty())
-          return; // stop_ with nothing left
+        if (queue_.empty()) return;  // stop_ with nothing left
         item = std::move(queue_.front());
         queue_.pop_front();
         changed_.notify_all();
       }
       Stopwatch watch;
       if (!item.colour.empty() && !undistort_x_.empty()) {
-        cv::remap(item.colour, colour_undistorted, undistort_x_, undistort_y_,
-                  cv::INTER_LINEAR);
+        cv::remap(item.colour, colour_undistorted, undistort_x_, undistort_y_, cv::INTER_LINEAR);
       } else {
         colour_undistorted = item.colour;
       }
-      volume_.Integrate(item.depth_m, colour_undistorted, camera_,
-                        item.world_from_camera);
+      volume_.Integrate(item.depth_m, colour_undistorted, camera_, item.world_from_camera);
       std::lock_guard<std::mutex> lock(mutex_);
       seconds_ += watch.Seconds();
       --pending_;
@@ -194,10 +184,10 @@ private:
     }
   }
 
-  TsdfVolume &volume_;
+  TsdfVolume& volume_;
   const PinholeCamera camera_;
-  const cv::Mat &undistort_x_;
-  const cv::Mat &undistort_y_;
+  const cv::Mat& undistort_x_;
+  const cv::Mat& undistort_y_;
   std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<Item> queue_;
@@ -209,36 +199,30 @@ private:
 
 // Reports progress and turns a "stop" answer into a cancellation.
 class Progress {
-public:
-  explicit Progress(const ProgressCallback &callback) : callback_(callback) {}
+ public:
+  explicit Progress(const ProgressCallback& callback) : callback_(callback) {}
   // `stage_begin`..`stage_end` is the stage's share of the overall run.
-  absl::Status Report(const std::string &stage, double fraction,
-                      double stage_begin, double stage_end) {
-    overall_ =
-        std::max(overall_, stage_begin + (stage_end - stage_begin) *
-                                             std::clamp(fraction, 0.0, 1.0));
-    if (callback_ && !callback_(stage, fraction, overall_))
-      return absl::CancelledError("canceled");
+  absl::Status Report(const std::string& stage, double fraction, double stage_begin, double stage_end) {
+    overall_ = std::max(overall_, stage_begin + (stage_end - stage_begin) * std::clamp(fraction, 0.0, 1.0));
+    if (callback_ && !callback_(stage, fraction, overall_)) return absl::CancelledError("canceled");
     return absl::OkStatus();
   }
 
-private:
-  const ProgressCallback &callback_;
+ private:
+  const ProgressCallback& callback_;
   double overall_ = 0.0;
 };
 
 // The farthest a mesh vertex lies from the nearest camera centre: the model's
 // range. The 99.9th percentile, so that a handful of stray vertices do not
 // define it.
-double ModelRange(const TriangleMesh &mesh,
-                  const std::vector<Eigen::Vector3d> &camera_centres) {
-  if (mesh.positions.empty() || camera_centres.empty())
-    return 0.0;
+double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres) {
+  if (mesh.positions.empty() || camera_centres.empty()) return 0.0;
   std::vector<float> ranges;
   ranges.reserve(mesh.positions.size());
-  for (const Eigen::Vector3f &vertex : mesh.positions) {
+  for (const Eigen::Vector3f& vertex : mesh.positions) {
     double best = std::numeric_limits<double>::infinity();
-    for (const Eigen::Vector3d &centre : camera_centres) {
+    for (const Eigen::Vector3d& centre : camera_centres) {
       best = std::min(best, (vertex.cast<double>() - centre).squaredNorm());
     }
     ranges.push_back(static_cast<float>(std::sqrt(best)));
@@ -250,10 +234,9 @@ double ModelRange(const TriangleMesh &mesh,
 
 // Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
 // Table 4 lists the registration's rotation angles.
-std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d &r) {
+std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
   const double to_deg = 180.0 / M_PI;
-  return {std::atan2(r(2, 1), r(2, 2)) * to_deg,
-          std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
+  return {std::atan2(r(2, 1), r(2, 2)) * to_deg, std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
           std::atan2(r(1, 0), r(0, 0)) * to_deg};
 }
 
@@ -261,49 +244,40 @@ std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d &r) {
 // cm from the initial poses); a rotation over 15 degrees also starts one, since
 // a pure rotation sees new surfaces without a baseline. The
 // correspondence-ratio half of eq. 8 needs the features of §3.3.1.
-std::vector<size_t> SelectKeyframes(const std::vector<StampedPose> &poses) {
-  constexpr double kMinBaseline = 0.10;    // metres
-  constexpr double kMinRotationDeg = 15.0; // degrees
+std::vector<size_t> SelectKeyframes(const std::vector<StampedPose>& poses) {
+  constexpr double kMinBaseline = 0.10;     // metres
+  constexpr double kMinRotationDeg = 15.0;  // degrees
   std::vector<size_t> keyframes;
   for (size_t i = 0; i < poses.size(); ++i) {
     if (keyframes.empty()) {
       keyframes.push_back(i);
       continue;
     }
-    const Rigid3d motion = poses[keyframes.back()].world_from_camera.inverse() *
-                           poses[i].world_from_camera;
-    if (motion.translation().norm() > kMinBaseline ||
-        RotationAngleDeg(motion) > kMinRotationDeg) {
+    const Rigid3d motion = poses[keyframes.back()].world_from_camera.inverse() * poses[i].world_from_camera;
+    if (motion.translation().norm() > kMinBaseline || RotationAngleDeg(motion) > kMinRotationDeg) {
       keyframes.push_back(i);
     }
   }
   return keyframes;
 }
 
-} // namespace
+}  // namespace
 
-absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
-                                           const PipelineOptions &options,
-                                           const std::string &output_dir,
-                                           const ProgressCallback &callback) {
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir, const ProgressCallback& callback) {
   Stopwatch wall;
   std::string why;
-  if (!options.Check(&why))
-    return absl::InvalidArgumentError(why);
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
   const size_t frame_count = source.size();
-  if (frame_count == 0)
-    return absl::InvalidArgumentError("the scan has no frames");
+  if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
   std::error_code error;
   fs::create_directories(output_dir, error);
-  if (error)
-    return absl::PermissionDeniedError(
-        absl::StrCat("cannot create ", output_dir, ": ", error.message()));
+  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
-  const RgbdCalibration &calibration = source.calibration();
+  const RgbdCalibration& calibration = source.calibration();
   StageTimes stages;
   Progress progress(callback);
-  const double depth_share =
-      options.no_rgb ? 0.80 : 0.55; // of the overall progress
+  const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
   RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, depth_share));
 
   // Odometry and fusion, frame by frame: frame-to-model tracking needs the
@@ -314,9 +288,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   odometry_options.icp.threads = options.threads;
   odometry_options.icp.iterations_per_level = options.icp_iterations;
   const bool frame_to_model = options.odometry_target == "model";
-  odometry_options.target_mode = options.odometry_target == "keyframe"
-                                     ? OdometryTargetMode::kKeyframe
-                                     : OdometryTargetMode::kPreviousFrame;
+  odometry_options.target_mode =
+      options.odometry_target == "keyframe" ? OdometryTargetMode::kKeyframe : OdometryTargetMode::kPreviousFrame;
   DepthOdometry odometry(calibration, odometry_options);
   RETURN_IF_ERROR(odometry.status());
   const PinholeCamera fusion_camera = odometry.undistorted_camera();
@@ -324,9 +297,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   // ray cast is the costliest step per frame (docs/fusion.md), and projective
   // association works on any grid.
   const PinholeCamera model_camera =
-      options.model_raycast_level > 0
-          ? fusion_camera.Scaled(options.model_raycast_level)
-          : fusion_camera;
+      options.model_raycast_level > 0 ? fusion_camera.Scaled(options.model_raycast_level) : fusion_camera;
 
   TsdfOptions tsdf_options;
   tsdf_options.voxel_size = options.voxel_size;
@@ -334,8 +305,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   tsdf_options.depth_min = options.depth_min;
   tsdf_options.depth_max = options.depth_max;
   tsdf_options.threads = options.threads;
-  if (!tsdf_options.Check(&why))
-    return absl::InvalidArgumentError(why);
+  if (!tsdf_options.Check(&why)) return absl::InvalidArgumentError(why);
   TsdfVolume volume(tsdf_options);
 
   // Colour is undistorted onto the same pinhole grid as the depth (the depth of
@@ -343,12 +313,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   cv::Mat undistort_x, undistort_y;
   const bool colour_registered = calibration.depth_registered_to_color;
   if (calibration.depth.HasDistortion()) {
-    const PinholeCamera &c = calibration.depth;
+    const PinholeCamera& c = calibration.depth;
     const cv::Matx33d k(c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
-    cv::initUndistortRectifyMap(
-        k, std::vector<double>(c.distortion.begin(), c.distortion.end()),
-        cv::noArray(), k, cv::Size(c.width, c.height), CV_32FC1, undistort_x,
-        undistort_y);
+    cv::initUndistortRectifyMap(k, std::vector<double>(c.distortion.begin(), c.distortion.end()), cv::noArray(), k,
+                                cv::Size(c.width, c.height), CV_32FC1, undistort_x, undistort_y);
   }
 
   std::vector<StampedPose> trajectory;
@@ -356,7 +324,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   int fallbacks = 0;
   double inlier_fraction_sum = 0.0;
   cv::Mat model_grey, model_intensity;
-  RaycastResult prediction; // the last model prediction (frame-to-model)
+  RaycastResult prediction;  // the last model prediction (frame-to-model)
   Rigid3d world_from_prediction = Rigid3d::Identity();
   {
     FramePrefetcher prefetcher(source, frame_count, 4);
@@ -374,10 +342,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
         // the target, seen from where it was cast.
         if ((i - 1) % static_cast<size_t>(options.model_raycast_every) == 0) {
           fusion.Drain();
-          watch.Restart(); // waiting for the fusion is the fusion's time, not
-                           // the odometry's
-          prediction = volume.Raycast(
-              model_camera, odometry.world_from_camera(), colour_registered);
+          watch.Restart();  // waiting for the fusion is the fusion's time, not
+                            // the odometry's
+          prediction = volume.Raycast(model_camera, odometry.world_from_camera(), colour_registered);
           world_from_prediction = odometry.world_from_camera();
           model_intensity.release();
           if (!prediction.color_map.empty()) {
@@ -385,9 +352,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
             model_grey.convertTo(model_intensity, CV_32F, 1.0 / 255.0);
           }
         }
-        RETURN_IF_ERROR(odometry.SetModelTarget(
-            prediction.vertex_map, prediction.normal_map, model_camera,
-            world_from_prediction, model_intensity));
+        RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, model_camera,
+                                                world_from_prediction, model_intensity));
       }
       ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
       fallbacks += tracked.fell_back ? 1 : 0;
@@ -396,14 +362,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
 
       FusionThread::Item item;
       odometry.UndistortedDepth(&item.depth_m);
-      if (colour_registered)
-        item.colour = std::move(frame.color);
+      if (colour_registered) item.colour = std::move(frame.color);
       item.world_from_camera = tracked.world_from_camera;
       stages.Add("odometry", watch.Seconds());
       fusion.Push(std::move(item));
-      RETURN_IF_ERROR(progress.Report("odometry",
-                                      static_cast<double>(i + 1) / frame_count,
-                                      0.0, depth_share));
+      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, depth_share));
     }
     // Seconds the fusion thread spent integrating (overlapping the odometry).
     stages.Add("fusion", fusion.Drain());
@@ -414,22 +377,17 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   // a second time (one at a time).
   const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
   std::vector<size_t> keyframes;
-  nlohmann::json rejection = {
-      {"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
+  nlohmann::json rejection = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
   nlohmann::json rgb_report;
-  nlohmann::json registration = {{"scale", 1.0},
-                                 {"rotation_deg", {0.0, 0.0, 0.0}},
-                                 {"translation_m", {0.0, 0.0, 0.0}},
-                                 {"checkpoints", 0},
-                                 {"checkpoint_rmse_m", {0.0, 0.0, 0.0}},
-                                 {"success", false}};
-  std::vector<StampedPose> color_trajectory; // trajectory_rgb.txt
+  nlohmann::json registration = {
+      {"scale", 1.0},     {"rotation_deg", {0.0, 0.0, 0.0}},      {"translation_m", {0.0, 0.0, 0.0}},
+      {"checkpoints", 0}, {"checkpoint_rmse_m", {0.0, 0.0, 0.0}}, {"success", false}};
+  std::vector<StampedPose> color_trajectory;  // trajectory_rgb.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
     std::vector<Rigid3d> world_from_color;
-    for (const StampedPose &pose : trajectory)
-      world_from_color.push_back(pose.world_from_camera * depth_from_color);
+    for (const StampedPose& pose : trajectory) world_from_color.push_back(pose.world_from_camera * depth_from_color);
     RgbFrontEndOptions front_end_options;
     // eq. 8 alone starves a rotation-dominant scan of key frames
     // (docs/rgb_side.md): keep consecutive key frames sharing at least 5 % of
@@ -438,23 +396,18 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
     front_end_options.rejection.random_seed = options.random_seed;
     absl::Status progress_status;
     auto load = [&](int index) -> absl::StatusOr<RgbdFrame> {
-      progress_status.Update(progress.Report(
-          "features", static_cast<double>(index) / frame_count, 0.55, 0.80));
-      if (!progress_status.ok())
-        return progress_status;
+      progress_status.Update(progress.Report("features", static_cast<double>(index) / frame_count, 0.55, 0.80));
+      if (!progress_status.ok()) return progress_status;
       return source.LoadFrame(static_cast<size_t>(index));
     };
     auto front_end =
-        RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration,
-                       world_from_color, front_end_options);
+        RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration, world_from_color, front_end_options);
     RETURN_IF_ERROR(progress_status);
     RETURN_IF_ERROR(front_end.status());
-    for (int k : front_end->key_frames)
-      keyframes.push_back(static_cast<size_t>(k));
-    rejection = {
-        {"matches_in", front_end->rejection.matches_in},
-        {"rejected_ransac", front_end->rejection.rejected_ransac},
-        {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
+    for (int k : front_end->key_frames) keyframes.push_back(static_cast<size_t>(k));
+    rejection = {{"matches_in", front_end->rejection.matches_in},
+                 {"rejected_ransac", front_end->rejection.rejected_ransac},
+                 {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
     stages.Add("features", features_watch.Seconds());
@@ -463,36 +416,28 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
     // depth model and eq. 19 gives the colour cameras' absolute poses (§3.4.3).
     RETURN_IF_ERROR(progress.Report("registration", 0.0, 0.80, 0.82));
     Stopwatch sfm_watch;
-    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
-                     RunSfmAndRegister(*front_end, world_from_color));
+    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm, RunSfmAndRegister(*front_end, world_from_color));
     stages.Add("registration", sfm_watch.Seconds());
     rgb_report["sfm"] = sfm.BriefReport();
     rgb_report["sfm_path"] = ToString(sfm.sfm_path);
     if (sfm.success) {
-      const Sim3d &similarity = sfm.registration.depthworld_from_sfm;
+      const Sim3d& similarity = sfm.registration.depthworld_from_sfm;
       registration = {
           {"scale", similarity.scale},
           {"rotation_deg", RollPitchYawDeg(similarity.rotation)},
-          {"translation_m",
-           {similarity.translation.x(), similarity.translation.y(),
-            similarity.translation.z()}},
+          {"translation_m", {similarity.translation.x(), similarity.translation.y(), similarity.translation.z()}},
           {"checkpoints", sfm.check_points.num_points},
-          {"checkpoint_rmse_m",
-           {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(),
-            sfm.check_points.rmse.z()}},
+          {"checkpoint_rmse_m", {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(), sfm.check_points.rmse.z()}},
           {"success", true},
           {"registered_keyframes", sfm.key_frames.size()},
           // For the seeded SfM the model's true scale is known (the normaliser
           // of its seed poses): a check on Algorithm 2's estimate.
           {"seed_scale", sfm.seed_mean_distance_m}};
       for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
-        color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp,
-                                    sfm.depthworld_from_camera[k]});
+        color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
       }
       std::sort(color_trajectory.begin(), color_trajectory.end(),
-                [](const StampedPose &a, const StampedPose &b) {
-                  return a.timestamp < b.timestamp;
-                });
+                [](const StampedPose& a, const StampedPose& b) { return a.timestamp < b.timestamp; });
     } else {
       registration["message"] = sfm.message;
     }
@@ -508,8 +453,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   TriangleMesh mesh = ExtractMesh(volume, meshing_options);
   const size_t raw_vertices = mesh.num_vertices();
   ComponentOptions component_options;
-  const ComponentReport components =
-      RemoveSmallComponents(&mesh, component_options);
+  const ComponentReport components = RemoveSmallComponents(&mesh, component_options);
   DecimationReport decimation;
   if (options.decimation_error > 0) {
     DecimationOptions decimation_options;
@@ -530,19 +474,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   // Draco's encoder is single-threaded: the PLY and the trajectories are
   // written meanwhile.
   std::future<absl::StatusOr<std::string>> draco_future =
-      std::async(std::launch::async, [&mesh, &draco_options] {
-        return EncodeDraco(mesh, draco_options);
-      });
+      std::async(std::launch::async, [&mesh, &draco_options] { return EncodeDraco(mesh, draco_options); });
   const absl::Status ply_status = WritePly((out / "mesh.ply").string(), mesh);
   ASSIGN_OR_RETURN(const std::string draco_bytes, draco_future.get());
   RETURN_IF_ERROR(ply_status);
-  RETURN_IF_ERROR(
-      internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
   // Until the RGB stages land the enhanced model is the depth model.
-  RETURN_IF_ERROR(internal::WriteFileAtomically(
-      (out / "mesh_depth_only.drc").string(), draco_bytes));
-  RETURN_IF_ERROR(
-      WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), draco_bytes));
+  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 
   // Without a registered RGB model (--no-rgb, or the registration failed),
   // trajectory_rgb.txt holds the key frames' colour-camera poses from the depth
@@ -551,15 +490,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   std::vector<Eigen::Vector3d> camera_centres;
   if (color_trajectory.empty()) {
     for (size_t k : keyframes) {
-      color_trajectory.push_back(
-          {trajectory[k].timestamp,
-           trajectory[k].world_from_camera * depth_from_color});
+      color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
     }
   }
-  for (const StampedPose &pose : trajectory)
-    camera_centres.push_back(pose.world_from_camera.translation());
-  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(),
-                                     color_trajectory));
+  for (const StampedPose& pose : trajectory) camera_centres.push_back(pose.world_from_camera.translation());
+  RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
   stages.Add("export", watch.Seconds());
 
   const double range = ModelRange(mesh, camera_centres);
@@ -571,12 +506,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
   report["peak_rss_mb"] = PeakRssMb();
   report["rejection"] = rejection;
   report["registration"] = registration;
-  rgb_report["status"] =
-      options.no_rgb
-          ? "not run (--no-rgb)"
-          : "SIFT, Algorithm 1, key frames, SfM and registration ran; the "
-            "dense RGB "
-            "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
+  rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
+                                        : "SIFT, Algorithm 1, key frames, SfM and registration ran; the "
+                                          "dense RGB "
+                                          "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
   report["rgb"] = rgb_report;
   report["mesh"] = {{"vertices", mesh.positions.size()},
                     {"triangles", mesh.triangles.size()},
@@ -587,19 +520,16 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource &source,
                     {"removed_components", components.removed_components},
                     {"decimation_collapses", decimation.collapses},
                     {"draco_bytes", draco_bytes.size()}};
-  report["odometry"] = {
-      {"fallbacks", fallbacks},
-      {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
-      {"target", options.odometry_target}};
-  report["tsdf"] = {{"blocks", volume.num_blocks()},
-                    {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
+  report["odometry"] = {{"fallbacks", fallbacks},
+                        {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
+                        {"target", options.odometry_target}};
+  report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();
-  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "report.json").string(),
-                                                report.dump(2) + "\n"));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "report.json").string(), report.dump(2) + "\n"));
   RETURN_IF_ERROR(progress.Report("export", 1.0, 0.95, 1.0));
   return PipelineResult{report, output_dir};
 }
 
-} // namespace rgbd
+}  // namespace rgbd

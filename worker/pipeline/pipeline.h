@@ -6,10 +6,9 @@
 
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "absl/status/statusor.h"
 #include "common/dataset/dataset.h"
@@ -21,9 +20,9 @@ namespace rgbd {
 // Where the pipeline's frames come from: a dataset on disk, or a session
 // streamed from the server.
 class FrameSource {
-public:
+ public:
   virtual ~FrameSource() = default;
-  virtual const RgbdCalibration &calibration() const = 0;
+  virtual const RgbdCalibration& calibration() const = 0;
   // The number of frames; for a live source, the number known so far.
   virtual size_t size() const = 0;
   virtual absl::StatusOr<RgbdFrame> LoadFrame(size_t index) = 0;
@@ -31,41 +30,35 @@ public:
 
 // A FrameSource over a Dataset on disk.
 class DatasetFrameSource : public FrameSource {
-public:
+ public:
   explicit DatasetFrameSource(Dataset dataset) : dataset_(std::move(dataset)) {}
-  const RgbdCalibration &calibration() const override {
-    return dataset_.calibration();
-  }
+  const RgbdCalibration& calibration() const override { return dataset_.calibration(); }
   size_t size() const override { return dataset_.size(); }
-  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override {
-    return dataset_.LoadFrame(index);
-  }
+  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override { return dataset_.LoadFrame(index); }
 
-private:
+ private:
   Dataset dataset_;
 };
 
 struct PipelineOptions {
-  double depth_min = 0.1; // metres; nearer depth is ignored
-  double depth_max =
-      4.0; // metres; further depth is ignored (the range-extension experiment)
-  bool no_rgb = false;      // run the depth side alone
-  double voxel_size = 0.01; // TSDF voxel edge, metres
-  double truncation = 0.04; // TSDF truncation distance, metres
-  int threads = 0;          // worker threads; 0 = hardware concurrency
+  double depth_min = 0.1;    // metres; nearer depth is ignored
+  double depth_max = 4.0;    // metres; further depth is ignored (the range-extension experiment)
+  bool no_rgb = false;       // run the depth side alone
+  double voxel_size = 0.01;  // TSDF voxel edge, metres
+  double truncation = 0.04;  // TSDF truncation distance, metres
+  int threads = 0;           // worker threads; 0 = hardware concurrency
   // What the odometry aligns each frame to: "model" (the TSDF ray-cast at the
   // last pose, frame-to-model), "keyframe" or "frame" (the previous frame).
   // docs/odometry.md measures them.
   std::string odometry_target = "model";
   // Frame-to-model: the model is ray-cast at 2^-level of the image resolution
   // (0 = full).
-  int model_raycast_level = 2; // measured: ATE 2.66 vs 2.61 cm (level 1), 7 s
-                               // less CPU (docs/pipeline.md)
+  int model_raycast_level = 2;  // measured: ATE 2.66 vs 2.61 cm (level 1), 7 s
+                                // less CPU (docs/pipeline.md)
   // Frame-to-model: the model is ray-cast every N-th frame; the frames in
   // between align to the last prediction (a model key frame), which costs a
   // pyramid build instead of a ray cast.
-  int model_raycast_every =
-      3; // measured: ATE 2.54 vs 2.66 cm (every frame), 3 s less CPU
+  int model_raycast_every = 3;  // measured: ATE 2.54 vs 2.66 cm (every frame), 3 s less CPU
   // Gauss-Newton iterations of the ICP per pyramid level, finest first (each
   // level stops early once its update is below 1e-4 rad / 0.1 mm).
   std::vector<int> icp_iterations = {6, 8, 10};
@@ -73,17 +66,14 @@ struct PipelineOptions {
   // decimation. Half a voxel keeps the simplified mesh within the TSDF's own
   // resolution.
   double decimation_error = 0.005;
-  int draco_position_bits = 11; // Draco position quantization
-  int draco_normal_bits =
-      6; // Draco normal quantization (octahedral), 6 bits = about 3 degrees
-  int draco_compression_level =
-      10; // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
-  uint64_t random_seed =
-      42; // every randomized stage draws from this, so runs repeat
+  int draco_position_bits = 11;      // Draco position quantization
+  int draco_normal_bits = 6;         // Draco normal quantization (octahedral), 6 bits = about 3 degrees
+  int draco_compression_level = 10;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
+  uint64_t random_seed = 42;         // every randomized stage draws from this, so runs repeat
 
-  bool Check(std::string *why) const;
+  bool Check(std::string* why) const;
   // JSON with the keys above (as sent with a job); unknown keys are an error.
-  static absl::StatusOr<PipelineOptions> FromJson(const nlohmann::json &json);
+  static absl::StatusOr<PipelineOptions> FromJson(const nlohmann::json& json);
   nlohmann::json ToJson() const;
 };
 
@@ -91,21 +81,18 @@ struct PipelineOptions {
 // (0..1), and the overall fraction (monotonic). Returning false asks the
 // pipeline to stop (cancel); it then returns absl::CancelledError at the next
 // check.
-using ProgressCallback = std::function<bool(
-    const std::string &stage, double stage_fraction, double overall)>;
+using ProgressCallback = std::function<bool(const std::string& stage, double stage_fraction, double overall)>;
 
 struct PipelineResult {
-  nlohmann::json report;  // what report.json holds (docs/CONTRACT.md)
-  std::string output_dir; // where the artifacts were written
+  nlohmann::json report;   // what report.json holds (docs/CONTRACT.md)
+  std::string output_dir;  // where the artifacts were written
 };
 
 // Runs the whole pipeline over `source` and writes the artifacts of
 // docs/CONTRACT.md into `output_dir` (created if needed): mesh.drc, mesh.ply,
 // mesh_depth_only.drc, trajectory.txt, trajectory_rgb.txt, report.json. Bad
 // input fails with a status; it never aborts the process.
-absl::StatusOr<PipelineResult>
-RunPipeline(FrameSource &source, const PipelineOptions &options,
-            const std::string &output_dir,
-            const ProgressCallback &progress = nullptr);
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir, const ProgressCallback& progress = nullptr);
 
-} // namespace rgbd
+}  // namespace rgbd

@@ -1,12 +1,11 @@
-#include "worker/pipeline/pipeline.h"
-
 #include <algorithm>
 
 #include "absl/strings/str_cat.h"
+#include "worker/pipeline/pipeline.h"
 
 namespace rgbd {
 
-bool PipelineOptions::Check(std::string *why) const {
+bool PipelineOptions::Check(std::string* why) const {
   if (!(depth_min >= 0.0)) {
     *why = "depth_min must be >= 0";
   } else if (!(depth_max > depth_min)) {
@@ -17,16 +16,14 @@ bool PipelineOptions::Check(std::string *why) const {
     *why = "truncation must be at least 2 voxels";
   } else if (!(decimation_error >= 0.0)) {
     *why = "decimation_error must be >= 0";
-  } else if (odometry_target != "model" && odometry_target != "keyframe" &&
-             odometry_target != "frame") {
+  } else if (odometry_target != "model" && odometry_target != "keyframe" && odometry_target != "frame") {
     *why = "odometry_target must be model, keyframe or frame";
   } else if (model_raycast_level < 0 || model_raycast_level > 2) {
     *why = "model_raycast_level must be 0, 1 or 2";
   } else if (model_raycast_every < 1 || model_raycast_every > 30) {
     *why = "model_raycast_every must be in [1, 30]";
   } else if (icp_iterations.empty() || icp_iterations.size() > 6 ||
-             std::any_of(icp_iterations.begin(), icp_iterations.end(),
-                         [](int n) { return n < 0 || n > 100; })) {
+             std::any_of(icp_iterations.begin(), icp_iterations.end(), [](int n) { return n < 0 || n > 100; })) {
     *why = "icp_iterations must list 1 to 6 levels of 0 to 100 iterations";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
@@ -60,15 +57,12 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"random_seed", random_seed}};
 }
 
-absl::StatusOr<PipelineOptions>
-PipelineOptions::FromJson(const nlohmann::json &json) {
-  if (json.is_null())
-    return PipelineOptions{};
-  if (!json.is_object())
-    return absl::InvalidArgumentError("pipeline options must be a JSON object");
+absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& json) {
+  if (json.is_null()) return PipelineOptions{};
+  if (!json.is_object()) return absl::InvalidArgumentError("pipeline options must be a JSON object");
   PipelineOptions options;
   try {
-    for (const auto &[key, value] : json.items()) {
+    for (const auto& [key, value] : json.items()) {
       if (key == "depth_min") {
         options.depth_min = value.get<double>();
       } else if (key == "depth_max") {
@@ -100,18 +94,15 @@ PipelineOptions::FromJson(const nlohmann::json &json) {
       } else if (key == "random_seed") {
         options.random_seed = value.get<uint64_t>();
       } else {
-        return absl::InvalidArgumentError(
-            absl::StrCat("unknown pipeline option '", key, "'"));
+        return absl::InvalidArgumentError(absl::StrCat("unknown pipeline option '", key, "'"));
       }
     }
-  } catch (const nlohmann::json::exception &e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("bad pipeline option: ", e.what()));
+  } catch (const nlohmann::json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("bad pipeline option: ", e.what()));
   }
   std::string why;
-  if (!options.Check(&why))
-    return absl::InvalidArgumentError(why);
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
   return options;
 }
 
-} // namespace rgbd
+}  // namespace rgbd
