@@ -112,8 +112,9 @@ void HttpGateway::Routes() {
   server_->Get("/healthz", [](const httplib::Request&, httplib::Response& res) {
     res.set_content("ok\n", "text/plain");
   });
-  // GET /metrics (Prometheus text, no token) and the browser viewer (viewer.h).
+  // GET /metrics (Prometheus text, no token), /readyz and the browser viewer (viewer.h).
   RegisterMetricsRoute(*server_, deps_.queue);
+  RegisterReadyRoute(*server_, deps_.queue, deps_.draining);
   RegisterViewerRoutes(*server_);
 
   server_->Get("/v1/jobs", [this](const httplib::Request& req, httplib::Response& res) {

@@ -53,21 +53,17 @@ struct MetricLabel {
 // as integers when integral, as +Inf / -Inf / NaN when not finite, else with 17
 // significant digits.
 class PrometheusText {
-public:
+ public:
   // type: "counter", "gauge" or "histogram".
-  void Family(const std::string &name, const std::string &type,
-              const std::string &help);
-  void Sample(const std::string &name, const std::vector<MetricLabel> &labels,
-              double value);
+  void Family(const std::string& name, const std::string& type, const std::string& help);
+  void Sample(const std::string& name, const std::vector<MetricLabel>& labels, double value);
   // A histogram's _bucket{le} (cumulative, ending with le="+Inf"), _sum and
   // _count samples of `observations` for the given increasing upper bounds.
-  void Histogram(const std::string &name,
-                 const std::vector<MetricLabel> &labels,
-                 const std::vector<double> &upper_bounds,
-                 const std::vector<double> &observations);
-  const std::string &text() const { return text_; }
+  void Histogram(const std::string& name, const std::vector<MetricLabel>& labels,
+                 const std::vector<double>& upper_bounds, const std::vector<double>& observations);
+  const std::string& text() const { return text_; }
 
-private:
+ private:
   std::string text_;
 };
 
@@ -80,23 +76,26 @@ struct ServerCounters {
   std::atomic<int64_t> upload_bytes{0};
   std::atomic<int64_t> active_streams{0};
   std::atomic<int64_t> workers{0};
-  std::array<std::atomic<int64_t>, 17>
-      errors_by_code{}; // index: absl::StatusCode value
+  std::array<std::atomic<int64_t>, 17> errors_by_code{};  // index: absl::StatusCode value
 
   void CountError(absl::StatusCode code);
 };
 // The process's counters (one server per process).
-ServerCounters &GlobalServerCounters();
+ServerCounters& GlobalServerCounters();
 
 // Upper bounds (seconds) of the duration histograms: 0.1 s .. 1 h.
-const std::vector<double> &DurationBuckets();
+const std::vector<double>& DurationBuckets();
 
 // The whole /metrics body.
-absl::StatusOr<std::string> RenderMetrics(JobQueue &queue,
-                                          const ServerCounters &counters);
+absl::StatusOr<std::string> RenderMetrics(JobQueue& queue, const ServerCounters& counters);
+
+// GET /readyz: 200 "ready" while the job queue answers and the server is not draining
+// (`draining` may be null), else 503 with the reason: the readiness probe of a load balancer or
+// Kubernetes (GET /healthz, which only says the process serves HTTP, is the liveness probe).
+void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining);
 
 // Registers GET /metrics on an httplib server (text/plain; version=0.0.4).
 // The counters are GlobalServerCounters().
-void RegisterMetricsRoute(httplib::Server &server, JobQueue *queue);
+void RegisterMetricsRoute(httplib::Server& server, JobQueue* queue);
 
-} // namespace rgbd::server
+}  // namespace rgbd::server

@@ -3,6 +3,9 @@
 // small parser of the exposition format.
 #include "server/api/metrics.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -10,9 +13,7 @@
 #include <regex>
 #include <set>
 #include <sstream>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
+#include <thread>
 
 #include "server/store/clock.h"
 #include "server/store/schema.h"
@@ -30,11 +31,10 @@ struct Exposition {
   std::map<std::string, std::string> types;
 };
 
-Exposition Parse(const std::string &text) {
+Exposition Parse(const std::string& text) {
   Exposition e;
   const std::regex help(R"(# HELP ([a-zA-Z_:][a-zA-Z0-9_:]*) .*)");
-  const std::regex type(
-      R"(# TYPE ([a-zA-Z_:][a-zA-Z0-9_:]*) (counter|gauge|histogram|summary|untyped))");
+  const std::regex type(R"(# TYPE ([a-zA-Z_:][a-zA-Z0-9_:]*) (counter|gauge|histogram|summary|untyped))");
   const std::regex sample(
       R"(([a-zA-Z_:][a-zA-Z0-9_:]*)(\{([a-zA-Z_][a-zA-Z0-9_]*="([^"\\]|\\.)*")(,[a-zA-Z_][a-zA-Z0-9_]*="([^"\\]|\\.)*")*\})? ([-+0-9.eE]+|\+Inf|-Inf|NaN))");
   std::istringstream lines(text);
@@ -43,8 +43,7 @@ Exposition Parse(const std::string &text) {
   EXPECT_EQ(text.back(), '\n');
   while (std::getline(lines, line)) {
     std::smatch m;
-    if (std::regex_match(line, m, help))
-      continue;
+    if (std::regex_match(line, m, help)) continue;
     if (std::regex_match(line, m, type)) {
       EXPECT_EQ(e.types.count(m[1]), 0u) << "family declared twice: " << line;
       e.types[m[1]] = m[2];
@@ -55,23 +54,19 @@ Exposition Parse(const std::string &text) {
       continue;
     }
     std::string family = m[1];
-    for (const char *suffix : {"_bucket", "_sum", "_count"}) {
+    for (const char* suffix : {"_bucket", "_sum", "_count"}) {
       const std::string s = suffix;
-      if (family.size() > s.size() &&
-          family.compare(family.size() - s.size(), s.size(), s) == 0 &&
+      if (family.size() > s.size() && family.compare(family.size() - s.size(), s.size(), s) == 0 &&
           e.types.count(family.substr(0, family.size() - s.size())) &&
           e.types[family.substr(0, family.size() - s.size())] == "histogram") {
         family = family.substr(0, family.size() - s.size());
       }
     }
-    EXPECT_EQ(e.types.count(family), 1u)
-        << "sample before its # TYPE: " << line;
+    EXPECT_EQ(e.types.count(family), 1u) << "sample before its # TYPE: " << line;
     const std::string value = line.substr(line.rfind(' ') + 1);
     const std::string key = line.substr(0, line.rfind(' '));
     EXPECT_EQ(e.samples.count(key), 0u) << "duplicate sample " << key;
-    e.samples[key] = value == "+Inf"   ? INFINITY
-                     : value == "-Inf" ? -INFINITY
-                                       : std::stod(value);
+    e.samples[key] = value == "+Inf" ? INFINITY : value == "-Inf" ? -INFINITY : std::stod(value);
   }
   return e;
 }
@@ -81,10 +76,11 @@ TEST(PrometheusTextTest, EscapesAndFormats) {
   out.Family("x_total", "counter", "A help with a \\ and a\nnewline.");
   out.Sample("x_total", {{"path", "a\"b\\c\nd"}}, 3);
   out.Sample("x_total", {{"path", "ok"}}, 0.25);
-  EXPECT_EQ(out.text(), "# HELP x_total A help with a \\\\ and a\\nnewline.\n"
-                        "# TYPE x_total counter\n"
-                        "x_total{path=\"a\\\"b\\\\c\\nd\"} 3\n"
-                        "x_total{path=\"ok\"} 0.25\n");
+  EXPECT_EQ(out.text(),
+            "# HELP x_total A help with a \\\\ and a\\nnewline.\n"
+            "# TYPE x_total counter\n"
+            "x_total{path=\"a\\\"b\\\\c\\nd\"} 3\n"
+            "x_total{path=\"ok\"} 0.25\n");
   EXPECT_EQ(FormatMetricValue(INFINITY), "+Inf");
   EXPECT_EQ(FormatMetricValue(-INFINITY), "-Inf");
   EXPECT_EQ(FormatMetricValue(NAN), "NaN");
@@ -95,11 +91,10 @@ TEST(PrometheusTextTest, EscapesAndFormats) {
 TEST(PrometheusTextTest, HistogramBucketsAreCumulative) {
   PrometheusText out;
   out.Family("d_seconds", "histogram", "Durations.");
-  out.Histogram("d_seconds", {{"stage", "fusion"}}, {1, 5, 10},
-                {0.5, 1.0, 7, 20, 3});
+  out.Histogram("d_seconds", {{"stage", "fusion"}}, {1, 5, 10}, {0.5, 1.0, 7, 20, 3});
   const Exposition e = Parse(out.text());
   EXPECT_EQ(e.samples.at("d_seconds_bucket{stage=\"fusion\",le=\"1\"}"),
-            2); // le is inclusive
+            2);  // le is inclusive
   EXPECT_EQ(e.samples.at("d_seconds_bucket{stage=\"fusion\",le=\"5\"}"), 3);
   EXPECT_EQ(e.samples.at("d_seconds_bucket{stage=\"fusion\",le=\"10\"}"), 4);
   EXPECT_EQ(e.samples.at("d_seconds_bucket{stage=\"fusion\",le=\"+Inf\"}"), 5);
@@ -108,10 +103,9 @@ TEST(PrometheusTextTest, HistogramBucketsAreCumulative) {
 }
 
 class MetricsTest : public ::testing::Test {
-protected:
+ protected:
   void SetUp() override {
-    path_ = std::filesystem::temp_directory_path() /
-            ("rgbd_metrics_test_" + std::to_string(::getpid()) + ".db");
+    path_ = std::filesystem::temp_directory_path() / ("rgbd_metrics_test_" + std::to_string(::getpid()) + ".db");
     Remove();
     db_ = std::move(*SqliteDb::Open(path_.string()));
     ASSERT_TRUE(db_->Migrate(ServerMigrations()).ok());
@@ -125,7 +119,7 @@ protected:
     Remove();
   }
   void Remove() {
-    for (const char *suffix : {"", "-wal", "-shm"}) {
+    for (const char* suffix : {"", "-wal", "-shm"}) {
       std::filesystem::remove(path_.string() + suffix);
     }
   }
@@ -136,7 +130,7 @@ protected:
 };
 
 TEST_F(MetricsTest, CountsJobsByStateAndTheirStageDurations) {
-  for (const char *id : {"j1", "j2", "j3"}) {
+  for (const char* id : {"j1", "j2", "j3"}) {
     ASSERT_TRUE(queue_->Enqueue({id, std::string("s-") + id, 1, id, 10}).ok());
   }
   // j1 runs two stages and succeeds after 42 s; j2 is left running; j3 stays
@@ -168,26 +162,13 @@ TEST_F(MetricsTest, CountsJobsByStateAndTheirStageDurations) {
   EXPECT_EQ(e.samples.at("rgbd_jobs{state=\"succeeded\"}"), 1);
   EXPECT_EQ(e.samples.at("rgbd_jobs{state=\"failed\"}"), 0);
   EXPECT_EQ(e.types.at("rgbd_job_duration_seconds"), "histogram");
-  EXPECT_EQ(
-      e.samples.at("rgbd_job_duration_seconds_count{state=\"succeeded\"}"), 1);
-  EXPECT_DOUBLE_EQ(
-      e.samples.at("rgbd_job_duration_seconds_sum{state=\"succeeded\"}"), 42);
-  EXPECT_EQ(
-      e.samples.at(
-          "rgbd_job_duration_seconds_bucket{state=\"succeeded\",le=\"30\"}"),
-      0);
-  EXPECT_EQ(
-      e.samples.at(
-          "rgbd_job_duration_seconds_bucket{state=\"succeeded\",le=\"60\"}"),
-      1);
+  EXPECT_EQ(e.samples.at("rgbd_job_duration_seconds_count{state=\"succeeded\"}"), 1);
+  EXPECT_DOUBLE_EQ(e.samples.at("rgbd_job_duration_seconds_sum{state=\"succeeded\"}"), 42);
+  EXPECT_EQ(e.samples.at("rgbd_job_duration_seconds_bucket{state=\"succeeded\",le=\"30\"}"), 0);
+  EXPECT_EQ(e.samples.at("rgbd_job_duration_seconds_bucket{state=\"succeeded\",le=\"60\"}"), 1);
   EXPECT_EQ(e.types.at("rgbd_job_stage_duration_seconds"), "histogram");
-  EXPECT_DOUBLE_EQ(
-      e.samples.at("rgbd_job_stage_duration_seconds_sum{stage=\"fusion\"}"),
-      12);
-  EXPECT_EQ(
-      e.samples.at(
-          "rgbd_job_stage_duration_seconds_bucket{stage=\"fusion\",le=\"10\"}"),
-      0);
+  EXPECT_DOUBLE_EQ(e.samples.at("rgbd_job_stage_duration_seconds_sum{stage=\"fusion\"}"), 12);
+  EXPECT_EQ(e.samples.at("rgbd_job_stage_duration_seconds_bucket{stage=\"fusion\",le=\"10\"}"), 0);
   EXPECT_EQ(e.samples.at("rgbd_job_stage_duration_seconds_bucket{stage="
                          "\"odometry\",le=\"2.5\"}"),
             1);
@@ -197,15 +178,39 @@ TEST_F(MetricsTest, CountsJobsByStateAndTheirStageDurations) {
   EXPECT_EQ(e.samples.at("rgbd_errors_total{code=\"DATA_LOSS\"}"), 2);
   EXPECT_EQ(e.samples.at("rgbd_errors_total{code=\"NOT_FOUND\"}"), 0);
   // Every bucket series is cumulative.
-  for (const auto &[key, value] : e.samples) {
-    if (key.find("_bucket{") == std::string::npos)
-      continue;
-    const std::string inf =
-        std::regex_replace(key, std::regex(R"(le="[^"]*")"), "le=\"+Inf\"");
+  for (const auto& [key, value] : e.samples) {
+    if (key.find("_bucket{") == std::string::npos) continue;
+    const std::string inf = std::regex_replace(key, std::regex(R"(le="[^"]*")"), "le=\"+Inf\"");
     EXPECT_LE(value, e.samples.at(inf)) << key;
   }
   EXPECT_THAT(*text, HasSubstr("# TYPE rgbd_upload_frames_total counter"));
 }
 
-} // namespace
-} // namespace rgbd::server
+TEST_F(MetricsTest, ReadyzFollowsTheQueueAndDraining) {
+  httplib::Server server;
+  std::atomic<bool> draining{false};
+  RegisterReadyRoute(server, queue_.get(), &draining);
+  RegisterMetricsRoute(server, queue_.get());
+  const int port = server.bind_to_any_port("127.0.0.1");
+  ASSERT_GT(port, 0);
+  std::thread thread([&] { server.listen_after_bind(); });
+  httplib::Client client("127.0.0.1", port);
+  auto ready = client.Get("/readyz");
+  ASSERT_TRUE(ready);
+  EXPECT_EQ(ready->status, 200);
+  EXPECT_EQ(ready->body, "ready\n");
+  auto metrics = client.Get("/metrics");
+  ASSERT_TRUE(metrics);
+  EXPECT_EQ(metrics->status, 200);
+  EXPECT_EQ(metrics->get_header_value("Content-Type"), "text/plain; version=0.0.4; charset=utf-8");
+  EXPECT_THAT(metrics->body, HasSubstr("rgbd_jobs{state=\"queued\"} 0\n"));
+  draining = true;
+  auto drained = client.Get("/readyz");
+  ASSERT_TRUE(drained);
+  EXPECT_EQ(drained->status, 503);
+  server.stop();
+  thread.join();
+}
+
+}  // namespace
+}  // namespace rgbd::server
