@@ -125,7 +125,8 @@ absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const 
   }
   // Each sensor pixel back-projected (eq. 9) and projected into the undistorted
   // colour grid of the working level; the nearest depth wins per pixel.
-  const Rigid3d colour_from_depth = registered ? Rigid3d::Identity() : calibration.color_from_depth;
+  const Rigid3d colour_from_depth =
+      key_frame.color_from_depth_motion * (registered ? Rigid3d::Identity() : calibration.color_from_depth);
   const double metres_per_unit = 1.0 / calibration.depth_units_per_metre;
   for (int v = 0; v < key_frame.depth.rows; ++v) {
     const uint16_t* raw = key_frame.depth.ptr<uint16_t>(v);

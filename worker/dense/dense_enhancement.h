@@ -73,6 +73,11 @@ struct KeyFrameView {
   // The colour camera in the depth model's world frame (registered RGB pose,
   // eq. 19, or the depth odometry's pose times depth_from_color).
   Rigid3d world_from_camera = Rigid3d::Identity();
+  // Motion of the sensor between the depth and the colour capture (TUM's images are up to 20 ms
+  // apart, a degree under fast rotation): colour camera at its capture time from the depth
+  // camera's frame (after calibration.color_from_depth) at the depth capture time. Identity when
+  // the two are simultaneous or the motion is unknown.
+  Rigid3d color_from_depth_motion = Rigid3d::Identity();
 };
 
 struct DenseOptions {

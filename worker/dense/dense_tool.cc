@@ -146,7 +146,7 @@ int main(int argc, char** argv) {
   std::string trajectory_path, out_dir = ".";
   double depth_cut = 1.5;
   int keyframe_every = 5, max_frames = 0, level = 1, threads = 2;
-  bool no_prior = false, no_refine = false;
+  bool no_prior = false, no_refine = false, no_sync = false;
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
   int neighbours = 4;
   double max_refine_deg = 3.0, max_relative_sigma = 0.04, far_voxel = 0.04;
@@ -165,11 +165,14 @@ int main(int argc, char** argv) {
   app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
   app.add_option("--max-relative-sigma", max_relative_sigma, "RGB depths with sigma_z / z above are not fused");
   app.add_option("--far-voxel", far_voxel, "voxel of the coarse TSDF for far geometry (metres)");
+  app.add_flag("--no-depth-sync", no_sync,
+               "treat depth and colour as simultaneous (default: the depth is moved to the colour time by the poses)");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
   if (keyframe_every < 1) return Fail("--keyframe-every must be >= 1");
   const auto wall_start = std::chrono::steady_clock::now();
+  const bool sync_motion = !no_sync;
 
   rgbd::DatasetOptions dataset_options;
   dataset_options.max_frames = max_frames;
@@ -210,17 +213,23 @@ int main(int argc, char** argv) {
     absl::StatusOr<rgbd::RgbdFrame> frame = dataset->LoadFrame(matches[m].first);
     if (!frame.ok()) return Fail(std::string(frame.status().message()));
     const rgbd::Rigid3d world_from_camera = InterpolatePose(poses, frame_times[matches[m].first] + time_offset);
+    // The depth image was taken at its own time: its pose, and the motion to the colour capture.
+    const rgbd::Rigid3d world_from_depth_capture =
+        InterpolatePose(poses, dataset->records()[matches[m].first].depth_timestamp + time_offset);
+    const rgbd::Rigid3d motion = world_from_camera.inverse() * world_from_depth_capture;
     cv::Mat cut = frame->depth.clone();
     cut.setTo(0, cut > cut_raw);
     cv::Mat depth_m, depth_undistorted, colour_undistorted;
     cut.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
     cv::remap(depth_m, depth_undistorted, map_x, map_y, cv::INTER_NEAREST);
     cv::remap(frame->color, colour_undistorted, map_x, map_y, cv::INTER_LINEAR);
-    volume.Integrate(depth_undistorted, colour_undistorted, pinhole, world_from_camera);
+    volume.Integrate(depth_undistorted, colour_undistorted, pinhole,
+                     sync_motion ? world_from_depth_capture : world_from_camera);
     centres.push_back(world_from_camera.translation());
     if (m % keyframe_every == 0) {
-      key_frames.push_back({frame->color_timestamp, frame->color, cut, world_from_camera});
-      key_frames_uncut.push_back({frame->color_timestamp, frame->color, frame->depth, world_from_camera});
+      const rgbd::Rigid3d depth_motion = sync_motion ? motion : rgbd::Rigid3d::Identity();
+      key_frames.push_back({frame->color_timestamp, frame->color, cut, world_from_camera, depth_motion});
+      key_frames_uncut.push_back({frame->color_timestamp, frame->color, frame->depth, world_from_camera, depth_motion});
     }
   }
   const double fusion_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
@@ -334,6 +343,7 @@ int main(int argc, char** argv) {
       {"depth_cut_m", depth_cut},
       {"depth_prior", !no_prior},
       {"pose_refinement", !no_refine},
+      {"depth_sync", sync_motion},
       {"level", level},
       {"threads", threads},
       {"neighbour_pairs", neighbour_baselines.size()},
