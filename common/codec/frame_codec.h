@@ -67,23 +67,20 @@ inline constexpr int kMaxImageSide = 65535;
 inline constexpr int64_t kMaxImagePixels = int64_t{1} << 26;
 
 // "rvl", "zstd_delta", "png16" / "jpeg", "png".
-const char *DepthCodecName(DepthCodec codec);
-const char *ColorCodecName(ColorCodec codec);
+const char* DepthCodecName(DepthCodec codec);
+const char* ColorCodecName(ColorCodec codec);
 
 // XXH64 (seed 0) of a payload, the checksum of the capture protocol.
 uint64_t Xxh64(std::string_view bytes);
 
 // Encodes a width x height 16-bit depth image (row-major).
-absl::StatusOr<std::string> EncodeDepth(DepthCodec codec, const uint16_t *depth,
-                                        int width, int height);
+absl::StatusOr<std::string> EncodeDepth(DepthCodec codec, const uint16_t* depth, int width, int height);
 // Decodes into *out (resized to width*height). Fails when the payload does not
 // decode to exactly width x height pixels.
-absl::Status DecodeDepth(DepthCodec codec, std::string_view bytes, int width,
-                         int height, std::vector<uint16_t> *out);
+absl::Status DecodeDepth(DepthCodec codec, std::string_view bytes, int width, int height, std::vector<uint16_t>* out);
 // As DecodeDepth, into a caller-owned buffer of width*height pixels (row-major,
 // no padding). *out may be partly written when it fails.
-absl::Status DecodeDepthInto(DepthCodec codec, std::string_view bytes,
-                             int width, int height, uint16_t *out);
+absl::Status DecodeDepthInto(DepthCodec codec, std::string_view bytes, int width, int height, uint16_t* out);
 
 struct ImageInfo {
   int width = 0;
@@ -92,18 +89,16 @@ struct ImageInfo {
 };
 // Fully decodes a colour payload (without keeping the pixels) and checks it is
 // a complete width x height, 3-channel 8-bit image of the given codec.
-absl::StatusOr<ImageInfo>
-ValidateColor(ColorCodec codec, std::string_view bytes, int width, int height);
+absl::StatusOr<ImageInfo> ValidateColor(ColorCodec codec, std::string_view bytes, int width, int height);
 
 // Fully decodes a colour payload, with the same checks as ValidateColor, into
 // width*height*3 bytes of 8-bit B, G, R (row-major, no padding), caller-owned.
 // `bgr` may be null (validation only). *bgr may be partly written when it
 // fails.
-absl::Status DecodeColorInto(ColorCodec codec, std::string_view bytes,
-                             int width, int height, uint8_t *bgr);
+absl::Status DecodeColorInto(ColorCodec codec, std::string_view bytes, int width, int height, uint8_t* bgr);
 
 // The colour codec of a payload from its signature (JPEG: FF D8 FF; PNG: the
 // 8-byte PNG signature), kInvalidArgument when it is neither.
 absl::StatusOr<ColorCodec> DetectColorCodec(std::string_view bytes);
 
-} // namespace rgbd::codec
+}  // namespace rgbd::codec

@@ -1,8 +1,7 @@
 #include "common/codec/frame_codec_cv.h"
 
-#include <vector>
-
 #include <opencv2/imgcodecs.hpp>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 
@@ -17,8 +16,7 @@ absl::StatusOr<std::string> EncodeColor(ColorCodec codec, const cv::Mat& bgr, in
   switch (codec) {
     case ColorCodec::kJpeg:
       if (jpeg_quality < 1 || jpeg_quality > 100) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("JPEG quality ", jpeg_quality, " is out of range 1..100"));
+        return absl::InvalidArgumentError(absl::StrCat("JPEG quality ", jpeg_quality, " is out of range 1..100"));
       }
       ok = cv::imencode(".jpg", bgr, buffer, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
       break;
@@ -26,19 +24,16 @@ absl::StatusOr<std::string> EncodeColor(ColorCodec codec, const cv::Mat& bgr, in
       ok = cv::imencode(".png", bgr, buffer, {cv::IMWRITE_PNG_COMPRESSION, 1});
       break;
     default:
-      return absl::InvalidArgumentError(
-          absl::StrCat("unknown colour codec ", static_cast<int>(codec)));
+      return absl::InvalidArgumentError(absl::StrCat("unknown colour codec ", static_cast<int>(codec)));
   }
   if (!ok) return absl::InternalError(absl::StrCat(ColorCodecName(codec), " encoder failed"));
   return std::string(buffer.begin(), buffer.end());
 }
 
-absl::StatusOr<cv::Mat> DecodeColor(ColorCodec codec, std::string_view bytes, int width,
-                                    int height) {
+absl::StatusOr<cv::Mat> DecodeColor(ColorCodec codec, std::string_view bytes, int width, int height) {
   if (width < 1 || height < 1 || width > kMaxImageSide || height > kMaxImageSide ||
       int64_t{width} * height > kMaxImagePixels) {
-    return absl::InvalidArgumentError(absl::StrCat("image size ", width, "x", height,
-                                                   " is out of range"));
+    return absl::InvalidArgumentError(absl::StrCat("image size ", width, "x", height, " is out of range"));
   }
   cv::Mat bgr(height, width, CV_8UC3);
   if (auto status = DecodeColorInto(codec, bytes, width, height, bgr.data); !status.ok()) {
@@ -61,16 +56,13 @@ absl::StatusOr<std::string> EncodeDepthImage(DepthCodec codec, const cv::Mat& de
   return EncodeDepth(codec, continuous.ptr<uint16_t>(), continuous.cols, continuous.rows);
 }
 
-absl::StatusOr<cv::Mat> DecodeDepthImage(DepthCodec codec, std::string_view bytes, int width,
-                                         int height) {
+absl::StatusOr<cv::Mat> DecodeDepthImage(DepthCodec codec, std::string_view bytes, int width, int height) {
   if (width < 1 || height < 1 || width > kMaxImageSide || height > kMaxImageSide ||
       int64_t{width} * height > kMaxImagePixels) {
-    return absl::InvalidArgumentError(absl::StrCat("image size ", width, "x", height,
-                                                   " is out of range"));
+    return absl::InvalidArgumentError(absl::StrCat("image size ", width, "x", height, " is out of range"));
   }
   cv::Mat depth(height, width, CV_16UC1);
-  if (auto status = DecodeDepthInto(codec, bytes, width, height, depth.ptr<uint16_t>());
-      !status.ok()) {
+  if (auto status = DecodeDepthInto(codec, bytes, width, height, depth.ptr<uint16_t>()); !status.ok()) {
     return status;
   }
   return depth;

@@ -6,10 +6,9 @@
 // the expected size before decoding anything, as frame_codec.h's do.
 #pragma once
 
+#include <opencv2/core.hpp>
 #include <string>
 #include <string_view>
-
-#include <opencv2/core.hpp>
 
 #include "absl/status/statusor.h"
 #include "common/codec/frame_codec.h"
@@ -23,13 +22,11 @@ absl::StatusOr<std::string> EncodeColor(ColorCodec codec, const cv::Mat& bgr, in
 // 3-channel 8-bit image, into a CV_8UC3 BGR image.
 absl::StatusOr<cv::Mat> DecodeColor(std::string_view bytes, int width, int height);
 // As above, requiring the payload to be of `codec`.
-absl::StatusOr<cv::Mat> DecodeColor(ColorCodec codec, std::string_view bytes, int width,
-                                    int height);
+absl::StatusOr<cv::Mat> DecodeColor(ColorCodec codec, std::string_view bytes, int width, int height);
 
 // Encodes a CV_16UC1 depth image (any step) losslessly with `codec`.
 absl::StatusOr<std::string> EncodeDepthImage(DepthCodec codec, const cv::Mat& depth);
 // Decodes a depth payload that must be width x height into a CV_16UC1 image.
-absl::StatusOr<cv::Mat> DecodeDepthImage(DepthCodec codec, std::string_view bytes, int width,
-                                         int height);
+absl::StatusOr<cv::Mat> DecodeDepthImage(DepthCodec codec, std::string_view bytes, int width, int height);
 
 }  // namespace rgbd::codec

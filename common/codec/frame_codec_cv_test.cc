@@ -2,6 +2,7 @@
 #include "common/codec/frame_codec_cv.h"
 
 #include <gtest/gtest.h>
+
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -18,9 +19,7 @@ cv::Mat RealColor() {
 cv::Mat RealDepth() {
   const auto frames = testdata::LoadTumDepth(1);
   if (frames.empty()) return cv::Mat();
-  return cv::Mat(frames[0].height, frames[0].width, CV_16UC1,
-                 const_cast<uint16_t*>(frames[0].pixels.data()))
-      .clone();
+  return cv::Mat(frames[0].height, frames[0].width, CV_16UC1, const_cast<uint16_t*>(frames[0].pixels.data())).clone();
 }
 
 TEST(FrameCodecCvTest, ColorPngRoundTripIsExact) {
@@ -63,9 +62,7 @@ TEST(FrameCodecCvTest, ColorRejectsBadInput) {
   auto bytes = EncodeColor(ColorCodec::kJpeg, bgr, 90);
   ASSERT_TRUE(bytes.ok());
   EXPECT_EQ(DecodeColor(*bytes, 320, 240).status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(DecodeColor(std::string_view(*bytes).substr(0, bytes->size() / 2), bgr.cols, bgr.rows)
-                .status()
-                .code(),
+  EXPECT_EQ(DecodeColor(std::string_view(*bytes).substr(0, bytes->size() / 2), bgr.cols, bgr.rows).status().code(),
             absl::StatusCode::kDataLoss);
   EXPECT_FALSE(DecodeColor("not an image", bgr.cols, bgr.rows).ok());
   EXPECT_FALSE(DecodeColor(*bytes, 0, 480).ok());

@@ -6,10 +6,11 @@
 // payload fail. A progress monitor caps the number of progressive scans, whose decoding cost is
 // otherwise unbounded by the image size.
 // jpeglib.h needs size_t and FILE declared first.
+// clang-format off
 #include <cstddef>
 #include <cstdio>
-
 #include <jpeglib.h>
+// clang-format on
 #ifndef JCS_EXTENSIONS
 #error "jpeg_io.cc needs libjpeg-turbo's JCS_EXT_BGR (Debian: libjpeg62-turbo-dev)"
 #endif
@@ -47,11 +48,9 @@ void OnJpegMessage(j_common_ptr cinfo, int level) {
 }
 
 void OnJpegProgress(j_common_ptr cinfo) {
-  if (cinfo->is_decompressor &&
-      reinterpret_cast<j_decompress_ptr>(cinfo)->input_scan_number > kMaxScans) {
+  if (cinfo->is_decompressor && reinterpret_cast<j_decompress_ptr>(cinfo)->input_scan_number > kMaxScans) {
     auto* state = reinterpret_cast<JpegErrorState*>(cinfo->err);
-    std::snprintf(state->message, sizeof(state->message), "more than %d progressive scans",
-                  kMaxScans);
+    std::snprintf(state->message, sizeof(state->message), "more than %d progressive scans", kMaxScans);
     std::longjmp(state->jump, 1);
   }
 }
@@ -64,8 +63,7 @@ struct JpegTarget {
   size_t trailing_bytes = 0;             // set on success: bytes after the EOI marker
 };
 
-bool DecodeJpegRows(const unsigned char* data, size_t size, JpegTarget* target,
-                    JpegErrorState* errors) {
+bool DecodeJpegRows(const unsigned char* data, size_t size, JpegTarget* target, JpegErrorState* errors) {
   jpeg_decompress_struct cinfo;
   std::memset(&cinfo, 0, sizeof(cinfo));
   jpeg_progress_mgr progress;
@@ -86,11 +84,9 @@ bool DecodeJpegRows(const unsigned char* data, size_t size, JpegTarget* target,
     return false;
   }
   if (cinfo.image_width != static_cast<JDIMENSION>(target->width) ||
-      cinfo.image_height != static_cast<JDIMENSION>(target->height) ||
-      cinfo.num_components != 3) {
-    std::snprintf(errors->message, sizeof(errors->message),
-                  "JPEG is %ux%u with %d components, expected %dx%d with 3", cinfo.image_width,
-                  cinfo.image_height, cinfo.num_components, target->width, target->height);
+      cinfo.image_height != static_cast<JDIMENSION>(target->height) || cinfo.num_components != 3) {
+    std::snprintf(errors->message, sizeof(errors->message), "JPEG is %ux%u with %d components, expected %dx%d with 3",
+                  cinfo.image_width, cinfo.image_height, cinfo.num_components, target->width, target->height);
     errors->mismatch = true;
     jpeg_destroy_decompress(&cinfo);
     return false;
@@ -103,8 +99,7 @@ bool DecodeJpegRows(const unsigned char* data, size_t size, JpegTarget* target,
   jpeg_start_decompress(&cinfo);
   const size_t row_bytes = static_cast<size_t>(target->width) * 3;
   while (cinfo.output_scanline < cinfo.output_height) {
-    JSAMPROW row = target->out != nullptr ? target->out + cinfo.output_scanline * row_bytes
-                                          : target->scratch_row;
+    JSAMPROW row = target->out != nullptr ? target->out + cinfo.output_scanline * row_bytes : target->scratch_row;
     if (jpeg_read_scanlines(&cinfo, &row, 1) != 1) {
       std::snprintf(errors->message, sizeof(errors->message), "JPEG decoder stalled");
       jpeg_destroy_decompress(&cinfo);
@@ -134,8 +129,7 @@ absl::Status DecodeJpegColor(std::string_view bytes, int width, int height, uint
     target.scratch_row = scratch.data();
   }
   JpegErrorState errors;
-  if (!DecodeJpegRows(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), &target,
-                      &errors)) {
+  if (!DecodeJpegRows(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), &target, &errors)) {
     const std::string message = absl::StrCat("JPEG: ", errors.message);
     return errors.mismatch ? absl::InvalidArgumentError(message) : absl::DataLossError(message);
   }
@@ -143,8 +137,7 @@ absl::Status DecodeJpegColor(std::string_view bytes, int width, int height, uint
     return absl::DataLossError(absl::StrCat("JPEG is damaged: ", errors.message));
   }
   if (target.trailing_bytes != 0) {
-    return absl::DataLossError(
-        absl::StrCat("JPEG has ", target.trailing_bytes, " bytes after its EOI marker"));
+    return absl::DataLossError(absl::StrCat("JPEG has ", target.trailing_bytes, " bytes after its EOI marker"));
   }
   return absl::OkStatus();
 }

@@ -63,8 +63,7 @@ void ReadFromMemory(png_structp png, png_bytep out, size_t length) {
 }
 
 void WriteToString(png_structp png, png_bytep data, size_t length) {
-  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data),
-                                                        length);
+  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), length);
 }
 void FlushNothing(png_structp) {}
 
@@ -74,11 +73,11 @@ struct PngReadSpec {
   int height = 0;
   int bit_depth = 8;
   int color_type = PNG_COLOR_TYPE_RGB;
-  size_t row_bytes = 0;         // width * channels * bit_depth / 8
-  unsigned char* out = nullptr; // height rows of row_bytes, or null: rows go to `scratch_row`
+  size_t row_bytes = 0;          // width * channels * bit_depth / 8
+  unsigned char* out = nullptr;  // height rows of row_bytes, or null: rows go to `scratch_row`
   unsigned char* scratch_row = nullptr;
-  bool bgr = false;             // swap R and B
-  bool swap16 = false;          // 16-bit samples in host (little-endian) order
+  bool bgr = false;     // swap R and B
+  bool swap16 = false;  // 16-bit samples in host (little-endian) order
 };
 
 // Returns true on success; on failure, errors->message says why.
@@ -99,8 +98,7 @@ bool ReadPngRows(PngSource* source, const PngReadSpec& spec, PngErrorState* erro
     return false;
   }
   png_set_read_fn(png, source, ReadFromMemory);
-  png_set_user_limits(png, static_cast<png_uint_32>(spec.width),
-                      static_cast<png_uint_32>(spec.height));
+  png_set_user_limits(png, static_cast<png_uint_32>(spec.width), static_cast<png_uint_32>(spec.height));
   png_set_chunk_malloc_max(png, kMaxChunkBytes);
   png_set_crc_action(png, PNG_CRC_ERROR_QUIT, PNG_CRC_ERROR_QUIT);
   png_read_info(png, info);
@@ -108,19 +106,17 @@ bool ReadPngRows(PngSource* source, const PngReadSpec& spec, PngErrorState* erro
   png_uint_32 width = 0, height = 0;
   int bit_depth = 0, color_type = 0, interlace = 0;
   png_get_IHDR(png, info, &width, &height, &bit_depth, &color_type, &interlace, nullptr, nullptr);
-  if (width != static_cast<png_uint_32>(spec.width) ||
-      height != static_cast<png_uint_32>(spec.height)) {
+  if (width != static_cast<png_uint_32>(spec.width) || height != static_cast<png_uint_32>(spec.height)) {
     std::snprintf(errors->message, sizeof(errors->message), "PNG is %ux%u, expected %dx%d",
-                  static_cast<unsigned>(width), static_cast<unsigned>(height), spec.width,
-                  spec.height);
+                  static_cast<unsigned>(width), static_cast<unsigned>(height), spec.width, spec.height);
     errors->mismatch = true;
     png_destroy_read_struct(&png, &info, nullptr);
     return false;
   }
   if (bit_depth != spec.bit_depth || color_type != spec.color_type) {
     std::snprintf(errors->message, sizeof(errors->message),
-                  "PNG has bit depth %d and colour type %d, expected %d and %d", bit_depth,
-                  color_type, spec.bit_depth, spec.color_type);
+                  "PNG has bit depth %d and colour type %d, expected %d and %d", bit_depth, color_type, spec.bit_depth,
+                  spec.color_type);
     errors->mismatch = true;
     png_destroy_read_struct(&png, &info, nullptr);
     return false;
@@ -141,8 +137,7 @@ bool ReadPngRows(PngSource* source, const PngReadSpec& spec, PngErrorState* erro
     return false;
   }
   for (int y = 0; y < spec.height; ++y) {
-    png_bytep row = spec.out != nullptr ? spec.out + static_cast<size_t>(y) * spec.row_bytes
-                                        : spec.scratch_row;
+    png_bytep row = spec.out != nullptr ? spec.out + static_cast<size_t>(y) * spec.row_bytes : spec.scratch_row;
     png_read_row(png, row, nullptr);
   }
   png_read_end(png, nullptr);
@@ -169,17 +164,15 @@ absl::Status ReadPng(std::string_view bytes, const PngReadSpec& spec_in) {
   }
   if (errors.warned) return absl::DataLossError(absl::StrCat("PNG is damaged: ", errors.message));
   if (source.position != source.size) {
-    return absl::DataLossError(absl::StrCat("PNG has ", source.size - source.position,
-                                            " bytes after its IEND chunk"));
+    return absl::DataLossError(absl::StrCat("PNG has ", source.size - source.position, " bytes after its IEND chunk"));
   }
   return absl::OkStatus();
 }
 
 // Writes height rows of `row_bytes` each; returns false with errors->message on failure.
-bool WritePngRows(const unsigned char* pixels, int width, int height, size_t row_bytes,
-                  const Png16Options& options, std::string* out, PngErrorState* errors) {
-  png_structp png =
-      png_create_write_struct(PNG_LIBPNG_VER_STRING, errors, OnPngError, OnPngWarning);
+bool WritePngRows(const unsigned char* pixels, int width, int height, size_t row_bytes, const Png16Options& options,
+                  std::string* out, PngErrorState* errors) {
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, errors, OnPngError, OnPngWarning);
   if (png == nullptr) return false;
   png_infop info = png_create_info_struct(png);
   if (info == nullptr) {
@@ -191,9 +184,8 @@ bool WritePngRows(const unsigned char* pixels, int width, int height, size_t row
     return false;
   }
   png_set_write_fn(png, out, WriteToString, FlushNothing);
-  png_set_IHDR(png, info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), 16,
-               PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
-               PNG_FILTER_TYPE_DEFAULT);
+  png_set_IHDR(png, info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), 16, PNG_COLOR_TYPE_GRAY,
+               PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_compression_level(png, options.zlib_level);
   if (options.filter_up) png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
   png_write_info(png, info);
@@ -210,17 +202,15 @@ bool WritePngRows(const unsigned char* pixels, int width, int height, size_t row
 
 Png16Options DefaultPng16Options() { return Png16Options{}; }
 
-absl::StatusOr<std::string> EncodePng16(const uint16_t* depth, int width, int height,
-                                        const Png16Options& options) {
+absl::StatusOr<std::string> EncodePng16(const uint16_t* depth, int width, int height, const Png16Options& options) {
   if (options.zlib_level < 0 || options.zlib_level > 9) {
-    return absl::InvalidArgumentError(absl::StrCat("zlib level ", options.zlib_level,
-                                                   " out of range 0..9"));
+    return absl::InvalidArgumentError(absl::StrCat("zlib level ", options.zlib_level, " out of range 0..9"));
   }
   static_assert(std::endian::native == std::endian::little, "PNG16 writer assumes little-endian");
   std::string out;
   PngErrorState errors;
-  if (!WritePngRows(reinterpret_cast<const unsigned char*>(depth), width, height,
-                    static_cast<size_t>(width) * 2, options, &out, &errors)) {
+  if (!WritePngRows(reinterpret_cast<const unsigned char*>(depth), width, height, static_cast<size_t>(width) * 2,
+                    options, &out, &errors)) {
     return absl::InternalError(absl::StrCat("PNG encoder: ", errors.message));
   }
   return out;

@@ -38,8 +38,8 @@ class NibbleWriter {
     if (++count_ == 8) Emit();
   }
   void Emit() {
-    const char bytes[4] = {static_cast<char>(word_), static_cast<char>(word_ >> 8),
-                           static_cast<char>(word_ >> 16), static_cast<char>(word_ >> 24)};
+    const char bytes[4] = {static_cast<char>(word_), static_cast<char>(word_ >> 8), static_cast<char>(word_ >> 16),
+                           static_cast<char>(word_ >> 24)};
     out_->append(bytes, 4);
     word_ = 0;
     count_ = 0;
@@ -62,8 +62,7 @@ class NibbleReader {
     for (int i = 0; i < kMaxNibbles; ++i) {
       if (left_in_word_ == 0) {
         if (words_left_ == 0) return false;
-        word_ = uint32_t{data_[0]} | uint32_t{data_[1]} << 8 | uint32_t{data_[2]} << 16 |
-                uint32_t{data_[3]} << 24;
+        word_ = uint32_t{data_[0]} | uint32_t{data_[1]} << 8 | uint32_t{data_[2]} << 16 | uint32_t{data_[3]} << 24;
         data_ += 4;
         --words_left_;
         left_in_word_ = 8;
@@ -97,9 +96,7 @@ std::string EncodeRvl(const uint16_t* depth, int width, int height) {
   const size_t count = static_cast<size_t>(width) * static_cast<size_t>(height);
   std::string out;
   out.reserve(kDepthHeaderSize + count);  // typical output is well under a byte per pixel
-  AppendDepthHeader({DepthCodec::kRvl, 0, static_cast<uint32_t>(width),
-                     static_cast<uint32_t>(height)},
-                    &out);
+  AppendDepthHeader({DepthCodec::kRvl, 0, static_cast<uint32_t>(width), static_cast<uint32_t>(height)}, &out);
   NibbleWriter writer(&out);
   const uint16_t* p = depth;
   const uint16_t* const end = depth + count;
@@ -124,8 +121,7 @@ std::string EncodeRvl(const uint16_t* depth, int width, int height) {
 absl::Status DecodeRvl(std::string_view bytes, int width, int height, uint16_t* out) {
   uint8_t param = 0;
   std::string_view payload;
-  if (auto status = ParseDepthHeader(bytes, DepthCodec::kRvl, width, height, &param, &payload);
-      !status.ok()) {
+  if (auto status = ParseDepthHeader(bytes, DepthCodec::kRvl, width, height, &param, &payload); !status.ok()) {
     return status;
   }
   if (param != 0) return absl::DataLossError("rvl payload has a non-zero parameter byte");
@@ -140,26 +136,24 @@ absl::Status DecodeRvl(std::string_view bytes, int width, int height, uint16_t* 
   while (filled < count) {
     uint32_t zeros = 0, nonzeros = 0;
     if (!reader.GetNumber(&zeros) || !reader.GetNumber(&nonzeros)) {
-      return absl::DataLossError(absl::StrCat("rvl payload is truncated or corrupt after ", filled,
-                                              " of ", count, " pixels"));
+      return absl::DataLossError(
+          absl::StrCat("rvl payload is truncated or corrupt after ", filled, " of ", count, " pixels"));
     }
     if (uint64_t{zeros} + nonzeros > count - filled || (zeros == 0 && nonzeros == 0)) {
-      return absl::DataLossError(absl::StrCat("rvl payload has a run of ", zeros, "+", nonzeros,
-                                              " pixels at pixel ", filled, " of ", count));
+      return absl::DataLossError(
+          absl::StrCat("rvl payload has a run of ", zeros, "+", nonzeros, " pixels at pixel ", filled, " of ", count));
     }
     std::memset(out + filled, 0, sizeof(uint16_t) * zeros);
     filled += zeros;
     for (uint32_t i = 0; i < nonzeros; ++i) {
       uint32_t code = 0;
       if (!reader.GetNumber(&code)) {
-        return absl::DataLossError(absl::StrCat("rvl payload is truncated or corrupt at pixel ",
-                                                filled, " of ", count));
-      }
-      const int64_t value =
-          previous + (static_cast<int64_t>(code >> 1) ^ -static_cast<int64_t>(code & 1u));
-      if (value < 1 || value > UINT16_MAX) {
         return absl::DataLossError(
-            absl::StrCat("rvl payload decodes to an invalid value at pixel ", filled));
+            absl::StrCat("rvl payload is truncated or corrupt at pixel ", filled, " of ", count));
+      }
+      const int64_t value = previous + (static_cast<int64_t>(code >> 1) ^ -static_cast<int64_t>(code & 1u));
+      if (value < 1 || value > UINT16_MAX) {
+        return absl::DataLossError(absl::StrCat("rvl payload decodes to an invalid value at pixel ", filled));
       }
       previous = static_cast<int32_t>(value);
       out[filled++] = static_cast<uint16_t>(value);

@@ -10,10 +10,9 @@
 namespace rgbd::server {
 namespace {
 
-const viewer_assets::Asset *Find(const std::string &path) {
+const viewer_assets::Asset* Find(const std::string& path) {
   for (size_t i = 0; i < viewer_assets::kAssetCount; ++i) {
-    if (path == viewer_assets::kAssets[i].path)
-      return &viewer_assets::kAssets[i];
+    if (path == viewer_assets::kAssets[i].path) return &viewer_assets::kAssets[i];
   }
   return nullptr;
 }
@@ -21,14 +20,14 @@ const viewer_assets::Asset *Find(const std::string &path) {
 // Scripts only from this server; the inline import map is the one inline
 // script. WebAssembly compilation (the Draco decoder) and the loader's blob:
 // workers must be allowed explicitly.
-constexpr const char *kContentSecurityPolicy =
+constexpr const char* kContentSecurityPolicy =
     "default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; "
     "worker-src 'self' blob:; connect-src 'self' blob:; img-src 'self' data: "
     "blob:; "
     "style-src 'self' 'unsafe-inline'; object-src 'none'; base-uri 'none'; "
     "frame-ancestors 'none'";
 
-constexpr const char *kNotVendoredPage =
+constexpr const char* kNotVendoredPage =
     "<!doctype html><html><head><meta charset=\"utf-8\"><title>rgbd "
     "viewer</title></head><body>"
     "<p>This rgbd-server was built without three.js (the build could not fetch "
@@ -38,24 +37,21 @@ constexpr const char *kNotVendoredPage =
     "or set RGBD_THREE_TGZ to the three package tarball when "
     "configuring.</p></body></html>";
 
-} // namespace
+}  // namespace
 
-bool FindViewerAsset(const std::string &path, std::string *content_type,
-                     std::string *bytes) {
-  const viewer_assets::Asset *asset = Find(path);
-  if (asset == nullptr)
-    return false;
+bool FindViewerAsset(const std::string& path, std::string* content_type, std::string* bytes) {
+  const viewer_assets::Asset* asset = Find(path);
+  if (asset == nullptr) return false;
   *content_type = asset->content_type;
   bytes->assign(asset->data, asset->size);
   return true;
 }
 
-void RegisterViewerRoutes(httplib::Server &server) {
-  server.Get(R"(/viewer/([A-Za-z0-9_-]+))", [](const httplib::Request &,
-                                               httplib::Response &res) {
+void RegisterViewerRoutes(httplib::Server& server) {
+  server.Get(R"(/viewer/([A-Za-z0-9_-]+))", [](const httplib::Request&, httplib::Response& res) {
     res.set_header("Content-Security-Policy", kContentSecurityPolicy);
     res.set_header("Cache-Control", "no-cache");
-    const viewer_assets::Asset *page = Find("viewer.html");
+    const viewer_assets::Asset* page = Find("viewer.html");
     if (!viewer_assets::kThreeVendored || page == nullptr) {
       res.status = 503;
       res.set_content(kNotVendoredPage, "text/html; charset=utf-8");
@@ -63,26 +59,22 @@ void RegisterViewerRoutes(httplib::Server &server) {
     }
     res.set_content(page->data, page->size, page->content_type);
   });
-  server.Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/viewer)",
-             [](const httplib::Request &req, httplib::Response &res) {
-               res.set_redirect(
-                   absl::StrCat("/viewer/", std::string(req.matches[1])), 302);
-             });
+  server.Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/viewer)", [](const httplib::Request& req, httplib::Response& res) {
+    res.set_redirect(absl::StrCat("/viewer/", std::string(req.matches[1])), 302);
+  });
   // Paths are looked up in the embedded table only (no file system), so ".."
   // leads nowhere.
-  server.Get(R"(/viewer/assets/([A-Za-z0-9_./-]+))",
-             [](const httplib::Request &req, httplib::Response &res) {
-               const viewer_assets::Asset *asset = Find(req.matches[1]);
-               if (asset == nullptr ||
-                   std::strcmp(asset->path, "viewer.html") == 0) {
-                 res.status = 404;
-                 res.set_content("no such viewer asset\n", "text/plain");
-                 return;
-               }
-               res.set_header("Cache-Control", "public, max-age=3600");
-               res.set_header("X-Content-Type-Options", "nosniff");
-               res.set_content(asset->data, asset->size, asset->content_type);
-             });
+  server.Get(R"(/viewer/assets/([A-Za-z0-9_./-]+))", [](const httplib::Request& req, httplib::Response& res) {
+    const viewer_assets::Asset* asset = Find(req.matches[1]);
+    if (asset == nullptr || std::strcmp(asset->path, "viewer.html") == 0) {
+      res.status = 404;
+      res.set_content("no such viewer asset\n", "text/plain");
+      return;
+    }
+    res.set_header("Cache-Control", "public, max-age=3600");
+    res.set_header("X-Content-Type-Options", "nosniff");
+    res.set_content(asset->data, asset->size, asset->content_type);
+  });
 }
 
-} // namespace rgbd::server
+}  // namespace rgbd::server

@@ -22,9 +22,8 @@ namespace rgbd::server {
 
 // The bytes and content type of an embedded asset; false when there is none of
 // that path.
-bool FindViewerAsset(const std::string &path, std::string *content_type,
-                     std::string *bytes);
+bool FindViewerAsset(const std::string& path, std::string* content_type, std::string* bytes);
 
-void RegisterViewerRoutes(httplib::Server &server);
+void RegisterViewerRoutes(httplib::Server& server);
 
-} // namespace rgbd::server
+}  // namespace rgbd::server

@@ -10,9 +10,9 @@
 namespace rgbd::server::viewer_assets {
 
 struct Asset {
-  const char *path; // under /viewer/assets/, e.g. "loaders/DRACOLoader.js"
-  const char *content_type;
-  const char *data;
+  const char* path;  // under /viewer/assets/, e.g. "loaders/DRACOLoader.js"
+  const char* content_type;
+  const char* data;
   size_t size;
 };
 
@@ -22,4 +22,4 @@ extern const char kThreeVersion[];
 // False when the build could not get three.js from npm (the page then says so).
 extern const bool kThreeVendored;
 
-} // namespace rgbd::server::viewer_assets
+}  // namespace rgbd::server::viewer_assets

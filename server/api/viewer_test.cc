@@ -4,13 +4,12 @@
 // being reachable.
 #include "server/api/viewer.h"
 
+#include <gtest/gtest.h>
 #include <httplib.h>
 
 #include <regex>
 #include <set>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "server/api/viewer_assets.h"
 
@@ -18,7 +17,7 @@ namespace rgbd::server {
 namespace {
 
 class ViewerTest : public ::testing::Test {
-protected:
+ protected:
   void SetUp() override {
     RegisterViewerRoutes(server_);
     port_ = server_.bind_to_any_port("127.0.0.1");
@@ -38,11 +37,10 @@ protected:
 
 // Module specifiers imported by a script: `import ... from '...'` and
 // `import('...')`.
-std::set<std::string> Imports(const std::string &script) {
+std::set<std::string> Imports(const std::string& script) {
   std::set<std::string> out;
   const std::regex from(R"((?:from|import)\s*\(?\s*'(three|three/addons/[^']+|\.\.?/[^']+)')");
-  for (auto it = std::sregex_iterator(script.begin(), script.end(), from);
-       it != std::sregex_iterator(); ++it) {
+  for (auto it = std::sregex_iterator(script.begin(), script.end(), from); it != std::sregex_iterator(); ++it) {
     out.insert((*it)[1]);
   }
   return out;
@@ -51,20 +49,16 @@ std::set<std::string> Imports(const std::string &script) {
 // Resolves a specifier the way the page's import map does ("three" and
 // "three/addons/..."), relative ones against the importing asset's folder.
 // Returns the asset path.
-std::string Resolve(const std::string &specifier,
-                    const std::string &from_asset) {
-  if (specifier == "three")
-    return "build/three.module.min.js";
-  if (specifier.rfind("three/addons/", 0) == 0)
-    return specifier.substr(13);
+std::string Resolve(const std::string& specifier, const std::string& from_asset) {
+  if (specifier == "three") return "build/three.module.min.js";
+  if (specifier.rfind("three/addons/", 0) == 0) return specifier.substr(13);
   std::string dir = from_asset.substr(0, from_asset.rfind('/') + 1);
   std::string rest = specifier;
   while (rest.rfind("../", 0) == 0) {
     rest = rest.substr(3);
     dir = dir.substr(0, dir.rfind('/', dir.size() - 2) + 1);
   }
-  if (rest.rfind("./", 0) == 0)
-    rest = rest.substr(2);
+  if (rest.rfind("./", 0) == 0) rest = rest.substr(2);
   return dir + rest;
 }
 
@@ -80,9 +74,7 @@ TEST_F(ViewerTest, ServesThePageAndEveryModuleItImports) {
   }
   EXPECT_EQ(page->status, 200);
   EXPECT_EQ(page->get_header_value("Content-Type"), "text/html; charset=utf-8");
-  EXPECT_NE(page->get_header_value("Content-Security-Policy")
-                .find("default-src 'self'"),
-            std::string::npos);
+  EXPECT_NE(page->get_header_value("Content-Security-Policy").find("default-src 'self'"), std::string::npos);
   EXPECT_NE(page->body.find("importmap"), std::string::npos);
   EXPECT_NE(page->body.find("/viewer/assets/viewer.js"), std::string::npos);
   // Nothing from another origin.
@@ -96,22 +88,17 @@ TEST_F(ViewerTest, ServesThePageAndEveryModuleItImports) {
   while (!pending.empty()) {
     const std::string asset = pending.back();
     pending.pop_back();
-    if (!seen.insert(asset).second)
-      continue;
+    if (!seen.insert(asset).second) continue;
     auto res = client_->Get("/viewer/assets/" + asset);
     ASSERT_TRUE(res) << asset;
     ASSERT_EQ(res->status, 200) << asset;
-    EXPECT_EQ(res->get_header_value("Content-Type"),
-              "text/javascript; charset=utf-8")
-        << asset;
-    for (const std::string &specifier : Imports(res->body)) {
+    EXPECT_EQ(res->get_header_value("Content-Type"), "text/javascript; charset=utf-8") << asset;
+    for (const std::string& specifier : Imports(res->body)) {
       pending.push_back(Resolve(specifier, asset));
     }
   }
-  for (const char *expected :
-       {"build/three.module.min.js", "controls/OrbitControls.js",
-        "loaders/DRACOLoader.js", "loaders/GLTFLoader.js",
-        "utils/BufferGeometryUtils.js"}) {
+  for (const char* expected : {"build/three.module.min.js", "controls/OrbitControls.js", "loaders/DRACOLoader.js",
+                               "loaders/GLTFLoader.js", "utils/BufferGeometryUtils.js"}) {
     EXPECT_EQ(seen.count(expected), 1u) << expected;
   }
   // The Draco decoder the loader fetches from its decoder path.
@@ -120,16 +107,14 @@ TEST_F(ViewerTest, ServesThePageAndEveryModuleItImports) {
   EXPECT_EQ(wasm->status, 200);
   EXPECT_EQ(wasm->get_header_value("Content-Type"), "application/wasm");
   EXPECT_EQ(wasm->body.substr(0, 4), std::string("\0asm", 4));
-  auto wrapper =
-      client_->Get("/viewer/assets/libs/draco/draco_wasm_wrapper.js");
+  auto wrapper = client_->Get("/viewer/assets/libs/draco/draco_wasm_wrapper.js");
   ASSERT_TRUE(wrapper);
   EXPECT_EQ(wrapper->status, 200);
 }
 
 TEST_F(ViewerTest, RefusesUnknownPathsAndRedirectsTheJobUrl) {
-  for (const char *path :
-       {"/viewer/assets/nope.js", "/viewer/assets/../viewer.cc",
-        "/viewer/assets/viewer.html", "/viewer/assets/%2e%2e/etc/passwd"}) {
+  for (const char* path : {"/viewer/assets/nope.js", "/viewer/assets/../viewer.cc", "/viewer/assets/viewer.html",
+                           "/viewer/assets/%2e%2e/etc/passwd"}) {
     auto res = client_->Get(path);
     ASSERT_TRUE(res) << path;
     EXPECT_EQ(res->status, 404) << path;
@@ -144,5 +129,5 @@ TEST_F(ViewerTest, RefusesUnknownPathsAndRedirectsTheJobUrl) {
   EXPECT_FALSE(FindViewerAsset("missing", &type, &bytes));
 }
 
-} // namespace
-} // namespace rgbd::server
+}  // namespace
+}  // namespace rgbd::server

@@ -33,20 +33,18 @@
 namespace rgbd {
 
 // The GLB of a mesh (Draco-encoded with `options`).
-absl::StatusOr<std::string> EncodeGlb(const TriangleMesh &mesh,
-                                      const DracoOptions &options = {});
+absl::StatusOr<std::string> EncodeGlb(const TriangleMesh& mesh, const DracoOptions& options = {});
 // The GLB around an existing Draco bitstream (e.g. the bytes of `mesh.drc`),
 // decoded once here.
-absl::StatusOr<std::string> GlbFromDraco(const std::string &draco_bytes);
+absl::StatusOr<std::string> GlbFromDraco(const std::string& draco_bytes);
 
 // Checks a GLB's structure (header, chunk types, lengths and alignment, JSON
 // fields that glTF 2.0 and KHR_draco_mesh_compression require, buffer view and
 // accessor ranges) and decodes its first primitive's Draco data; the decoded
 // counts must match the accessors. Returns the mesh. kInvalidArgument with the
 // first problem found otherwise.
-absl::StatusOr<TriangleMesh> DecodeGlb(const std::string &bytes);
+absl::StatusOr<TriangleMesh> DecodeGlb(const std::string& bytes);
 
-absl::Status WriteGlb(const std::string &path, const TriangleMesh &mesh,
-                      const DracoOptions &options = {});
+absl::Status WriteGlb(const std::string& path, const TriangleMesh& mesh, const DracoOptions& options = {});
 
-} // namespace rgbd
+}  // namespace rgbd

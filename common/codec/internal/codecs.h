@@ -25,24 +25,22 @@ inline constexpr uint8_t kDepthFormatVersion = 1;
 
 struct DepthHeader {
   DepthCodec codec = DepthCodec::kRvl;
-  uint8_t param = 0; // codec specific (kZstdDelta: predictor and layout)
+  uint8_t param = 0;  // codec specific (kZstdDelta: predictor and layout)
   uint32_t width = 0;
   uint32_t height = 0;
 };
 
-void AppendDepthHeader(const DepthHeader &header, std::string *out);
+void AppendDepthHeader(const DepthHeader& header, std::string* out);
 // Parses and checks the header of `bytes` against the expected codec and size;
 // on success *payload is the part after the header and *param the codec
 // parameter.
-absl::Status ParseDepthHeader(std::string_view bytes, DepthCodec codec,
-                              int width, int height, uint8_t *param,
-                              std::string_view *payload);
+absl::Status ParseDepthHeader(std::string_view bytes, DepthCodec codec, int width, int height, uint8_t* param,
+                              std::string_view* payload);
 
 // ---- RVL
 // ------------------------------------------------------------------------------------
-std::string EncodeRvl(const uint16_t *depth, int width, int height);
-absl::Status DecodeRvl(std::string_view bytes, int width, int height,
-                       uint16_t *out);
+std::string EncodeRvl(const uint16_t* depth, int width, int height);
+absl::Status DecodeRvl(std::string_view bytes, int width, int height, uint16_t* out);
 
 // ---- zstd over a prediction residual
 // -------------------------------------------------------- Predictor of pixel x
@@ -59,11 +57,7 @@ enum class Predictor : uint8_t { kLeft = 0, kUp = 1, kAverage = 2, kMed = 3 };
 // packing and the escape search vectorise, and on the TUM frames (palette, up
 // predictor) 96 % of the pixels have a code of 0, 1 or 2, so the packed content
 // alone is ~6.6x smaller than raw.
-enum class ResidualLayout : uint8_t {
-  kPlanes = 0,
-  kInterleaved = 1,
-  kPacked = 2
-};
+enum class ResidualLayout : uint8_t { kPlanes = 0, kInterleaved = 1, kPacked = 2 };
 
 // With `palette`, the image's distinct values are listed in increasing order
 // and each pixel is replaced by its index in that list before prediction. Depth
@@ -91,8 +85,8 @@ struct ZstdDeltaOptions {
   Predictor predictor = Predictor::kUp;
   ResidualLayout layout = ResidualLayout::kPacked;
   bool palette = true;
-  int level = 1; // zstd compression level (negative = faster modes); unused for
-                 // raw kPacked
+  int level = 1;  // zstd compression level (negative = faster modes); unused for
+                  // raw kPacked
   // kPacked only: compress the packed content with zstd at `level` (kPlanes and
   // kInterleaved always use zstd).
   bool packed_zstd = false;
@@ -101,36 +95,28 @@ struct ZstdDeltaOptions {
 // docs/benchmarks.md).
 ZstdDeltaOptions DefaultZstdDeltaOptions();
 
-absl::StatusOr<std::string> EncodeZstdDelta(const uint16_t *depth, int width,
-                                            int height,
-                                            const ZstdDeltaOptions &options);
-absl::Status DecodeZstdDelta(std::string_view bytes, int width, int height,
-                             uint16_t *out);
+absl::StatusOr<std::string> EncodeZstdDelta(const uint16_t* depth, int width, int height,
+                                            const ZstdDeltaOptions& options);
+absl::Status DecodeZstdDelta(std::string_view bytes, int width, int height, uint16_t* out);
 
 // ---- PNG (libpng)
 // ---------------------------------------------------------------------------
 struct Png16Options {
-  int zlib_level = 1; // 0..9
-  bool filter_up =
-      true; // PNG "Up" filter on every row (else libpng's adaptive choice)
+  int zlib_level = 1;     // 0..9
+  bool filter_up = true;  // PNG "Up" filter on every row (else libpng's adaptive choice)
 };
 Png16Options DefaultPng16Options();
-absl::StatusOr<std::string> EncodePng16(const uint16_t *depth, int width,
-                                        int height,
-                                        const Png16Options &options);
-absl::Status DecodePng16(std::string_view bytes, int width, int height,
-                         uint16_t *out);
+absl::StatusOr<std::string> EncodePng16(const uint16_t* depth, int width, int height, const Png16Options& options);
+absl::Status DecodePng16(std::string_view bytes, int width, int height, uint16_t* out);
 // Decodes an 8-bit RGB PNG of exactly width x height into B, G, R bytes (or
 // validates it only, when bgr is null).
-absl::Status DecodePngColor(std::string_view bytes, int width, int height,
-                            uint8_t *bgr);
+absl::Status DecodePngColor(std::string_view bytes, int width, int height, uint8_t* bgr);
 
 // ---- JPEG (libjpeg-turbo)
 // ------------------------------------------------------------------- Decodes a
 // 3-component JPEG of exactly width x height into B, G, R bytes (or validates
 // it only, when bgr is null). Any libjpeg warning (corrupt data, premature end)
 // is an error.
-absl::Status DecodeJpegColor(std::string_view bytes, int width, int height,
-                             uint8_t *bgr);
+absl::Status DecodeJpegColor(std::string_view bytes, int width, int height, uint8_t* bgr);
 
-} // namespace rgbd::codec::internal
+}  // namespace rgbd::codec::internal
