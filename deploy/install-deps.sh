@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs the build and test dependencies from Debian 12's archive, only those that are missing.
 # Usage (as root): deploy/install-deps.sh [--with-peers]
-#   --with-peers also installs the comparison peers of the benchmarks (Open3D 0.16, matplotlib).
+#   --with-peers also installs the comparison peers of the benchmarks (Open3D 0.16, matplotlib, COLMAP 3.8).
 set -euo pipefail
 PKGS=(
   build-essential cmake ninja-build pkg-config git curl ca-certificates python3
@@ -21,7 +21,7 @@ if ! command -v npm >/dev/null 2>&1; then
   PKGS+=(npm)
 fi
 if [[ "${1:-}" == "--with-peers" ]]; then
-  PKGS+=(python3-open3d python3-numpy python3-matplotlib)
+  PKGS+=(python3-open3d python3-numpy python3-matplotlib colmap)  # colmap: tests/bench/colmap_baseline.py
 fi
 missing=()
 for p in "${PKGS[@]}"; do

@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <utility>
 #include <map>
 #include <unordered_map>
+#include <utility>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -47,28 +47,25 @@ std::vector<Track> RgbFrontEndResult::KeyFrameTracks(int min_views) const {
 std::string RgbFrontEndResult::BriefReport() const {
   int64_t features = 0;
   for (const RgbFrameStats& f : frames) features += f.num_features;
-  return absl::StrCat("frames=", frames.size(), " key_frames=", key_frames.size(), " features/frame=",
-                      frames.empty() ? 0 : features / static_cast<int64_t>(frames.size()),
-                      " pairs=", matched_pairs, " key_frame_pairs=", key_frame_pairs,
-                      " key_frame_pair_matches=", key_frame_pair_matches, " matches_in=", rejection.matches_in,
-                      " rejected_ransac=", rejection.rejected_ransac,
-                      " rejected_depth_aided=", rejection.rejected_depth_aided,
-                      " tracks_in=", false_match_stats.tracks_in, " tracks_kept=", false_match_stats.tracks_kept,
-                      " tracks_without_depth=", false_match_stats.tracks_without_depth,
-                      " conflicting=", track_stats.num_conflicting_tracks);
+  return absl::StrCat(
+      "frames=", frames.size(), " key_frames=", key_frames.size(),
+      " features/frame=", frames.empty() ? 0 : features / static_cast<int64_t>(frames.size()), " pairs=", matched_pairs,
+      " key_frame_pairs=", key_frame_pairs, " key_frame_pair_matches=", key_frame_pair_matches,
+      " matches_in=", rejection.matches_in, " rejected_ransac=", rejection.rejected_ransac,
+      " rejected_depth_aided=", rejection.rejected_depth_aided, " tracks_in=", false_match_stats.tracks_in,
+      " tracks_kept=", false_match_stats.tracks_kept, " tracks_without_depth=", false_match_stats.tracks_without_depth,
+      " conflicting=", track_stats.num_conflicting_tracks);
 }
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Seconds(Clock::time_point since) {
-  return std::chrono::duration<double>(Clock::now() - since).count();
-}
+double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
 
 // What is kept of a frame once it has been described.
 struct FrameData {
-  FrameFeatures features;                    // descriptors released when no longer needed
-  std::vector<char> has_point;               // per key point: valid depth within range
+  FrameFeatures features;       // descriptors released when no longer needed
+  std::vector<char> has_point;  // per key point: valid depth within range
   std::vector<Eigen::Vector3d> point_in_camera;
 };
 
@@ -106,8 +103,8 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
   if (num_frames < 0 || static_cast<int>(world_from_camera.size()) != num_frames) {
-    return absl::InvalidArgumentError(absl::StrCat("RGB front end: ", num_frames, " frames but ",
-                                                   world_from_camera.size(), " poses"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("RGB front end: ", num_frames, " frames but ", world_from_camera.size(), " poses"));
   }
   const Clock::time_point start = Clock::now();
   RgbFrontEndResult result;
@@ -156,8 +153,8 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     // colour image (from the poses so far: the last segment is extended when the other instant is
     // still ahead); a key point's ray is turned by it to find its depth pixel.
     Eigen::Matrix3d depth_from_color_time = Eigen::Matrix3d::Identity();
-    const bool retime_here = options.retime_poses && color_times[i] != depth_times[i] && i > 0 &&
-                             pose_times[i] > pose_times[i - 1];
+    const bool retime_here =
+        options.retime_poses && color_times[i] != depth_times[i] && i > 0 && pose_times[i] > pose_times[i - 1];
     if (retime_here) {
       const Rigid3d at_color = PoseAtTime(pose_times, world_from_camera, i + 1, color_times[i]);
       const Rigid3d at_depth = PoseAtTime(pose_times, world_from_camera, i + 1, depth_times[i]);

@@ -85,34 +85,34 @@ struct RejectionCounts {
 
 struct RgbFrameStats {
   int num_features = 0;
-  int num_matches_previous = 0;      // verified matches with frame i-1
+  int num_matches_previous = 0;  // verified matches with frame i-1
   bool is_key_frame = false;
-  double baseline_m = 0.0;           // B_l to the previous key frame (eq. 8)
-  double correspondence_ratio = 0.0; // R_c with the previous key frame (eq. 8)
-  double seconds = 0.0;              // load + features + matching of this frame
+  double baseline_m = 0.0;            // B_l to the previous key frame (eq. 8)
+  double correspondence_ratio = 0.0;  // R_c with the previous key frame (eq. 8)
+  double seconds = 0.0;               // load + features + matching of this frame
 };
 
 struct RgbFrontEndResult {
-  std::vector<int> key_frames;       // frame indices, ascending; frame 0 first
-  std::vector<Track> tracks;         // Algorithm 1's kept tracks: undistorted pixels in all frames,
-                                     // point_in_world in the initial poses' world frame
-  PinholeCamera camera;              // the ideal (undistorted) colour camera of the tracks' pixels
+  std::vector<int> key_frames;  // frame indices, ascending; frame 0 first
+  std::vector<Track> tracks;    // Algorithm 1's kept tracks: undistorted pixels in all frames,
+                                // point_in_world in the initial poses' world frame
+  PinholeCamera camera;         // the ideal (undistorted) colour camera of the tracks' pixels
   // The colour camera's pose at each frame's colour timestamp (the input poses re-timed, or the
   // input poses themselves without re-timing): the poses the tracks' pixels belong to. Pass these
   // (not the input poses) to RunSfmAndRegister.
   std::vector<Rigid3d> world_from_camera;
-  bool poses_retimed = false;        // the re-timing ran (distinct colour and depth timestamps)
+  bool poses_retimed = false;  // the re-timing ran (distinct colour and depth timestamps)
   RejectionCounts rejection;
-  TrackBuildStats track_stats;       // before Algorithm 1
+  TrackBuildStats track_stats;  // before Algorithm 1
   FalseMatchStats false_match_stats;
   std::vector<RgbFrameStats> frames;
   int64_t matched_pairs = 0;
-  int64_t pairs_without_model = 0;   // pairs rejected as a whole (too few matches / no model)
-  int64_t key_frame_pairs = 0;       // of matched_pairs: the extra key-frame pairs (key_frame_match_count)
+  int64_t pairs_without_model = 0;     // pairs rejected as a whole (too few matches / no model)
+  int64_t key_frame_pairs = 0;         // of matched_pairs: the extra key-frame pairs (key_frame_match_count)
   int64_t key_frame_pair_matches = 0;  // their verified matches
-  double seconds_features = 0.0;     // SIFT
-  double seconds_matching = 0.0;     // FLANN + F/H RANSAC
-  double seconds_rejection = 0.0;    // tracks + Algorithm 1
+  double seconds_features = 0.0;       // SIFT
+  double seconds_matching = 0.0;       // FLANN + F/H RANSAC
+  double seconds_rejection = 0.0;      // tracks + Algorithm 1
   double seconds_total = 0.0;
 
   // Tracks restricted to the key frames, with >= min_views key-frame observations.

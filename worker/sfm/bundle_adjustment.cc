@@ -1,11 +1,11 @@
 #include "worker/sfm/bundle_adjustment.h"
 
+#include <ceres/ceres.h>
+#include <ceres/manifold.h>
+
 #include <cmath>
 #include <limits>
 #include <memory>
-
-#include <ceres/ceres.h>
-#include <ceres/manifold.h>
 
 #include "worker/sfm/two_view.h"
 
@@ -107,19 +107,19 @@ BundleAdjustmentReport BundleAdjust(const std::vector<BundleObservation>& observ
       problem.SetParameterBlockConstant(pose.translation);
     }
   } else if (gauge.fixed_camera >= 0 && gauge.fixed_camera < num_cameras &&
-      problem.HasParameterBlock(poses[gauge.fixed_camera].rotation)) {
+             problem.HasParameterBlock(poses[gauge.fixed_camera].rotation)) {
     problem.SetParameterBlockConstant(poses[gauge.fixed_camera].rotation);
     problem.SetParameterBlockConstant(poses[gauge.fixed_camera].translation);
   }
   if (options.refine_poses && gauge.scale_camera >= 0 && gauge.scale_camera < num_cameras &&
-      gauge.scale_camera != gauge.fixed_camera &&
-      problem.HasParameterBlock(poses[gauge.scale_camera].translation)) {
+      gauge.scale_camera != gauge.fixed_camera && problem.HasParameterBlock(poses[gauge.scale_camera].translation)) {
     const Eigen::Map<const Eigen::Vector3d> t(poses[gauge.scale_camera].translation);
     if (t.norm() > 0.0) problem.SetManifold(poses[gauge.scale_camera].translation, new ceres::SphereManifold<3>());
   }
   if (options.refine_poses && options.centre_prior_sigma > 0.0) {
     for (int k = 0; k < num_cameras; ++k) {
-      if (!problem.HasParameterBlock(poses[k].rotation) || problem.IsParameterBlockConstant(poses[k].rotation)) continue;
+      if (!problem.HasParameterBlock(poses[k].rotation) || problem.IsParameterBlockConstant(poses[k].rotation))
+        continue;
       const Rigid3d& seed = (*camera_from_sfm)[k];
       const Eigen::Vector3d centre = prior_centres != nullptr && k < static_cast<int>(prior_centres->size())
                                          ? (*prior_centres)[k]

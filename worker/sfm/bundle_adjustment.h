@@ -14,12 +14,12 @@
 // baseline, 1 in RunIncrementalSfm).
 #pragma once
 
-#include <string>
-#include <vector>
-
-#include <Eigen/Core>
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/rotation.h>
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
 
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
@@ -29,8 +29,12 @@ namespace rgbd {
 // Ceres cost functor of one observation; see the header comment for the maths.
 struct ReprojectionError {
   ReprojectionError(const Eigen::Vector2d& observed_pixel, const PinholeCamera& camera)
-      : observed_u(observed_pixel.x()), observed_v(observed_pixel.y()),
-        fx(camera.fx), fy(camera.fy), cx(camera.cx), cy(camera.cy) {}
+      : observed_u(observed_pixel.x()),
+        observed_v(observed_pixel.y()),
+        fx(camera.fx),
+        fy(camera.fy),
+        cx(camera.cx),
+        cy(camera.cy) {}
 
   template <typename T>
   bool operator()(const T* rotation_angle_axis, const T* translation, const T* point, T* residual) const {
@@ -81,8 +85,8 @@ struct CameraCentrePrior {
 };
 
 struct BundleAdjustmentOptions {
-  double huber_loss_px = 1.0;      // Huber loss scale on the pixel residuals (> 0)
-  int max_num_iterations = 100;    // Levenberg-Marquardt iterations
+  double huber_loss_px = 1.0;    // Huber loss scale on the pixel residuals (> 0)
+  int max_num_iterations = 100;  // Levenberg-Marquardt iterations
   double function_tolerance = 1e-8;
   int num_threads = 1;
   // false: structure only (every camera held constant, the gauge is moot); BundleAdjust only.
@@ -102,14 +106,14 @@ struct BundleObservation {
 };
 
 struct BundleAdjustmentGauge {
-  int fixed_camera = 0;    // held constant (index into the poses); -1: none
-  int scale_camera = -1;   // translation held on its sphere; -1: none
+  int fixed_camera = 0;   // held constant (index into the poses); -1: none
+  int scale_camera = -1;  // translation held on its sphere; -1: none
 };
 
 struct BundleAdjustmentReport {
-  bool success = false;        // Ceres returned a usable solution
+  bool success = false;  // Ceres returned a usable solution
   int num_iterations = 0;
-  int num_residuals = 0;       // 2 per observation
+  int num_residuals = 0;         // 2 per observation
   double initial_rmse_px = 0.0;  // reprojection RMSE before (plain, no loss)
   double final_rmse_px = 0.0;    // and after
   std::string ceres_report;      // Ceres' BriefReport()

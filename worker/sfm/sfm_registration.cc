@@ -46,10 +46,24 @@ bool SfmRegistrationOptions::Check(std::string* why) const {
   return sfm.Check(why) && seeded.Check(why) && control_points.Check(why) && registration.Check(why);
 }
 
+const char* ToString(SfmPathChoice choice) {
+  switch (choice) {
+    case SfmPathChoice::kBestRegistration:
+      return "best-registration";
+    case SfmPathChoice::kIncrementalFirst:
+      return "incremental-first";
+    case SfmPathChoice::kSeededOnly:
+      return "seeded-only";
+  }
+  return "unknown";
+}
+
 const char* ToString(SfmPath path) {
   switch (path) {
-    case SfmPath::kIncremental: return "incremental";
-    case SfmPath::kSeeded: return "seeded";
+    case SfmPath::kIncremental:
+      return "incremental";
+    case SfmPath::kSeeded:
+      return "seeded";
   }
   return "unknown";
 }
@@ -62,7 +76,8 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
   ControlPoints out;
   out.num_sfm_points = static_cast<int>(sfm.points.size());
   auto depth_in = [&](int frame, const Eigen::Vector3d& point_in_world) {
-    if (frame < 0 || frame >= static_cast<int>(world_from_camera.size())) return std::numeric_limits<double>::infinity();
+    if (frame < 0 || frame >= static_cast<int>(world_from_camera.size()))
+      return std::numeric_limits<double>::infinity();
     return (world_from_camera[frame].inverse() * point_in_world).z();
   };
   // The depth observation of SfM point k in frame f, or nullptr.
@@ -158,8 +173,13 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
 }
 
 std::string SfmRegistrationResult::BriefReport() const {
-  std::string text = absl::StrFormat("%s path (incremental registered %d); ", ToString(sfm_path),
-                                     incremental_registered_images) + sfm.BriefReport();
+  std::string text =
+      absl::StrFormat("%s path (incremental registered %d", ToString(sfm_path), incremental_registered_images);
+  if (incremental_inlier_share >= -0.5 || seeded_inlier_share >= -0.5) {
+    text += absl::StrFormat("; rigid inlier share incremental %.3f, seeded %.3f", incremental_inlier_share,
+                            seeded_inlier_share);
+  }
+  text += "); " + sfm.BriefReport();
   text += absl::StrFormat("; control points %d, check points %d (%d without depth, %d below the ray angle)",
                           static_cast<int>(control_points.control_sfm.size()),
                           static_cast<int>(control_points.check_sfm.size()), control_points.num_without_depth,
@@ -191,56 +211,104 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   const auto start = std::chrono::steady_clock::now();
   SfmRegistrationResult result;
   const std::vector<Track> tracks = front_end.KeyFrameTracks(options.min_track_views);
-  ASSIGN_OR_RETURN(result.sfm, RunIncrementalSfm(tracks, front_end.camera, front_end.key_frames, options.sfm));
-  result.sfm_path = SfmPath::kIncremental;
-  result.incremental_registered_images = result.sfm.success ? result.sfm.num_registered_images : 0;
-  result.incremental_report = result.sfm.BriefReport();
   auto finish = [&]() {
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
   };
-  const double share = front_end.key_frames.empty()
-                           ? 0.0
-                           : static_cast<double>(result.incremental_registered_images) /
-                                 static_cast<double>(front_end.key_frames.size());
-  if (options.seeded_fallback && (!result.sfm.success || share < options.min_registered_share)) {
+  // One registered RGB model: its control points, Algorithms 2-3 and eq. 19.
+  struct Candidate {
+    SfmPath path = SfmPath::kIncremental;
+    SfmResult sfm;
+    ControlPoints control_points;
+    RegistrationReport registration;
+    bool registered = false;
+    std::string message;
+    double inlier_share() const {
+      return registered && !control_points.control_sfm.empty()
+                 ? static_cast<double>(registration.rigid.num_inliers) / control_points.control_sfm.size()
+                 : -1.0;
+    }
+  };
+  auto register_model = [&](SfmPath path, SfmResult sfm) -> absl::StatusOr<Candidate> {
+    Candidate c;
+    c.path = path;
+    c.sfm = std::move(sfm);
+    if (!c.sfm.success) {
+      c.message = std::string(ToString(path)) + " sfm: " + ToString(c.sfm.status);
+      return c;
+    }
+    ASSIGN_OR_RETURN(c.control_points, SelectControlPoints(c.sfm, tracks, world_from_camera, options.control_points));
+    absl::StatusOr<RegistrationReport> registration =
+        RegisterSfmToDepth(c.control_points.control_sfm, c.control_points.control_depth, options.registration);
+    if (!registration.ok()) {
+      c.message = "registration: " + std::string(registration.status().message());
+      return c;
+    }
+    c.registration = *registration;
+    if (!c.registration.success) {
+      c.message = "registration: no consistent scale / rigid transform";
+      return c;
+    }
+    c.registered = true;
+    return c;
+  };
+  auto run_seeded = [&]() -> absl::StatusOr<Candidate> {
     double mean_distance = 0.0;
     absl::StatusOr<std::vector<Rigid3d>> seed =
         SeedPosesInSfmFrame(world_from_camera, front_end.key_frames, &mean_distance);
     if (!seed.ok()) {
       if (seed.status().code() != absl::StatusCode::kFailedPrecondition) return seed.status();
-      result.message = "seeded sfm: " + std::string(seed.status().message());
-      result.success = false;
-      return finish();
+      Candidate c;
+      c.path = SfmPath::kSeeded;
+      c.message = "seeded sfm: " + std::string(seed.status().message());
+      return c;
     }
+    result.seed_mean_distance_m = mean_distance;
     SeededSfmOptions seeded = options.seeded;
     if (options.seeded_centre_prior_m > 0.0 && mean_distance > 0.0) {
       seeded.bundle_adjustment.refine_poses = true;
       seeded.bundle_adjustment.centre_prior_sigma = options.seeded_centre_prior_m / mean_distance;
     }
-    ASSIGN_OR_RETURN(result.sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, seeded));
-    result.sfm_path = SfmPath::kSeeded;
-    result.seed_mean_distance_m = mean_distance;
+    ASSIGN_OR_RETURN(SfmResult sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, seeded));
+    return register_model(SfmPath::kSeeded, std::move(sfm));
+  };
+
+  Candidate chosen;
+  if (options.path_choice == SfmPathChoice::kSeededOnly) {
+    ASSIGN_OR_RETURN(chosen, run_seeded());
+  } else {
+    ASSIGN_OR_RETURN(SfmResult incremental,
+                     RunIncrementalSfm(tracks, front_end.camera, front_end.key_frames, options.sfm));
+    result.incremental_registered_images = incremental.success ? incremental.num_registered_images : 0;
+    result.incremental_report = incremental.BriefReport();
+    const double share = front_end.key_frames.empty() ? 0.0
+                                                      : static_cast<double>(result.incremental_registered_images) /
+                                                            static_cast<double>(front_end.key_frames.size());
+    const bool insufficient = !incremental.success || share < options.min_registered_share;
+    if (options.seeded_fallback && insufficient) {
+      ASSIGN_OR_RETURN(chosen, run_seeded());
+    } else {
+      ASSIGN_OR_RETURN(chosen, register_model(SfmPath::kIncremental, std::move(incremental)));
+      if (options.seeded_fallback && options.path_choice == SfmPathChoice::kBestRegistration) {
+        ASSIGN_OR_RETURN(Candidate seeded, run_seeded());
+        result.incremental_inlier_share = chosen.inlier_share();
+        result.seeded_inlier_share = seeded.inlier_share();
+        if (seeded.inlier_share() > chosen.inlier_share()) chosen = std::move(seeded);
+      }
+    }
   }
-  if (!result.sfm.success) {
-    result.message = std::string(ToString(result.sfm_path)) + " sfm: " + ToString(result.sfm.status);
-    return finish();
-  }
-  ASSIGN_OR_RETURN(result.control_points,
-                   SelectControlPoints(result.sfm, tracks, world_from_camera, options.control_points));
-  absl::StatusOr<RegistrationReport> registration = RegisterSfmToDepth(
-      result.control_points.control_sfm, result.control_points.control_depth, options.registration);
-  if (!registration.ok()) {
-    result.message = "registration: " + std::string(registration.status().message());
-    return finish();
-  }
-  result.registration = *registration;
-  if (!result.registration.success) {
-    result.message = "registration: no consistent scale / rigid transform";
+  result.sfm_path = chosen.path;
+  if (chosen.path != SfmPath::kSeeded) result.seed_mean_distance_m = 0.0;
+  result.sfm = std::move(chosen.sfm);
+  result.control_points = std::move(chosen.control_points);
+  result.registration = std::move(chosen.registration);
+  if (!chosen.registered) {
+    result.message = chosen.message;
     return finish();
   }
   result.key_frames = result.sfm.registered_frames;
-  result.depthworld_from_camera = DepthworldFromCameras(result.registration.depthworld_from_sfm, result.sfm.sfm_from_camera);
+  result.depthworld_from_camera =
+      DepthworldFromCameras(result.registration.depthworld_from_sfm, result.sfm.sfm_from_camera);
   if (!result.control_points.check_sfm.empty()) {
     absl::StatusOr<CheckPointReport> check = EvaluateCheckPoints(
         result.registration.depthworld_from_sfm, result.control_points.check_sfm, result.control_points.check_depth);

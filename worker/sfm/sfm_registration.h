@@ -14,11 +14,10 @@
 // kept, as the paper evaluates (3 m).
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/rigid3.h"
@@ -71,7 +70,22 @@ enum class SfmPath {
 };
 const char* ToString(SfmPath path);
 
+// How RunSfmAndRegister picks the RGB model.
+enum class SfmPathChoice {
+  // The incremental SfM; the seeded one replaces it when it fails or registers fewer than
+  // min_registered_share of the key frames; otherwise BOTH are registered into the depth model and
+  // the one whose control points agree with the depth points best (largest share of Algorithm 3
+  // inliers) is kept. Registering a share of the key frames says nothing of the model's metric
+  // quality: on fr1/rpy with key-frame matching the incremental SfM registers 18 of 21 key frames
+  // from ~1 deg median parallax, and its points are metres off (16 of 792 rigid inliers).
+  kBestRegistration,
+  kIncrementalFirst,  // the incremental SfM unless it fails or registers < min_registered_share
+  kSeededOnly,        // the seeded SfM alone (the incremental one is not run)
+};
+const char* ToString(SfmPathChoice choice);
+
 struct SfmRegistrationOptions {
+  SfmPathChoice path_choice = SfmPathChoice::kBestRegistration;
   SfmOptions sfm;
   int min_track_views = 2;  // KeyFrameTracks(min_track_views) is the SfM's input
   // Fallback: when the incremental SfM fails or registers fewer than this share of the key frames,
@@ -95,18 +109,22 @@ struct SfmRegistrationOptions {
 };
 
 struct SfmRegistrationResult {
-  bool success = false;            // SfM and registration both succeeded
-  std::string message;             // why not, when !success
+  bool success = false;                      // SfM and registration both succeeded
+  std::string message;                       // why not, when !success
   SfmPath sfm_path = SfmPath::kIncremental;  // which SfM produced `sfm`
   int incremental_registered_images = 0;     // what the incremental SfM registered (both paths)
   std::string incremental_report;            // its BriefReport (both paths)
-  double seed_mean_distance_m = 0.0;         // kSeeded: the seed normaliser (the true scale, m per unit)
+  // kBestRegistration with both models registered: the Algorithm 3 inlier share of each (-1: not
+  // registered).
+  double incremental_inlier_share = -1.0;
+  double seeded_inlier_share = -1.0;
+  double seed_mean_distance_m = 0.0;  // kSeeded: the seed normaliser (the true scale, m per unit)
   SfmResult sfm;
   ControlPoints control_points;
-  RegistrationReport registration; // scale, rotation, translation (depthworld_from_sfm)
-  std::vector<int> key_frames;     // registered key frames (frame ids), as sfm.registered_frames
+  RegistrationReport registration;              // scale, rotation, translation (depthworld_from_sfm)
+  std::vector<int> key_frames;                  // registered key frames (frame ids), as sfm.registered_frames
   std::vector<Rigid3d> depthworld_from_camera;  // eq. 19, colour camera of each registered key frame
-  CheckPointReport check_points;   // per-axis RMSE and count
+  CheckPointReport check_points;                // per-axis RMSE and count
   double seconds = 0.0;
 
   std::string BriefReport() const;

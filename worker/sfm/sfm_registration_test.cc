@@ -1,9 +1,11 @@
 #include "worker/sfm/sfm_registration.h"
 
-#include <cmath>
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <random>
 
 #include "worker/sfm/sfm_test_scene.h"
 
@@ -32,9 +34,12 @@ std::vector<Rigid3d> Cameras() {
 TEST(SfmRegistrationTest, RegistersKeyFramesIntoTheDepthWorld) {
   const std::vector<Rigid3d> world_from_camera = Cameras();
   const RgbFrontEndResult front_end = SyntheticFrontEnd(world_from_camera, 0.005);
-  const absl::StatusOr<SfmRegistrationResult> result = RunSfmAndRegister(front_end, world_from_camera, {});
+  SfmRegistrationOptions options;
+  options.path_choice = SfmPathChoice::kIncrementalFirst;  // the images-only model (five-point, PnP, BA)
+  const absl::StatusOr<SfmRegistrationResult> result = RunSfmAndRegister(front_end, world_from_camera, options);
   ASSERT_TRUE(result.ok()) << result.status();
   ASSERT_TRUE(result->success) << result->BriefReport();
+  EXPECT_EQ(result->sfm_path, SfmPath::kIncremental);
   EXPECT_EQ(result->key_frames.size(), 5u);
   EXPECT_GT(result->control_points.control_sfm.size(), 200u);
   EXPECT_GT(result->check_points.num_points, 50);
@@ -42,7 +47,8 @@ TEST(SfmRegistrationTest, RegistersKeyFramesIntoTheDepthWorld) {
   for (int axis = 0; axis < 3; ++axis) EXPECT_LT(result->check_points.rmse[axis], 0.03) << axis;
   // The scale is metres per baseline unit: the initial pair's true baseline.
   const double true_baseline = (world_from_camera[result->sfm.initial_frame_a].translation() -
-                                world_from_camera[result->sfm.initial_frame_b].translation()).norm();
+                                world_from_camera[result->sfm.initial_frame_b].translation())
+                                   .norm();
   EXPECT_NEAR(result->registration.depthworld_from_sfm.scale, true_baseline, 0.01 * true_baseline);
   for (size_t k = 0; k < result->key_frames.size(); ++k) {
     const Rigid3d& truth = world_from_camera[result->key_frames[k]];
@@ -88,7 +94,8 @@ std::vector<Rigid3d> RotatingCameras() {
     const Eigen::Vector3d centre(0.2 * s, 0.02 * std::sin(3.0 * s), 0.03 * std::cos(2.0 * s));
     const double yaw = 20.0 * s * M_PI / 180.0, pitch = 6.0 * std::sin(2.5 * s) * M_PI / 180.0;
     Rigid3d pose = LookingAt(centre, centre + Eigen::Vector3d(std::sin(yaw), std::sin(pitch), std::cos(yaw)));
-    pose.linear() = pose.linear() * Eigen::AngleAxisd(5.0 * s * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    pose.linear() =
+        pose.linear() * Eigen::AngleAxisd(5.0 * s * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
     cameras.push_back(pose);
   }
   return cameras;
@@ -107,8 +114,8 @@ TEST(SfmRegistrationTest, SeededPathRegistersAMostlyRotatingCamera) {
     const size_t length = rng() % 25 == 0 ? 3 : 2;
     if (track.observations.size() <= length) continue;
     const size_t begin = rng() % (track.observations.size() - length + 1);
-    track.observations = std::vector<TrackObservation>(track.observations.begin() + begin,
-                                                       track.observations.begin() + begin + length);
+    track.observations =
+        std::vector<TrackObservation>(track.observations.begin() + begin, track.observations.begin() + begin + length);
   }
   for (size_t i = 0; i < world_from_camera.size(); ++i) front_end.key_frames.push_back(static_cast<int>(i));
 
@@ -158,6 +165,67 @@ TEST(SfmRegistrationTest, SeededPathRegistersAMostlyRotatingCamera) {
   ASSERT_TRUE(plain.ok());
   EXPECT_EQ(plain->sfm_path, SfmPath::kIncremental);
   EXPECT_LT(plain->key_frames.size(), 0.6 * 9);
+}
+
+// The seeded adjustment with the centre prior (SfmRegistrationOptions::seeded_centre_prior_m):
+// seeds whose rotations are off by ~0.3 deg per axis (as fr1/rpy's initial poses: colour / depth
+// timing, odometry) and whose centres are right within 1 mm. The images must pull the rotations
+// back towards the truth while the centres stay put; structure only (the poses held) keeps the
+// rotation errors and with them the points' parallax errors.
+TEST(SfmRegistrationTest, CentrePriorLetsTheImagesFixTheRotations) {
+  const std::vector<Rigid3d> world_from_camera = RotatingCameras();
+  RgbFrontEndResult front_end;
+  front_end.camera = PinholeCamera{};
+  const std::vector<Eigen::Vector3d> points = RandomPoints(1500, {0, 0, 1.2}, {1.1, 0.7, 0.4}, 51);
+  front_end.tracks = MakeTracks(points, world_from_camera, front_end.camera, 0.5, 0.003, 52);
+  for (size_t i = 0; i < world_from_camera.size(); ++i) front_end.key_frames.push_back(static_cast<int>(i));
+  std::vector<Rigid3d> initial = world_from_camera;
+  std::mt19937_64 rng(53);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (size_t i = 1; i < initial.size(); ++i) {
+    initial[i].translation() += 0.001 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    const Eigen::Vector3d w = 0.3 * M_PI / 180.0 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    initial[i].linear() = initial[i].linear() * Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+  }
+  // Rotation error of each registered key frame against the truth, relative to the first key frame
+  // (the registration's own rotation error cancels).
+  auto relative_rotation_rms_deg = [&](const SfmRegistrationResult& r) {
+    double sum = 0.0;
+    int n = 0;
+    const size_t first = std::find(r.key_frames.begin(), r.key_frames.end(), 0) - r.key_frames.begin();
+    if (first == r.key_frames.size()) return 1e9;
+    for (size_t k = 0; k < r.key_frames.size(); ++k) {
+      if (k == first) continue;
+      const Rigid3d estimated = r.depthworld_from_camera[first].inverse() * r.depthworld_from_camera[k];
+      const Rigid3d truth = world_from_camera[0].inverse() * world_from_camera[r.key_frames[k]];
+      const double e = RotationAngleDeg(truth.inverse() * estimated);
+      sum += e * e;
+      ++n;
+    }
+    return std::sqrt(sum / std::max(n, 1));
+  };
+  SfmRegistrationOptions options;
+  options.path_choice = SfmPathChoice::kSeededOnly;
+  ASSERT_GT(options.seeded_centre_prior_m, 0.0);
+  const absl::StatusOr<SfmRegistrationResult> refined = RunSfmAndRegister(front_end, initial, options);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  ASSERT_TRUE(refined->success) << refined->BriefReport();
+  SfmRegistrationOptions held = options;
+  held.seeded_centre_prior_m = 0.0;
+  held.seeded.bundle_adjustment.refine_poses = false;
+  const absl::StatusOr<SfmRegistrationResult> structure_only = RunSfmAndRegister(front_end, initial, held);
+  ASSERT_TRUE(structure_only.ok() && structure_only->success) << structure_only->BriefReport();
+  const double refined_error = relative_rotation_rms_deg(*refined);
+  const double seed_error = relative_rotation_rms_deg(*structure_only);
+  std::printf("relative rotation RMS: seeds %.3f deg, refined with the centre prior %.3f deg\n", seed_error,
+              refined_error);
+  EXPECT_GT(seed_error, 0.3);
+  EXPECT_LT(refined_error, 0.5 * seed_error);
+  EXPECT_NEAR(refined->registration.depthworld_from_sfm.scale, refined->seed_mean_distance_m,
+              0.02 * refined->seed_mean_distance_m);
+  for (int axis = 0; axis < 3; ++axis) {
+    EXPECT_LT(refined->check_points.rmse[axis], structure_only->check_points.rmse[axis]) << axis;
+  }
 }
 
 TEST(SfmRegistrationTest, SeedPosesAreNormalised) {

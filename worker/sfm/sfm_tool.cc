@@ -17,10 +17,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "common/dataset/associate.h"
 #include "common/dataset/dataset.h"
@@ -100,8 +99,8 @@ bool LoadFrontEnd(const std::string& path, rgbd::RgbFrontEndResult* r) {
     t.point_from_depth = from_depth != 0;
     t.observations.resize(m);
     for (rgbd::TrackObservation& o : t.observations) {
-      in >> o.frame >> o.keypoint >> o.pixel.x() >> o.pixel.y() >> has >> o.point_in_world.x() >> o.point_in_world.y() >>
-          o.point_in_world.z();
+      in >> o.frame >> o.keypoint >> o.pixel.x() >> o.pixel.y() >> has >> o.point_in_world.x() >>
+          o.point_in_world.y() >> o.point_in_world.z();
       o.has_point = has != 0;
     }
   }
@@ -170,7 +169,9 @@ nlohmann::json PointDiagnostics(const rgbd::SfmRegistrationResult& r, const std:
     nlohmann::json j = nlohmann::json::array();
     for (int k = 0; k < 5; ++k) {
       const Bin& b = bins[k];
-      j.push_back({{"from", edges[k]}, {"to", edges[k + 1]}, {"n", b.n},
+      j.push_back({{"from", edges[k]},
+                   {"to", edges[k + 1]},
+                   {"n", b.n},
                    {"rmse_m", b.n ? Vec((b.sq / b.n).cwiseSqrt()) : Vec(Eigen::Vector3d::Zero())}});
     }
     return j;
@@ -184,8 +185,9 @@ nlohmann::json PointDiagnostics(const rgbd::SfmRegistrationResult& r, const std:
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    return Fail("usage: sfm_tool DATASET [--poses FILE] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M] "
-                "[--control track-mean|best-frame] [--out DIR]");
+    return Fail(
+        "usage: sfm_tool DATASET [--poses FILE] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M] "
+        "[--control track-mean|best-frame] [--out DIR]");
   }
   const std::string dataset_path = argv[1];
   std::string poses_path, out_dir = ".";
@@ -205,48 +207,82 @@ int main(int argc, char** argv) {
       }
       return argv[++k];
     };
-    if (arg == "--poses") poses_path = next();
+    if (arg == "--poses")
+      poses_path = next();
     else if (arg == "--poses-depth") {  // a TUM trajectory of the DEPTH camera (e.g. the pipeline's)
       poses_path = next();
       poses_are_depth = true;
-    } else if (arg == "--min-share") options.min_registered_share = std::stod(next());
+    } else if (arg == "--min-share")
+      options.min_registered_share = std::stod(next());
     else if (arg == "--seeded-points-only") {
       options.seeded.bundle_adjustment.refine_poses = false;
       options.seeded_centre_prior_m = 0.0;
-    }
-    else if (arg == "--seeded-refine") options.seeded.bundle_adjustment.refine_poses = true;
+    } else if (arg == "--seeded-refine")
+      options.seeded.bundle_adjustment.refine_poses = true;
     else if (arg == "--centre-prior") {  // sfm units, instead of --centre-prior-m
       options.seeded.bundle_adjustment.centre_prior_sigma = std::stod(next());
       options.seeded_centre_prior_m = 0.0;
-    }
-    else if (arg == "--centre-prior-m") options.seeded_centre_prior_m = std::stod(next());
-    else if (arg == "--control-angle") options.control_points.min_ray_angle_deg = std::stod(next());
-    else if (arg == "--kf-match") front_options.key_frame_match_count = std::stoi(next());
-    else if (arg == "--kf-angle") front_options.key_frame_match_max_angle_deg = std::stod(next());
-    else if (arg == "--no-retime") front_options.retime_poses = false;
-    else if (arg == "--min-track-views") options.min_track_views = std::stoi(next());
-    else if (arg == "--check-fraction") options.control_points.check_fraction = std::stod(next());
-    else if (arg == "--no-seeded") options.seeded_fallback = false;
-    else if (arg == "--seeded-min-angle") options.seeded.triangulation.min_triangulation_angle_deg = std::stod(next());
-    else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
-    else if (arg == "--min-overlap") front_options.key_frames.min_correspondence_ratio = std::stod(next());
-    else if (arg == "--uv") front_options.rejection.uv_threshold_px = std::stod(next());
-    else if (arg == "--xyz") front_options.rejection.xyz_threshold_m = std::stod(next());
-    else if (arg == "--out") out_dir = next();
-    else if (arg == "--min-angle") options.sfm.triangulation.min_triangulation_angle_deg = std::stod(next());
-    else if (arg == "--min-parallax") options.sfm.relative_pose.min_median_parallax_deg = std::stod(next());
+    } else if (arg == "--centre-prior-m")
+      options.seeded_centre_prior_m = std::stod(next());
+    else if (arg == "--control-angle")
+      options.control_points.min_ray_angle_deg = std::stod(next());
+    else if (arg == "--kf-match")
+      front_options.key_frame_match_count = std::stoi(next());
+    else if (arg == "--kf-angle")
+      front_options.key_frame_match_max_angle_deg = std::stod(next());
+    else if (arg == "--path") {
+      const std::string value = next();
+      if (value == "best")
+        options.path_choice = rgbd::SfmPathChoice::kBestRegistration;
+      else if (value == "incremental")
+        options.path_choice = rgbd::SfmPathChoice::kIncrementalFirst;
+      else if (value == "seeded")
+        options.path_choice = rgbd::SfmPathChoice::kSeededOnly;
+      else
+        return Fail("--path takes best, incremental or seeded");
+    } else if (arg == "--no-retime")
+      front_options.retime_poses = false;
+    else if (arg == "--min-track-views")
+      options.min_track_views = std::stoi(next());
+    else if (arg == "--check-fraction")
+      options.control_points.check_fraction = std::stod(next());
+    else if (arg == "--no-seeded")
+      options.seeded_fallback = false;
+    else if (arg == "--seeded-min-angle")
+      options.seeded.triangulation.min_triangulation_angle_deg = std::stod(next());
+    else if (arg == "--max-frames")
+      dataset_options.max_frames = std::stoi(next());
+    else if (arg == "--min-overlap")
+      front_options.key_frames.min_correspondence_ratio = std::stod(next());
+    else if (arg == "--uv")
+      front_options.rejection.uv_threshold_px = std::stod(next());
+    else if (arg == "--xyz")
+      front_options.rejection.xyz_threshold_m = std::stod(next());
+    else if (arg == "--out")
+      out_dir = next();
+    else if (arg == "--min-angle")
+      options.sfm.triangulation.min_triangulation_angle_deg = std::stod(next());
+    else if (arg == "--min-parallax")
+      options.sfm.relative_pose.min_median_parallax_deg = std::stod(next());
     else if (arg == "--min-pnp") {
       options.sfm.min_pnp_points = std::stoi(next());
       options.sfm.min_pnp_inliers = std::min(options.sfm.min_pnp_inliers, options.sfm.min_pnp_points);
-    } else if (arg == "--rigid-threshold") options.registration.rigid.inlier_threshold = std::stod(next());
-    else if (arg == "--sweep") sweep = true;
-    else if (arg == "--save-front-end") save_front_end = next();
-    else if (arg == "--load-front-end") load_front_end = next();
+    } else if (arg == "--rigid-threshold")
+      options.registration.rigid.inlier_threshold = std::stod(next());
+    else if (arg == "--sweep")
+      sweep = true;
+    else if (arg == "--save-front-end")
+      save_front_end = next();
+    else if (arg == "--load-front-end")
+      load_front_end = next();
     else if (arg == "--control") {
       const std::string value = next();
-      if (value == "track-mean") options.control_points.source = rgbd::DepthPointSource::kTrackDepthMean;
-      else if (value == "best-frame") options.control_points.source = rgbd::DepthPointSource::kBestDepthFrame;
-      else return Fail("--control takes track-mean or best-frame");
+      if (value == "track-mean")
+        options.control_points.source = rgbd::DepthPointSource::kTrackDepthMean;
+      else if (value == "best-frame")
+        options.control_points.source = rgbd::DepthPointSource::kBestDepthFrame;
+      else
+        return Fail("--control takes track-mean or best-frame");
     } else {
       return Fail("unknown argument " + arg);
     }
@@ -287,14 +323,16 @@ int main(int argc, char** argv) {
                                      world_from_camera, front_options);
   }
   if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
-  if (!save_front_end.empty() && !SaveFrontEnd(save_front_end, *front_end)) return Fail("cannot write " + save_front_end);
+  if (!save_front_end.empty() && !SaveFrontEnd(save_front_end, *front_end))
+    return Fail("cannot write " + save_front_end);
   absl::StatusOr<rgbd::SfmRegistrationResult> result = rgbd::RunSfmAndRegister(*front_end, world_from_camera, options);
   if (!result.ok()) return Fail(std::string(result.status().message()));
 
   const rgbd::SfmResult& sfm = result->sfm;
   const std::vector<rgbd::Rigid3d>& used_poses =
       front_end->poses_retimed && front_end->world_from_camera.size() == world_from_camera.size()
-          ? front_end->world_from_camera : world_from_camera;
+          ? front_end->world_from_camera
+          : world_from_camera;
   std::vector<rgbd::StampedPose> sfm_poses, rgb_poses, initial_poses;
   std::ofstream images(out_dir + "/keyframe_images.txt");
   for (int frame : front_end->key_frames) images << dataset->records()[frame_of[frame]].color_path << "\n";
@@ -309,8 +347,9 @@ int main(int argc, char** argv) {
   std::sort(sfm_poses.begin(), sfm_poses.end(), by_time);
   std::sort(rgb_poses.begin(), rgb_poses.end(), by_time);
   std::sort(initial_poses.begin(), initial_poses.end(), by_time);
-  for (const auto& [name, list] : {std::pair{"sfm_keyframes.txt", &sfm_poses}, std::pair{"trajectory_rgb.txt", &rgb_poses},
-                                   std::pair{"initial_keyframes.txt", &initial_poses}}) {
+  for (const auto& [name, list] :
+       {std::pair{"sfm_keyframes.txt", &sfm_poses}, std::pair{"trajectory_rgb.txt", &rgb_poses},
+        std::pair{"initial_keyframes.txt", &initial_poses}}) {
     const absl::Status written = rgbd::WriteTumTrajectory(out_dir + "/" + name, *list);
     if (!written.ok()) return Fail(std::string(written.message()));
   }
@@ -324,6 +363,9 @@ int main(int argc, char** argv) {
   out["sfm_path"] = rgbd::ToString(result->sfm_path);
   out["incremental_registered_images"] = result->incremental_registered_images;
   out["incremental_report"] = result->incremental_report;
+  out["path_choice"] = rgbd::ToString(options.path_choice);
+  out["incremental_inlier_share"] = result->incremental_inlier_share;
+  out["seeded_inlier_share"] = result->seeded_inlier_share;
   out["seed_mean_distance_m"] = result->seed_mean_distance_m;
   out["sfm"] = {{"success", sfm.success},
                 {"status", rgbd::ToString(sfm.status)},
@@ -337,14 +379,15 @@ int main(int argc, char** argv) {
                 {"reprojection_rmse_px", sfm.reprojection_rmse_px},
                 {"seconds", sfm.seconds}};
   const rgbd::ControlPoints& cp = result->control_points;
-  out["control_points"] = {{"source", options.control_points.source == rgbd::DepthPointSource::kTrackDepthMean
-                                          ? "track-mean" : "best-frame"},
-                           {"depth_frame", cp.depth_frame},
-                           {"control", cp.control_sfm.size()},
-                           {"check", cp.check_sfm.size()},
-                           {"without_depth", cp.num_without_depth},
-                           {"check_beyond_depth", cp.num_check_beyond_depth},
-                           {"small_angle", cp.num_small_angle}};
+  out["control_points"] = {
+      {"source",
+       options.control_points.source == rgbd::DepthPointSource::kTrackDepthMean ? "track-mean" : "best-frame"},
+      {"depth_frame", cp.depth_frame},
+      {"control", cp.control_sfm.size()},
+      {"check", cp.check_sfm.size()},
+      {"without_depth", cp.num_without_depth},
+      {"check_beyond_depth", cp.num_check_beyond_depth},
+      {"small_angle", cp.num_small_angle}};
   out["success"] = result->success;
   out["message"] = result->message;
   if (result->success) {
@@ -375,7 +418,8 @@ int main(int argc, char** argv) {
         splits.push_back({{"seed", seed}, {"success", false}});
         continue;
       }
-      splits.push_back({{"seed", seed}, {"checkpoints", r->check_points.num_points},
+      splits.push_back({{"seed", seed},
+                        {"checkpoints", r->check_points.num_points},
                         {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
                         {"scale", r->registration.depthworld_from_sfm.scale}});
     }
@@ -395,10 +439,15 @@ int main(int argc, char** argv) {
           v.registration.rigid.inlier_threshold = rigid;
           absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
           if (!r.ok()) continue;
-          variants.push_back({{"min_angle_deg", angle}, {"min_pnp_points", pnp}, {"rigid_threshold_m", rigid},
-                              {"registered", r->sfm.num_registered_images}, {"points", r->sfm.num_points},
-                              {"rmse_px", r->sfm.reprojection_rmse_px}, {"success", r->success},
-                              {"message", r->message}, {"checkpoints", r->check_points.num_points},
+          variants.push_back({{"min_angle_deg", angle},
+                              {"min_pnp_points", pnp},
+                              {"rigid_threshold_m", rigid},
+                              {"registered", r->sfm.num_registered_images},
+                              {"points", r->sfm.num_points},
+                              {"rmse_px", r->sfm.reprojection_rmse_px},
+                              {"success", r->success},
+                              {"message", r->message},
+                              {"checkpoints", r->check_points.num_points},
                               {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
                               {"scale", r->registration.depthworld_from_sfm.scale},
                               {"path", rgbd::ToString(r->sfm_path)}});
@@ -408,26 +457,32 @@ int main(int argc, char** argv) {
     out["sweep"] = variants;
     // The seeded SfM (forced: min_registered_share 1) under other triangulation gates.
     nlohmann::json seeded = nlohmann::json::array();
-    for (bool refine : {true, false}) for (double angle : {0.5, 1.0, 2.0, 3.0}) {
-      for (double rigid : {0.02, 0.03, 0.05}) {
-        rgbd::SfmRegistrationOptions v = options;
-        v.seeded.bundle_adjustment.refine_poses = refine;
-        v.min_registered_share = 1.0;
-        v.seeded.triangulation.min_triangulation_angle_deg = angle;
-        v.registration.rigid.inlier_threshold = rigid;
-        absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
-        if (!r.ok()) continue;
-        seeded.push_back({{"refine_poses", refine}, {"seeded_min_angle_deg", angle}, {"rigid_threshold_m", rigid},
-                          {"path", rgbd::ToString(r->sfm_path)},
-                          {"registered", r->sfm.num_registered_images}, {"points", r->sfm.num_points},
-                          {"rmse_px", r->sfm.reprojection_rmse_px}, {"success", r->success},
-                          {"message", r->message}, {"rigid_inliers", r->registration.rigid.num_inliers},
-                          {"checkpoints", r->check_points.num_points},
-                          {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
-                          {"scale", r->registration.depthworld_from_sfm.scale},
-                          {"seed_mean_distance_m", r->seed_mean_distance_m}});
+    for (bool refine : {true, false})
+      for (double angle : {0.5, 1.0, 2.0, 3.0}) {
+        for (double rigid : {0.02, 0.03, 0.05}) {
+          rgbd::SfmRegistrationOptions v = options;
+          v.seeded.bundle_adjustment.refine_poses = refine;
+          v.min_registered_share = 1.0;
+          v.seeded.triangulation.min_triangulation_angle_deg = angle;
+          v.registration.rigid.inlier_threshold = rigid;
+          absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
+          if (!r.ok()) continue;
+          seeded.push_back({{"refine_poses", refine},
+                            {"seeded_min_angle_deg", angle},
+                            {"rigid_threshold_m", rigid},
+                            {"path", rgbd::ToString(r->sfm_path)},
+                            {"registered", r->sfm.num_registered_images},
+                            {"points", r->sfm.num_points},
+                            {"rmse_px", r->sfm.reprojection_rmse_px},
+                            {"success", r->success},
+                            {"message", r->message},
+                            {"rigid_inliers", r->registration.rigid.num_inliers},
+                            {"checkpoints", r->check_points.num_points},
+                            {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
+                            {"scale", r->registration.depthworld_from_sfm.scale},
+                            {"seed_mean_distance_m", r->seed_mean_distance_m}});
+        }
       }
-    }
     out["sweep_seeded"] = seeded;
   }
   out["peak_rss_mb"] = rgbd::PeakRssMb();
