@@ -301,7 +301,8 @@ inline uint8_t Symbol(uint16_t code) { return static_cast<uint8_t>(code < kEscap
 
 // Four symbols per byte; `codes` holds 4 * groups codes. Vectorises (no
 // branches).
-void PackSymbols(const uint16_t* __restrict codes, size_t groups, unsigned char* __restrict out) {
+__attribute__((target_clones("avx2", "default"))) void PackSymbols(const uint16_t* __restrict codes, size_t groups,
+                                                                   unsigned char* __restrict out) {
   for (size_t g = 0; g < groups; ++g) {
     const uint16_t* c = codes + 4 * g;
     out[g] = static_cast<unsigned char>(Symbol(c[0]) | (Symbol(c[1]) << 2) | (Symbol(c[2]) << 4) | (Symbol(c[3]) << 6));
@@ -386,6 +387,17 @@ PackedPixels PackCodes(const uint16_t* codes, size_t count) {
 // from the left, the first pixel from 0) and packed, all in L1. The row loops
 // have no loop-carried dependency, so they vectorise except for the table
 // look-up.
+// One row of the fused pass: palette indices of the row into `cur`, their zig-zag residuals
+// against the row above (`up`) into `out`.
+__attribute__((target_clones("avx2", "default"))) void MapAndDiffRow(const uint16_t* __restrict in,
+                                                                     const uint16_t* __restrict table,
+                                                                     const uint16_t* __restrict up,
+                                                                     uint16_t* __restrict cur, uint16_t* __restrict out,
+                                                                     size_t w) {
+  for (size_t x = 0; x < w; ++x) cur[x] = table[in[x]];
+  for (size_t x = 0; x < w; ++x) out[x] = ZigZag(cur[x], up[x]);
+}
+
 PackedPixels UpPalettePacked(const uint16_t* depth, const uint16_t* table, int width, int height) {
   thread_local std::vector<uint16_t> rows;
   thread_local std::vector<unsigned char> symbols, escapes;
@@ -405,12 +417,7 @@ PackedPixels UpPalettePacked(const uint16_t* depth, const uint16_t* table, int w
   e = PackRun(codes, w / 4, packed, e);
   for (int y = 1; y < height; ++y) {
     const size_t row = static_cast<size_t>(y) * w;
-    const uint16_t* __restrict in = depth + row;
-    uint16_t* __restrict cur = current;
-    for (size_t x = 0; x < w; ++x) cur[x] = table[in[x]];
-    const uint16_t* __restrict up = previous;
-    uint16_t* __restrict out = codes;
-    for (size_t x = 0; x < w; ++x) out[x] = ZigZag(cur[x], up[x]);
+    MapAndDiffRow(depth + row, table, previous, current, codes, w);
     e = PackRun(codes, w / 4, packed + row / 4, e);
     std::swap(previous, current);
   }
