@@ -5,6 +5,10 @@
 //   GET /v1/jobs/{id}/artifacts               {"artifacts": [{name, size, xxh64, content_type}]}
 //   GET /v1/jobs/{id}/artifacts/{name}        the bytes; Range (206/416), ETag = "xxh64 hex",
 //                                             If-None-Match (304), Content-Type by extension
+//   GET /readyz                               200 "ready" / 503 draining or queue down (no token)
+//   GET /metrics                              Prometheus text format (metrics.h; no token)
+//   GET /viewer/{id}, /viewer/assets/...      the browser viewer (viewer.h; the page's script
+//                                             sends the token); /v1/jobs/{id}/viewer -> 302
 // Missing or bad token: 401; another client's job: 404; worker token: 403.
 #pragma once
 
