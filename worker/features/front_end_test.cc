@@ -1,5 +1,7 @@
 #include "worker/features/front_end.h"
 
+#include <algorithm>
+
 #include <gtest/gtest.h>
 
 #include "tests/testing/synthetic_scene.h"
@@ -42,6 +44,77 @@ TEST(RgbFrontEndTest, RunsOnASyntheticSequenceWithExactPoses) {
   }
   EXPECT_GE(near_surface, 0.95 * result->tracks.size());
   EXPECT_FALSE(result->KeyFrameTracks(2).empty());
+}
+
+// Colour and depth images taken at different instants (as TUM's, up to 20 ms apart), with the
+// initial poses at the depth instants (a depth odometry's): the front end must re-time the poses
+// to the colour instants and read each key point's depth where its ray was at the depth instant.
+TEST(RgbFrontEndTest, RetimesDepthInstantPosesToTheColourImages) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  // Even samples are the colour instants, odd ones the depth instants, 1/60 s apart.
+  const int n = 8;
+  const std::vector<Rigid3d> dense = testing::CircularTrajectory(2 * n + 1, 0.5, 0.08);
+  std::vector<Rigid3d> depth_poses;
+  for (int i = 0; i < n; ++i) depth_poses.push_back(dense[2 * i + 1]);
+  const FrameLoader loader = [&](int i) -> absl::StatusOr<RgbdFrame> {
+    RgbdFrame frame = scene.Render(dense[2 * i], i, (2 * i) / 60.0);
+    frame.depth = scene.Render(dense[2 * i + 1], i).depth;
+    frame.depth_timestamp = (2 * i + 1) / 60.0;
+    return frame;
+  };
+  RgbFrontEndOptions options;
+  options.pose_time = InitialPoseTime::kDepthTimestamp;
+  absl::StatusOr<RgbFrontEndResult> result = RunRgbFrontEnd(n, loader, scene.calibration(), depth_poses, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_TRUE(result->poses_retimed);
+  ASSERT_EQ(result->world_from_camera.size(), static_cast<size_t>(n));
+  double worst_input_deg = 0.0;
+  for (int i = 0; i < n; ++i) {
+    // The interpolated pose at the colour instant against the pose the colour image was taken at.
+    const Rigid3d error = dense[2 * i].inverse() * result->world_from_camera[i];
+    EXPECT_LT(error.translation().norm(), 0.002) << i;
+    EXPECT_LT(RotationAngleDeg(error), 0.1) << i;
+    worst_input_deg = std::max(worst_input_deg, RotationAngleDeg(dense[2 * i].inverse() * depth_poses[i]));
+  }
+  EXPECT_GT(worst_input_deg, 0.3);  // the instants matter: the input poses are this far off
+  int near_surface = 0;
+  for (const Track& track : result->tracks) near_surface += scene.DistanceToSurface(track.point_in_world) < 0.02;
+  EXPECT_GE(near_surface, 0.95 * result->tracks.size());
+  // Without re-timing the input poses are taken as they are.
+  options.retime_poses = false;
+  absl::StatusOr<RgbFrontEndResult> plain = RunRgbFrontEnd(n, loader, scene.calibration(), depth_poses, options);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_FALSE(plain->poses_retimed);
+  EXPECT_TRUE(plain->world_from_camera[3].isApprox(depth_poses[3]));
+}
+
+// A camera that comes back: key frames are matched with earlier key frames looking the same way,
+// which joins tracks across the return.
+TEST(RgbFrontEndTest, MatchesKeyFramesWithEarlierOnesLookingTheSameWay) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  std::vector<Rigid3d> poses = testing::CircularTrajectory(6, 0.5, 0.15);
+  for (int i = 4; i >= 0; i -= 2) poses.push_back(poses[i]);  // and back
+  const FrameLoader loader = [&](int i) -> absl::StatusOr<RgbdFrame> { return scene.Render(poses[i], i); };
+  RgbFrontEndOptions options;
+  options.key_frames.min_correspondence_ratio = 0.5;  // many key frames
+  absl::StatusOr<RgbFrontEndResult> result =
+      RunRgbFrontEnd(static_cast<int>(poses.size()), loader, scene.calibration(), poses, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  SCOPED_TRACE(result->BriefReport());
+  EXPECT_GT(result->key_frame_pairs, 0);
+  EXPECT_GT(result->key_frame_pair_matches, 100);
+  options.key_frame_match_count = 0;
+  absl::StatusOr<RgbFrontEndResult> sequential =
+      RunRgbFrontEnd(static_cast<int>(poses.size()), loader, scene.calibration(), poses, options);
+  ASSERT_TRUE(sequential.ok());
+  EXPECT_EQ(sequential->key_frame_pairs, 0);
+  // Longer key-frame tracks with the extra pairs.
+  auto mean_views = [](const std::vector<Track>& tracks) {
+    double views = 0.0;
+    for (const Track& t : tracks) views += static_cast<double>(t.observations.size());
+    return tracks.empty() ? 0.0 : views / static_cast<double>(tracks.size());
+  };
+  EXPECT_GT(mean_views(result->KeyFrameTracks(2)), mean_views(sequential->KeyFrameTracks(2)));
 }
 
 TEST(RgbFrontEndTest, BadInputsAreErrors) {
