@@ -382,6 +382,14 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     near_weight.setTo(0.0f);
     far_depth.setTo(0.0f);
     far_weight.setTo(0.0f);
+    // Pixels within a ZNCC window of a sensor-measured pixel: their window straddles what the sensor
+    // saw, so at a depth edge their RGB depth is the foreground's (foreground fattening).
+    cv::Mat near_sensor;
+    if (options.sensor_edge_guard) {
+      const int r = options.sweep.window_radius;
+      cv::dilate(views[i].sensor_depth > 0.0f, near_sensor,
+                 cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
+    }
     cv::Mat fused_mask;
     if (options.keep_depth_maps) fused_mask = cv::Mat(height, width, CV_8UC1, cv::Scalar(0));
     long near_count = 0, far_count = 0;
@@ -389,10 +397,13 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
       const float* depth = maps[i].depth.ptr<float>(v);
       const float* sigma = maps[i].sigma.ptr<float>(v);
       const float* sensor = views[i].sensor_depth.ptr<float>(v);
+      const uint8_t* guard = near_sensor.empty() ? nullptr : near_sensor.ptr<uint8_t>(v);
       const cv::Vec3f* model = model_vertices.empty() ? nullptr : model_vertices.ptr<cv::Vec3f>(v);
       for (int u = 0; u < width; ++u) {
         const float z = depth[u];
-        if (z <= 0.0f || sensor[u] > 0.0f) continue;                 // the sensor measured it
+        if (z <= 0.0f || sensor[u] > 0.0f) continue;
+        if (guard != nullptr && guard[u] != 0)
+          continue;  // next to sensor depth: fattening risk                 // the sensor measured it
         if (model != nullptr && !std::isnan(model[u][2])) continue;  // the depth model has it
         if (sigma[u] > options.max_relative_sigma * z) continue;
         fused_ranges.push_back(z);

@@ -31,14 +31,13 @@
 //  5. Fusion, never over good depth. A pixel's RGB depth is used only where the
 //  sensor has no
 //     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the
-//     depth model, ray-cast from the key frame, shows no surface there. Such
-//     pixels nearer than sensor_depth_max - near_margin are integrated into the
-//     depth model's TSDF (`depth_model`) with the per-pixel weight
-//     min(near_weight_max, (sigma_sensor(z) / sigma_z)^2), sigma_sensor
-//     = 1.43e-3 z^2 (Khoshelham & Elberink's Kinect model; a sensor pixel has
-//     weight 1). The rest (far geometry the 1 cm TSDF cannot hold) goes into a
-//     coarse TSDF (far_voxel_size) with weight min(1, (far_voxel_size /
-//     sigma_z)^2), meshed by marching cubes, small pieces removed.
+//     depth model, ray-cast from the key frame, shows no surface there, and no
+//     sensor-measured pixel lies within a ZNCC window of it (sensor_edge_guard:
+//     foreground fattening at depth edges). Such pixels nearer than sensor_depth_max - near_margin are integrated into
+//     the depth model's TSDF (`depth_model`) with the per-pixel weight min(near_weight_max, (sigma_sensor(z) /
+//     sigma_z)^2), sigma_sensor = 1.43e-3 z^2 (Khoshelham & Elberink's Kinect model; a sensor pixel has weight 1). The
+//     rest (far geometry the 1 cm TSDF cannot hold) goes into a coarse TSDF (far_voxel_size) with weight min(1,
+//     (far_voxel_size / sigma_z)^2), meshed by marching cubes, small pieces removed.
 // The enhanced mesh is the depth model's mesh (re-extracted after the near
 // fill) merged with `far_mesh` (MergeMeshes).
 //
@@ -101,9 +100,12 @@ struct DenseOptions {
   double far_voxel_size = 0.04;         // metres, the coarse TSDF for far geometry
   double far_truncation_voxels = 5.0;   // its truncation in voxels
   size_t far_min_triangles = 50;        // far mesh pieces smaller than this are removed
-  bool fuse_near = true;                // integrate near RGB depth into depth_model (when given)
-  int threads = 2;                      // std::threads for views, matching and consistency
-  bool keep_depth_maps = false;         // return the consistent depth maps (tools, tests)
+  // Skip RGB pixels within a ZNCC window (window_radius) of a sensor-measured pixel: at depth edges
+  // their windows straddle the edge and take the foreground's depth (foreground fattening).
+  bool sensor_edge_guard = true;
+  bool fuse_near = true;         // integrate near RGB depth into depth_model (when given)
+  int threads = 2;               // std::threads for views, matching and consistency
+  bool keep_depth_maps = false;  // return the consistent depth maps (tools, tests)
   bool Check(std::string* why) const;
 };
 

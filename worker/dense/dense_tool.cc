@@ -146,9 +146,10 @@ int main(int argc, char** argv) {
   std::string trajectory_path, out_dir = ".";
   double depth_cut = 1.5;
   int keyframe_every = 5, max_frames = 0, level = 1, threads = 2;
-  bool no_prior = false, no_refine = false, no_sync = false;
+  bool no_prior = false, no_refine = false, no_sync = false, no_guard = false;
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
-  int neighbours = 4;
+  int neighbours = 4, min_views = 3;
+  double max_cost = 0.4;
   double max_refine_deg = 3.0, max_relative_sigma = 0.04, far_voxel = 0.04;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
@@ -167,6 +168,9 @@ int main(int argc, char** argv) {
   app.add_option("--far-voxel", far_voxel, "voxel of the coarse TSDF for far geometry (metres)");
   app.add_flag("--no-depth-sync", no_sync,
                "treat depth and colour as simultaneous (default: the depth is moved to the colour time by the poses)");
+  app.add_option("--min-views", min_views, "views that must agree on a depth, the reference included");
+  app.add_option("--max-cost", max_cost, "largest accepted aggregated 1 - ZNCC");
+  app.add_flag("--no-edge-guard", no_guard, "fuse RGB pixels next to sensor-measured ones too");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
@@ -243,6 +247,9 @@ int main(int argc, char** argv) {
   options.max_viewing_angle_deg = max_angle;
   options.neighbours = neighbours;
   options.refine_poses = !no_refine;
+  options.sensor_edge_guard = !no_guard;
+  options.min_consistent_views = min_views;
+  options.sweep.max_cost = max_cost;
   options.max_relative_sigma = max_relative_sigma;
   options.far_voxel_size = far_voxel;
   options.pose_refinement.max_rotation_deg = max_refine_deg;
@@ -343,6 +350,7 @@ int main(int argc, char** argv) {
       {"depth_cut_m", depth_cut},
       {"depth_prior", !no_prior},
       {"pose_refinement", !no_refine},
+      {"edge_guard", !no_guard},
       {"depth_sync", sync_motion},
       {"level", level},
       {"threads", threads},
