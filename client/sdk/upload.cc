@@ -189,7 +189,16 @@ absl::StatusOr<UploadResult> Upload(const Connection& connection, const std::str
   const Clock::time_point start = Clock::now();
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
-  ASSIGN_OR_RETURN(Dataset dataset, Dataset::Open(dataset_path, options.dataset));
+  // OpenCV's FileStorage (the calibration reader) throws on some malformed files instead of
+  // failing (server/fuzz/findings/calibration): a bad --calibration file is the user's error,
+  // reported as such, not a crash of `rgbd upload`.
+  absl::StatusOr<Dataset> opened = absl::UnknownError("not opened");
+  try {
+    opened = Dataset::Open(dataset_path, options.dataset);
+  } catch (const std::exception& e) {
+    opened = absl::InvalidArgumentError(std::string("cannot read the dataset or its calibration: ") + e.what());
+  }
+  ASSIGN_OR_RETURN(Dataset dataset, std::move(opened));
   const int total = static_cast<int>(dataset.size());
   auto stub = v1::Capture::NewStub(connection.channel());
   Backoff backoff(options.initial_backoff, options.max_backoff);

@@ -1,6 +1,8 @@
 #include "client/sdk/upload.h"
 
 #include <gtest/gtest.h>
+
+#include <fstream>
 #include <opencv2/imgcodecs.hpp>
 
 #include "client/sdk/fake_server.h"
@@ -156,6 +158,21 @@ TEST_F(UploadTest, RejectsBadOptionsAndMissingDatasets) {
   EXPECT_EQ(Upload(*connection_, kTum, options_).status().code(), absl::StatusCode::kInvalidArgument);
   options_.pipeline_options_json = "";
   EXPECT_FALSE(Upload(*connection_, "../shared/data/no-such-dataset", options_).ok());
+}
+
+TEST_F(UploadTest, AMalformedCalibrationFileIsAnErrorNotACrash) {
+  // An input the calibration fuzzer found (server/fuzz/findings/calibration): OpenCV throws
+  // from inside ReadCalibration on it; the upload reports it instead of terminating.
+  const std::string path = ::testing::TempDir() + "/bad_calibration.json";
+  {
+    std::ofstream out(path);
+    out << R"({"color": {"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240}, )"
+        << R"("color_from_depth": [1, 2, 3]})";
+  }
+  options_.dataset.calibration_file = path;
+  auto result = Upload(*connection_, kTum, options_);
+  EXPECT_FALSE(result.ok());
+  EXPECT_EQ(StoredFrames(result.ok() ? result->session_id : ""), 0);
 }
 
 TEST(ChannelTest, ChecksTheServerAddress) {

@@ -122,6 +122,14 @@ namespace {
 // SQL NULL, or as JSON null in the stages list, which then failed to read back).
 double Fraction(double v) { return v >= 0.0 ? (v <= 1.0 ? v : 1.0) : 0.0; }
 double Seconds(double v) { return v >= 0.0 && v < 1e9 ? v : 0.0; }
+// At most `max` bytes, cut at a UTF-8 character boundary (proto3 strings must stay valid UTF-8:
+// a client would fail to parse a Job whose stage name ends in half a character).
+std::string TruncateUtf8(const std::string& s, size_t max) {
+  if (s.size() <= max) return s;
+  size_t end = max;
+  while (end > 0 && (static_cast<unsigned char>(s[end]) & 0xC0) == 0x80) --end;
+  return s.substr(0, end);
+}
 
 }  // namespace
 
@@ -130,12 +138,12 @@ ProgressUpdate FromProto(const v1::HeartbeatRequest& request) {
   constexpr int kMaxStages = 64;
   constexpr size_t kMaxName = 128;
   ProgressUpdate u;
-  u.stage = request.stage().substr(0, kMaxName);
+  u.stage = TruncateUtf8(request.stage(), kMaxName);
   u.stage_progress = Fraction(request.stage_progress());
   u.progress = Fraction(request.progress());
   for (const auto& s : request.stages()) {
     if (static_cast<int>(u.stages.size()) >= kMaxStages) break;
-    u.stages.push_back({s.name().substr(0, kMaxName), Fraction(s.fraction()), Seconds(s.seconds())});
+    u.stages.push_back({TruncateUtf8(s.name(), kMaxName), Fraction(s.fraction()), Seconds(s.seconds())});
   }
   return u;
 }

@@ -144,9 +144,11 @@ void ReplaceAll(std::string* s, const std::string& from, const std::string& to) 
   }
 }
 
-// Sends `request` on a new connection, reads until the server closes (or 2 s
-// pass).
-std::string Exchange(int port, const std::string& request) {
+// Sends `request` on a new connection and reads until the server closes (or 2 s pass). With
+// `half_close` the write side is shut first, so an incomplete request ends at once instead of
+// holding a gateway thread for its read timeout; httplib then often drops the answer (it sees
+// the closed peer), so the health check below does not half-close.
+std::string Exchange(int port, const std::string& request, bool half_close) {
   int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) std::abort();
   sockaddr_in addr{};
@@ -165,7 +167,7 @@ std::string Exchange(int port, const std::string& request) {
     if (n <= 0) break;
     sent += static_cast<size_t>(n);
   }
-  ::shutdown(fd, SHUT_WR);
+  if (half_close) ::shutdown(fd, SHUT_WR);
   std::string answer;
   char buffer[4096];
   for (;;) {
@@ -188,12 +190,18 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   std::string request(reinterpret_cast<const char*>(data), size);
   ReplaceAll(&request, "TOKEN", env.token);
   ReplaceAll(&request, "JOBID", env.job_id);
-  (void)Exchange(env.port, request);
-  // Still serving?
+  (void)Exchange(env.port, request, true);
+  // Still serving? (A few tries: under load an answer may take longer than one read timeout.)
   static int n = 0;
   if (++n % 64 == 0) {
-    const std::string health = Exchange(env.port, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
-    if (health.find("200") == std::string::npos) std::abort();
+    bool healthy = false;
+    for (int attempt = 0; attempt < 10 && !healthy; ++attempt) {
+      const std::string health =
+          Exchange(env.port, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n", false);
+      healthy = health.find(" 200 ") != std::string::npos;
+      if (!healthy) ::usleep(200 * 1000);
+    }
+    if (!healthy) std::abort();
   }
   return 0;
 }

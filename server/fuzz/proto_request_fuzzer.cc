@@ -210,6 +210,14 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       rgbd::v1::HeartbeatRequest request;
       if (!request.ParseFromArray(body, body_size)) return 0;
       ProgressUpdate update = FromProto(request);
+      // What is stored must serialize into a Job that a client can parse (valid UTF-8 names).
+      {
+        rgbd::v1::Job job;
+        job.set_stage(update.stage);
+        for (const auto& stage : update.stages) job.add_stages()->set_name(stage.name);
+        rgbd::v1::Job parsed;
+        if (!parsed.ParseFromString(job.SerializeAsString())) std::abort();
+      }
       // Against the live lease (every few inputs) or the fuzzed ids; both must
       // just answer.
       const bool live = data[1] & 1;
