@@ -58,7 +58,7 @@ enum class ColorCodec { kJpeg = 1, kPng = 2 };
 
 // The depth codec the clients send by default (docs/benchmarks.md, "Frame
 // codec": on the TUM frames about 6.6x smaller than raw, 1.22x the ratio of
-// OpenCV's default PNG-16, at about 10x its encode speed).
+// OpenCV's default PNG-16, at 10-12x its encode speed, measured).
 inline constexpr DepthCodec kDefaultDepthCodec = DepthCodec::kZstdDelta;
 
 // Images accepted by the codecs: 1 <= width, height <= kMaxImageSide and
