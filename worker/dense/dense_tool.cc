@@ -149,7 +149,7 @@ int main(int argc, char** argv) {
   bool no_prior = false, no_refine = false, no_sync = false, no_guard = false;
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
   int neighbours = 4, min_views = 3;
-  double max_cost = 0.4;
+  double max_cost = 0.4, slant_deg = 0.0;
   double max_refine_deg = 3.0, max_relative_sigma = 0.04, far_voxel = 0.04;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
@@ -171,6 +171,7 @@ int main(int argc, char** argv) {
   app.add_option("--min-views", min_views, "views that must agree on a depth, the reference included");
   app.add_option("--max-cost", max_cost, "largest accepted aggregated 1 - ZNCC");
   app.add_flag("--no-edge-guard", no_guard, "fuse RGB pixels next to sensor-measured ones too");
+  app.add_option("--slant-deg", slant_deg, "add plane families tilted by this (degrees; 0 = fronto-parallel only)");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
@@ -250,6 +251,7 @@ int main(int argc, char** argv) {
   options.sensor_edge_guard = !no_guard;
   options.min_consistent_views = min_views;
   options.sweep.max_cost = max_cost;
+  options.sweep.slant_deg = slant_deg;
   options.max_relative_sigma = max_relative_sigma;
   options.far_voxel_size = far_voxel;
   options.pose_refinement.max_rotation_deg = max_refine_deg;

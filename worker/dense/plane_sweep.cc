@@ -54,6 +54,7 @@ bool PlaneSweepOptions::Check(std::string* why) const {
   if (!(max_disparity_step_px > 0.0)) return fail("max_disparity_step_px must be positive");
   if (min_planes < 3 || max_planes < min_planes) return fail("need 3 <= min_planes <= max_planes");
   if (window_radius < 1 || window_radius > 15) return fail("window_radius must be in [1, 15]");
+  if (slant_deg < 0.0 || slant_deg >= 80.0) return fail("slant_deg must be in [0, 80)");
   if (min_window_std < 0.0) return fail("min_window_std must be >= 0");
   if (!(max_cost > 0.0) || max_cost > 2.0) return fail("max_cost must be in (0, 2]");
   if (views_in_cost < 1 || views_in_cost > kMaxNeighbours) return fail("views_in_cost must be in [1, 16]");
@@ -141,27 +142,49 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     }
   }
 
-  // Per-pixel plane range: all planes, or the band around the sensor depth (one
-  // plane of margin on each side so the parabola has its neighbours).
-  ws.plane_lo.create(height, width, CV_32SC1);
-  ws.plane_hi.create(height, width, CV_32SC1);
-  for (int v = 0; v < height; ++v) {
-    int* lo = ws.plane_lo.ptr<int>(v);
-    int* hi = ws.plane_hi.ptr<int>(v);
-    const float* d = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
-    for (int u = 0; u < width; ++u) {
-      lo[u] = 0;
-      hi[u] = planes - 1;
-      if (d != nullptr && d[u] > 0.0f) {
-        const double near_rho = 1.0 / (d[u] * (1.0 - options.prior_band_relative));
-        const double far_rho = 1.0 / (d[u] * (1.0 + options.prior_band_relative));
-        lo[u] = std::max(0, static_cast<int>(std::floor((far_rho - rho_min) / rho_step)) - 1);
-        hi[u] = std::min(planes - 1, static_cast<int>(std::ceil((near_rho - rho_min) / rho_step)) + 1);
-        if (lo[u] > hi[u]) lo[u] = planes,
-                           hi[u] = -1;  // sensor depth outside the sweep: no match
-      }
+  // Plane normals, scaled to n_z = 1 so plane k of normal n passes through (0, 0, 1 / rho_k) and a
+  // pixel with ray r = K^-1 (u, v, 1) meets it at 1 / z = rho_k (n . r).
+  std::vector<Eigen::Vector3d> normals = {Eigen::Vector3d(0, 0, 1)};
+  if (options.slant_deg > 0.0) {
+    const double t = std::tan(options.slant_deg * M_PI / 180.0);
+    for (double sign : {-1.0, 1.0}) {
+      normals.emplace_back(0, sign * t, 1);  // floors and ceilings
+      normals.emplace_back(sign * t, 0, 1);  // side walls
     }
   }
+  const double ref_fx = reference.camera.fx, ref_fy = reference.camera.fy;
+  const double ref_cx = reference.camera.cx, ref_cy = reference.camera.cy;
+  auto normal_dot_ray = [&](const Eigen::Vector3d& n, int u, int v) {
+    return n.x() * (u - ref_cx) / ref_fx + n.y() * (v - ref_cy) / ref_fy + 1.0;
+  };
+  // Per-pixel plane range for normal n: the planes whose depth at the pixel lies in
+  // [depth_min, depth_max], or in the band around the sensor depth (one plane of margin on each side
+  // so the parabola has its neighbours).
+  ws.plane_lo.create(height, width, CV_32SC1);
+  ws.plane_hi.create(height, width, CV_32SC1);
+  auto compute_ranges = [&](const Eigen::Vector3d& n) {
+    for (int v = 0; v < height; ++v) {
+      int* lo = ws.plane_lo.ptr<int>(v);
+      int* hi = ws.plane_hi.ptr<int>(v);
+      const float* d = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
+      for (int u = 0; u < width; ++u) {
+        lo[u] = planes;
+        hi[u] = -1;
+        const double nr = normal_dot_ray(n, u, v);
+        if (nr < 0.05) continue;  // the plane is seen edge-on or from behind
+        double near_rho = rho_max, far_rho = rho_min;
+        int margin = 0;
+        if (d != nullptr && d[u] > 0.0f) {
+          near_rho = 1.0 / (d[u] * (1.0 - options.prior_band_relative));
+          far_rho = 1.0 / (d[u] * (1.0 + options.prior_band_relative));
+          margin = 1;
+        }
+        lo[u] = std::max(0, static_cast<int>(std::floor((far_rho / nr - rho_min) / rho_step - 1e-9)) - margin);
+        hi[u] = std::min(planes - 1, static_cast<int>(std::ceil((near_rho / nr - rho_min) / rho_step + 1e-9)) + margin);
+        if (lo[u] > hi[u]) lo[u] = planes, hi[u] = -1;  // outside the sweep: no match
+      }
+    }
+  };
 
   ws.best_cost.create(height, width, CV_32FC1);
   ws.best_cost.setTo(std::numeric_limits<float>::infinity());
@@ -175,6 +198,8 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
   ws.best_plane.setTo(-1);
   ws.best_neighbour.create(height, width, CV_32SC1);
   ws.best_neighbour.setTo(-1);
+  ws.best_normal.create(height, width, CV_32SC1);
+  ws.best_normal.setTo(-1);
   ws.valid.create(height, width, CV_32FC1);
   ws.product.create(height, width, CV_32FC1);
   ws.neighbour_cost.resize(num_neighbours);
@@ -187,111 +212,118 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
   }();
   const int views_in_cost = std::min(options.views_in_cost, num_neighbours);
 
-  for (int k = 0; k < planes; ++k) {
-    const double rho = rho_min + k * rho_step;
-    for (int i = 0; i < num_neighbours; ++i) {
-      const DenseView& nb = *neighbours[i];
-      Eigen::Matrix3d k_nb;
-      k_nb << nb.camera.fx, 0, nb.camera.cx, 0, nb.camera.fy, nb.camera.cy, 0, 0, 1;
-      // H = K_n (R + t n^T rho) K_r^-1 with n = (0, 0, 1).
-      Eigen::Matrix3d plane_part = rotation[i];
-      plane_part.col(2) += translation[i] * rho;
-      const Eigen::Matrix3d h = k_nb * plane_part * k_ref_inv;
-      const float max_x = static_cast<float>(width - 1), max_y = static_cast<float>(height - 1);
-      for (int v = 0; v < height; ++v) {
-        const float* ref_row = ref.ptr<float>(v);
-        float* warped = ws.warped.ptr<float>(v);
-        float* warped_sq = ws.warped_sq.ptr<float>(v);
-        float* product = ws.product.ptr<float>(v);
-        float* valid = ws.valid.ptr<float>(v);
-        Eigen::Vector3d p = h * Eigen::Vector3d(0.0, v, 1.0);
-        const Eigen::Vector3d step = h.col(0);
-        for (int u = 0; u < width; ++u, p += step) {
-          const float x = static_cast<float>(p.x() / p.z()), y = static_cast<float>(p.y() / p.z());
-          if (!(p.z() > 0.0) || !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
-            warped[u] = warped_sq[u] = product[u] = valid[u] = 0.0f;
-            continue;
-          }
-          const int x0 = std::min(static_cast<int>(x), width - 2), y0 = std::min(static_cast<int>(y), height - 2);
-          const float ax = x - x0, ay = y - y0;
-          const float* row0 = nb.grey.ptr<float>(y0) + x0;
-          const float* row1 = nb.grey.ptr<float>(y0 + 1) + x0;
-          const float value = (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) + ay * ((1 - ax) * row1[0] + ax * row1[1]);
-          warped[u] = value;
-          warped_sq[u] = value * value;
-          product[u] = value * ref_row[u];
-          valid[u] = 1.0f;
-        }
-      }
-      BoxSum(ws.warped, r, &ws.row_sums, &ws.sum_warped);
-      BoxSum(ws.warped_sq, r, &ws.row_sums, &ws.sum_warped_sq);
-      BoxSum(ws.product, r, &ws.row_sums, &ws.sum_product);
-      BoxSum(ws.valid, r, &ws.row_sums, &ws.sum_valid);
-      for (int v = 0; v < height; ++v) {
-        const float* sj = ws.sum_warped.ptr<float>(v);
-        const float* sjj = ws.sum_warped_sq.ptr<float>(v);
-        const float* sij = ws.sum_product.ptr<float>(v);
-        const float* sv = ws.sum_valid.ptr<float>(v);
-        const float* mean_i = ws.mean_ref.ptr<float>(v);
-        const float* std_i = ws.std_ref.ptr<float>(v);
-        float* cost = ws.neighbour_cost[i].ptr<float>(v);
-        for (int u = 0; u < width; ++u) {
-          cost[u] = kNaN;
-          if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5) continue;
-          const float mean_j = static_cast<float>(sj[u] / window_n);
-          const float var_j = static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
-          if (var_j < min_var) continue;
-          const float cov = static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
-          cost[u] = 1.0f - cov / (std_i[u] * std::sqrt(var_j));
-        }
-      }
-    }
-    // Aggregate over the neighbours and update the running minimum.
-    for (int v = 0; v < height; ++v) {
-      const int* lo = ws.plane_lo.ptr<int>(v);
-      const int* hi = ws.plane_hi.ptr<int>(v);
-      float* best = ws.best_cost.ptr<float>(v);
-      float* before = ws.cost_before.ptr<float>(v);
-      float* after = ws.cost_after.ptr<float>(v);
-      float* previous = ws.previous_cost.ptr<float>(v);
-      int* best_plane = ws.best_plane.ptr<int>(v);
-      int* best_neighbour = ws.best_neighbour.ptr<int>(v);
-      for (int u = 0; u < width; ++u) {
-        float aggregated = kNaN;
-        int lowest_neighbour = -1;
-        if (k >= lo[u] && k <= hi[u]) {
-          float lowest[kMaxNeighbours];
-          int count = 0;
-          for (int i = 0; i < num_neighbours; ++i) {
-            const float c = ws.neighbour_cost[i].ptr<float>(v)[u];
-            if (std::isnan(c)) continue;
-            // Insertion into the sorted list of the lowest costs.
-            int j = std::min(count, views_in_cost - 1);
-            if (count == views_in_cost && c >= lowest[j]) continue;
-            while (j > 0 && lowest[j - 1] > c) {
-              lowest[j] = lowest[j - 1];
-              --j;
+  for (int m = 0; m < static_cast<int>(normals.size()); ++m) {
+    const Eigen::Vector3d& normal = normals[m];
+    compute_ranges(normal);
+    ws.previous_cost.setTo(kNaN);
+    for (int k = 0; k < planes; ++k) {
+      const double rho = rho_min + k * rho_step;
+      for (int i = 0; i < num_neighbours; ++i) {
+        const DenseView& nb = *neighbours[i];
+        Eigen::Matrix3d k_nb;
+        k_nb << nb.camera.fx, 0, nb.camera.cx, 0, nb.camera.fy, nb.camera.cy, 0, 0, 1;
+        // H = K_n (R + t n^T rho) K_r^-1.
+        const Eigen::Matrix3d plane_part = rotation[i] + translation[i] * (rho * normal.transpose());
+        const Eigen::Matrix3d h = k_nb * plane_part * k_ref_inv;
+        const float max_x = static_cast<float>(width - 1), max_y = static_cast<float>(height - 1);
+        for (int v = 0; v < height; ++v) {
+          const float* ref_row = ref.ptr<float>(v);
+          float* warped = ws.warped.ptr<float>(v);
+          float* warped_sq = ws.warped_sq.ptr<float>(v);
+          float* product = ws.product.ptr<float>(v);
+          float* valid = ws.valid.ptr<float>(v);
+          Eigen::Vector3d p = h * Eigen::Vector3d(0.0, v, 1.0);
+          const Eigen::Vector3d step = h.col(0);
+          for (int u = 0; u < width; ++u, p += step) {
+            const float x = static_cast<float>(p.x() / p.z()), y = static_cast<float>(p.y() / p.z());
+            if (!(p.z() > 0.0) || !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
+              warped[u] = warped_sq[u] = product[u] = valid[u] = 0.0f;
+              continue;
             }
-            lowest[j] = c;
-            if (j == 0) lowest_neighbour = i;
-            count = std::min(count + 1, views_in_cost);
-          }
-          if (count > 0) {
-            float sum = 0.0f;
-            for (int j = 0; j < count; ++j) sum += lowest[j];
-            aggregated = sum / count;
+            const int x0 = std::min(static_cast<int>(x), width - 2), y0 = std::min(static_cast<int>(y), height - 2);
+            const float ax = x - x0, ay = y - y0;
+            const float* row0 = nb.grey.ptr<float>(y0) + x0;
+            const float* row1 = nb.grey.ptr<float>(y0 + 1) + x0;
+            const float value =
+                (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) + ay * ((1 - ax) * row1[0] + ax * row1[1]);
+            warped[u] = value;
+            warped_sq[u] = value * value;
+            product[u] = value * ref_row[u];
+            valid[u] = 1.0f;
           }
         }
-        if (!std::isnan(aggregated) && aggregated < best[u]) {
-          best[u] = aggregated;
-          before[u] = previous[u];
-          after[u] = kNaN;
-          best_plane[u] = k;
-          best_neighbour[u] = lowest_neighbour;
-        } else if (best_plane[u] == k - 1 && best_plane[u] >= 0) {
-          after[u] = aggregated;
+        BoxSum(ws.warped, r, &ws.row_sums, &ws.sum_warped);
+        BoxSum(ws.warped_sq, r, &ws.row_sums, &ws.sum_warped_sq);
+        BoxSum(ws.product, r, &ws.row_sums, &ws.sum_product);
+        BoxSum(ws.valid, r, &ws.row_sums, &ws.sum_valid);
+        for (int v = 0; v < height; ++v) {
+          const float* sj = ws.sum_warped.ptr<float>(v);
+          const float* sjj = ws.sum_warped_sq.ptr<float>(v);
+          const float* sij = ws.sum_product.ptr<float>(v);
+          const float* sv = ws.sum_valid.ptr<float>(v);
+          const float* mean_i = ws.mean_ref.ptr<float>(v);
+          const float* std_i = ws.std_ref.ptr<float>(v);
+          float* cost = ws.neighbour_cost[i].ptr<float>(v);
+          for (int u = 0; u < width; ++u) {
+            cost[u] = kNaN;
+            if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5) continue;
+            const float mean_j = static_cast<float>(sj[u] / window_n);
+            const float var_j = static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
+            if (var_j < min_var) continue;
+            const float cov = static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
+            cost[u] = 1.0f - cov / (std_i[u] * std::sqrt(var_j));
+          }
         }
-        previous[u] = aggregated;
+      }
+      // Aggregate over the neighbours and update the running minimum.
+      for (int v = 0; v < height; ++v) {
+        const int* lo = ws.plane_lo.ptr<int>(v);
+        const int* hi = ws.plane_hi.ptr<int>(v);
+        float* best = ws.best_cost.ptr<float>(v);
+        float* before = ws.cost_before.ptr<float>(v);
+        float* after = ws.cost_after.ptr<float>(v);
+        float* previous = ws.previous_cost.ptr<float>(v);
+        int* best_plane = ws.best_plane.ptr<int>(v);
+        int* best_neighbour = ws.best_neighbour.ptr<int>(v);
+        int* best_normal = ws.best_normal.ptr<int>(v);
+        for (int u = 0; u < width; ++u) {
+          float aggregated = kNaN;
+          int lowest_neighbour = -1;
+          if (k >= lo[u] && k <= hi[u]) {
+            float lowest[kMaxNeighbours];
+            int count = 0;
+            for (int i = 0; i < num_neighbours; ++i) {
+              const float c = ws.neighbour_cost[i].ptr<float>(v)[u];
+              if (std::isnan(c)) continue;
+              // Insertion into the sorted list of the lowest costs.
+              int j = std::min(count, views_in_cost - 1);
+              if (count == views_in_cost && c >= lowest[j]) continue;
+              while (j > 0 && lowest[j - 1] > c) {
+                lowest[j] = lowest[j - 1];
+                --j;
+              }
+              lowest[j] = c;
+              if (j == 0) lowest_neighbour = i;
+              count = std::min(count + 1, views_in_cost);
+            }
+            if (count > 0) {
+              float sum = 0.0f;
+              for (int j = 0; j < count; ++j) sum += lowest[j];
+              aggregated = sum / count;
+            }
+          }
+          if (!std::isnan(aggregated) && aggregated < best[u]) {
+            best[u] = aggregated;
+            before[u] = previous[u];
+            after[u] = kNaN;
+            best_plane[u] = k;
+            best_neighbour[u] = lowest_neighbour;
+            best_normal[u] = m;
+          } else if (best_normal[u] == m && best_plane[u] == k - 1) {
+            after[u] = aggregated;
+          }
+          previous[u] = aggregated;
+        }
       }
     }
   }
@@ -307,15 +339,15 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     const float* after = ws.cost_after.ptr<float>(v);
     const int* best_plane = ws.best_plane.ptr<int>(v);
     const int* best_neighbour = ws.best_neighbour.ptr<int>(v);
-    const int* lo = ws.plane_lo.ptr<int>(v);
-    const int* hi = ws.plane_hi.ptr<int>(v);
+    const int* best_normal = ws.best_normal.ptr<int>(v);
+    const float* prior_row = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
     float* depth = result.depth.ptr<float>(v);
     float* sigma = result.sigma.ptr<float>(v);
     float* cost = result.cost.ptr<float>(v);
     for (int u = 0; u < width; ++u) {
       const int k = best_plane[u];
       if (k < 0 || !(best[u] <= options.max_cost)) continue;
-      const bool bounded = lo[u] > 0 || hi[u] < planes - 1;
+      const bool bounded = prior_row != nullptr && prior_row[u] > 0.0f;
       double offset = 0.0;
       if (!std::isnan(before[u]) && !std::isnan(after[u])) {
         const double curvature = before[u] - 2.0 * best[u] + after[u];
@@ -325,7 +357,7 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
                    // outside it
       }
       const double rho = rho_min + (k + offset) * rho_step;
-      double z = 1.0 / rho;
+      double z = 1.0 / (rho * normal_dot_ray(normals[best_normal[u]], u, v));
       if (has_prior) {
         // The planes carry a margin of one on each side (for the parabola); the
         // depth itself stays inside the sensor's band.

@@ -53,6 +53,10 @@ struct PlaneSweepOptions {
   double max_disparity_step_px = 1.0;  // plane spacing, pixels of disparity at the longest baseline
   int min_planes = 24;                 // plane count bounds
   int max_planes = 192;
+  // 0: fronto-parallel planes only. Otherwise 4 more plane families whose normals are tilted by
+  // this angle about the camera's x axis (floors, ceilings) and y axis (side walls), each swept
+  // over the same depths at the image centre (5x the cost).
+  double slant_deg = 0.0;
   int window_radius = 3;              // ZNCC window (2 r + 1)^2, working-level pixels
   double min_window_std = 3.0;        // grey levels (0..255); flatter windows are not matched
   double max_cost = 0.4;              // matches with a higher aggregated 1 - ZNCC are dropped
@@ -94,9 +98,8 @@ struct PlaneSweepWorkspace {
       row_sums;                         // window sums
   std::vector<cv::Mat> neighbour_cost;  // per neighbour, 1 - ZNCC at the current plane
   cv::Mat best_cost, cost_before, cost_after,
-      previous_cost;  // sweep state (CV_32FC1)
-  cv::Mat best_plane, best_neighbour, plane_lo,
-      plane_hi;  // sweep state (CV_32SC1)
+      previous_cost;                                                    // sweep state (CV_32FC1)
+  cv::Mat best_plane, best_neighbour, best_normal, plane_lo, plane_hi;  // sweep state (CV_32SC1)
 };
 
 // The depth map of `reference` from `neighbours` (at least one; all on grids of

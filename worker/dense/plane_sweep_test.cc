@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -140,6 +141,54 @@ TEST(PlaneSweepTest, SensorDepthBoundsTheSearch) {
   }
   EXPECT_GT(free_matched, 0);
   EXPECT_GT(bounded, 0);
+}
+
+// Looking down at the floor (a glancing plane) with the slanted plane families on: the floor is
+// still recovered to < 1 % (median) and as completely as with fronto-parallel planes alone. (No
+// gain here: at 15 cm baselines a 7x7 half-resolution window sees well under a pixel of disparity
+// change across it; the slants matter for wider baselines and windows.)
+TEST(PlaneSweepTest, SlantedPlanesRecoverAGlancingFloor) {
+  const testing::SyntheticScene scene(WallScene());
+  auto pitched = [](const Eigen::Vector3d& position) {
+    Rigid3d pose = LookingAlongX(position);
+    pose.linear() = Eigen::AngleAxisd(35.0 * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix() * pose.linear();
+    return pose;
+  };
+  const std::vector<Rigid3d> poses = {pitched({0.0, 0.0, 1.25}), pitched({0.0, 0.15, 1.25}),
+                                      pitched({0.0, -0.15, 1.25}), pitched({0.1, 0.0, 1.25})};
+  const Views views = MakeViews(scene, poses);
+  auto accurate_matches = [&](double slant_deg, double* median_error) {
+    PlaneSweepOptions options;
+    options.depth_min = 0.8;
+    options.depth_max = 8.0;
+    options.slant_deg = slant_deg;
+    PlaneSweepWorkspace workspace;
+    const absl::StatusOr<DenseDepthMap> map =
+        PlaneSweepDepth(views.views[0], {&views.views[1], &views.views[2], &views.views[3]}, options, &workspace);
+    EXPECT_TRUE(map.ok()) << map.status();
+    int accurate = 0;
+    std::vector<double> errors;
+    for (int v = 0; v < map->depth.rows; ++v) {
+      for (int u = 0; u < map->depth.cols; ++u) {
+        const float z = map->depth.at<float>(v, u);
+        const double truth = views.true_depth_of_reference[v * map->depth.cols + u];
+        if (z <= 0.0f || truth <= 0.0) continue;
+        errors.push_back(std::abs(z - truth) / truth);
+        accurate += errors.back() < 0.01 ? 1 : 0;
+      }
+    }
+    std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+    *median_error = errors[errors.size() / 2];
+    return accurate;
+  };
+  double fronto_median = 0.0, slanted_median = 0.0;
+  const int fronto = accurate_matches(0.0, &fronto_median);
+  const int slanted = accurate_matches(50.0, &slanted_median);
+  std::printf("pixels within 1 %%: fronto %d (median %.4f), slanted %d (median %.4f)\n", fronto, fronto_median, slanted,
+              slanted_median);
+  EXPECT_GT(slanted, 0.95 * fronto);
+  EXPECT_GT(fronto, 0.3 * views.views[0].camera.width * views.views[0].camera.height);
+  EXPECT_LT(slanted_median, 0.01);
 }
 
 TEST(PlaneSweepTest, RejectsBadInput) {
