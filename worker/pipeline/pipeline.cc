@@ -13,6 +13,8 @@
 #include "worker/pipeline/pipeline.h"
 
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <condition_variable>
 #include <deque>
 #include <filesystem>
@@ -22,12 +24,14 @@
 #include <mutex>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
 #include "common/util/status_macros.h"
+#include "worker/dense/dense_enhancement.h"
 #include "worker/export/draco_codec.h"
 #include "worker/export/file_util.h"
 #include "worker/export/ply_io.h"
@@ -213,25 +217,6 @@ class Progress {
   double overall_ = 0.0;
 };
 
-// The farthest a mesh vertex lies from the nearest camera centre: the model's
-// range. The 99.9th percentile, so that a handful of stray vertices do not
-// define it.
-double ModelRange(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& camera_centres) {
-  if (mesh.positions.empty() || camera_centres.empty()) return 0.0;
-  std::vector<float> ranges;
-  ranges.reserve(mesh.positions.size());
-  for (const Eigen::Vector3f& vertex : mesh.positions) {
-    double best = std::numeric_limits<double>::infinity();
-    for (const Eigen::Vector3d& centre : camera_centres) {
-      best = std::min(best, (vertex.cast<double>() - centre).squaredNorm());
-    }
-    ranges.push_back(static_cast<float>(std::sqrt(best)));
-  }
-  const size_t k = static_cast<size_t>(0.999 * (ranges.size() - 1));
-  std::nth_element(ranges.begin(), ranges.begin() + k, ranges.end());
-  return ranges[k];
-}
-
 // Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
 // Table 4 lists the registration's rotation angles.
 std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
@@ -382,7 +367,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   nlohmann::json registration = {
       {"scale", 1.0},     {"rotation_deg", {0.0, 0.0, 0.0}},      {"translation_m", {0.0, 0.0, 0.0}},
       {"checkpoints", 0}, {"checkpoint_rmse_m", {0.0, 0.0, 0.0}}, {"success", false}};
-  std::vector<StampedPose> color_trajectory;  // trajectory_rgb.txt
+  std::vector<StampedPose> color_trajectory;                         // trajectory_rgb.txt
+  std::map<size_t, Rigid3d> registered_color_poses;                  // frame -> eq. 19 pose, when registered
+  double checkpoint_rmse = std::numeric_limits<double>::infinity();  // 3D, metres
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
@@ -435,7 +422,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           {"seed_scale", sfm.seed_mean_distance_m}};
       for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
         color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
+        registered_color_poses[static_cast<size_t>(sfm.key_frames[k])] = sfm.depthworld_from_camera[k];
       }
+      if (sfm.check_points.num_points > 0) checkpoint_rmse = sfm.check_points.rmse.norm();
       std::sort(color_trajectory.begin(), color_trajectory.end(),
                 [](const StampedPose& a, const StampedPose& b) { return a.timestamp < b.timestamp; });
     } else {
@@ -445,23 +434,85 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     keyframes = SelectKeyframes(trajectory);
   }
 
-  // Meshing.
-  RETURN_IF_ERROR(progress.Report("meshing", 0.0, 0.80, 0.95));
+  // Meshing of the depth model: marching cubes, small pieces removed, decimation.
+  RETURN_IF_ERROR(progress.Report("meshing", 0.0, 0.82, 0.86));
   Stopwatch watch;
   MeshingOptions meshing_options;
   meshing_options.threads = options.threads;
-  TriangleMesh mesh = ExtractMesh(volume, meshing_options);
-  const size_t raw_vertices = mesh.num_vertices();
-  ComponentOptions component_options;
-  const ComponentReport components = RemoveSmallComponents(&mesh, component_options);
+  size_t raw_vertices = 0;
+  ComponentReport components;
   DecimationReport decimation;
-  if (options.decimation_error > 0) {
-    DecimationOptions decimation_options;
-    decimation_options.max_error = options.decimation_error;
-    decimation_options.threads = options.threads;
-    decimation = Decimate(&mesh, decimation_options);
-  }
+  auto mesh_volume = [&]() {
+    TriangleMesh extracted = ExtractMesh(volume, meshing_options);
+    raw_vertices = extracted.num_vertices();
+    components = RemoveSmallComponents(&extracted, ComponentOptions{});
+    if (options.decimation_error > 0) {
+      DecimationOptions decimation_options;
+      decimation_options.max_error = options.decimation_error;
+      decimation_options.threads = options.threads;
+      decimation = Decimate(&extracted, decimation_options);
+    }
+    return extracted;
+  };
+  const TriangleMesh depth_mesh = mesh_volume();
   stages.Add("meshing", watch.Seconds());
+
+  // Camera centres for the model's range, one per 1 cm cell: the range is a distance to the
+  // nearest centre, and a camera turning in place would otherwise repeat one centre per frame.
+  std::vector<Eigen::Vector3d> camera_centres;
+  {
+    std::set<std::array<int64_t, 3>> cells;
+    for (const StampedPose& pose : trajectory) {
+      const Eigen::Vector3d c = pose.world_from_camera.translation();
+      const std::array<int64_t, 3> cell = {std::llround(c.x() / 0.01), std::llround(c.y() / 0.01),
+                                           std::llround(c.z() / 0.01)};
+      if (cells.insert(cell).second) camera_centres.push_back(c);
+    }
+  }
+
+  // The enhanced model (§3.4.4): dense matching of the key frames' colour images, fused where the
+  // depth sensor measured nothing (holes, beyond depth_max): near geometry into the TSDF, far
+  // geometry into a coarse TSDF of its own (worker/dense, docs/dense.md).
+  TriangleMesh enhanced_mesh;
+  nlohmann::json dense_report = {{"run", false}};
+  if (!options.no_rgb && options.dense && keyframes.size() >= 3) {
+    RETURN_IF_ERROR(progress.Report("dense", 0.0, 0.86, 0.95));
+    watch.Restart();
+    // The registered colour poses (eq. 19) when the registration is good enough to match with;
+    // otherwise the depth odometry's poses of the key frames (report.json says which).
+    const bool use_registered = !registered_color_poses.empty() && checkpoint_rmse <= options.dense_max_checkpoint_rmse;
+    std::vector<KeyFrameView> views;
+    for (const size_t k : keyframes) {
+      Rigid3d world_from_color = trajectory[k].world_from_camera * depth_from_color;
+      if (use_registered) {
+        const auto registered = registered_color_poses.find(k);
+        if (registered == registered_color_poses.end()) continue;  // not in the RGB model
+        world_from_color = registered->second;
+      }
+      ASSIGN_OR_RETURN(RgbdFrame frame, source.LoadFrame(k));
+      views.push_back({trajectory[k].timestamp, std::move(frame.color), std::move(frame.depth), world_from_color});
+    }
+    DenseOptions dense_options;
+    dense_options.sensor_depth_max = options.depth_max;
+    dense_options.threads =
+        options.threads > 0 ? options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    ASSIGN_OR_RETURN(const DenseResult dense, RunDenseEnhancement(views, calibration, dense_options, &volume));
+    stages.Add("dense", watch.Seconds());
+    watch.Restart();
+    // The near fill changed the TSDF: mesh it again and add the far geometry.
+    enhanced_mesh = MergeMeshes(mesh_volume(), dense.far_mesh);
+    stages.Add("meshing", watch.Seconds());
+    dense_report = {{"run", true},
+                    {"poses", use_registered ? "registered" : "depth_odometry"},
+                    {"key_frames", views.size()},
+                    {"near_pixels_fused", dense.stats.near_pixels_fused},
+                    {"far_pixels_fused", dense.stats.far_pixels_fused},
+                    {"far_vertices", dense.stats.far_vertices},
+                    {"rgb_max_range_m", dense.stats.rgb_max_range_m},
+                    {"summary", dense.stats.BriefReport()}};
+  } else {
+    enhanced_mesh = depth_mesh;
+  }
 
   // Export.
   RETURN_IF_ERROR(progress.Report("export", 0.0, 0.95, 1.0));
@@ -471,33 +522,43 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   draco_options.position_bits = options.draco_position_bits;
   draco_options.compression_level = options.draco_compression_level;
   draco_options.normal_bits = options.draco_normal_bits;
-  // Draco's encoder is single-threaded: the PLY and the trajectories are
-  // written meanwhile.
-  std::future<absl::StatusOr<std::string>> draco_future =
-      std::async(std::launch::async, [&mesh, &draco_options] { return EncodeDraco(mesh, draco_options); });
-  const absl::Status ply_status = WritePly((out / "mesh.ply").string(), mesh);
+  const bool same_mesh = !dense_report["run"].get<bool>();
+  // Draco's encoder is single-threaded: the depth-only model is encoded on a second thread while
+  // the enhanced one is encoded and the PLY written.
+  std::future<absl::StatusOr<std::string>> depth_draco_future;
+  if (!same_mesh) {
+    depth_draco_future = std::async(std::launch::async,
+                                    [&depth_mesh, &draco_options] { return EncodeDraco(depth_mesh, draco_options); });
+  }
+  std::future<absl::StatusOr<std::string>> draco_future = std::async(
+      std::launch::async, [&enhanced_mesh, &draco_options] { return EncodeDraco(enhanced_mesh, draco_options); });
+  const absl::Status ply_status = WritePly((out / "mesh.ply").string(), enhanced_mesh);
   ASSIGN_OR_RETURN(const std::string draco_bytes, draco_future.get());
+  std::string depth_draco_bytes;
+  if (same_mesh) {
+    depth_draco_bytes = draco_bytes;
+  } else {
+    ASSIGN_OR_RETURN(depth_draco_bytes, depth_draco_future.get());
+  }
   RETURN_IF_ERROR(ply_status);
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
-  // Until the RGB stages land the enhanced model is the depth model.
-  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), draco_bytes));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), depth_draco_bytes));
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 
   // Without a registered RGB model (--no-rgb, or the registration failed),
   // trajectory_rgb.txt holds the key frames' colour-camera poses from the depth
-  // odometry: world_from_depth * depth_from_color (eq. 19 with S = 1, R = I, t
-  // = 0); report.json "registration.success" tells which.
-  std::vector<Eigen::Vector3d> camera_centres;
+  // odometry: world_from_depth * depth_from_color (eq. 19 with S = 1, R = I,
+  // t = 0); report.json "registration.success" tells which.
   if (color_trajectory.empty()) {
     for (size_t k : keyframes) {
       color_trajectory.push_back({trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color});
     }
   }
-  for (const StampedPose& pose : trajectory) camera_centres.push_back(pose.world_from_camera.translation());
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
   stages.Add("export", watch.Seconds());
 
-  const double range = ModelRange(mesh, camera_centres);
+  const double range = MeshMaxRange(enhanced_mesh, camera_centres);
+  const double range_depth_only = same_mesh ? range : MeshMaxRange(depth_mesh, camera_centres);
   nlohmann::json report;
   report["frames"] = frame_count;
   report["keyframes"] = keyframes.size();
@@ -507,19 +568,21 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["rejection"] = rejection;
   report["registration"] = registration;
   rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
-                                        : "SIFT, Algorithm 1, key frames, SfM and registration ran; the "
-                                          "dense RGB "
-                                          "model (§3.4.4) is not implemented, so mesh.drc is the depth model";
+                         : same_mesh    ? "SIFT, Algorithm 1, key frames, SfM and registration ran; the dense RGB "
+                                          "model was not (too few key frames or dense off): mesh.drc is the depth model"
+                                     : "SIFT, Algorithm 1, key frames, SfM, registration and the dense RGB model ran";
+  rgb_report["dense"] = dense_report;
   report["rgb"] = rgb_report;
-  report["mesh"] = {{"vertices", mesh.positions.size()},
-                    {"triangles", mesh.triangles.size()},
-                    {"vertices_depth_only", mesh.positions.size()},
+  report["mesh"] = {{"vertices", enhanced_mesh.positions.size()},
+                    {"triangles", enhanced_mesh.triangles.size()},
+                    {"vertices_depth_only", depth_mesh.positions.size()},
                     {"max_range_m", range},
-                    {"max_range_depth_only_m", range},
+                    {"max_range_depth_only_m", range_depth_only},
                     {"vertices_marching_cubes", raw_vertices},
                     {"removed_components", components.removed_components},
                     {"decimation_collapses", decimation.collapses},
-                    {"draco_bytes", draco_bytes.size()}};
+                    {"draco_bytes", draco_bytes.size()},
+                    {"draco_bytes_depth_only", depth_draco_bytes.size()}};
   report["odometry"] = {{"fallbacks", fallbacks},
                         {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
                         {"target", options.odometry_target}};

@@ -66,6 +66,12 @@ struct PipelineOptions {
   // decimation. Half a voxel keeps the simplified mesh within the TSDF's own
   // resolution.
   double decimation_error = 0.005;
+  // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
+  // depth sensor has none. Runs with the RGB side only.
+  bool dense = true;
+  // The dense matching uses the registered colour poses (eq. 19) when the registration's 3D
+  // check-point RMSE is at most this (metres), the depth odometry's otherwise.
+  double dense_max_checkpoint_rmse = 0.03;
   int draco_position_bits = 11;      // Draco position quantization
   int draco_normal_bits = 6;         // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   int draco_compression_level = 10;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)

@@ -25,6 +25,8 @@ bool PipelineOptions::Check(std::string* why) const {
   } else if (icp_iterations.empty() || icp_iterations.size() > 6 ||
              std::any_of(icp_iterations.begin(), icp_iterations.end(), [](int n) { return n < 0 || n > 100; })) {
     *why = "icp_iterations must list 1 to 6 levels of 0 to 100 iterations";
+  } else if (!(dense_max_checkpoint_rmse >= 0.0)) {
+    *why = "dense_max_checkpoint_rmse must be >= 0";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
@@ -50,6 +52,8 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"model_raycast_level", model_raycast_level},
           {"model_raycast_every", model_raycast_every},
           {"icp_iterations", icp_iterations},
+          {"dense", dense},
+          {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
@@ -81,6 +85,10 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.model_raycast_every = value.get<int>();
       } else if (key == "icp_iterations") {
         options.icp_iterations = value.get<std::vector<int>>();
+      } else if (key == "dense") {
+        options.dense = value.get<bool>();
+      } else if (key == "dense_max_checkpoint_rmse") {
+        options.dense_max_checkpoint_rmse = value.get<double>();
       } else if (key == "odometry_target") {
         options.odometry_target = value.get<std::string>();
       } else if (key == "threads") {

@@ -89,6 +89,45 @@ TEST(PipelineTest, SyntheticSequenceGivesAccurateTrajectoryAndAllArtifacts) {
   fs::remove_all(out);
 }
 
+// The enhanced model end to end (§3.4.4): a corridor whose end wall (6 m) lies beyond the sensor's
+// 3 m. The depth-only mesh stops near 3 m; the dense RGB stage adds the far wall to mesh.drc.
+TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthRange) {
+  testing::SyntheticSceneOptions scene;
+  scene.room_min = Eigen::Vector3d(-1.0, -1.5, 0.0);
+  scene.room_max = Eigen::Vector3d(6.0, 1.5, 2.5);
+  scene.boxes.push_back({Eigen::Vector3d(2.5, -0.8, 0.5), Eigen::Vector3d(2.9, -0.05, 1.7)});
+  scene.texture_scale = 0.3;
+  scene.texture_octaves = 4;  // texture at every range, for the photometric matching
+  scene.max_depth = 3.0;
+  std::vector<Rigid3d> poses;
+  for (int i = 0; i < 16; ++i) {  // sideways along y, looking down the corridor (+x)
+    Rigid3d pose = Rigid3d::Identity();
+    pose.linear().col(0) = Eigen::Vector3d(0, -1, 0);
+    pose.linear().col(1) = Eigen::Vector3d(0, 0, -1);
+    pose.linear().col(2) = Eigen::Vector3d(1, 0, 0);
+    pose.linear() = Eigen::AngleAxisd((i % 3 - 1) * 2.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()) * pose.linear();
+    pose.translation() = Eigen::Vector3d(0.0, -0.3 + 0.04 * i, 1.25);
+    poses.push_back(pose);
+  }
+  SyntheticFrameSource source(testing::SyntheticScene(scene), poses);
+  const fs::path out = TempOutput("enhanced");
+  PipelineOptions options;
+  options.voxel_size = 0.02;
+  options.truncation = 0.08;
+  options.depth_max = 3.0;
+  auto result = RunPipeline(source, options, out.string());
+  ASSERT_TRUE(result.ok()) << result.status();
+  const nlohmann::json& report = result->report;
+  std::printf("mesh %s\ndense %s\n", report["mesh"].dump().c_str(), report["rgb"]["dense"].dump().c_str());
+  ASSERT_TRUE(report["rgb"]["dense"]["run"].get<bool>()) << report["rgb"].dump(2);
+  EXPECT_GT(report["rgb"]["dense"]["far_pixels_fused"].get<long>(), 1000) << report["rgb"].dump(2);
+  EXPECT_LT(report["mesh"]["max_range_depth_only_m"].get<double>(), 3.8);                 // measured 3.48
+  EXPECT_GT(report["mesh"]["max_range_m"].get<double>(), 5.0) << report["mesh"].dump(2);  // measured 6.25
+  EXPECT_GT(report["mesh"]["vertices"].get<size_t>(), report["mesh"]["vertices_depth_only"].get<size_t>());
+  EXPECT_NE(fs::file_size(out / "mesh.drc"), fs::file_size(out / "mesh_depth_only.drc"));
+  fs::remove_all(out);
+}
+
 TEST(PipelineTest, CancelStopsTheRun) {
   SyntheticFrameSource source(testing::SyntheticScene(SceneOptions()), testing::CircularTrajectory(10, 0.5, 0.03));
   const fs::path out = TempOutput("cancel");
