@@ -406,7 +406,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
           continue;  // next to sensor depth: fattening risk                 // the sensor measured it
         if (model != nullptr && !std::isnan(model[u][2])) continue;  // the depth model has it
         if (sigma[u] > options.max_relative_sigma * z) continue;
-        fused_ranges.push_back(z);
+        fused_ranges.push_back(static_cast<float>(UnprojectPinhole(camera, u, v, z).norm()));
         if (fuse_near && z < near_limit) {
           const double sensor_sigma = kSensorSigmaAt1m * z * z;
           near_depth.at<float>(v, u) = z;
