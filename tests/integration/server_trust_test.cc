@@ -248,12 +248,18 @@ TEST_F(TrustTest, ConcurrentStreamsPerTokenAndIdleStreams) {
   const grpc::Status ended = open->Finish();
   const double idle_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - idle_start).count();
   EXPECT_EQ(ended.error_code(), grpc::StatusCode::CANCELLED) << ended.error_message();
-  EXPECT_GE(idle_s,
-            0.2);  // 600 ms after the last frame, 200 ms of which passed above
+  EXPECT_GE(idle_s, 0.2);  // 600 ms after the last frame, 200 ms of which passed above
   EXPECT_LT(idle_s, 5.0);
-  // ... which frees the slot: the next frame goes in on a new stream; frame 0,
-  // received before the stream went idle, was stored (a resend is a duplicate).
-  auto resumed = Stream(*capture_, client_token_, {ToFrame(session, 0, tum[0]), ToFrame(session, 1, tum[1])});
+  // ... which frees the slot: the next frame goes in on a new stream; frame 0, received before
+  // the stream went idle, was stored (a resend is a duplicate).
+  // The slot is given back when the cancelled handler returns, which may be a moment after the
+  // client saw the end (it finishes storing its last frame first): retry for up to 2 s.
+  StreamResult resumed;
+  for (int attempt = 0; attempt < 20; ++attempt) {
+    resumed = Stream(*capture_, client_token_, {ToFrame(session, 0, tum[0]), ToFrame(session, 1, tum[1])});
+    if (resumed.status.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
   ASSERT_TRUE(resumed.status.ok()) << resumed.status.error_message();
   ASSERT_EQ(resumed.acks.size(), 2u);
   EXPECT_EQ(resumed.acks[0].result(), v1::FrameAck::RESULT_DUPLICATE);
