@@ -100,6 +100,28 @@ TEST_F(TrustTest, AnotherClientsArtifactsAreNotFoundAndTokensCanBeRevoked) {
     EXPECT_EQ(reader->Finish().error_code(), grpc::StatusCode::NOT_FOUND);
   }
 
+  // Another client cannot touch the owner's sessions either: streaming into one, committing it or
+  // reading it is NOT_FOUND, and nothing is stored.
+  {
+    const auto& tum = TumFrames(2);
+    const std::string open_session = CreateSession(2, client_token_);
+    auto streamed = Stream(*capture_, other_token_, {ToFrame(open_session, 0, tum[0])});
+    EXPECT_EQ(streamed.status.error_code(), grpc::StatusCode::NOT_FOUND);
+    EXPECT_TRUE(streamed.acks.empty());
+    v1::CommitSessionRequest commit;
+    commit.set_session_id(open_session);
+    v1::CommitSessionResponse committed;
+    EXPECT_EQ(capture_->CommitSession(Ctx(other_token_).get(), commit, &committed).error_code(),
+              grpc::StatusCode::NOT_FOUND);
+    v1::GetSessionRequest get;
+    get.set_session_id(open_session);
+    v1::SessionStatus status;
+    ASSERT_TRUE(capture_->GetSession(Ctx(client_token_).get(), get, &status).ok());
+    EXPECT_EQ(status.session().stored_frames(), 0);
+    EXPECT_FALSE(status.session().committed());
+    EXPECT_EQ(capture_->GetSession(Ctx(other_token_).get(), get, &status).error_code(), grpc::StatusCode::NOT_FOUND);
+  }
+
   // HTTP: another client's job and artifact are 404, a worker token is 403,
   // only an admin's list holds everyone's jobs.
   httplib::Client http("127.0.0.1", app_->http_port());
