@@ -1,8 +1,8 @@
 #include "worker/features/front_end.h"
 
-#include <algorithm>
-
 #include <gtest/gtest.h>
+
+#include <algorithm>
 
 #include "tests/testing/synthetic_scene.h"
 

@@ -22,11 +22,10 @@
 // bad options give InvalidArgument.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/camera.h"
@@ -41,40 +40,40 @@ struct SfmOptions {
   RelativePoseOptions relative_pose;   // initial pair (includes its triangulation gates)
   TriangulationOptions triangulation;  // space intersection of further tracks, observation filter
   BundleAdjustmentOptions bundle_adjustment;
-  int max_initial_pairs = 50;          // pairs tried for the initialisation, at most
-  int min_pnp_points = 12;             // 2D-3D correspondences needed to try PnP
-  int min_pnp_inliers = 10;            // PnP inliers needed to register a frame
+  int max_initial_pairs = 50;              // pairs tried for the initialisation, at most
+  int min_pnp_points = 12;                 // 2D-3D correspondences needed to try PnP
+  int min_pnp_inliers = 10;                // PnP inliers needed to register a frame
   double pnp_reprojection_error_px = 4.0;  // PnP RANSAC threshold, pixels
   int pnp_iterations = 1000;
   double pnp_confidence = 0.999;
-  bool bundle_adjust_each_image = true;    // global BA after each registered frame (else only at the end)
+  bool bundle_adjust_each_image = true;  // global BA after each registered frame (else only at the end)
 
   bool Check(std::string* why) const;
 };
 
 enum class SfmStatus {
   kOk,
-  kTooFewFrames,             // fewer than 2 key frames with observations
-  kTooFewCorrespondences,    // no key-frame pair shares relative_pose.min_num_points tracks
-  kNoParallax,               // the candidate pairs failed for lack of parallax (pure rotation)
-  kCollinearPoints,          // the candidate pairs' points are on a line
-  kInitializationFailed,     // the candidate pairs failed otherwise (no model, too few inliers)
+  kTooFewFrames,           // fewer than 2 key frames with observations
+  kTooFewCorrespondences,  // no key-frame pair shares relative_pose.min_num_points tracks
+  kNoParallax,             // the candidate pairs failed for lack of parallax (pure rotation)
+  kCollinearPoints,        // the candidate pairs' points are on a line
+  kInitializationFailed,   // the candidate pairs failed otherwise (no model, too few inliers)
 };
 const char* ToString(SfmStatus status);
 
 struct SfmPoint {
-  int track = 0;                         // index into the input tracks
+  int track = 0;  // index into the input tracks
   Eigen::Vector3d point_in_sfm = Eigen::Vector3d::Zero();
-  std::vector<int> frames;               // frame ids of its (kept) observations
-  double rmse_px = 0.0;                  // reprojection RMSE over those observations
+  std::vector<int> frames;  // frame ids of its (kept) observations
+  double rmse_px = 0.0;     // reprojection RMSE over those observations
 };
 
 struct SfmResult {
   bool success = false;
   SfmStatus status = SfmStatus::kTooFewFrames;
-  int initial_frame_a = -1;              // the initial pair (frame ids)
+  int initial_frame_a = -1;  // the initial pair (frame ids)
   int initial_frame_b = -1;
-  RelativePoseResult initial_pair;       // its relative pose report
+  RelativePoseResult initial_pair;  // its relative pose report
   int initial_pairs_tried = 0;
   std::vector<int> registered_frames;    // frame ids, in registration order
   std::vector<Rigid3d> sfm_from_camera;  // parallel to registered_frames; up to scale
@@ -83,7 +82,7 @@ struct SfmResult {
   int num_registered_images = 0;
   int num_points = 0;
   int num_observations = 0;
-  double reprojection_rmse_px = 0.0;     // over all kept observations
+  double reprojection_rmse_px = 0.0;  // over all kept observations
   double seconds = 0.0;
 
   // The pose of frame id `frame`, or nullptr when it is not registered.
@@ -130,12 +129,16 @@ enum class SeededScaleGauge {
 // low-parallax, mostly two-view key-frame tracks (the model's scale drifted by a factor 40 and the
 // registration then found 4-22 rigid inliers), so by default the poses stay the seeds and the
 // adjustment refines the points only; points need a 2 degree ray angle (1 degree: 18 % scale error).
+// RunSfmAndRegister overrides this with SfmRegistrationOptions::seeded_centre_prior_m (> 0 by
+// default): the poses ARE refined, with a prior holding each camera centre at its seed
+// (bundle_adjustment.centre_prior_sigma), which removes the drift described above while letting the
+// images correct the seeds' rotations (docs/rgb_side.md, session 3).
 struct SeededSfmOptions {
   TriangulationOptions triangulation = DefaultTriangulation();  // gates of the space intersection and filter
   BundleAdjustmentOptions bundle_adjustment = DefaultBundleAdjustment();
   SeededScaleGauge scale_gauge = SeededScaleGauge::kFarthestFromFirst;
-  int min_observations_per_frame = 10;       // kept observations a key frame needs to stay registered
-  int rounds = 2;                            // triangulate + adjust + filter rounds (>= 1)
+  int min_observations_per_frame = 10;  // kept observations a key frame needs to stay registered
+  int rounds = 2;                       // triangulate + adjust + filter rounds (>= 1)
 
   bool Check(std::string* why) const;
 

@@ -134,8 +134,10 @@ struct SfmRegistrationResult {
 // model into the depth world (RegisterSfmToDepth) and transfers the key frames' colour cameras
 // (DepthworldFromCameras, eq. 19). `world_from_camera` holds the initial pose of every frame, of
 // the COLOUR camera (the one RunRgbFrontEnd got: world_from_depth * color_from_depth^-1).
-// The SfM is the incremental one; when it fails or registers fewer than min_registered_share of
-// the key frames (and seeded_fallback), the seeded SfM replaces it (sfm_path = kSeeded): the model
+// Which SfM: options.path_choice (default kBestRegistration: the incremental one, replaced by the
+// seeded one when it fails or registers fewer than min_registered_share of the key frames, and
+// otherwise compared with the seeded one by the share of Algorithm 3 inliers among the control
+// points). With the seeded SfM (sfm_path = kSeeded) the model
 // is then the initial poses normalised to an SfM frame of their own (first key frame at the origin,
 // mean distance 1) and refined by the images' bundle adjustment, and the registration recovers the
 // similarity between that frame and the depth world. SfM or registration failures are reported in the result (success =

@@ -462,7 +462,7 @@ int main(int argc, char** argv) {
         for (double rigid : {0.02, 0.03, 0.05}) {
           rgbd::SfmRegistrationOptions v = options;
           v.seeded.bundle_adjustment.refine_poses = refine;
-          v.min_registered_share = 1.0;
+          v.path_choice = rgbd::SfmPathChoice::kSeededOnly;
           v.seeded.triangulation.min_triangulation_angle_deg = angle;
           v.registration.rigid.inlier_threshold = rigid;
           absl::StatusOr<rgbd::SfmRegistrationResult> r = rgbd::RunSfmAndRegister(*front_end, world_from_camera, v);
