@@ -154,6 +154,15 @@ class FusionThread {
   }
   // Blocks until every pushed frame is integrated; returns the seconds spent
   // integrating so far.
+  // A depth buffer to fill for the next Push(): one the fusion is done with when there is one, so
+  // the loop does not allocate a depth image per frame.
+  cv::Mat TakeDepthBuffer() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (spare_depth_.empty()) return cv::Mat();
+    cv::Mat buffer = std::move(spare_depth_.back());
+    spare_depth_.pop_back();
+    return buffer;
+  }
   double Drain() {
     std::unique_lock<std::mutex> lock(mutex_);
     changed_.wait(lock, [this] { return pending_ == 0; });
@@ -183,6 +192,7 @@ class FusionThread {
       volume_.Integrate(item.depth_m, colour_undistorted, camera_, item.world_from_camera);
       std::lock_guard<std::mutex> lock(mutex_);
       seconds_ += watch.Seconds();
+      spare_depth_.push_back(std::move(item.depth_m));
       --pending_;
       changed_.notify_all();
     }
@@ -195,6 +205,7 @@ class FusionThread {
   std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<Item> queue_;
+  std::vector<cv::Mat> spare_depth_;  // depth buffers already integrated, for reuse
   size_t pending_ = 0;
   double seconds_ = 0.0;
   bool stop_ = false;
@@ -346,6 +357,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
 
       FusionThread::Item item;
+      item.depth_m = fusion.TakeDepthBuffer();
       odometry.UndistortedDepth(&item.depth_m);
       if (colour_registered) item.colour = std::move(frame.color);
       item.world_from_camera = tracked.world_from_camera;
