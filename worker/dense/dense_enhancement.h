@@ -1,49 +1,40 @@
-// The enhanced model of the paper (Tang et al. 2016, §3.4.4 end, Figures 9-10):
-// dense geometry from the registered colour key frames, fused with the depth
-// model where the depth sensor has none.
+// The enhanced model of the paper (Tang et al. 2016, §3.4.4 end, Figures 9-10): dense geometry from
+// the registered colour key frames, fused with the depth model where the depth sensor has none.
 //
 // Steps (docs/dense.md has the maths, the measured numbers and the commands):
-//  1. Views. Each key frame's colour image is undistorted (calibration.color,
-//  eq. 2) and scaled by
-//     2^-pyramid_level; its depth (possibly cut) is carried into the colour
-//     camera's undistorted grid (eq. 9 back-projection through
-//     calibration.depth, color_from_depth, nearest depth per pixel), so "the
-//     sensor measured this pixel" is known on the matching grid.
-//  2. Neighbours. For each reference key frame, the `neighbours` other key
-//  frames with the highest
-//     score b * cos(angle) among those with baseline b >= min_baseline and an
-//     angle between the optical axes <= max_viewing_angle_deg.
+//  1. Views. Each key frame's colour image is undistorted (calibration.color, eq. 2) and scaled by
+//     2^-pyramid_level; its depth (possibly cut) is carried into the colour camera's undistorted
+//     grid (eq. 9 back-projection through calibration.depth, color_from_depth and the key frame's
+//     color_from_depth_motion; nearest depth per pixel), so "the sensor measured this pixel" is
+//     known on the matching grid.
+//  2. Neighbours. For each reference key frame, the `neighbours` other key frames with the highest
+//     score b * cos(angle) among those with baseline b >= min_baseline and an angle between the
+//     optical axes <= max_viewing_angle_deg.
 //  2b. Optionally (refine_poses), each neighbour's pose relative to the reference is refined by
 //     direct photometric alignment through the reference's sensor depth (pose_refinement.h).
-//  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the
-//  sensor's depth
-//     bounding the search where it exists; per-pixel uncertainty sigma_z = z^2
-//     sigma_px / (f b).
-//  4. Geometric consistency. A reference depth survives when at least
-//  min_consistent_views - 1
-//     neighbours' depth maps agree: the point, moved into the neighbour, has
-//     depth z_n' and the neighbour's map has z_n at the projected pixel with
-//       |z_n' - z_n| <= consistency_sigmas * sqrt(sigma_r^2 + sigma_n^2) +
-//       consistency_floor * z_n.
-//     The surviving depth is the inverse-variance mean of the agreeing depths
-//     (in the reference frame), its sigma 1 / sqrt(sum of the inverse
-//     variances).
-//  5. Fusion, never over good depth. A pixel's RGB depth is used only where the
-//  sensor has no
-//     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the
-//     depth model, ray-cast from the key frame, shows no surface there, and no
-//     sensor-measured pixel lies within a ZNCC window of it (sensor_edge_guard:
-//     foreground fattening at depth edges). Such pixels nearer than sensor_depth_max - near_margin are integrated into
-//     the depth model's TSDF (`depth_model`) with the per-pixel weight min(near_weight_max, (sigma_sensor(z) /
-//     sigma_z)^2), sigma_sensor = 1.43e-3 z^2 (Khoshelham & Elberink's Kinect model; a sensor pixel has weight 1). The
-//     rest (far geometry the 1 cm TSDF cannot hold) goes into a coarse TSDF (far_voxel_size) with weight min(1,
-//     (far_voxel_size / sigma_z)^2), meshed by marching cubes, small pieces removed.
-// The enhanced mesh is the depth model's mesh (re-extracted after the near
-// fill) merged with `far_mesh` (MergeMeshes).
+//  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the sensor's depth
+//     bounding the search where it exists; per-pixel uncertainty sigma_z = z^2 sigma_px / (f b).
+//  4. Geometric consistency. A reference depth survives when at least min_consistent_views - 1
+//     neighbours' depth maps agree: the point, moved into the neighbour, has depth z_n' and the
+//     neighbour's map has z_n at the projected pixel with
+//       |z_n' - z_n| <= consistency_sigmas * sqrt(sigma_r^2 + sigma_n^2) + consistency_floor * z_n.
+//     The surviving depth is the inverse-variance mean of the agreeing depths (in the reference
+//     frame), its sigma 1 / sqrt(sum of the inverse variances).
+//  5. Fusion, never over good depth. A pixel's RGB depth is used only where the sensor has no
+//     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the depth model, ray-cast
+//     from the key frame, shows no surface there, AND no sensor-measured pixel lies within a ZNCC
+//     window of it (sensor_edge_guard: foreground fattening at depth edges), and
+//     sigma_z / z <= max_relative_sigma. Such pixels nearer than sensor_depth_max - near_margin
+//     are integrated into the depth model's TSDF (`depth_model`) with the per-pixel weight
+//     min(near_weight_max, (sigma_sensor(z) / sigma_z)^2), sigma_sensor = 1.43e-3 z^2 (Khoshelham
+//     & Elberink's Kinect model; a sensor pixel has weight 1). The rest (far geometry the 1 cm
+//     TSDF cannot hold) goes into a coarse TSDF (far_voxel_size) with weight
+//     min(1, (far_voxel_size / sigma_z)^2), meshed by marching cubes, small pieces removed.
+// The enhanced mesh is the depth model's mesh (re-extracted after the near fill) merged with
+// `far_mesh` (MergeMeshes).
 //
-// Threads: views, matching and consistency run on `threads` std::threads (one
-// reference key frame at a time each, one PlaneSweepWorkspace per thread); the
-// TSDFs parallelise internally.
+// Threads: views, matching and consistency run on `threads` std::threads (one reference key frame
+// at a time each, one PlaneSweepWorkspace per thread); the TSDFs parallelise internally.
 #pragma once
 
 #include <Eigen/Core>

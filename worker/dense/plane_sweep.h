@@ -1,40 +1,36 @@
-// Multi-view dense matching of registered colour key frames by plane sweep
-// (Collins 1996; Gallup et al. 2007): the dense RGB model of the paper's
-// §3.4.4, where Tang et al. used CMPMVS.
+// Multi-view dense matching of registered colour key frames by plane sweep (Collins 1996; Gallup
+// et al. 2007): the dense RGB model of the paper's §3.4.4, where Tang et al. used CMPMVS.
 //
-// A reference view gets a depth map from its neighbours. Hypotheses are
-// fronto-parallel planes z = d_k of the reference camera, spaced uniformly in
-// inverse depth rho = 1 / d so that successive planes move a reference pixel by
-// at most `max_disparity_step_px` in the neighbour with the longest baseline.
-// Plane k maps a reference pixel x (homogeneous, undistorted) into neighbour n
-// by the plane-induced homography
-//   H_nk = K_n (R_nr + t_nr n^T / d_k) K_r^-1,   n = (0, 0, 1),
-// with (R_nr, t_nr) = n_from_r = (world_from_n)^-1 world_from_r. The
-// neighbour's grey image is sampled bilinearly there and compared with the
-// reference by zero-mean normalised cross correlation over a (2 r + 1)^2 window
-// (robust to gain and offset changes of auto-exposure):
+// A reference view gets a depth map from its neighbours. Hypotheses are fronto-parallel planes
+// z = d_k of the reference camera, spaced uniformly in inverse depth rho = 1 / d so that successive
+// planes move a reference pixel by at most `max_disparity_step_px` in the neighbour with the
+// longest baseline; with slant_deg > 0, four more plane families whose normals are tilted about the
+// camera's x and y axes. With the normal n scaled to n_z = 1, a pixel with ray r = K_r^-1 x meets
+// plane k at 1 / z = rho_k (n . r), and plane k maps a reference pixel x (homogeneous,
+// undistorted) into neighbour n by the plane-induced homography
+//   H_nk = K_n (R_nr + t_nr n^T rho_k) K_r^-1,
+// with (R_nr, t_nr) = n_from_r = (world_from_n)^-1 world_from_r. The neighbour's grey image is
+// sampled bilinearly there and compared with the reference by zero-mean normalised cross
+// correlation over a (2 r + 1)^2 window (robust to gain and offset changes of auto-exposure):
 //   ZNCC = cov(I, J) / sqrt(var(I) var(J)),   cost_n = 1 - ZNCC in [0, 2].
-// The pixel's cost at plane k is the mean of its `views_in_cost` lowest
-// neighbour costs (occlusion in the others is tolerated). The best plane is
-// refined to sub-plane precision by a parabola through the costs at k - 1, k, k
-// + 1.
+// The pixel's cost at a plane is the mean of its `views_in_cost` lowest neighbour costs (occlusion
+// in the others is tolerated). The best (plane, normal) is refined to sub-plane precision by a
+// parabola through the costs at k - 1, k, k + 1 of the same normal.
 //
-// Depth prior: where the depth sensor measured d (and `use_depth_prior`), only
-// the planes within d (1 +- prior_band_relative) (and one more on each side,
-// for the parabola) are tested, and the refined depth is clamped to that band,
-// so the RGB depth there never strays from the sensor's.
+// Depth prior: where the depth sensor measured d (and `use_depth_prior`), only the planes within
+// d (1 +- prior_band_relative) (and one more on each side, for the parabola) are tested, and the
+// refined depth is clamped to that band, so the RGB depth there never strays from the sensor's.
 //
-// Uncertainty of a matched depth (documented in docs/dense.md): the disparity
-// error of a match, in pixels, grows with its cost,
+// Uncertainty of a matched depth (documented in docs/dense.md): the disparity error of a match,
+// in pixels, grows with its cost,
 //   sigma_px = disparity_sigma_px (1 + cost_sigma_gain * cost),
-// and maps to depth through the triangulation derivative dz / d(disparity) =
-// z^2 / (f b):
+// and maps to depth through the triangulation derivative dz / d(disparity) = z^2 / (f b):
 //   sigma_z = z^2 sigma_px / (f b),
-// with f the working-level focal length (pixels) and b the baseline (metres) of
-// the neighbour that matched best at the chosen plane.
+// with f the working-level focal length (pixels) and b the baseline (metres) of the neighbour that
+// matched best at the chosen plane.
 //
-// Units: metres, pixels of the working level (the images are scaled by
-// 2^-pyramid_level).
+// Cost: pixels x neighbours x planes x normals; one call never allocates per pixel (the buffers
+// live in a PlaneSweepWorkspace, one per thread). Units: metres, pixels of the working level.
 #pragma once
 
 #include <opencv2/core.hpp>
