@@ -2,9 +2,8 @@
 
 #include <cctype>
 #include <filesystem>
-#include <vector>
-
 #include <opencv2/core.hpp>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 
@@ -34,20 +33,9 @@ void WriteCamera(cv::FileStorage& fs, const std::string& name, const PinholeCame
   fs << "}";
 }
 
-}  // namespace
-
-absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
-  if (!std::filesystem::exists(path)) {
-    return absl::NotFoundError(absl::StrCat("calibration file not found: ", path));
-  }
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) {
-      return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file: ", path));
-    }
-  } catch (const cv::Exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file ", path, ": ", e.what()));
-  }
+// The parse proper; OpenCV's FileNode accessors throw cv::Exception (and the standard library
+// std::length_error and friends) on malformed nodes, which the caller turns into a status.
+absl::StatusOr<RgbdCalibration> ParseCalibration(const cv::FileStorage& fs, const std::string& path) {
   RgbdCalibration calibration;
   if (!ReadCamera(fs["color"], &calibration.color)) {
     return absl::InvalidArgumentError(
@@ -86,14 +74,41 @@ absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
   return calibration;
 }
 
+}  // namespace
+
+absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
+  if (!std::filesystem::exists(path)) {
+    return absl::NotFoundError(absl::StrCat("calibration file not found: ", path));
+  }
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::READ)) {
+      return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file: ", path));
+    }
+  } catch (const cv::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file ", path, ": ", e.what()));
+  }
+  try {
+    return ParseCalibration(fs, path);
+  } catch (const cv::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("malformed calibration file ", path, ": ", e.what()));
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("malformed calibration file ", path, ": ", e.what()));
+  }
+}
+
 absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration) {
   return WriteCalibration(path, calibration, {});
 }
 
 absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration,
                               const std::vector<CalibrationExtraKey>& extra_keys) {
-  static const char* const kReserved[] = {"color", "depth", "color_from_depth", "depth_units_per_metre",
-                                          "depth_registered_to_color", "depth_to_color_affine"};
+  static const char* const kReserved[] = {"color",
+                                          "depth",
+                                          "color_from_depth",
+                                          "depth_units_per_metre",
+                                          "depth_registered_to_color",
+                                          "depth_to_color_affine"};
   for (const CalibrationExtraKey& key : extra_keys) {
     bool valid = !key.name.empty() && !std::isdigit(static_cast<unsigned char>(key.name[0]));
     for (char ch : key.name) valid = valid && (std::isalnum(static_cast<unsigned char>(ch)) || ch == '_');
@@ -110,7 +125,8 @@ absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& ca
   }
   WriteCamera(fs, "color", calibration.color);
   WriteCamera(fs, "depth", calibration.depth);
-  fs << "color_from_depth" << "{";
+  fs << "color_from_depth"
+     << "{";
   Eigen::Matrix<double, 3, 3, Eigen::RowMajor> rotation = calibration.color_from_depth.linear();
   fs << "rotation" << std::vector<double>(rotation.data(), rotation.data() + 9);
   const Eigen::Vector3d t = calibration.color_from_depth.translation();

@@ -1,9 +1,9 @@
 #include "common/dataset/calibration_io.h"
 
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 #include "common/dataset/dataset.h"
 
@@ -18,8 +18,8 @@ RgbdCalibration Example() {
   calibration.depth.fx = 580.0;
   calibration.depth.width = 320;
   calibration.depth.height = 240;
-  calibration.color_from_depth = MakeRigid3d(
-      Eigen::Quaterniond(Eigen::AngleAxisd(0.01, Eigen::Vector3d::UnitY())), {0.025, 0.001, -0.002});
+  calibration.color_from_depth =
+      MakeRigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.01, Eigen::Vector3d::UnitY())), {0.025, 0.001, -0.002});
   calibration.depth_units_per_metre = 1000.0;
   calibration.depth_registered_to_color = false;
   calibration.depth_to_color_affine = {1.01, 0.0, 2.0, 0.0, 0.99, -3.0};
@@ -51,6 +51,21 @@ TEST(CalibrationIoTest, ErrorsNameTheProblem) {
   EXPECT_EQ(read.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(read.status().message().find("color"), std::string::npos);
   fs::remove(path);
+}
+
+// The inputs the calibration fuzzer (server/fuzz) found crashing the reader: malformed nodes on
+// which OpenCV's FileNode accessors throw. They must come back as an error status.
+TEST(CalibrationIoTest, FuzzerFindingsAreErrorsNotCrashes) {
+  const std::filesystem::path findings = "server/fuzz/findings/calibration";
+  ASSERT_TRUE(std::filesystem::exists(findings)) << "run from the repository root";
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(findings)) {
+    const absl::StatusOr<RgbdCalibration> calibration = ReadCalibration(entry.path().string());
+    EXPECT_FALSE(calibration.ok()) << entry.path();
+    EXPECT_EQ(calibration.status().code(), absl::StatusCode::kInvalidArgument) << entry.path();
+    ++files;
+  }
+  EXPECT_GE(files, 3);
 }
 
 TEST(CalibrationIoTest, CalibrationFileOverridesDatasetDefaults) {
