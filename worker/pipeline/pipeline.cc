@@ -34,6 +34,7 @@
 #include "worker/dense/dense_enhancement.h"
 #include "worker/export/draco_codec.h"
 #include "worker/export/file_util.h"
+#include "worker/export/gltf_io.h"
 #include "worker/export/ply_io.h"
 #include "worker/features/front_end.h"
 #include "worker/fusion/tsdf_volume.h"
@@ -554,6 +555,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   }
   RETURN_IF_ERROR(ply_status);
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.drc").string(), draco_bytes));
+  // The same Draco mesh in a glTF 2.0 binary (KHR_draco_mesh_compression), what the browser
+  // viewer and most 3D tools open directly (worker/export/gltf_io.h).
+  ASSIGN_OR_RETURN(const std::string glb_bytes, GlbFromDraco(draco_bytes));
+  RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.glb").string(), glb_bytes));
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), depth_draco_bytes));
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
 

@@ -3,10 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include "common/dataset/trajectory_io.h"
 #include "common/eval/trajectory_eval.h"
 #include "tests/testing/synthetic_scene.h"
+#include "worker/export/draco_codec.h"
+#include "worker/export/gltf_io.h"
 
 namespace rgbd {
 namespace {
@@ -66,9 +70,22 @@ TEST(PipelineTest, SyntheticSequenceGivesAccurateTrajectoryAndAllArtifacts) {
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_TRUE(monotonic);
   EXPECT_DOUBLE_EQ(last_overall, 1.0);
-  for (const char* name :
-       {"mesh.drc", "mesh.ply", "mesh_depth_only.drc", "trajectory.txt", "trajectory_rgb.txt", "report.json"}) {
+  for (const char* name : {"mesh.drc", "mesh.glb", "mesh.ply", "mesh_depth_only.drc", "trajectory.txt",
+                           "trajectory_rgb.txt", "report.json"}) {
     EXPECT_GT(fs::file_size(out / name), 0u) << name;
+  }
+  {  // mesh.glb holds the same mesh as mesh.drc
+    auto read = [](const fs::path& path) {
+      std::ifstream file(path, std::ios::binary);
+      return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+    };
+    const absl::StatusOr<TriangleMesh> from_glb = DecodeGlb(read(out / "mesh.glb"));
+    const absl::StatusOr<TriangleMesh> from_drc = DecodeDraco(read(out / "mesh.drc"));
+    ASSERT_TRUE(from_glb.ok()) << from_glb.status();
+    ASSERT_TRUE(from_drc.ok()) << from_drc.status();
+    EXPECT_EQ(from_glb->num_vertices(), from_drc->num_vertices());
+    EXPECT_EQ(from_glb->num_triangles(), from_drc->num_triangles());
+    EXPECT_GT(from_glb->num_vertices(), 1000u);
   }
   const nlohmann::json& report = result->report;
   EXPECT_EQ(report["frames"], 24);
