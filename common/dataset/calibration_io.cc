@@ -85,7 +85,7 @@ absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
     if (!fs.open(path, cv::FileStorage::READ)) {
       return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file: ", path));
     }
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception& e) {  // cv::Exception, or std::length_error from its parser
     return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file ", path, ": ", e.what()));
   }
   try {
