@@ -102,11 +102,12 @@ class FramePrefetcher {
     for (size_t i = 0; i < count_; ++i) {
       Stopwatch watch;
       absl::StatusOr<RgbdFrame> frame = source_.LoadFrame(i);
+      const double seconds = watch.Seconds();  // loading only, not the wait for queue space
       const bool failed = !frame.ok();
       std::unique_lock<std::mutex> lock(mutex_);
       changed_.wait(lock, [this] { return stop_ || queue_.size() < capacity_; });
       if (stop_) return;
-      queue_.push_back({std::move(frame), watch.Seconds()});
+      queue_.push_back({std::move(frame), seconds});
       changed_.notify_all();
       if (failed) return;
     }
@@ -324,6 +325,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RaycastResult prediction;  // the last model prediction (frame-to-model)
   Rigid3d world_from_prediction = Rigid3d::Identity();
   {
+    stages.Add("setup", wall.Seconds());  // options, volume, undistortion maps
     FramePrefetcher prefetcher(source, frame_count, 4);
     FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y);
     for (size_t i = 0; i < frame_count; ++i) {
@@ -574,11 +576,13 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
   stages.Add("export", watch.Seconds());
 
+  Stopwatch report_watch;
   const double range = MeshMaxRange(enhanced_mesh, camera_centres);
   const double range_depth_only = same_mesh ? range : MeshMaxRange(depth_mesh, camera_centres);
   nlohmann::json report;
   report["frames"] = frame_count;
   report["keyframes"] = keyframes.size();
+  stages.Add("report", report_watch.Seconds());  // model ranges
   report["stages"] = stages.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();

@@ -62,20 +62,20 @@ struct PipelineOptions {
   // Gauss-Newton iterations of the ICP per pyramid level, finest first (each
   // level stops early once its update is below 1e-4 rad / 0.1 mm).
   std::vector<int> icp_iterations = {6, 8, 10};
-  // Quadric decimation bound (metres) on the mesh's deviation; 0 = no
-  // decimation. Half a voxel keeps the simplified mesh within the TSDF's own
-  // resolution.
-  double decimation_error = 0.005;
+  // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Off by default:
+  // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
+  // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
+  double decimation_error = 0.0;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;
   // The dense matching uses the registered colour poses (eq. 19) when the registration's 3D
   // check-point RMSE is at most this (metres), the depth odometry's otherwise.
   double dense_max_checkpoint_rmse = 0.03;
-  int draco_position_bits = 11;      // Draco position quantization
-  int draco_normal_bits = 6;         // Draco normal quantization (octahedral), 6 bits = about 3 degrees
-  int draco_compression_level = 10;  // Draco encoder speed/ratio trade-off, 0 (fast) .. 10 (small)
-  uint64_t random_seed = 42;         // every randomized stage draws from this, so runs repeat
+  int draco_position_bits = 11;     // Draco position quantization
+  int draco_normal_bits = 6;        // Draco normal quantization (octahedral), 6 bits = about 3 degrees
+  int draco_compression_level = 7;  // Draco encoder speed/ratio, 0 (fast) .. 10 (small); 10 is 6 % smaller, 1 s slower
+  uint64_t random_seed = 42;        // every randomized stage draws from this, so runs repeat
 
   bool Check(std::string* why) const;
   // JSON with the keys above (as sent with a job); unknown keys are an error.
