@@ -80,17 +80,6 @@ class ServerChild {
   pid_t pid_ = -1;
 };
 
-std::string RunCapture(const std::string& command) {
-  std::string out;
-  FILE* pipe = ::popen(command.c_str(), "r");
-  if (!pipe) return out;
-  char buffer[256];
-  while (std::fgets(buffer, sizeof(buffer), pipe)) out += buffer;
-  ::pclose(pipe);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
-  return out;
-}
-
 std::set<int> StoredIndices(v1::Capture::Stub& capture, const std::string& token, const std::string& session,
                             grpc::Status* status) {
   v1::GetSessionRequest get;

@@ -16,17 +16,6 @@ namespace {
 
 std::string ServerBinary() { return BinaryDir() + "/bin/rgbd-server"; }
 
-std::string RunCapture(const std::string& command) {
-  std::string out;
-  FILE* pipe = ::popen(command.c_str(), "r");
-  if (!pipe) return out;
-  char buffer[256];
-  while (std::fgets(buffer, sizeof(buffer), pipe)) out += buffer;
-  ::pclose(pipe);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
-  return out;
-}
-
 struct ServerProcess {
   pid_t pid = -1;
   int grpc_port = 0;

@@ -2,14 +2,15 @@
 // tokens, gRPC stubs with a Bearer token, and the real TUM frames encoded with rgbd::codec.
 #pragma once
 
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
-
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
 
 #include "common/codec/frame_codec.h"
 #include "common/codec/frame_codec_cv.h"
@@ -25,17 +26,27 @@ inline std::string SourceDir() {
   const char* env = std::getenv("RGBD_SOURCE_DIR");
   return env ? env : std::filesystem::current_path().string();
 }
-inline std::string TumDir() {
-  return SourceDir() + "/../shared/data/tum/rgbd_dataset_freiburg1_rpy";
-}
+inline std::string TumDir() { return SourceDir() + "/../shared/data/tum/rgbd_dataset_freiburg1_rpy"; }
 inline std::string BinaryDir() {
   const char* env = std::getenv("RGBD_BINARY_DIR");
   return env ? env : (std::filesystem::current_path() / "build").string();
 }
 
+// Runs a shell command and returns its standard output without the trailing newline (tokens
+// printed by `rgbd-server token create`).
+inline std::string RunCapture(const std::string& command) {
+  std::string out;
+  FILE* pipe = ::popen(command.c_str(), "r");
+  if (!pipe) return out;
+  char buffer[256];
+  while (std::fgets(buffer, sizeof(buffer), pipe)) out += buffer;
+  ::pclose(pipe);
+  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
+  return out;
+}
+
 inline std::filesystem::path FreshDir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() /
-             ("rgbd_it_" + name + "_" + std::to_string(::getpid()));
+  auto dir = std::filesystem::temp_directory_path() / ("rgbd_it_" + name + "_" + std::to_string(::getpid()));
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;
@@ -131,8 +142,7 @@ struct StreamResult {
   std::vector<v1::FrameAck> acks;
   grpc::Status status;
 };
-inline StreamResult Stream(v1::Capture::Stub& stub, const std::string& token,
-                           const std::vector<v1::Frame>& frames) {
+inline StreamResult Stream(v1::Capture::Stub& stub, const std::string& token, const std::vector<v1::Frame>& frames) {
   auto ctx = Ctx(token, 120);
   auto stream = stub.StreamFrames(ctx.get());
   std::thread writer([&] {
@@ -166,8 +176,8 @@ class ServerFixture : public ::testing::Test {
     auto app = ServerApp::Start(options);
     ASSERT_TRUE(app.ok()) << app.status();
     app_ = std::move(*app);
-    auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(app_->grpc_port()),
-                                       grpc::InsecureChannelCredentials());
+    auto channel =
+        grpc::CreateChannel("127.0.0.1:" + std::to_string(app_->grpc_port()), grpc::InsecureChannelCredentials());
     capture_ = v1::Capture::NewStub(channel);
     jobs_ = v1::Jobs::NewStub(channel);
     worker_ = v1::Worker::NewStub(channel);
