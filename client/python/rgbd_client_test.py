@@ -14,21 +14,18 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import threading
 import unittest
 import urllib.request
 
 ROOT = os.environ.get("RGBD_SOURCE_DIR", os.getcwd())
 BIN = os.path.join(os.environ.get("RGBD_BINARY_DIR", os.path.join(ROOT, "build")), "bin")
 CLIENT = os.path.join(ROOT, "client", "python", "rgbd_client.py")
+sys.path.insert(0, os.path.join(ROOT, "client", "python"))
+import local_server  # noqa: E402
 
 
 def tum_dir():
-    for root in ("../shared/data", os.path.join(ROOT, "..", "shared", "data")):
-        path = os.path.join(root, "tum", "rgbd_dataset_freiburg1_rpy")
-        if os.path.isdir(path):
-            return os.path.abspath(path)
-    return None
+    return local_server.tum_dir(ROOT)
 
 
 class PythonClientTest(unittest.TestCase):
@@ -52,23 +49,9 @@ class PythonClientTest(unittest.TestCase):
         return bool(errors or failures) and os.path.exists(os.path.join(self.data, "server.log"))
 
     def start_server(self):
-        token = subprocess.run([os.path.join(BIN, "rgbd-server"), "token", "create", "--data",
-                                self.data, "--name", "python", "--role", "client"],
-                               check=True, capture_output=True, text=True).stdout.strip()
-        # The server prints its addresses on stdout and logs to stderr.
-        self.log = open(os.path.join(self.data, "server.log"), "w")
-        self.server = subprocess.Popen(
-            [os.path.join(BIN, "rgbd-server"), "--data", self.data, "--listen", "127.0.0.1:0",
-             "--http", "127.0.0.1:0", "--workers", "1"],
-            stdout=subprocess.PIPE, stderr=self.log, text=True)
-        for line in self.server.stdout:
-            match = re.search(r"listening grpc=(\S+) http=(\S+)", line)
-            if match:
-                # Keep draining stdout so that the server never blocks on a full pipe.
-                threading.Thread(target=lambda: [None for _ in self.server.stdout],
-                                 daemon=True).start()
-                return token, match.group(1), match.group(2)
-        self.fail("rgbd-server did not start")
+        self.server, self.log, token, grpc_address, http_address = local_server.start_server(
+            BIN, self.data, "python")
+        return token, grpc_address, http_address
 
     def test_uploads_the_sample_and_fetches_the_mesh(self):
         dataset = tum_dir()

@@ -39,8 +39,8 @@ std::string FormatTumTrajectory(const std::vector<StampedPose>& poses) {
   for (const StampedPose& pose : poses) {
     const Eigen::Quaterniond q(pose.world_from_camera.linear());
     const Eigen::Vector3d t = pose.world_from_camera.translation();
-    std::snprintf(buffer, sizeof(buffer), "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", pose.timestamp,
-                  t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
+    std::snprintf(buffer, sizeof(buffer), "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", pose.timestamp, t.x(), t.y(),
+                  t.z(), q.x(), q.y(), q.z(), q.w());
     out += buffer;
   }
   return out;
@@ -52,6 +52,19 @@ absl::Status WriteTumTrajectory(const std::string& path, const std::vector<Stamp
   out << FormatTumTrajectory(poses);
   if (!out) return absl::DataLossError(absl::StrCat("write failed: ", path));
   return absl::OkStatus();
+}
+
+absl::StatusOr<std::vector<StampedPose>> PosesOrGroundTruth(const Dataset& dataset, const std::string& path) {
+  std::vector<StampedPose> poses;
+  if (!path.empty()) {
+    absl::StatusOr<std::vector<StampedPose>> read = ReadTumTrajectory(path);
+    if (!read.ok()) return read.status();
+    poses = *std::move(read);
+  } else {
+    poses = dataset.ground_truth();
+  }
+  if (poses.empty()) return absl::InvalidArgumentError("no poses (no --poses and no ground truth)");
+  return poses;
 }
 
 }  // namespace rgbd

@@ -16,5 +16,8 @@ absl::StatusOr<std::vector<StampedPose>> ReadTumTrajectory(const std::string& pa
 absl::Status WriteTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses);
 // The same text, as a string (for artifacts sent over the network).
 std::string FormatTumTrajectory(const std::vector<StampedPose>& poses);
+// The poses a measurement tool runs with: the TUM trajectory at `path`, or the dataset's ground
+// truth when `path` is empty; an error when that leaves no poses.
+absl::StatusOr<std::vector<StampedPose>> PosesOrGroundTruth(const Dataset& dataset, const std::string& path);
 
 }  // namespace rgbd

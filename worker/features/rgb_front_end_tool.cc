@@ -56,15 +56,9 @@ int main(int argc, char** argv) {
   }
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
-  std::vector<rgbd::StampedPose> poses;
-  if (!poses_path.empty()) {
-    absl::StatusOr<std::vector<rgbd::StampedPose>> read = rgbd::ReadTumTrajectory(poses_path);
-    if (!read.ok()) return Fail(std::string(read.status().message()));
-    poses = *read;
-  } else {
-    poses = dataset->ground_truth();
-  }
-  if (poses.empty()) return Fail("no poses (no --poses and no ground truth)");
+  absl::StatusOr<std::vector<rgbd::StampedPose>> loaded = rgbd::PosesOrGroundTruth(*dataset, poses_path);
+  if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+  const std::vector<rgbd::StampedPose> poses = *std::move(loaded);
   std::vector<double> frame_times, pose_times;
   for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
   for (const rgbd::StampedPose& p : poses) pose_times.push_back(p.timestamp);

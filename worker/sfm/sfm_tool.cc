@@ -289,15 +289,9 @@ int main(int argc, char** argv) {
   }
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
-  std::vector<rgbd::StampedPose> poses;
-  if (!poses_path.empty()) {
-    absl::StatusOr<std::vector<rgbd::StampedPose>> read = rgbd::ReadTumTrajectory(poses_path);
-    if (!read.ok()) return Fail(std::string(read.status().message()));
-    poses = *read;
-  } else {
-    poses = dataset->ground_truth();
-  }
-  if (poses.empty()) return Fail("no poses (no --poses and no ground truth)");
+  absl::StatusOr<std::vector<rgbd::StampedPose>> loaded = rgbd::PosesOrGroundTruth(*dataset, poses_path);
+  if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+  const std::vector<rgbd::StampedPose> poses = *std::move(loaded);
   // A depth trajectory is the depth images' instants; ground truth and --poses the colour images'.
   front_options.pose_time =
       poses_are_depth ? rgbd::InitialPoseTime::kDepthTimestamp : rgbd::InitialPoseTime::kColorTimestamp;

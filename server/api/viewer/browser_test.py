@@ -11,12 +11,10 @@ Environment: VIEWER_PIPELINE_OPTIONS (default '{"no_rgb": true}'), VIEWER_FRAMES
 """
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
 import tempfile
-import threading
 import unittest
 
 ROOT = os.environ.get("RGBD_SOURCE_DIR", os.getcwd())
@@ -25,15 +23,12 @@ BIN = os.path.join(BUILD, "bin")
 HERE = os.path.dirname(os.path.abspath(__file__))
 PLAYWRIGHT_VERSION = "1.65.2"
 sys.path.insert(0, os.path.join(ROOT, "client", "python"))
+import local_server  # noqa: E402
 import rgbd_client  # noqa: E402
 
 
 def tum_dir():
-    for root in ("../shared/data", os.path.join(ROOT, "..", "shared", "data")):
-        path = os.path.join(root, "tum", "rgbd_dataset_freiburg1_rpy")
-        if os.path.isdir(path):
-            return os.path.abspath(path)
-    return None
+    return local_server.tum_dir(ROOT)
 
 
 def ensure_playwright():
@@ -58,23 +53,9 @@ class ViewerBrowserTest(unittest.TestCase):
         shutil.rmtree(self.data, ignore_errors=True)
 
     def start_server(self):
-        token = subprocess.run([os.path.join(BIN, "rgbd-server"), "token", "create", "--data",
-                                self.data, "--name", "viewer", "--role", "client"],
-                               check=True, capture_output=True, text=True).stdout.strip()
-        # The server prints its addresses on stdout and logs to stderr.
-        self.log = open(os.path.join(self.data, "server.log"), "w")
-        self.server = subprocess.Popen(
-            [os.path.join(BIN, "rgbd-server"), "--data", self.data, "--listen", "127.0.0.1:0",
-             "--http", "127.0.0.1:0", "--workers", "1"],
-            stdout=subprocess.PIPE, stderr=self.log, text=True)
-        for line in self.server.stdout:
-            match = re.search(r"listening grpc=(\S+) http=(\S+)", line)
-            if match:
-                # Keep draining stdout so that the server never blocks on a full pipe.
-                threading.Thread(target=lambda: [None for _ in self.server.stdout],
-                                 daemon=True).start()
-                return token, match.group(1), match.group(2)
-        self.fail("rgbd-server did not start")
+        self.server, self.log, token, grpc_address, http_address = local_server.start_server(
+            BIN, self.data, "viewer")
+        return token, grpc_address, http_address
 
     def test_viewer_shows_the_mesh_of_a_finished_job(self):
         dataset = tum_dir()
