@@ -100,15 +100,37 @@ void DepthOdometry::UndistortedDepth(cv::Mat* depth_m) const {
   preprocessor_->UndistortDepth(last_->levels[0].depth, depth_m);
 }
 
+absl::StatusOr<DepthPreprocessor> DepthOdometry::MakePreprocessor() const {
+  if (!status_.ok()) return status_;
+  return DepthPreprocessor::Create(calibration_, options_.depth);
+}
+
 absl::StatusOr<OdometryResult> DepthOdometry::Track(const RgbdFrame& frame) {
   if (!status_.ok()) return status_;
   const auto start = std::chrono::steady_clock::now();
   const absl::Status processed = preprocessor_->Process(frame, &current_);
   if (!processed.ok()) return processed;
+  return TrackCurrent(frame.index, frame.depth_timestamp, start);
+}
 
+absl::StatusOr<OdometryResult> DepthOdometry::TrackPreprocessed(int frame_index, double depth_timestamp,
+                                                                DepthPyramid* pyramid) {
+  if (!status_.ok()) return status_;
+  const auto start = std::chrono::steady_clock::now();
+  const PinholeCamera& camera = preprocessor_->camera();
+  if (pyramid->num_levels() != options_.depth.pyramid_levels || pyramid->levels[0].vertex_map.cols != camera.width ||
+      pyramid->levels[0].vertex_map.rows != camera.height) {
+    return absl::InvalidArgumentError("the pyramid was not built by this odometry's preprocessor");
+  }
+  std::swap(current_, *pyramid);
+  return TrackCurrent(frame_index, depth_timestamp, start);
+}
+
+absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, double depth_timestamp,
+                                                           std::chrono::steady_clock::time_point start) {
   OdometryResult result;
-  result.frame_index = frame.index;
-  result.timestamp = frame.depth_timestamp;
+  result.frame_index = frame_index;
+  result.timestamp = depth_timestamp;
 
   if (frames_tracked_ == 0) {
     result.world_from_camera = options_.initial_world_from_camera;
@@ -120,7 +142,7 @@ absl::StatusOr<OdometryResult> DepthOdometry::Track(const RgbdFrame& frame) {
     last_ = &reference_;
     model_pending_ = false;
   } else {
-    double time_step = frame.depth_timestamp - last_timestamp_;
+    double time_step = depth_timestamp - last_timestamp_;
     if (!(time_step > 0.0)) time_step = options_.default_time_step;
     time_step = std::clamp(time_step, options_.min_time_step, options_.max_time_step);
 
@@ -195,7 +217,7 @@ absl::StatusOr<OdometryResult> DepthOdometry::Track(const RgbdFrame& frame) {
     last_motion_ = result.previous_from_camera;
     world_from_last_ = world_from_camera;
   }
-  last_timestamp_ = frame.depth_timestamp;
+  last_timestamp_ = depth_timestamp;
   ++frames_tracked_;
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;

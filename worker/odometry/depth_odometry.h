@@ -23,6 +23,7 @@
 // Thread safety: none; one instance per sequence. Per-frame work reuses the instance's buffers.
 #pragma once
 
+#include <chrono>
 #include <optional>
 #include <string>
 
@@ -111,6 +112,16 @@ class DepthOdometry {
   // that cannot be aligned returns a result with fell_back set.
   absl::StatusOr<OdometryResult> Track(const RgbdFrame& frame);
 
+  // Tracks a frame whose pyramid was built already, by a DepthPreprocessor from MakePreprocessor()
+  // (typically on another thread, so that preprocessing overlaps the previous frame's ICP). The
+  // pyramid is swapped into the odometry: on return *pyramid holds a spent buffer to refill, so
+  // nothing is allocated per frame. Same results as Track() on the same frame.
+  absl::StatusOr<OdometryResult> TrackPreprocessed(int frame_index, double depth_timestamp, DepthPyramid* pyramid);
+
+  // A preprocessor with this odometry's calibration and depth options (an independent instance
+  // with its own scratch buffers, for another thread). Fails when status() is not OK.
+  absl::StatusOr<DepthPreprocessor> MakePreprocessor() const;
+
   // Sets the target of the next Track() to a model prediction: vertex and normal maps (CV_32FC3,
   // camera frame of the prediction, NaN = no surface) on `camera`'s pixel grid (usually the depth
   // camera without distortion, as TsdfVolume::Raycast renders), predicted from
@@ -135,6 +146,10 @@ class DepthOdometry {
   void Reset();
 
  private:
+  // Aligns current_ (the new frame's pyramid) to the target; the body of Track().
+  absl::StatusOr<OdometryResult> TrackCurrent(int frame_index, double depth_timestamp,
+                                              std::chrono::steady_clock::time_point start);
+
   RgbdCalibration calibration_;
   DepthOdometryOptions options_;
   absl::Status status_;

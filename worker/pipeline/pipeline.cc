@@ -22,6 +22,7 @@
 #include <future>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <set>
@@ -41,6 +42,7 @@
 #include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
 #include "worker/meshing/mesh_cleanup.h"
+#include "worker/meshing/vertex_clustering.h"
 #include "worker/odometry/depth_odometry.h"
 #include "worker/sfm/sfm_registration.h"
 
@@ -67,12 +69,52 @@ class StageTimes {
   std::map<std::string, double> seconds_;
 };
 
-// Reads frames in order on a background thread, at most `capacity` ahead of the
-// consumer. The source is only ever called from that thread.
+// A pool of buffers handed back and forth between threads, so that the frame loop does not
+// allocate images per frame: a consumer gives back what it is done with, a producer takes a spent
+// buffer (or a fresh, empty one when none is spare) and refills it.
+template <typename T>
+class Recycler {
+ public:
+  T Take() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (spare_.empty()) return T();
+    T item = std::move(spare_.back());
+    spare_.pop_back();
+    return item;
+  }
+  void Give(T item) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    spare_.push_back(std::move(item));
+  }
+
+ private:
+  std::mutex mutex_;
+  std::vector<T> spare_;
+};
+
+// A frame ready for tracking: read, decoded and preprocessed (eq. 9 depth, pyramid, normals).
+struct PreparedFrame {
+  RgbdFrame frame;            // the colour stays for the fusion; the raw depth is dropped
+  DepthPyramid pyramid;       // for DepthOdometry::TrackPreprocessed
+  cv::Mat undistorted_depth;  // metres on the undistorted pinhole grid, for TsdfVolume::Integrate
+  double load_seconds = 0.0;
+  double preprocess_seconds = 0.0;
+};
+
+// Reads and preprocesses frames in order on a background thread, at most `capacity` ahead of the
+// tracker, so that PNG decoding and the depth pyramid of frame i+1 overlap the ICP of frame i.
+// The source is only ever called from that thread. A live source is waited on frame by frame
+// (FrameSource::WaitForFrame); Next() returns nullopt once the sequence is complete.
 class FramePrefetcher {
  public:
-  FramePrefetcher(FrameSource& source, size_t count, size_t capacity)
-      : source_(source), count_(count), capacity_(capacity), thread_([this] { Run(); }) {}
+  FramePrefetcher(FrameSource& source, DepthPreprocessor preprocessor, size_t capacity,
+                  Recycler<DepthPyramid>& pyramids, Recycler<cv::Mat>& depth_buffers)
+      : source_(source),
+        preprocessor_(std::move(preprocessor)),
+        capacity_(capacity),
+        pyramids_(pyramids),
+        depth_buffers_(depth_buffers),
+        thread_([this] { Run(); }) {}
   ~FramePrefetcher() {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -82,45 +124,115 @@ class FramePrefetcher {
     thread_.join();
   }
 
-  // The next frame in order, or its loading error.
-  absl::StatusOr<RgbdFrame> Next(double* decode_seconds) {
+  // The next frame in order, nullopt after the last one, or the error that stopped the reading.
+  absl::StatusOr<std::optional<PreparedFrame>> Next() {
     std::unique_lock<std::mutex> lock(mutex_);
-    changed_.wait(lock, [this] { return !queue_.empty(); });
-    Item item = std::move(queue_.front());
+    changed_.wait(lock, [this] { return !queue_.empty() || done_; });
+    if (queue_.empty()) {
+      if (!status_.ok()) return status_;
+      return std::nullopt;
+    }
+    PreparedFrame item = std::move(queue_.front());
     queue_.pop_front();
     changed_.notify_all();
-    *decode_seconds = item.seconds;
-    return std::move(item.frame);
+    return std::optional<PreparedFrame>(std::move(item));
   }
 
  private:
-  struct Item {
-    absl::StatusOr<RgbdFrame> frame;
-    double seconds;
-  };
+  absl::StatusOr<PreparedFrame> Prepare(size_t index) {
+    PreparedFrame item;
+    Stopwatch watch;
+    ASSIGN_OR_RETURN(item.frame, source_.LoadFrame(index));
+    item.load_seconds = watch.Seconds();
+    watch.Restart();
+    item.pyramid = pyramids_.Take();
+    RETURN_IF_ERROR(preprocessor_.Process(item.frame, &item.pyramid));
+    item.undistorted_depth = depth_buffers_.Take();
+    preprocessor_.UndistortDepth(item.pyramid.levels[0].depth, &item.undistorted_depth);
+    item.frame.depth.release();  // the pyramid holds it in metres
+    item.preprocess_seconds = watch.Seconds();
+    return item;
+  }
+
   void Run() {
-    for (size_t i = 0; i < count_; ++i) {
-      Stopwatch watch;
-      absl::StatusOr<RgbdFrame> frame = source_.LoadFrame(i);
-      const double seconds = watch.Seconds();  // loading only, not the wait for queue space
-      const bool failed = !frame.ok();
+    absl::Status status;
+    for (size_t i = 0;; ++i) {
+      absl::StatusOr<bool> available = source_.WaitForFrame(i);
+      if (!available.ok() || !*available) {
+        status = available.status();
+        break;
+      }
+      absl::StatusOr<PreparedFrame> item = Prepare(i);
+      if (!item.ok()) {
+        status = item.status();
+        break;
+      }
       std::unique_lock<std::mutex> lock(mutex_);
       changed_.wait(lock, [this] { return stop_ || queue_.size() < capacity_; });
       if (stop_) return;
-      queue_.push_back({std::move(frame), seconds});
+      queue_.push_back(std::move(*item));
       changed_.notify_all();
-      if (failed) return;
     }
+    std::lock_guard<std::mutex> lock(mutex_);
+    status_ = status;
+    done_ = true;
+    changed_.notify_all();
   }
 
   FrameSource& source_;
-  const size_t count_;
+  DepthPreprocessor preprocessor_;  // this thread's own (it keeps scratch buffers)
   const size_t capacity_;
+  Recycler<DepthPyramid>& pyramids_;
+  Recycler<cv::Mat>& depth_buffers_;
   std::mutex mutex_;
   std::condition_variable changed_;
-  std::deque<Item> queue_;
+  std::deque<PreparedFrame> queue_;
+  absl::Status status_;  // why the reading stopped early (OK: the sequence is complete)
+  bool done_ = false;
   bool stop_ = false;
   std::thread thread_;
+};
+
+// Publishes live previews (PipelineHooks::preview) on its own thread: the tracker hands over a
+// mesh of the model so far and the trajectory, and goes on while the mesh is clustered, encoded
+// and passed to the callback. One preview at a time: Offer() declines while one is in flight.
+class PreviewPublisher {
+ public:
+  PreviewPublisher(const PreviewCallback& callback, float cell_size) : callback_(callback), cell_size_(cell_size) {}
+  ~PreviewPublisher() {
+    if (in_flight_.valid()) in_flight_.wait();
+  }
+  bool Busy() const {
+    return in_flight_.valid() && in_flight_.wait_for(std::chrono::seconds(0)) != std::future_status::ready;
+  }
+  void Offer(TriangleMesh mesh, std::vector<StampedPose> trajectory) {
+    if (Busy()) return;
+    const int sequence = ++sequence_;
+    in_flight_ = std::async(std::launch::async, [this, sequence, mesh = std::move(mesh),
+                                                 trajectory = std::move(trajectory)] {
+      PipelinePreview preview;
+      preview.sequence = sequence;
+      preview.frames_processed = trajectory.size();
+      preview.newest_frame_timestamp = trajectory.empty() ? 0.0 : trajectory.back().timestamp;
+      preview.trajectory_tum = FormatTumTrajectory(trajectory);
+      const TriangleMesh coarse = ClusterVertices(mesh, cell_size_);
+      DracoOptions draco;
+      draco.position_bits = 10;
+      draco.normal_bits = 0;  // a preview is looked at, not measured: colours only
+      draco.compression_level = 3;
+      if (coarse.num_triangles() > 0) {
+        absl::StatusOr<std::string> bytes = EncodeDraco(coarse, draco);
+        if (bytes.ok()) preview.mesh_drc = std::move(*bytes);
+      }
+      callback_(preview);
+    });
+  }
+
+ private:
+  const PreviewCallback& callback_;
+  const float cell_size_;
+  int sequence_ = 0;
+  std::future<void> in_flight_;
 };
 
 // Integrates frames into the TSDF on its own thread, so that fusing frame i
@@ -134,10 +246,14 @@ class FusionThread {
     cv::Mat colour;   // raw colour (undistorted here), or empty
     Rigid3d world_from_camera;
   };
-  FusionThread(TsdfVolume& volume, const PinholeCamera& camera, const cv::Mat& undistort_x, const cv::Mat& undistort_y)
-      : volume_(volume), camera_(camera), undistort_x_(undistort_x), undistort_y_(undistort_y), thread_([this] {
-          Run();
-        }) {}
+  FusionThread(TsdfVolume& volume, const PinholeCamera& camera, const cv::Mat& undistort_x, const cv::Mat& undistort_y,
+               Recycler<cv::Mat>& depth_buffers)
+      : volume_(volume),
+        camera_(camera),
+        undistort_x_(undistort_x),
+        undistort_y_(undistort_y),
+        depth_buffers_(depth_buffers),
+        thread_([this] { Run(); }) {}
   ~FusionThread() {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -156,15 +272,6 @@ class FusionThread {
   }
   // Blocks until every pushed frame is integrated; returns the seconds spent
   // integrating so far.
-  // A depth buffer to fill for the next Push(): one the fusion is done with when there is one, so
-  // the loop does not allocate a depth image per frame.
-  cv::Mat TakeDepthBuffer() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (spare_depth_.empty()) return cv::Mat();
-    cv::Mat buffer = std::move(spare_depth_.back());
-    spare_depth_.pop_back();
-    return buffer;
-  }
   double Drain() {
     std::unique_lock<std::mutex> lock(mutex_);
     changed_.wait(lock, [this] { return pending_ == 0; });
@@ -192,9 +299,9 @@ class FusionThread {
         colour_undistorted = item.colour;
       }
       volume_.Integrate(item.depth_m, colour_undistorted, camera_, item.world_from_camera);
+      depth_buffers_.Give(std::move(item.depth_m));
       std::lock_guard<std::mutex> lock(mutex_);
       seconds_ += watch.Seconds();
-      spare_depth_.push_back(std::move(item.depth_m));
       --pending_;
       changed_.notify_all();
     }
@@ -207,7 +314,7 @@ class FusionThread {
   std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<Item> queue_;
-  std::vector<cv::Mat> spare_depth_;  // depth buffers already integrated, for reuse
+  Recycler<cv::Mat>& depth_buffers_;  // depth images integrated already go back here, for reuse
   size_t pending_ = 0;
   double seconds_ = 0.0;
   bool stop_ = false;
@@ -262,19 +369,24 @@ std::vector<size_t> SelectKeyframes(const std::vector<StampedPose>& poses) {
 }  // namespace
 
 absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
-                                           const std::string& output_dir, const ProgressCallback& callback) {
+                                           const std::string& output_dir, const ProgressCallback& progress) {
+  PipelineHooks hooks;
+  hooks.progress = progress;
+  return RunPipeline(source, options, output_dir, hooks);
+}
+
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir, const PipelineHooks& hooks) {
   Stopwatch wall;
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
-  const size_t frame_count = source.size();
-  if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
   std::error_code error;
   fs::create_directories(output_dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
   const RgbdCalibration& calibration = source.calibration();
   StageTimes stages;
-  Progress progress(callback);
+  Progress progress(hooks.progress);
   const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
   RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, depth_share));
 
@@ -318,20 +430,31 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   }
 
   std::vector<StampedPose> trajectory;
-  trajectory.reserve(frame_count);
+  trajectory.reserve(source.size());
   int fallbacks = 0;
   double inlier_fraction_sum = 0.0;
   cv::Mat model_grey, model_intensity;
   RaycastResult prediction;  // the last model prediction (frame-to-model)
   Rigid3d world_from_prediction = Rigid3d::Identity();
+  MeshingOptions meshing_options;
+  meshing_options.threads = options.threads;
   {
+    ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
     stages.Add("setup", wall.Seconds());  // options, volume, undistortion maps
-    FramePrefetcher prefetcher(source, frame_count, 4);
-    FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y);
-    for (size_t i = 0; i < frame_count; ++i) {
-      double decode_seconds = 0.0;
-      ASSIGN_OR_RETURN(RgbdFrame frame, prefetcher.Next(&decode_seconds));
-      stages.Add("decode", decode_seconds);
+    Recycler<DepthPyramid> pyramids;
+    Recycler<cv::Mat> depth_buffers;
+    PreviewPublisher previews(hooks.preview, static_cast<float>(options.preview_cell_size));
+    const bool with_previews = hooks.preview && options.preview_interval_s > 0.0;
+    Stopwatch since_preview;
+    // Declared after the pools and the publisher they use, so they stop first.
+    FramePrefetcher prefetcher(source, std::move(preprocessor), 4, pyramids, depth_buffers);
+    FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y, depth_buffers);
+    for (size_t i = 0;; ++i) {
+      ASSIGN_OR_RETURN(std::optional<PreparedFrame> prepared, prefetcher.Next());
+      if (!prepared) break;  // the sequence is complete
+      stages.Add("decode", prepared->load_seconds);
+      stages.Add("preprocess", prepared->preprocess_seconds);
+      const RgbdFrame& frame = prepared->frame;
 
       Stopwatch watch;
       if (frame_to_model && i > 0) {
@@ -354,23 +477,39 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
         RETURN_IF_ERROR(odometry.SetModelTarget(prediction.vertex_map, prediction.normal_map, model_camera,
                                                 world_from_prediction, model_intensity));
       }
-      ASSIGN_OR_RETURN(const OdometryResult tracked, odometry.Track(frame));
+      ASSIGN_OR_RETURN(const OdometryResult tracked,
+                       odometry.TrackPreprocessed(frame.index, frame.depth_timestamp, &prepared->pyramid));
+      pyramids.Give(std::move(prepared->pyramid));  // the odometry's spent buffer
       fallbacks += tracked.fell_back ? 1 : 0;
       inlier_fraction_sum += tracked.inlier_fraction;
       trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
 
       FusionThread::Item item;
-      item.depth_m = fusion.TakeDepthBuffer();
-      odometry.UndistortedDepth(&item.depth_m);
-      if (colour_registered) item.colour = std::move(frame.color);
+      item.depth_m = std::move(prepared->undistorted_depth);
+      if (colour_registered) item.colour = std::move(prepared->frame.color);
       item.world_from_camera = tracked.world_from_camera;
       stages.Add("odometry", watch.Seconds());
       fusion.Push(std::move(item));
-      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / frame_count, 0.0, depth_share));
+      if (hooks.frame_tracked) hooks.frame_tracked(trajectory.size(), trajectory.back().timestamp);
+      if (with_previews && since_preview.Seconds() >= options.preview_interval_s && !previews.Busy()) {
+        // The mesh is extracted here (the volume must hold still); clustering, Draco and the
+        // callback run on the publisher's thread while tracking goes on.
+        watch.Restart();
+        fusion.Drain();
+        MeshingOptions preview_meshing = meshing_options;
+        preview_meshing.compute_normals = false;
+        previews.Offer(ExtractMesh(volume, preview_meshing), trajectory);
+        stages.Add("preview", watch.Seconds());
+        since_preview.Restart();
+      }
+      const size_t known = std::max(source.size(), i + 1);
+      RETURN_IF_ERROR(progress.Report("odometry", static_cast<double>(i + 1) / known, 0.0, depth_share));
     }
     // Seconds the fusion thread spent integrating (overlapping the odometry).
     stages.Add("fusion", fusion.Drain());
   }
+  const size_t frame_count = trajectory.size();
+  if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
 
   // The RGB side (§3.3): SIFT, matching, F/H RANSAC, tracks, Algorithm 1 with
   // the depth and the odometry poses, key frames by eq. 8. It reads the frames
@@ -452,8 +591,6 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   // Meshing of the depth model: marching cubes, small pieces removed, decimation.
   RETURN_IF_ERROR(progress.Report("meshing", 0.0, 0.82, 0.86));
   Stopwatch watch;
-  MeshingOptions meshing_options;
-  meshing_options.threads = options.threads;
   size_t raw_vertices = 0;
   ComponentReport components;
   DecimationReport decimation;

@@ -26,6 +26,11 @@ class FrameSource {
   // The number of frames; for a live source, the number known so far.
   virtual size_t size() const = 0;
   virtual absl::StatusOr<RgbdFrame> LoadFrame(size_t index) = 0;
+  // Blocks until frame `index` can be loaded (true) or the sequence is complete without it
+  // (false). The pipeline's frame loop asks for each frame in order before loading it, so a source
+  // that is still growing (a live session) is consumed as its frames arrive. A source that knows
+  // all its frames answers at once.
+  virtual absl::StatusOr<bool> WaitForFrame(size_t index) { return index < size(); }
 };
 
 // A FrameSource over a Dataset on disk.
@@ -76,6 +81,10 @@ struct PipelineOptions {
   int draco_normal_bits = 6;        // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   int draco_compression_level = 7;  // Draco encoder speed/ratio, 0 (fast) .. 10 (small); 10 is 6 % smaller, 1 s slower
   uint64_t random_seed = 42;        // every randomized stage draws from this, so runs repeat
+  // Live previews (PipelineHooks::preview): every this many seconds of the frame loop, the model so
+  // far is meshed, simplified and published; 0 = never.
+  double preview_interval_s = 0.0;
+  double preview_cell_size = 0.03;  // metres: the preview mesh's vertex-clustering cell
 
   bool Check(std::string* why) const;
   // JSON with the keys above (as sent with a job); unknown keys are an error.
@@ -89,6 +98,29 @@ struct PipelineOptions {
 // check.
 using ProgressCallback = std::function<bool(const std::string& stage, double stage_fraction, double overall)>;
 
+// A snapshot of a reconstruction in progress (live mode, issue 13).
+struct PipelinePreview {
+  int sequence = 0;                     // 1, 2, ... in publication order
+  size_t frames_processed = 0;          // frames tracked and fused so far
+  double newest_frame_timestamp = 0.0;  // colour timestamp of the newest frame tracked, seconds
+  std::string trajectory_tum;           // the trajectory so far, TUM text (trajectory.txt's format)
+  std::string mesh_drc;                 // the model so far: a vertex-clustered mesh, Draco
+};
+using PreviewCallback = std::function<void(const PipelinePreview& preview)>;
+// Called after every tracked frame: frames processed so far and the frame's colour timestamp.
+using FrameCallback = std::function<void(size_t frames_processed, double timestamp)>;
+
+// Everything the caller may observe while the pipeline runs; every member may be empty.
+struct PipelineHooks {
+  ProgressCallback progress;
+  FrameCallback frame_tracked;  // on the pipeline's thread: keep it cheap
+  // Every options.preview_interval_s seconds of the frame loop (when > 0). Called on a background
+  // thread of the pipeline, one preview at a time (a preview still being published when the next
+  // is due makes the pipeline skip that one, so a slow callback never stalls tracking); the last
+  // call returns before RunPipeline does.
+  PreviewCallback preview;
+};
+
 struct PipelineResult {
   nlohmann::json report;   // what report.json holds (docs/CONTRACT.md)
   std::string output_dir;  // where the artifacts were written
@@ -98,6 +130,8 @@ struct PipelineResult {
 // docs/CONTRACT.md into `output_dir` (created if needed): mesh.drc, mesh.ply,
 // mesh_depth_only.drc, trajectory.txt, trajectory_rgb.txt, report.json. Bad
 // input fails with a status; it never aborts the process.
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+                                           const std::string& output_dir, const PipelineHooks& hooks);
 absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
                                            const std::string& output_dir, const ProgressCallback& progress = nullptr);
 

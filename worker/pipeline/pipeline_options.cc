@@ -27,6 +27,10 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "icp_iterations must list 1 to 6 levels of 0 to 100 iterations";
   } else if (!(dense_max_checkpoint_rmse >= 0.0)) {
     *why = "dense_max_checkpoint_rmse must be >= 0";
+  } else if (!(preview_interval_s >= 0.0)) {
+    *why = "preview_interval_s must be >= 0";
+  } else if (!(preview_cell_size > 0.0)) {
+    *why = "preview_cell_size must be > 0";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
@@ -58,7 +62,9 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
           {"draco_normal_bits", draco_normal_bits},
-          {"random_seed", random_seed}};
+          {"random_seed", random_seed},
+          {"preview_interval_s", preview_interval_s},
+          {"preview_cell_size", preview_cell_size}};
 }
 
 absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& json) {
@@ -101,6 +107,10 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.draco_compression_level = value.get<int>();
       } else if (key == "random_seed") {
         options.random_seed = value.get<uint64_t>();
+      } else if (key == "preview_interval_s") {
+        options.preview_interval_s = value.get<double>();
+      } else if (key == "preview_cell_size") {
+        options.preview_cell_size = value.get<double>();
       } else {
         return absl::InvalidArgumentError(absl::StrCat("unknown pipeline option '", key, "'"));
       }
