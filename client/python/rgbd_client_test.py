@@ -89,6 +89,23 @@ class PythonClientTest(unittest.TestCase):
                                   metrics)
         self.assertGreater(len(stage_counts), 0, metrics)
         self.assertIn("rgbd_workers 1\n", metrics)
+        # The upload counters: the 60 frames stored, their bytes, no stream left open.
+        self.assertIn("rgbd_upload_frames_total 60\n", metrics)
+        self.assertIn("rgbd_active_streams 0\n", metrics)
+        uploaded = re.search(r"^rgbd_upload_bytes_total (\d+)$", metrics, re.M)
+        self.assertIsNotNone(uploaded, metrics)
+        self.assertGreater(int(uploaded.group(1)), 60 * 10000)
+
+        # Readiness and gRPC health (grpc.health.v1.Health/Check by its path with hand-encoded
+        # messages: Debian has no python3-grpcio-health-checking). An empty request asks about
+        # the whole server; the answer b"\x08\x01" is field 1 (status) = SERVING.
+        with urllib.request.urlopen("http://%s/readyz" % http_address, timeout=30) as res:
+            self.assertEqual(res.status, 200)
+            self.assertEqual(res.read(), b"ready\n")
+        import grpc
+        with grpc.insecure_channel(grpc_address) as channel:
+            check = channel.unary_unary("/grpc.health.v1.Health/Check")
+            self.assertEqual(check(b"", timeout=30), b"\x08\x01")
 
         # The viewer page of the job (no token needed for the page itself).
         with urllib.request.urlopen("http://%s/viewer/%s" % (http_address, result["job_id"]),

@@ -18,10 +18,11 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
   viewer/embed_assets.py viewer/viewer.html viewer/viewer.js)
 rgbd_library(rgbd_server_app
   SOURCES convert.cc ingest.cc services.cc http_gateway.cc worker_pool.cc server_app.cc
-          metrics.cc viewer.cc ${RGBD_VIEWER_ASSETS_CC}
+          metrics.cc viewer.cc call_policy.cc ${RGBD_VIEWER_ASSETS_CC}
   DEPS rgbd_server_store rgbd_server_queue rgbd_server_auth rgbd_codec rgbd_proto
        PkgConfig::HTTPLIB OpenSSL::SSL OpenSSL::Crypto PkgConfig::XXHASH
-       nlohmann_json::nlohmann_json spdlog::spdlog gRPC::grpc++ absl::strings absl::str_format)
+       nlohmann_json::nlohmann_json spdlog::spdlog gRPC::grpc++ gRPC::grpc++_reflection
+       absl::strings absl::str_format)
 if(RGBD_BUILD_BENCHMARKS AND RGBD_BUILD_TESTS)
   rgbd_benchmark(ingest_benchmark SOURCES ingest_benchmark.cc
     DEPS rgbd_server_app rgbd_codec_cv rgbd_dataset GTest::gtest benchmark::benchmark_main)

@@ -31,6 +31,7 @@ int HttpStatus(absl::StatusCode code) {
 }
 
 void Error(httplib::Response& res, const absl::Status& status) {
+  GlobalServerCounters().CountError(status.code());  // GET /metrics rgbd_errors_total{code}
   res.status = HttpStatus(status.code());
   if (res.status == 401) res.set_header("WWW-Authenticate", "Bearer");
   nlohmann::json j = {{"error", std::string(status.message())},
@@ -114,7 +115,7 @@ void HttpGateway::Routes() {
   });
   // GET /metrics (Prometheus text, no token), /readyz and the browser viewer (viewer.h).
   RegisterMetricsRoute(*server_, deps_.queue);
-  RegisterReadyRoute(*server_, deps_.queue, deps_.draining);
+  RegisterReadyRoute(*server_, deps_.queue, deps_.draining, deps_.blobs);
   RegisterViewerRoutes(*server_);
 
   server_->Get("/v1/jobs", [this](const httplib::Request& req, httplib::Response& res) {

@@ -6,6 +6,7 @@
 #include "absl/strings/str_format.h"
 #include "common/codec/frame_codec.h"
 #include "common/util/status_macros.h"
+#include "server/api/metrics.h"
 
 namespace rgbd::server {
 
@@ -153,15 +154,18 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
     // The directory fsync stays with each caller, in parallel: one stream has one frame in
     // Store() at a time, so a group holds frames of different session directories, and syncing
     // those one after another in the group's leader was measured slower (213 vs 237 frames/s).
+    // A failed Put (disk full, unwritable) leaves no committed file behind, and the key may be
+    // another stream's acknowledged frame (content-addressed): never delete it here.
     absl::Status put = blobs_.Put(key, prepared.content);
-    if (!put.ok()) {
-      (void)blobs_.Delete(key);
-      return Rejected(put);
-    }
+    if (!put.ok()) return Rejected(put);
   }
   auto inserted = limits_.group_commit ? CommitFrame(record) : store_.InsertFrame(record);
   if (!inserted.ok()) {
-    (void)blobs_.Delete(key);
+    // The database refused the row (e.g. its disk is full): the blob goes unless a row (another
+    // stream's copy of this frame) refers to it; when that cannot be read, recovery at the next
+    // start removes it if unreferenced.
+    auto row = store_.GetFrame(session.id, record.index);
+    if (row.ok() && (!row->has_value() || (*row)->blob != key)) (void)blobs_.Delete(key);
     return Rejected(inserted.status());
   }
   switch (*inserted) {
@@ -183,6 +187,9 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
                       true);
   }
   AddBytes(session.owner, record.color_size + record.depth_size);
+  ServerCounters& counters = GlobalServerCounters();  // GET /metrics
+  counters.upload_frames.fetch_add(1, std::memory_order_relaxed);
+  counters.upload_bytes.fetch_add(record.color_size + record.depth_size, std::memory_order_relaxed);
   if (session.live) {
     // A live session's job starts with its first frame.
     std::string job_id = JobIdForSession(session.id);

@@ -176,8 +176,9 @@ void RegisterMetricsRoute(httplib::Server& server, JobQueue* queue) {
   });
 }
 
-void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining) {
-  server.Get("/readyz", [queue, draining](const httplib::Request&, httplib::Response& res) {
+void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining,
+                        BlobStore* blobs) {
+  server.Get("/readyz", [queue, draining, blobs](const httplib::Request&, httplib::Response& res) {
     if (draining != nullptr && draining->load()) {
       res.status = 503;
       res.set_content("draining\n", "text/plain");
@@ -188,6 +189,13 @@ void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::ato
       res.status = 503;
       res.set_content(absl::StrCat("job queue unavailable: ", probe.status().message(), "\n"), "text/plain");
       return;
+    }
+    if (blobs != nullptr) {
+      if (absl::Status writable = blobs->CheckWritable(0); !writable.ok()) {
+        res.status = 503;
+        res.set_content(absl::StrCat("blob store not writable: ", writable.message(), "\n"), "text/plain");
+        return;
+      }
     }
     res.set_content("ready\n", "text/plain");
   });

@@ -36,6 +36,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "server/queue/job_queue.h"
+#include "server/store/blob_store.h"
 
 namespace httplib {
 class Server;
@@ -89,10 +90,13 @@ const std::vector<double>& DurationBuckets();
 // The whole /metrics body.
 absl::StatusOr<std::string> RenderMetrics(JobQueue& queue, const ServerCounters& counters);
 
-// GET /readyz: 200 "ready" while the job queue answers and the server is not draining
-// (`draining` may be null), else 503 with the reason: the readiness probe of a load balancer or
+// GET /readyz: 200 "ready" while the server is not draining (`draining` may be null), the
+// database answers (a read through the job queue) and the blob store takes writes
+// (BlobStore::CheckWritable(0): under its quota and free-space floor, a file can be created;
+// `blobs` may be null), else 503 with the reason: the readiness probe of a load balancer or
 // Kubernetes (GET /healthz, which only says the process serves HTTP, is the liveness probe).
-void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining);
+void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining,
+                        BlobStore* blobs = nullptr);
 
 // Registers GET /metrics on an httplib server (text/plain; version=0.0.4).
 // The counters are GlobalServerCounters().

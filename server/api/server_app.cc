@@ -10,7 +10,9 @@
 #include <mutex>
 #include <set>
 
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
@@ -79,7 +81,11 @@ bool ServerOptions::Check(std::string* why) const {
     *why = "drain_seconds and token_cache_ms must be >= 0";
     return false;
   }
-  return queue.Check(why) && ingest.Check(why);
+  if (blob_store.max_data_bytes < 0 || blob_store.min_free_bytes < 0) {
+    *why = "max_data_bytes and min_free_bytes must be >= 0 (0 = none)";
+    return false;
+  }
+  return queue.Check(why) && ingest.Check(why) && calls.Check(why);
 }
 
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
@@ -101,6 +107,10 @@ absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
       else if (key == "max_bytes_per_token") options->ingest.max_bytes_per_token = value.get<int64_t>();
       else if (key == "max_streams_per_token") options->ingest.max_streams_per_token = value.get<int32_t>();
       else if (key == "idle_stream_timeout_ms") options->ingest.idle_stream_timeout_ms = value.get<int64_t>();
+      else if (key == "max_unary_call_ms") options->calls.max_unary_call_ms = value.get<int64_t>();
+      else if (key == "max_stream_call_ms") options->calls.max_stream_call_ms = value.get<int64_t>();
+      else if (key == "max_data_bytes") options->blob_store.max_data_bytes = value.get<int64_t>();
+      else if (key == "min_free_bytes") options->blob_store.min_free_bytes = value.get<int64_t>();
       else return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key '", key, "'"));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -122,6 +132,7 @@ struct ServerApp::Impl {
   std::unique_ptr<CaptureService> capture;
   std::unique_ptr<JobsService> jobs;
   std::unique_ptr<WorkerService> worker;
+  std::unique_ptr<CallPolicy> call_policy;  // before grpc_server: it outlives the server
   std::unique_ptr<grpc::Server> grpc_server;
   std::unique_ptr<HttpGateway> http;
   std::unique_ptr<WorkerPool> pool;
@@ -188,7 +199,8 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   ASSIGN_OR_RETURN(s.db, SqliteDb::Open((fs::path(options.data_dir) / "rgbd.db").string()));
   RETURN_IF_ERROR(s.db->Migrate(ServerMigrations()));
   s.store = NewSqliteMetadataStore(s.db.get(), &s.clock);
-  ASSIGN_OR_RETURN(s.blobs, NewFileBlobStore((fs::path(options.data_dir) / "blobs").string()));
+  ASSIGN_OR_RETURN(s.blobs, NewFileBlobStore((fs::path(options.data_dir) / "blobs").string(),
+                                             options.blob_store));
   s.queue = NewSqliteJobQueue(s.db.get(), &s.clock, options.queue);
   s.auth = std::make_unique<Authenticator>(s.store.get(), std::chrono::milliseconds(options.token_cache_ms));
   s.ingestor = std::make_unique<FrameIngestor>(s.store.get(), s.blobs.get(), s.queue.get(), options.ingest);
@@ -202,6 +214,12 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   deps.ingestor = s.ingestor.get();
   deps.draining = &s.draining;
   deps.max_artifact_bytes = options.max_artifact_bytes;
+  if (options.calls.max_unary_call_ms > 0) {
+    // A LeaseJob wait ends well before the server's deadline cuts the call, so a job is never
+    // leased to a call that is already gone.
+    deps.max_lease_wait_ms = static_cast<int32_t>(
+        std::min<int64_t>(deps.max_lease_wait_ms, options.calls.max_unary_call_ms / 2));
+  }
   s.capture = std::make_unique<CaptureService>(deps);
   s.jobs = std::make_unique<JobsService>(deps);
   s.worker = std::make_unique<WorkerService>(deps);
@@ -215,7 +233,15 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
     ssl.pem_key_cert_pairs.push_back({key, cert});
     creds = grpc::SslServerCredentials(ssl);
   }
+  // grpc.health.v1.Health (SERVING until the drain starts) and server reflection, both from
+  // grpc++ itself; they go through the same interceptor (deadlines, error counts).
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  s.call_policy = std::make_unique<CallPolicy>(options.calls);
   grpc::ServerBuilder builder;
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+  interceptors.push_back(s.call_policy->NewFactory());
+  builder.experimental().SetInterceptorCreators(std::move(interceptors));
   builder.AddListeningPort(options.listen, creds, &s.grpc_port);
   // Room for two payloads at the limit plus the frame's other fields: bigger messages are cut
   // by gRPC (RESOURCE_EXHAUSTED) before they are buffered.
@@ -228,6 +254,12 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   s.grpc_server = builder.BuildAndStart();
   if (!s.grpc_server || s.grpc_port == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
+  }
+  // Health per service name too (a Kubernetes gRPC probe may name one); all follow the drain.
+  if (auto* health = s.grpc_server->GetHealthCheckService()) {
+    for (const char* service : {"rgbd.v1.Capture", "rgbd.v1.Jobs", "rgbd.v1.Worker"}) {
+      health->SetServingStatus(service, true);
+    }
   }
   if (!options.http.empty()) {
     ASSIGN_OR_RETURN(HostPort http, ParseHostPort(options.http));
@@ -256,6 +288,8 @@ void ServerApp::Shutdown() {
   }
   spdlog::info("draining: no new leases or frames");
   s.draining = true;
+  // Health checks answer NOT_SERVING from now on (load balancers stop sending new calls).
+  if (auto* health = s.grpc_server->GetHealthCheckService()) health->SetServingStatus(false);
   s.queue->Shutdown();
   if (s.pool) s.pool->Stop();
   s.grpc_server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(s.options.drain_seconds));

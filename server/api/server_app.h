@@ -9,8 +9,10 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "server/api/call_policy.h"
 #include "server/api/ingest.h"
 #include "server/queue/job_queue.h"
+#include "server/store/blob_store.h"
 
 namespace rgbd::server {
 
@@ -28,13 +30,16 @@ struct ServerOptions {
   int drain_seconds = 10;                    // how long SIGTERM waits for running calls
   int token_cache_ms = 1000;                 // a valid token's lookup is reused this long (0 = off);
                                              // a revocation takes effect within it
+  CallLimits calls;                          // server-side deadlines (call_policy.h)
+  BlobStoreOptions blob_store;               // max_data_bytes, min_free_bytes (and a test hook)
   bool Check(std::string* why) const;
 };
 
 // Reads a JSON config file: {"lease_ms", "max_attempts", "max_payload_bytes",
 // "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary",
 // "token_cache_ms", "max_sessions_per_token", "max_bytes_per_token", "max_streams_per_token",
-// "idle_stream_timeout_ms"};
+// "idle_stream_timeout_ms", "max_unary_call_ms", "max_stream_call_ms", "max_data_bytes",
+// "min_free_bytes"};
 // unknown keys are an error (typos should not pass silently).
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options);
 

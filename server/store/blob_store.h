@@ -48,9 +48,28 @@ class BlobStore {
   virtual int RemoveTemporaries() = 0;
   // The file holding `key` when the backend is a file system (for zero-copy serving), else "".
   virtual std::string LocalPath(const std::string& key) = 0;
+  // OK when a write of `bytes` more may start now: under max_data_bytes, above min_free_bytes,
+  // and (bytes == 0, the readiness probe) a file can be created in the store's directory.
+  virtual absl::Status CheckWritable(int64_t bytes) = 0;
+  // Bytes of the committed blobs (what max_data_bytes bounds).
+  virtual int64_t used_bytes() const = 0;
+};
+
+// Where a full or unwritable disk is caught before it damages anything (docs/operations.md).
+// Every refusal is RESOURCE_EXHAUSTED (no space: ENOSPC, EDQUOT, a limit below) or UNAVAILABLE
+// (not writable: EACCES, EROFS, EIO) with the store's directory and the reason in the message;
+// a failed write leaves only its temporary file, which is removed, never a committed blob.
+struct BlobStoreOptions {
+  int64_t max_data_bytes = 0;         // quota on the committed blobs' bytes (0 = none)
+  int64_t min_free_bytes = 64 << 20;  // refuse writes that would leave less free (statvfs; 0 = off)
+  // Fault injection for tests: called before each create, write and fsync of a blob file with
+  // the operation ("create", "write", "fsync") and the file; a non-zero errno makes that call
+  // fail as if the kernel had returned it (ENOSPC: disk full, EACCES: unwritable directory).
+  std::function<int(std::string_view op, const std::string& path)> fault;
 };
 
 // Files under `root` (created when missing).
-absl::StatusOr<std::unique_ptr<BlobStore>> NewFileBlobStore(const std::string& root);
+absl::StatusOr<std::unique_ptr<BlobStore>> NewFileBlobStore(const std::string& root,
+                                                            BlobStoreOptions options = {});
 
 }  // namespace rgbd::server

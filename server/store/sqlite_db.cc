@@ -6,8 +6,27 @@
 namespace rgbd::server {
 namespace {
 
+// The status of a failed SQLite call. A full or unwritable disk is not an internal error: the
+// caller (an upload) reports it as RESOURCE_EXHAUSTED / UNAVAILABLE naming the database file, and
+// a retry succeeds once space returns (docs/operations.md, "Disk full").
+absl::Status SqliteStatus(int rc, std::string_view what, const char* message) {
+  std::string text = absl::StrCat("sqlite ", std::string(what), ": ", message);
+  switch (rc & 0xff) {
+    case SQLITE_FULL:
+      return absl::ResourceExhaustedError(absl::StrCat("database disk full: ", text));
+    case SQLITE_READONLY:
+    case SQLITE_IOERR:
+    case SQLITE_CANTOPEN:
+    case SQLITE_BUSY:
+    case SQLITE_LOCKED:
+      return absl::UnavailableError(absl::StrCat("database unavailable: ", text));
+    default:
+      return absl::InternalError(text);
+  }
+}
+
 absl::Status SqliteError(sqlite3* db, std::string_view what) {
-  return absl::InternalError(absl::StrCat("sqlite ", std::string(what), ": ", sqlite3_errmsg(db)));
+  return SqliteStatus(sqlite3_extended_errcode(db), what, sqlite3_errmsg(db));
 }
 
 }  // namespace
@@ -34,10 +53,10 @@ SqliteDb::~SqliteDb() { sqlite3_close_v2(db_); }
 
 absl::Status SqliteDb::Exec(const std::string& sql) {
   char* err = nullptr;
-  if (sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &err) != SQLITE_OK) {
+  if (int rc = sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &err); rc != SQLITE_OK) {
     std::string message = err ? err : sqlite3_errmsg(db_);
     sqlite3_free(err);
-    return absl::InternalError(absl::StrCat("sqlite: ", message));
+    return SqliteStatus(rc, "exec", message.c_str());
   }
   return absl::OkStatus();
 }

@@ -62,3 +62,15 @@ rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_D
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()
+# Service (issues 11, 12): /metrics counters, gRPC health + reflection, /readyz, server-side
+# deadlines, full / unwritable disk. The probe messages (probes/grpc_probes.proto) are generated
+# here, for this test only.
+if(RGBD_BUILD_TESTS)
+  add_library(rgbd_grpc_probes STATIC probes/grpc_probes.proto)
+  target_link_libraries(rgbd_grpc_probes PUBLIC protobuf::libprotobuf)
+  target_include_directories(rgbd_grpc_probes PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+  protobuf_generate(TARGET rgbd_grpc_probes LANGUAGE cpp IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                    PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+  rgbd_test(server_ops_test SOURCES server_ops_test.cc DEPS ${RGBD_SERVER_IT_DEPS} rgbd_grpc_probes
+    LABELS integration)
+endif()
