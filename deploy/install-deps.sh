@@ -14,6 +14,8 @@ PKGS=(
   # The Python example client and its test (client/python), the viewer's browser test
   # (server/api/viewer/browser_test.py: headless Chromium driven by playwright-core from npm).
   python3-grpcio python3-protobuf python3-xxhash chromium
+  # deploy/deploy_test.py parses the Kubernetes, KEDA and compose YAML files.
+  python3-yaml
 )
 # npm fetches the pinned three.js at configure time (server/api/viewer) and playwright-core for
 # the browser test; the machine image may bring its own Node.js with npm, else Debian's.

@@ -74,3 +74,10 @@ if(RGBD_BUILD_TESTS)
   rgbd_test(server_ops_test SOURCES server_ops_test.cc DEPS ${RGBD_SERVER_IT_DEPS} rgbd_grpc_probes
     LABELS integration)
 endif()
+# Service (issue 12): the deployment files (deploy/: systemd, Dockerfile, compose, Kubernetes and
+# KEDA manifests, config examples) parsed and checked against the code (python3-yaml).
+if(RGBD_BUILD_TESTS)
+  add_test(NAME deploy/deploy_test COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/deploy/deploy_test.py
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(deploy/deploy_test PROPERTIES TIMEOUT 60 LABELS "deploy")
+endif()
