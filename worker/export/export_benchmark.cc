@@ -69,6 +69,7 @@ void BM_EncodeDraco(benchmark::State& state) {
 // colours (1 = with). The size ratio is always against the float32 PLY of the full mesh.
 BENCHMARK(BM_EncodeDraco)
     ->ArgsProduct({{0, 1}, {11, 14}, {7, 10}, {-1}, {1}})
+    ->ArgsProduct({{0}, {11}, {4, 5, 6, 7}, {6}, {1}})  // the pipeline's normal bits, level by level
     ->Args({1, 11, 10, 6, 1})
     ->Args({1, 11, 10, 0, 1})
     ->Args({1, 11, 10, 0, 0})

@@ -684,6 +684,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   }
   std::future<absl::StatusOr<std::string>> draco_future = std::async(
       std::launch::async, [&enhanced_mesh, &draco_options] { return EncodeDraco(enhanced_mesh, draco_options); });
+  // While Draco encodes: the models' ranges (report.json) and the PLY.
+  const double range = MeshMaxRange(enhanced_mesh, camera_centres);
+  const double range_depth_only = same_mesh ? range : MeshMaxRange(depth_mesh, camera_centres);
   const absl::Status ply_status = WritePly((out / "mesh.ply").string(), enhanced_mesh);
   ASSIGN_OR_RETURN(const std::string draco_bytes, draco_future.get());
   std::string depth_draco_bytes;
@@ -713,13 +716,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
   stages.Add("export", watch.Seconds());
 
-  Stopwatch report_watch;
-  const double range = MeshMaxRange(enhanced_mesh, camera_centres);
-  const double range_depth_only = same_mesh ? range : MeshMaxRange(depth_mesh, camera_centres);
   nlohmann::json report;
   report["frames"] = frame_count;
   report["keyframes"] = keyframes.size();
-  stages.Add("report", report_watch.Seconds());  // model ranges
   report["stages"] = stages.ToJson();
   report["wall_seconds"] = wall.Seconds();
   report["peak_rss_mb"] = PeakRssMb();

@@ -65,8 +65,9 @@ struct PipelineOptions {
   // pyramid build instead of a ray cast.
   int model_raycast_every = 3;  // measured: ATE 2.54 vs 2.66 cm (every frame), 3 s less CPU
   // Gauss-Newton iterations of the ICP per pyramid level, finest first (each
-  // level stops early once its update is below 1e-4 rad / 0.1 mm).
-  std::vector<int> icp_iterations = {6, 8, 10};
+  // level stops early once its update is below 1e-4 rad / 0.1 mm). Measured on fr1/rpy
+  // (docs/benchmarks.md): {4, 5, 5} gives ATE 2.53 cm for 0.8 s less CPU than {6, 8, 10} (2.54 cm).
+  std::vector<int> icp_iterations = {4, 5, 5};
   // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Off by default:
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
@@ -79,7 +80,9 @@ struct PipelineOptions {
   double dense_max_checkpoint_rmse = 0.03;
   int draco_position_bits = 11;     // Draco position quantization
   int draco_normal_bits = 6;        // Draco normal quantization (octahedral), 6 bits = about 3 degrees
-  int draco_compression_level = 7;  // Draco encoder speed/ratio, 0 (fast) .. 10 (small); 10 is 6 % smaller, 1 s slower
+  // Draco encoder speed/ratio, 0 (fast) .. 10 (small). 4 (Draco's standard edgebreaker): mesh.drc
+  // 1/12.3 of the PLY on fr1/rpy for ~1 s less CPU than 7 (valence edgebreaker, 1/12.9).
+  int draco_compression_level = 4;
   uint64_t random_seed = 42;        // every randomized stage draws from this, so runs repeat
   // Live previews (PipelineHooks::preview): every this many seconds of the frame loop, the model so
   // far is meshed, simplified and published; 0 = never.
