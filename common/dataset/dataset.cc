@@ -97,20 +97,36 @@ RgbdCalibration CalibrationFromIntrinsics(double fx, double fy, double cx, doubl
   return calibration;
 }
 
+// Intrinsics a pipeline can use: image sizes the server accepts (1..16384 pixels), finite positive
+// focal lengths and a finite principal point. A dataset file with other values is treated like a
+// malformed one (the layout's defaults apply), never passed on: fx = 0 would divide by zero in
+// every back-projection (found by common/dataset/fuzz/dataset_layouts_fuzzer).
+std::optional<RgbdCalibration> UsableOrNothing(const RgbdCalibration& calibration) {
+  const PinholeCamera& c = calibration.color;
+  const bool usable = c.width >= 1 && c.width <= 16384 && c.height >= 1 && c.height <= 16384 &&
+                      std::isfinite(c.fx) && std::isfinite(c.fy) && c.fx > 0 && c.fy > 0 &&
+                      std::isfinite(c.cx) && std::isfinite(c.cy);
+  if (!usable) return std::nullopt;
+  return calibration;
+}
+
 // Open3D's camera_intrinsic.json: {"width", "height", "intrinsic_matrix": [9, column-major]}.
 std::optional<RgbdCalibration> ReadOpen3dIntrinsics(const fs::path& file) {
   if (!fs::exists(file)) return std::nullopt;
   cv::FileStorage storage;
+  std::vector<double> k;
+  int width = 0, height = 0;
   try {
     if (!storage.open(file.string(), cv::FileStorage::READ | cv::FileStorage::FORMAT_JSON)) return std::nullopt;
+    // Reading nodes of the wrong type throws too, not only opening a malformed file.
+    storage["intrinsic_matrix"] >> k;
+    width = static_cast<int>(storage["width"]);
+    height = static_cast<int>(storage["height"]);
   } catch (const cv::Exception&) {
     return std::nullopt;
   }
-  std::vector<double> k;
-  storage["intrinsic_matrix"] >> k;
   if (k.size() != 9) return std::nullopt;
-  return CalibrationFromIntrinsics(k[0], k[4], k[6], k[7], static_cast<int>(storage["width"]),
-                                   static_cast<int>(storage["height"]), 1000.0);
+  return UsableOrNothing(CalibrationFromIntrinsics(k[0], k[4], k[6], k[7], width, height, 1000.0));
 }
 
 // 7-Scenes camera-intrinsics.txt: a 3x3 matrix as text.
@@ -121,7 +137,7 @@ std::optional<RgbdCalibration> ReadMatrixIntrinsics(const fs::path& file) {
   for (double& value : k) {
     if (!(in >> value)) return std::nullopt;
   }
-  return CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], 640, 480, 1000.0);
+  return UsableOrNothing(CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], 640, 480, 1000.0));
 }
 
 absl::StatusOr<Rigid3d> ReadPoseMatrix(const std::string& path) {

@@ -2,7 +2,8 @@
 #   cmake -S . -B build-fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang \
 #     -DCMAKE_BUILD_TYPE=RelWithDebInfo -DRGBD_BUILD_FUZZERS=ON \
 #     -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined" -DRGBD_TOLERATE_MISSING=ON
-#   ninja -C build-fuzz proto_request_fuzzer http_request_fuzzer calibration_fuzzer dataset_lists_fuzzer
+#   ninja -C build-fuzz proto_request_fuzzer http_request_fuzzer calibration_fuzzer dataset_lists_fuzzer \
+#     dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
 #   server/fuzz/run_fuzzers.sh build-fuzz 60      # each fuzzer 60 s on its committed corpus
 # The libraries get coverage instrumentation from CMAKE_CXX_FLAGS; the targets add the driver.
 function(rgbd_fuzzer name)
@@ -18,4 +19,7 @@ rgbd_fuzzer(http_request_fuzzer SOURCES http_request_fuzzer.cc DEPS rgbd_server_
 if(TARGET rgbd_dataset)
   rgbd_fuzzer(calibration_fuzzer SOURCES calibration_fuzzer.cc DEPS rgbd_dataset)
   rgbd_fuzzer(dataset_lists_fuzzer SOURCES dataset_lists_fuzzer.cc DEPS rgbd_dataset)
+  # The Redwood and 7-Scenes readers (intrinsics, pose files); the source lives by the parser.
+  rgbd_fuzzer(dataset_layouts_fuzzer
+    SOURCES ${PROJECT_SOURCE_DIR}/common/dataset/fuzz/dataset_layouts_fuzzer.cc DEPS rgbd_dataset)
 endif()

@@ -1,15 +1,27 @@
 #!/bin/sh
-# Runs every service fuzzer for SECONDS on its committed seed corpus (server/fuzz/corpus/NAME),
-# from the repository root: server/fuzz/run_fuzzers.sh BUILD_DIR [SECONDS]   (default 60)
-# New inputs go to a scratch corpus (the committed one stays as it is); a crash leaves its input
-# as BUILD_DIR/fuzz/crash-* and makes the script exit non-zero. This is the bounded command a CI
-# stage runs (build: server/fuzz/CMakeLists.txt).
+# Runs every libFuzzer target for SECONDS on its committed seed corpus, from the repository root:
+#   server/fuzz/run_fuzzers.sh BUILD_DIR [SECONDS] [NAME...]   (default 60 s, every fuzzer)
+# Fuzzers and corpora: the service's (server/fuzz/corpus/NAME), the Redwood / 7-Scenes readers
+# (common/dataset/fuzz/corpus/dataset_layouts) and the colour decoder
+# (common/codec/fuzz/corpus/color_decode). New inputs go to a scratch corpus (the committed one
+# stays as it is); a crash leaves its input as BUILD_DIR/fuzz/crash-* and makes the script exit
+# non-zero. This is the bounded command the CI stage runs (tests/run_all.sh; build:
+# server/fuzz/CMakeLists.txt).
 set -u
-build=${1:?usage: run_fuzzers.sh BUILD_DIR [SECONDS]}
+build=${1:?usage: run_fuzzers.sh BUILD_DIR [SECONDS] [NAME...]}
 seconds=${2:-60}
-root=$(cd "$(dirname "$0")" && pwd)
+[ $# -ge 2 ] && shift 2 || shift $#
+root=$(cd "$(dirname "$0")/../.." && pwd)
+corpus_of() {
+  case "$1" in
+    dataset_layouts) echo "$root/common/dataset/fuzz/corpus/dataset_layouts" ;;
+    color_decode) echo "$root/common/codec/fuzz/corpus/color_decode" ;;
+    *) echo "$root/server/fuzz/corpus/$1" ;;
+  esac
+}
+names=${*:-proto_request http_request calibration dataset_lists dataset_layouts color_decode}
 status=0
-for name in proto_request http_request calibration dataset_lists; do
+for name in $names; do
   bin="$build/fuzz/${name}_fuzzer"
   if [ ! -x "$bin" ]; then
     echo "missing $bin" >&2
@@ -20,7 +32,7 @@ for name in proto_request http_request calibration dataset_lists; do
   mkdir -p "$scratch"
   echo "== $name: ${seconds} s"
   if ! "$bin" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=4096 -print_final_stats=1 \
-      -artifact_prefix="$build/fuzz/" "$scratch" "$root/corpus/$name" > "$build/fuzz/$name.log" 2>&1; then
+      -artifact_prefix="$build/fuzz/" "$scratch" "$(corpus_of "$name")" > "$build/fuzz/$name.log" 2>&1; then
     echo "FINDING in $name: see $build/fuzz/$name.log" >&2
     status=1
   fi
