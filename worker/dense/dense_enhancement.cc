@@ -53,6 +53,31 @@ Eigen::Vector3d UnprojectPinhole(const PinholeCamera& camera, double u, double v
   return {(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z};
 }
 
+// The image a global shutter would have taken at the middle row's time. Row v of a rolling shutter
+// is exposed at tau(v) = (v / (h - 1) - 0.5) readout; with the angular velocity w (camera frame),
+// the camera at tau is rotated by exp(w tau) from the middle one, so the ray r of the middle
+// camera is seen in row v's camera as exp(-w tau) r ~ r - tau (w x r). The source row depends on
+// tau itself: three fixed-point steps (the correction is a few pixels).
+cv::Mat RollingShutterToGlobal(const cv::Mat& image, const PinholeCamera& camera, const Eigen::Vector3d& w,
+                               double readout) {
+  cv::Mat map_x(image.rows, image.cols, CV_32FC1), map_y(image.rows, image.cols, CV_32FC1);
+  for (int v = 0; v < image.rows; ++v) {
+    for (int u = 0; u < image.cols; ++u) {
+      const Eigen::Vector3d ray = UnprojectPinhole(camera, u, v, 1.0);
+      Eigen::Vector2d source(u, v);
+      for (int step = 0; step < 3; ++step) {
+        const double tau = (source.y() / std::max(1, image.rows - 1) - 0.5) * readout;
+        source = ProjectPinhole(camera, ray - tau * w.cross(ray));
+      }
+      map_x.at<float>(v, u) = static_cast<float>(source.x());
+      map_y.at<float>(v, u) = static_cast<float>(source.y());
+    }
+  }
+  cv::Mat out;
+  cv::remap(image, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  return out;
+}
+
 }  // namespace
 
 bool DenseOptions::Check(std::string* why) const {
@@ -69,10 +94,12 @@ bool DenseOptions::Check(std::string* why) const {
   if (min_consistent_views < 1) return fail("min_consistent_views must be >= 1");
   if (!(consistency_sigmas > 0.0) || consistency_floor < 0.0) return fail("bad consistency bound");
   if (!(max_relative_sigma > 0.0)) return fail("max_relative_sigma must be positive");
+  if (!(max_cost_ratio > 0.0) || max_cost_ratio > 1.0) return fail("max_cost_ratio must be in (0, 1]");
   if (!(sensor_depth_max > 0.0) || near_margin < 0.0) return fail("bad sensor_depth_max / near_margin");
   if (!(near_weight_max > 0.0f) || near_weight_max > 1.0f) return fail("near_weight_max must be in (0, 1]");
   if (!(far_voxel_size > 0.0) || far_truncation_voxels < 2.0) return fail("bad far TSDF voxel or truncation");
   if (threads < 1) return fail("threads must be >= 1");
+  if (!(rolling_shutter_readout_s >= 0.0) || rolling_shutter_readout_s > 0.1) return fail("readout in [0, 0.1] s");
   return true;
 }
 
@@ -89,7 +116,8 @@ std::string DenseStats::BriefReport() const {
 }
 
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
-                                           int pyramid_level, double sensor_depth_max) {
+                                           int pyramid_level, double sensor_depth_max,
+                                           double rolling_shutter_readout_s) {
   const PinholeCamera& colour_camera = calibration.color;
   if (key_frame.color.type() != CV_8UC3 || key_frame.color.cols != colour_camera.width ||
       key_frame.color.rows != colour_camera.height) {
@@ -110,6 +138,9 @@ absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const 
     cv::resize(undistorted, view.color, cv::Size(view.camera.width, view.camera.height), 0, 0, cv::INTER_AREA);
   } else {
     view.color = undistorted.clone();
+  }
+  if (rolling_shutter_readout_s > 0.0 && key_frame.angular_velocity.squaredNorm() > 0.0) {
+    view.color = RollingShutterToGlobal(view.color, view.camera, key_frame.angular_velocity, rolling_shutter_readout_s);
   }
   cv::Mat grey;
   cv::cvtColor(view.color, grey, cv::COLOR_BGR2GRAY);
@@ -222,8 +253,8 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::vector<DenseView> views(count);
   std::vector<absl::Status> statuses(count);
   ParallelFor(count, options.threads, [&](int i, int) {
-    absl::StatusOr<DenseView> view =
-        PrepareDenseView(key_frames[i], calibration, options.pyramid_level, options.sensor_depth_max);
+    absl::StatusOr<DenseView> view = PrepareDenseView(key_frames[i], calibration, options.pyramid_level,
+                                                      options.sensor_depth_max, options.rolling_shutter_readout_s);
     if (view.ok()) {
       views[i] = *std::move(view);
     } else {
@@ -244,6 +275,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::vector<PlaneSweepWorkspace> workspaces(options.threads);
   // n_from_r per (reference, neighbour), refined photometrically when enabled.
   std::vector<std::vector<Rigid3d>> pair_n_from_r(count);
+  std::vector<std::vector<int>> pair_neighbour(count);  // the neighbour of each pair
   std::vector<int> refined_pairs(count, 0);
   std::vector<double> rotation_changes(count, 0.0);
   const auto matching_start = std::chrono::steady_clock::now();
@@ -260,12 +292,16 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
         if (report.refined) {
           ++refined_pairs[i];
           rotation_changes[i] += report.rotation_change_deg;
+        } else if (options.require_refined_pose) {
+          continue;  // the pair's epipolar geometry is not verified photometrically: not matched
         }
       }
       pair_n_from_r[i].push_back(n_from_r);
+      pair_neighbour[i].push_back(n);
       moved.push_back(views[n]);  // shares the images; only the pose differs
       moved.back().world_from_camera = poses[i] * n_from_r.inverse();
     }
+    if (static_cast<int>(moved.size()) < required) return;
     std::vector<const DenseView*> matched;
     for (const DenseView& view : moved) matched.push_back(&view);
     absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(views[i], matched, options.sweep, &workspaces[thread]);
@@ -310,10 +346,12 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     out.depth = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
     out.sigma = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
     out.cost = raw_maps[i].cost.clone();
+    out.cost_ratio = raw_maps[i].cost_ratio.clone();
+    out.views = cv::Mat(height, width, CV_8UC1, cv::Scalar(0));
     std::vector<Rigid3d> n_from_r, r_from_n;
     std::vector<int> others;
-    for (size_t j = 0; j < neighbours[i].size(); ++j) {
-      const int n = neighbours[i][j];
+    for (size_t j = 0; j < pair_neighbour[i].size(); ++j) {
+      const int n = pair_neighbour[i][j];
       if (raw_maps[n].depth.empty()) continue;
       others.push_back(n);
       n_from_r.push_back(pair_n_from_r[i][j]);
@@ -322,8 +360,9 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     for (int v = 0; v < height; ++v) {
       const float* depth = raw_maps[i].depth.ptr<float>(v);
       const float* sigma = raw_maps[i].sigma.ptr<float>(v);
+      const float* ratio = raw_maps[i].cost_ratio.ptr<float>(v);
       for (int u = 0; u < width; ++u) {
-        if (depth[u] <= 0.0f) continue;
+        if (depth[u] <= 0.0f || ratio[u] > options.max_cost_ratio) continue;
         const Eigen::Vector3d point = UnprojectPinhole(camera, u, v, depth[u]);
         double weight_sum = 1.0 / (sigma[u] * sigma[u]);
         double depth_sum = depth[u] * weight_sum;
@@ -349,8 +388,11 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
           depth_sum += z_back * w;
         }
         if (agreeing < options.min_consistent_views - 1) continue;
-        out.depth.at<float>(v, u) = static_cast<float>(depth_sum / weight_sum);
-        out.sigma.at<float>(v, u) = static_cast<float>(1.0 / std::sqrt(weight_sum));
+        const double fused_depth = depth_sum / weight_sum, fused_sigma = 1.0 / std::sqrt(weight_sum);
+        if (fused_sigma > options.max_relative_sigma * fused_depth) continue;
+        out.depth.at<float>(v, u) = static_cast<float>(fused_depth);
+        out.sigma.at<float>(v, u) = static_cast<float>(fused_sigma);
+        out.views.at<uint8_t>(v, u) = static_cast<uint8_t>(std::min(255, agreeing + 1));
         ++out.matched_pixels;
       }
     }
@@ -402,10 +444,8 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
       for (int u = 0; u < width; ++u) {
         const float z = depth[u];
         if (z <= 0.0f || sensor[u] > 0.0f) continue;
-        if (guard != nullptr && guard[u] != 0)
-          continue;  // next to sensor depth: fattening risk                 // the sensor measured it
+        if (guard != nullptr && guard[u] != 0) continue;             // next to sensor depth: fattening risk
         if (model != nullptr && !std::isnan(model[u][2])) continue;  // the depth model has it
-        if (sigma[u] > options.max_relative_sigma * z) continue;
         fused_ranges.push_back(static_cast<float>(UnprojectPinhole(camera, u, v, z).norm()));
         if (fuse_near && z < near_limit) {
           const double sensor_sigma = kSensorSigmaAt1m * z * z;

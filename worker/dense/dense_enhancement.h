@@ -68,29 +68,43 @@ struct KeyFrameView {
   // camera's frame (after calibration.color_from_depth) at the depth capture time. Identity when
   // the two are simultaneous or the motion is unknown.
   Rigid3d color_from_depth_motion = Rigid3d::Identity();
+  // Angular velocity of the colour camera at its capture time, in its own frame (rad/s), for the
+  // rolling-shutter correction (DenseOptions::rolling_shutter_readout_s); zero = unknown.
+  Eigen::Vector3d angular_velocity = Eigen::Vector3d::Zero();
 };
 
 struct DenseOptions {
-  int pyramid_level = 1;    // matching at 2^-level of the colour resolution
+  int pyramid_level = 1;  // matching at 2^-level of the colour resolution
+  // Rolling shutter of the colour camera: the time from its first to its last row (seconds; 0 =
+  // global shutter). With a key frame's angular_velocity, each row is rotated to the middle row's
+  // time before matching (the rotation only: in a hand-held sequence it dominates the row motion).
+  double rolling_shutter_readout_s = 0.0;
   PlaneSweepOptions sweep;  // hypotheses, cost, depth prior, sigma model
   // Photometric refinement of each (reference, neighbour) relative pose before matching
   // (worker/dense/pose_refinement.h), using the reference's sensor depth; the given poses stay the
   // key frames' poses in the world (fusion uses them).
   bool refine_poses = true;
   PoseRefinementOptions pose_refinement;
+  // With refine_poses: match only the neighbours whose refinement was accepted (the others' relative
+  // pose is not verified to the fraction of a pixel the sweep needs).
+  bool require_refined_pose = false;
   int neighbours = 4;                   // matched neighbours per reference (>= 2 for consistency)
   double min_baseline = 0.03;           // metres
   double max_viewing_angle_deg = 30.0;  // between the optical axes
   int min_consistent_views = 3;         // views agreeing on a depth, the reference included
   double consistency_sigmas = 2.0;      // agreement bound in combined sigmas ...
   double consistency_floor = 0.005;     // ... plus this share of the depth
-  double max_relative_sigma = 0.04;     // consistent depths with sigma_z / z above are not fused
-  double sensor_depth_max = 4.0;        // metres: the depth model's range (its TSDF depth_max)
-  double near_margin = 0.1;             // metres below sensor_depth_max that stay in the fine TSDF
-  float near_weight_max = 0.5;          // RGB weight cap in the depth TSDF (a sensor pixel is 1)
-  double far_voxel_size = 0.04;         // metres, the coarse TSDF for far geometry
-  double far_truncation_voxels = 5.0;   // its truncation in voxels
-  size_t far_min_triangles = 50;        // far mesh pieces smaller than this are removed
+  // Confidence gates of a kept (consistent) RGB depth, the same for every sequence (docs/dense.md,
+  // "Confidence"): the uniqueness ratio of its match (PlaneSweepOptions, cost_ratio) and its
+  // predicted sigma after the consistency merge.
+  double max_cost_ratio = 0.8;         // best / second-best minimum cost; 1 = no uniqueness gate
+  double max_relative_sigma = 0.02;    // predicted sigma_z / z
+  double sensor_depth_max = 4.0;       // metres: the depth model's range (its TSDF depth_max)
+  double near_margin = 0.1;            // metres below sensor_depth_max that stay in the fine TSDF
+  float near_weight_max = 0.5;         // RGB weight cap in the depth TSDF (a sensor pixel is 1)
+  double far_voxel_size = 0.04;        // metres, the coarse TSDF for far geometry
+  double far_truncation_voxels = 5.0;  // its truncation in voxels
+  size_t far_min_triangles = 50;       // far mesh pieces smaller than this are removed
   // Skip RGB pixels within a ZNCC window (window_radius) of a sensor-measured pixel: at depth edges
   // their windows straddle the edge and take the foreground's depth (foreground fattening).
   bool sensor_edge_guard = true;
@@ -143,7 +157,8 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
 // The views of step 1 (exposed for tests and tools): undistorted, scaled, the
 // sensor depth carried into the colour grid.
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
-                                           int pyramid_level, double sensor_depth_max);
+                                           int pyramid_level, double sensor_depth_max,
+                                           double rolling_shutter_readout_s = 0.0);
 
 // Indices of the neighbours of key frame `reference` (step 2), best first.
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,

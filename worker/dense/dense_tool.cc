@@ -129,6 +129,76 @@ rgbd::Rigid3d InterpolatePose(const std::vector<rgbd::StampedPose>& poses, doubl
                            (1 - s) * a.world_from_camera.translation() + s * b.world_from_camera.translation());
 }
 
+// One kept RGB depth against the real sensor depth, with its confidence measures, for the gate
+// trade-off table (each gate setting applied after the run, on top of the run's own gates).
+struct GatedSample {
+  float error;           // RGB depth minus sensor depth (metres)
+  float cost_ratio;      // uniqueness ratio of the match
+  float relative_sigma;  // predicted sigma_z / z
+  int views;             // views agreeing, the reference included
+  bool within_3m;        // sensor depth <= 3 m
+  bool beyond_cut;       // sensor depth beyond the cut (withheld)
+  float sensor;          // the sensor depth (metres)
+  float sigma;           // predicted sigma_z (metres)
+  int key_frame, u, v;
+  float sensor_step;  // (max - min) / z of the real sensor depth in the ZNCC window (1 if a hole)
+};
+
+// (max - min) / centre of the sensor depth over the window around (u, v); 1 when a pixel of the
+// window has no depth: how much of a depth edge (or hole border) the ZNCC window straddles.
+float SensorStep(const cv::Mat& depth, int u, int v, int r) {
+  float lo = std::numeric_limits<float>::infinity(), hi = 0.0f;
+  for (int dv = -r; dv <= r; ++dv) {
+    for (int du = -r; du <= r; ++du) {
+      const int x = std::clamp(u + du, 0, depth.cols - 1), y = std::clamp(v + dv, 0, depth.rows - 1);
+      const float d = depth.at<float>(y, x);
+      if (d <= 0.0f) return 1.0f;
+      lo = std::min(lo, d);
+      hi = std::max(hi, d);
+    }
+  }
+  return (hi - lo) / depth.at<float>(v, u);
+}
+
+// The samples as CSV, for plots and analysis outside the tool.
+void WriteSamples(const std::string& path, const std::vector<GatedSample>& samples) {
+  FILE* file = std::fopen(path.c_str(), "w");
+  if (file == nullptr) return;
+  std::fprintf(file, "key_frame,u,v,sensor,error,sigma,cost_ratio,views,sensor_step\n");
+  for (const GatedSample& g : samples) {
+    std::fprintf(file, "%d,%d,%d,%.4f,%.4f,%.5f,%.3f,%d,%.4f\n", g.key_frame, g.u, g.v, g.sensor, g.error, g.sigma,
+                 g.cost_ratio, g.views, g.sensor_step);
+  }
+  std::fclose(file);
+}
+
+// RMSE, median and count of the samples passing each (ratio, sigma, views) gate, for the pixels
+// selected by `select`; `reference_pixels` is the denominator of the kept share.
+nlohmann::json GateTable(const std::vector<GatedSample>& samples, bool (*select)(const GatedSample&),
+                         size_t reference_pixels) {
+  nlohmann::json table = nlohmann::json::array();
+  for (int views : {3, 4}) {
+    for (double sigma : {1.0, 0.04, 0.02, 0.01}) {
+      for (double ratio : {1.0, 0.9, 0.8, 0.7, 0.6, 0.5}) {
+        ErrorStats stats;
+        for (const GatedSample& g : samples) {
+          if (select(g) && g.views >= views && g.relative_sigma <= sigma && g.cost_ratio <= ratio) {
+            stats.errors.push_back(g.error);
+          }
+        }
+        nlohmann::json row = stats.ToJson();
+        row["min_views"] = views;
+        row["max_relative_sigma"] = sigma;
+        row["max_cost_ratio"] = ratio;
+        row["share_of_sensor_pixels"] =
+            reference_pixels > 0 ? static_cast<double>(stats.errors.size()) / reference_pixels : 0.0;
+        table.push_back(row);
+      }
+    }
+  }
+  return table;
+}
+
 rgbd::TriangleMesh CleanMesh(rgbd::TriangleMesh mesh) {
   rgbd::ComponentOptions components;
   components.min_triangles = 100;
@@ -150,7 +220,9 @@ int main(int argc, char** argv) {
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
   int neighbours = 4, min_views = 3;
   double max_cost = 0.4, slant_deg = 0.0;
-  double max_refine_deg = 3.0, max_relative_sigma = 0.04, far_voxel = 0.04;
+  rgbd::DenseOptions defaults;
+  double max_refine_deg = 3.0, max_relative_sigma = defaults.max_relative_sigma, far_voxel = 0.04;
+  double max_cost_ratio = defaults.max_cost_ratio, disparity_sigma_px = defaults.sweep.disparity_sigma_px;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
   app.add_option("--depth-cut", depth_cut, "ignore sensor depth beyond this (metres; 0 = no cut)");
@@ -165,6 +237,10 @@ int main(int argc, char** argv) {
   app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");
   app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
   app.add_option("--max-relative-sigma", max_relative_sigma, "RGB depths with sigma_z / z above are not fused");
+  double readout = defaults.rolling_shutter_readout_s;
+  app.add_option("--rolling-shutter", readout, "colour camera readout time, first to last row (seconds; 0 = off)");
+  app.add_option("--max-cost-ratio", max_cost_ratio, "uniqueness gate: best / second-best minimum cost");
+  app.add_option("--disparity-sigma-px", disparity_sigma_px, "floor of the disparity error model (pixels)");
   app.add_option("--far-voxel", far_voxel, "voxel of the coarse TSDF for far geometry (metres)");
   app.add_flag("--no-depth-sync", no_sync,
                "treat depth and colour as simultaneous (default: the depth is moved to the colour time by the poses)");
@@ -173,6 +249,8 @@ int main(int argc, char** argv) {
   app.add_flag("--no-edge-guard", no_guard, "fuse RGB pixels next to sensor-measured ones too");
   app.add_option("--slant-deg", slant_deg, "add plane families tilted by this (degrees; 0 = fronto-parallel only)");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
+  bool require_refined = defaults.require_refined_pose;
+  app.add_option("--require-refined-pose", require_refined, "match only pairs whose pose refinement was accepted");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
   if (keyframe_every < 1) return Fail("--keyframe-every must be >= 1");
@@ -233,8 +311,15 @@ int main(int argc, char** argv) {
     centres.push_back(world_from_camera.translation());
     if (m % keyframe_every == 0) {
       const rgbd::Rigid3d depth_motion = sync_motion ? motion : rgbd::Rigid3d::Identity();
-      key_frames.push_back({frame->color_timestamp, frame->color, cut, world_from_camera, depth_motion});
-      key_frames_uncut.push_back({frame->color_timestamp, frame->color, frame->depth, world_from_camera, depth_motion});
+      // Angular velocity of the colour camera (its frame) by the poses 10 ms around the capture.
+      const double t = frame_times[matches[m].first] + time_offset;
+      const Eigen::AngleAxisd turn(
+          (InterpolatePose(poses, t - 0.01).inverse() * InterpolatePose(poses, t + 0.01)).rotation());
+      const Eigen::Vector3d angular_velocity = turn.axis() * turn.angle() / 0.02;
+      key_frames.push_back(
+          {frame->color_timestamp, frame->color, cut, world_from_camera, depth_motion, angular_velocity});
+      key_frames_uncut.push_back(
+          {frame->color_timestamp, frame->color, frame->depth, world_from_camera, depth_motion, angular_velocity});
     }
   }
   const double fusion_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
@@ -248,11 +333,15 @@ int main(int argc, char** argv) {
   options.max_viewing_angle_deg = max_angle;
   options.neighbours = neighbours;
   options.refine_poses = !no_refine;
+  options.require_refined_pose = require_refined;
   options.sensor_edge_guard = !no_guard;
   options.min_consistent_views = min_views;
   options.sweep.max_cost = max_cost;
   options.sweep.slant_deg = slant_deg;
   options.max_relative_sigma = max_relative_sigma;
+  options.max_cost_ratio = max_cost_ratio;
+  options.rolling_shutter_readout_s = readout;
+  options.sweep.disparity_sigma_px = disparity_sigma_px;
   options.far_voxel_size = far_voxel;
   options.pose_refinement.max_rotation_deg = max_refine_deg;
   options.threads = threads;
@@ -269,6 +358,8 @@ int main(int argc, char** argv) {
   const std::vector<double> bin_edges = {0.0, 1.0, 1.5, 2.0, 3.0, 5.0, 100.0};
   std::vector<ErrorStats> by_depth(bin_edges.size() - 1);
   std::vector<Eigen::Vector3f> withheld_points;
+  std::vector<GatedSample> gated;
+  size_t sensor_within_3m = 0;
   const rgbd::PinholeCamera& grid = dense->camera;
   for (size_t i = 0; i < key_frames_uncut.size(); ++i) {
     absl::StatusOr<rgbd::DenseView> truth = rgbd::PrepareDenseView(key_frames_uncut[i], calibration, level, 100.0);
@@ -280,6 +371,14 @@ int main(int argc, char** argv) {
         const float sensor = truth->sensor_depth.at<float>(v, u);
         const float z = rgb.empty() ? 0.0f : rgb.at<float>(v, u);
         if (sensor <= 0.0f) continue;
+        sensor_within_3m += sensor <= 3.0f ? 1 : 0;
+        if (z > 0.0f) {
+          const rgbd::DenseDepthMap& map = dense->depth_maps[i];
+          gated.push_back({z - sensor, map.cost_ratio.at<float>(v, u), map.sigma.at<float>(v, u) / z,
+                           map.views.at<uint8_t>(v, u), sensor <= 3.0f, depth_cut > 0 && sensor > depth_cut, sensor,
+                           map.sigma.at<float>(v, u), static_cast<int>(i), u, v,
+                           SensorStep(truth->sensor_depth, u, v, options.sweep.window_radius)});
+        }
         if (depth_cut > 0 && sensor > depth_cut) {
           const Eigen::Vector3d in_camera((u - grid.cx) / grid.fx * sensor, (v - grid.cy) / grid.fy * sensor, sensor);
           withheld_points.push_back((key_frames_uncut[i].world_from_camera * in_camera).cast<float>());
@@ -326,6 +425,7 @@ int main(int argc, char** argv) {
     const absl::Status written = rgbd::WritePly((std::filesystem::path(out_dir) / name).string(), *mesh);
     if (!written.ok()) return Fail(std::string(written.message()));
   }
+  WriteSamples((std::filesystem::path(out_dir) / "dense_samples.csv").string(), gated);
   const rgbd::DenseStats& s = dense->stats;
   // The neighbours' baselines and viewing angles (what limits the stereo precision).
   std::vector<double> neighbour_baselines, neighbour_angles;
@@ -378,6 +478,10 @@ int main(int argc, char** argv) {
          }
          return bins;
        }()},
+      {"gate_table_within_3m", GateTable(
+                                   gated, [](const GatedSample& g) { return g.within_3m; }, sensor_within_3m)},
+      {"gate_table_beyond_cut", GateTable(
+                                    gated, [](const GatedSample& g) { return g.beyond_cut; }, withheld_points.size())},
       {"completeness_5cm",
        {{"withheld_pixels", withheld_points.size()},
         {"enhanced", completeness(enhanced)},

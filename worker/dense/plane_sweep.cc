@@ -43,6 +43,60 @@ void BoxSum(const cv::Mat& in, int r, cv::Mat* row_sums, cv::Mat* out) {
 
 bool SameSize(const cv::Mat& a, const cv::Mat& b) { return a.rows == b.rows && a.cols == b.cols; }
 
+// Window sums of the reference's gradient products (the structure tensor), for the gradient energy
+// along an epipolar direction e: E = e^T [Sxx Sxy; Sxy Syy] e (central differences).
+void GradientEnergySums(const cv::Mat& grey, int r, PlaneSweepWorkspace* ws) {
+  const int width = grey.cols, height = grey.rows;
+  cv::Mat products[3];
+  for (cv::Mat& p : products) p = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
+  for (int v = 1; v + 1 < height; ++v) {
+    const float* up = grey.ptr<float>(v - 1);
+    const float* row = grey.ptr<float>(v);
+    const float* down = grey.ptr<float>(v + 1);
+    float* xx = products[0].ptr<float>(v);
+    float* yy = products[1].ptr<float>(v);
+    float* xy = products[2].ptr<float>(v);
+    for (int u = 1; u + 1 < width; ++u) {
+      const float gx = 0.5f * (row[u + 1] - row[u - 1]), gy = 0.5f * (down[u] - up[u]);
+      xx[u] = gx * gx;
+      yy[u] = gy * gy;
+      xy[u] = gx * gy;
+    }
+  }
+  BoxSum(products[0], r, &ws->row_sums, &ws->sum_gxx);
+  BoxSum(products[1], r, &ws->row_sums, &ws->sum_gyy);
+  BoxSum(products[2], r, &ws->row_sums, &ws->sum_gxy);
+}
+
+// Whether the middle of three successive costs of a pixel's curve is a local minimum; NaN (no cost:
+// outside the pixel's plane range or not matchable) counts as higher.
+inline bool IsLocalMinimum(float before, float middle, float after) {
+  return !std::isnan(middle) && (std::isnan(before) || middle < before) && (std::isnan(after) || middle <= after);
+}
+
+// The cost at the vertex of the parabola through three successive costs around a minimum (the
+// middle one when a neighbour is missing), so minima sampled at different phases of the plane grid
+// compare fairly.
+inline float MinimumValue(float before, float middle, float after) {
+  if (std::isnan(before) || std::isnan(after)) return middle;
+  const float curvature = before - 2.0f * middle + after;
+  if (!(curvature > 1e-6f)) return middle;
+  return std::max(0.0f, middle - (before - after) * (before - after) / (8.0f * curvature));
+}
+
+// A local minimum (cost c at continuous plane index q) of one pixel's cost curve, kept as the lowest
+// minimum (cost m1 at q1) and the lowest other minimum m2 more than `exclusion` planes from q1.
+inline void AddMinimum(float c, float q, float exclusion, float* m1, float* q1, float* m2) {
+  const bool same_valley = std::abs(q - *q1) <= exclusion;
+  if (c < *m1) {
+    if (!same_valley) *m2 = std::min(*m2, *m1);
+    *m1 = c;
+    *q1 = q;
+  } else if (!same_valley && c < *m2) {
+    *m2 = c;
+  }
+}
+
 }  // namespace
 
 bool PlaneSweepOptions::Check(std::string* why) const {
@@ -60,7 +114,8 @@ bool PlaneSweepOptions::Check(std::string* why) const {
   if (views_in_cost < 1 || views_in_cost > kMaxNeighbours) return fail("views_in_cost must be in [1, 16]");
   if (!(prior_band_relative > 0.0) || prior_band_relative >= 0.5)
     return fail("prior_band_relative must be in (0, 0.5)");
-  if (!(disparity_sigma_px > 0.0) || cost_sigma_gain < 0.0) return fail("bad disparity noise model");
+  if (!(disparity_sigma_px > 0.0)) return fail("disparity_sigma_px must be positive");
+  if (uniqueness_exclusion_planes < 0.0 || !(uniqueness_cost_floor > 0.0)) return fail("bad uniqueness options");
   return true;
 }
 
@@ -142,6 +197,8 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     }
   }
 
+  GradientEnergySums(ref, r, &ws);
+
   // Plane normals, scaled to n_z = 1 so plane k of normal n passes through (0, 0, 1 / rho_k) and a
   // pixel with ray r = K^-1 (u, v, 1) meets it at 1 / z = rho_k (n . r).
   std::vector<Eigen::Vector3d> normals = {Eigen::Vector3d(0, 0, 1)};
@@ -194,6 +251,14 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
   ws.cost_after.setTo(kNaN);
   ws.previous_cost.create(height, width, CV_32FC1);
   ws.previous_cost.setTo(kNaN);
+  ws.previous_cost2.create(height, width, CV_32FC1);
+  ws.minimum_cost.create(height, width, CV_32FC1);
+  ws.minimum_cost.setTo(std::numeric_limits<float>::infinity());
+  ws.minimum_index.create(height, width, CV_32FC1);
+  ws.minimum_index.setTo(-1e9f);
+  ws.second_minimum.create(height, width, CV_32FC1);
+  ws.second_minimum.setTo(std::numeric_limits<float>::infinity());
+  const float exclusion = static_cast<float>(options.uniqueness_exclusion_planes);
   ws.best_plane.create(height, width, CV_32SC1);
   ws.best_plane.setTo(-1);
   ws.best_neighbour.create(height, width, CV_32SC1);
@@ -216,6 +281,14 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     const Eigen::Vector3d& normal = normals[m];
     compute_ranges(normal);
     ws.previous_cost.setTo(kNaN);
+    ws.previous_cost2.setTo(kNaN);
+    // The continuous plane index of the fronto-parallel family that plane k of this normal gives
+    // at a pixel, so minima of different normals are compared at the same depth.
+    auto plane_index = [&](int k, int u, int v) {
+      return m == 0
+                 ? static_cast<float>(k)
+                 : static_cast<float>(((rho_min + k * rho_step) * normal_dot_ray(normal, u, v) - rho_min) / rho_step);
+    };
     for (int k = 0; k < planes; ++k) {
       const double rho = rho_min + k * rho_step;
       for (int i = 0; i < num_neighbours; ++i) {
@@ -283,6 +356,10 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
         float* before = ws.cost_before.ptr<float>(v);
         float* after = ws.cost_after.ptr<float>(v);
         float* previous = ws.previous_cost.ptr<float>(v);
+        float* previous2 = ws.previous_cost2.ptr<float>(v);
+        float* minimum = ws.minimum_cost.ptr<float>(v);
+        float* minimum_index = ws.minimum_index.ptr<float>(v);
+        float* second = ws.second_minimum.ptr<float>(v);
         int* best_plane = ws.best_plane.ptr<int>(v);
         int* best_neighbour = ws.best_neighbour.ptr<int>(v);
         int* best_normal = ws.best_normal.ptr<int>(v);
@@ -322,7 +399,25 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
           } else if (best_normal[u] == m && best_plane[u] == k - 1) {
             after[u] = aggregated;
           }
+          if (IsLocalMinimum(previous2[u], previous[u], aggregated)) {
+            AddMinimum(MinimumValue(previous2[u], previous[u], aggregated), plane_index(k - 1, u, v), exclusion,
+                       &minimum[u], &minimum_index[u], &second[u]);
+          }
+          previous2[u] = previous[u];
           previous[u] = aggregated;
+        }
+      }
+    }
+    // The last plane is a minimum when the curve still falls there.
+    for (int v = 0; v < height; ++v) {
+      const float* p1 = ws.previous_cost.ptr<float>(v);
+      const float* p2 = ws.previous_cost2.ptr<float>(v);
+      float* minimum = ws.minimum_cost.ptr<float>(v);
+      float* minimum_index = ws.minimum_index.ptr<float>(v);
+      float* second = ws.second_minimum.ptr<float>(v);
+      for (int u = 0; u < width; ++u) {
+        if (IsLocalMinimum(p2[u], p1[u], kNaN)) {
+          AddMinimum(p1[u], plane_index(planes - 1, u, v), exclusion, &minimum[u], &minimum_index[u], &second[u]);
         }
       }
     }
@@ -333,6 +428,15 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
   result.depth = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
   result.sigma = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
   result.cost = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
+  result.cost_ratio = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
+  // Per neighbour: the epipole in the reference (homogeneous, K_r times the neighbour's centre in the
+  // reference frame), for the epipolar direction of the gradient energy.
+  std::vector<Eigen::Vector3d> epipole(num_neighbours);
+  for (int i = 0; i < num_neighbours; ++i) {
+    epipole[i] = k_ref_inv.inverse() * (-(rotation[i].transpose() * translation[i]));
+  }
+  const double views_used = views_in_cost;
+  const float cost_floor = static_cast<float>(options.uniqueness_cost_floor);
   for (int v = 0; v < height; ++v) {
     const float* best = ws.best_cost.ptr<float>(v);
     const float* before = ws.cost_before.ptr<float>(v);
@@ -344,6 +448,12 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     float* depth = result.depth.ptr<float>(v);
     float* sigma = result.sigma.ptr<float>(v);
     float* cost = result.cost.ptr<float>(v);
+    float* cost_ratio = result.cost_ratio.ptr<float>(v);
+    const float* second = ws.second_minimum.ptr<float>(v);
+    const float* std_i = ws.std_ref.ptr<float>(v);
+    const float* gxx = ws.sum_gxx.ptr<float>(v);
+    const float* gyy = ws.sum_gyy.ptr<float>(v);
+    const float* gxy = ws.sum_gxy.ptr<float>(v);
     for (int u = 0; u < width; ++u) {
       const int k = best_plane[u];
       if (k < 0 || !(best[u] <= options.max_cost)) continue;
@@ -366,12 +476,32 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
           z = std::clamp(z, prior * (1.0 - options.prior_band_relative), prior * (1.0 + options.prior_band_relative));
         }
       }
-      const double b = best_neighbour[u] >= 0 ? baseline[best_neighbour[u]] : max_baseline;
-      if (!(b > 1e-6)) continue;
-      const double sigma_px = options.disparity_sigma_px * (1.0 + options.cost_sigma_gain * best[u]);
+      const int i = best_neighbour[u];
+      if (i < 0) continue;
+      // Epipolar direction at the pixel and the window's gradient energy along it.
+      const Eigen::Vector3d& e = epipole[i];
+      const double dx = e.z() * u - e.x(), dy = e.z() * v - e.y();
+      const double norm_sq = dx * dx + dy * dy;
+      if (!(norm_sq > 1e-12)) continue;  // at the epipole: no depth information
+      const double energy = (dx * dx * gxx[u] + 2.0 * dx * dy * gxy[u] + dy * dy * gyy[u]) / norm_sq;
+      // Disparity rate |d x_n / d rho| of the best neighbour: (X, Y, Z) = R ray + t rho.
+      const Eigen::Vector3d ray((u - ref_cx) / ref_fx, (v - ref_cy) / ref_fy, 1.0);
+      const Eigen::Vector3d p = rotation[i] * ray + translation[i] / z;
+      const Eigen::Vector3d& t = translation[i];
+      if (!(p.z() > 0.0)) continue;
+      const double du = neighbours[i]->camera.fx * (t.x() * p.z() - p.x() * t.z()) / (p.z() * p.z());
+      const double dv = neighbours[i]->camera.fy * (t.y() * p.z() - p.y() * t.z()) / (p.z() * p.z());
+      const double rate = std::hypot(du, dv);
+      if (!(rate > 1e-9)) continue;
+      const double residual_var = 2.0 * best[u] * static_cast<double>(std_i[u]) * std_i[u];
+      const double sigma_px = std::sqrt(options.disparity_sigma_px * options.disparity_sigma_px +
+                                        residual_var / (std::max(energy, 1e-6) * views_used));
       depth[u] = static_cast<float>(z);
-      sigma[u] = static_cast<float>(z * z * sigma_px / (focal * b));
+      sigma[u] = static_cast<float>(z * z * sigma_px / rate);
       cost[u] = best[u];
+      cost_ratio[u] = std::isfinite(second[u])
+                          ? std::min(1.0f, (ws.minimum_cost.at<float>(v, u) + cost_floor) / (second[u] + cost_floor))
+                          : 0.0f;
       ++result.matched_pixels;
     }
   }

@@ -21,14 +21,26 @@
 // d (1 +- prior_band_relative) (and one more on each side, for the parabola) are tested, and the
 // refined depth is clamped to that band, so the RGB depth there never strays from the sensor's.
 //
-// Uncertainty of a matched depth (documented in docs/dense.md): the disparity error of a match,
-// in pixels, grows with its cost,
-//   sigma_px = disparity_sigma_px (1 + cost_sigma_gain * cost),
-// and maps to depth through the triangulation derivative dz / d(disparity) = z^2 / (f b):
-//   sigma_z = z^2 sigma_px / (f b),
-// with f the working-level focal length (pixels) and b the baseline (metres) of the neighbour that
-// matched best at the chosen plane.
-//
+// Confidence of a match (docs/dense.md, "Confidence"):
+//  - uniqueness: `cost_ratio` = (c1 + c0) / (c2 + c0), c1 the best cost, c2 the lowest cost of
+//    another local minimum of the pixel's cost curve more than `uniqueness_exclusion_planes` away
+//    (both at their parabola vertex, so the plane grid's sampling phase does not decide; 0 when
+//    there is no other minimum) and c0 = uniqueness_cost_floor (cost differences below the
+//    ZNCC noise level say nothing). A white
+//    wall or a repeated pattern has several near-equal minima (ratio near 1); a unique match has
+//    one clear minimum (ratio near 0). Gated later (DenseOptions::max_cost_ratio).
+//  - predicted depth sigma, the stereo error model: the disparity error along the epipolar line
+//    (Kanade & Okutomi 1994, the least-squares match of a window) is
+//      sigma_px^2 = disparity_sigma_px^2 + sigma_e^2 / (E_epi * views),
+//    with E_epi = sum over the window of (grad I . e)^2, the reference's gradient energy along the
+//    epipolar direction e of the best neighbour (texture where it matters: a window with only
+//    horizontal edges gives no disparity information for a horizontal baseline), sigma_e^2 =
+//    2 cost var(I) the residual noise that a ZNCC cost implies (ZNCC ~ 1 - sigma_e^2 / (2 var(I))
+//    for J = I + noise), views = views_in_cost, and disparity_sigma_px a floor (sweep discretisation,
+//    interpolation, residual pose error). It maps to depth through the exact disparity rate of
+//    the best neighbour at the pixel, |d x_n / d rho| (pixels per 1/m, which carries the baseline
+//    and the triangulation angle: a point straight ahead of the neighbour's motion has rate 0):
+//      sigma_z = z^2 sigma_px / |d x_n / d rho|.
 // Cost: pixels x neighbours x planes x normals; one call never allocates per pixel (the buffers
 // live in a PlaneSweepWorkspace, one per thread). Units: metres, pixels of the working level.
 #pragma once
@@ -53,14 +65,15 @@ struct PlaneSweepOptions {
   // this angle about the camera's x axis (floors, ceilings) and y axis (side walls), each swept
   // over the same depths at the image centre (5x the cost).
   double slant_deg = 0.0;
-  int window_radius = 3;              // ZNCC window (2 r + 1)^2, working-level pixels
-  double min_window_std = 3.0;        // grey levels (0..255); flatter windows are not matched
-  double max_cost = 0.4;              // matches with a higher aggregated 1 - ZNCC are dropped
-  int views_in_cost = 2;              // neighbours averaged per pixel (the best ones)
-  bool use_depth_prior = true;        // bound the search by the sensor's depth where it exists
-  double prior_band_relative = 0.03;  // +- band around the sensor depth (share of the depth)
-  double disparity_sigma_px = 0.25;   // matching noise at cost 0, pixels
-  double cost_sigma_gain = 4.0;       // growth of the matching noise with the cost
+  int window_radius = 3;                     // ZNCC window (2 r + 1)^2, working-level pixels
+  double min_window_std = 3.0;               // grey levels (0..255); flatter windows are not matched
+  double max_cost = 0.4;                     // matches with a higher aggregated 1 - ZNCC are dropped
+  int views_in_cost = 2;                     // neighbours averaged per pixel (the best ones)
+  bool use_depth_prior = true;               // bound the search by the sensor's depth where it exists
+  double prior_band_relative = 0.03;         // +- band around the sensor depth (share of the depth)
+  double disparity_sigma_px = 0.25;          // floor of the disparity error (pixels), see above
+  double uniqueness_exclusion_planes = 2.0;  // other minima nearer than this are the same valley
+  double uniqueness_cost_floor = 0.05;       // added to both costs of the ratio (noise level)
   bool Check(std::string* why) const;
 };
 
@@ -79,6 +92,8 @@ struct DenseDepthMap {
   cv::Mat depth;           // CV_32FC1 metres, 0 = no depth
   cv::Mat sigma;           // CV_32FC1 metres (sigma_z above), 0 where no depth
   cv::Mat cost;            // CV_32FC1 aggregated 1 - ZNCC at the chosen plane
+  cv::Mat cost_ratio;      // CV_32FC1 best / second local-minimum cost (0: no other minimum)
+  cv::Mat views;           // CV_8UC1 views agreeing, the reference included (consistent maps only)
   int planes = 0;          // hypotheses tested
   int matched_pixels = 0;  // pixels with a depth
 };
@@ -93,8 +108,9 @@ struct PlaneSweepWorkspace {
   cv::Mat sum_warped, sum_warped_sq, sum_product, sum_valid,
       row_sums;                         // window sums
   std::vector<cv::Mat> neighbour_cost;  // per neighbour, 1 - ZNCC at the current plane
-  cv::Mat best_cost, cost_before, cost_after,
-      previous_cost;                                                    // sweep state (CV_32FC1)
+  cv::Mat best_cost, cost_before, cost_after, previous_cost, previous_cost2;  // sweep state (CV_32FC1)
+  cv::Mat minimum_cost, minimum_index, second_minimum;                  // local minima of the cost curve (CV_32FC1)
+  cv::Mat gradient, sum_gxx, sum_gyy, sum_gxy;                          // reference gradient energy (CV_32FC1)
   cv::Mat best_plane, best_neighbour, best_normal, plane_lo, plane_hi;  // sweep state (CV_32SC1)
 };
 

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -189,6 +190,114 @@ TEST(PlaneSweepTest, SlantedPlanesRecoverAGlancingFloor) {
   EXPECT_GT(slanted, 0.95 * fronto);
   EXPECT_GT(fronto, 0.3 * views.views[0].camera.width * views.views[0].camera.height);
   EXPECT_LT(slanted_median, 0.01);
+}
+
+// A fronto-parallel wall at depth `wall_z` painted with texture(x, y) (wall coordinates, metres), seen
+// by a camera translated by (tx, 0, 0) from the reference (identity pose): rendered analytically
+// with 4x4 supersampling, so the test controls the texture exactly.
+DenseView AnalyticWallView(const PinholeCamera& camera, double tx, double wall_z,
+                           const std::function<double(double, double)>& texture) {
+  DenseView view;
+  view.camera = camera;
+  view.world_from_camera = Rigid3d::Identity();
+  view.world_from_camera.translation() = Eigen::Vector3d(tx, 0, 0);
+  view.grey = cv::Mat(camera.height, camera.width, CV_32FC1);
+  for (int v = 0; v < camera.height; ++v) {
+    for (int u = 0; u < camera.width; ++u) {
+      double sum = 0.0;
+      for (int s = 0; s < 16; ++s) {
+        const double su = u + (s % 4 + 0.5) / 4.0 - 0.5, sv = v + (s / 4 + 0.5) / 4.0 - 0.5;
+        sum += texture((su - camera.cx) / camera.fx * wall_z + tx, (sv - camera.cy) / camera.fy * wall_z);
+      }
+      view.grey.at<float>(v, u) = static_cast<float>(sum / 16.0);
+    }
+  }
+  return view;
+}
+
+// Value noise: random grey levels on a `cell` grid, bilinearly interpolated (a unique texture).
+std::function<double(double, double)> ValueNoise(double cell) {
+  auto lattice = [](int i, int j) {
+    uint32_t h = static_cast<uint32_t>(i) * 73856093u ^ static_cast<uint32_t>(j) * 19349663u;
+    h = (h ^ (h >> 13)) * 1274126177u;
+    return 40.0 + 170.0 * ((h >> 8) & 0xFFFF) / 65535.0;
+  };
+  return [=](double x, double y) {
+    const double gx = x / cell, gy = y / cell;
+    const int i = static_cast<int>(std::floor(gx)), j = static_cast<int>(std::floor(gy));
+    const double a = gx - i, b = gy - j;
+    return (1 - a) * ((1 - b) * lattice(i, j) + b * lattice(i, j + 1)) +
+           a * ((1 - b) * lattice(i + 1, j) + b * lattice(i + 1, j + 1));
+  };
+}
+
+struct ConfidenceSummary {
+  int matched = 0;
+  double median_ratio = 0.0;
+  int passing = 0;  // matches that pass the default gates (ratio, predicted sigma)
+};
+
+// Sweeps the reference against two neighbours 10 cm left and right of it and summarises the
+// confidence of its matches.
+ConfidenceSummary SweepWall(const std::function<double(double, double)>& texture) {
+  PinholeCamera camera = PinholeCamera().Scaled(1);
+  const double wall_z = 2.0;
+  const DenseView reference = AnalyticWallView(camera, 0.0, wall_z, texture);
+  const DenseView left = AnalyticWallView(camera, -0.1, wall_z, texture);
+  const DenseView right = AnalyticWallView(camera, 0.1, wall_z, texture);
+  PlaneSweepOptions options;
+  options.depth_min = 0.8;
+  options.depth_max = 8.0;
+  PlaneSweepWorkspace workspace;
+  const absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(reference, {&left, &right}, options, &workspace);
+  EXPECT_TRUE(map.ok()) << map.status();
+  ConfidenceSummary summary;
+  if (!map.ok()) return summary;
+  const DenseOptions gates;
+  std::vector<float> ratios;
+  for (int v = 0; v < camera.height; ++v) {
+    for (int u = 0; u < camera.width; ++u) {
+      const float z = map->depth.at<float>(v, u);
+      if (z <= 0.0f) continue;
+      ++summary.matched;
+      const float ratio = map->cost_ratio.at<float>(v, u);
+      ratios.push_back(ratio);
+      summary.passing +=
+          ratio <= gates.max_cost_ratio && map->sigma.at<float>(v, u) <= gates.max_relative_sigma * z ? 1 : 0;
+    }
+  }
+  if (!ratios.empty()) {
+    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+    summary.median_ratio = ratios[ratios.size() / 2];
+  }
+  std::printf("matched %d, median cost ratio %.3f, passing the default gates %d\n", summary.matched,
+              summary.median_ratio, summary.passing);
+  return summary;
+}
+
+TEST(PlaneSweepTest, UniqueTextureIsConfident) {
+  const ConfidenceSummary unique = SweepWall(ValueNoise(0.01));
+  EXPECT_GT(unique.matched, 20000);
+  EXPECT_LT(unique.median_ratio, 0.5);  // one clear minimum
+  EXPECT_GT(unique.passing, 0.8 * unique.matched);
+}
+
+TEST(PlaneSweepTest, RepeatedTextureIsAmbiguous) {
+  // Vertical stripes with a period of 6 px at 2 m (f = 262 px): within the sweep's disparity range
+  // (a 10 cm baseline moves a pixel by 3-33 px between 8 m and 0.8 m) every period is a minimum.
+  const double period = 6.0 * 2.0 / 262.5;
+  const ConfidenceSummary stripes =
+      SweepWall([period](double x, double) { return 128.0 + 60.0 * std::sin(2.0 * M_PI * x / period); });
+  EXPECT_GT(stripes.median_ratio, 0.8);  // several near-equal minima
+  EXPECT_LT(stripes.passing, 0.2 * std::max(1, stripes.matched));
+}
+
+TEST(PlaneSweepTest, TextureAlongTheBaselineOnlyCarriesNoDepth) {
+  // Horizontal stripes seen with a horizontal baseline: every plane matches equally well, the
+  // gradient energy along the epipolar lines is ~0, so the predicted sigma is huge.
+  const ConfidenceSummary along =
+      SweepWall([](double, double y) { return 128.0 + 60.0 * std::sin(2.0 * M_PI * y / 0.05); });
+  EXPECT_LT(along.passing, 0.05 * std::max(1, along.matched) + 1);
 }
 
 TEST(PlaneSweepTest, RejectsBadInput) {
