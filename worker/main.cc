@@ -53,12 +53,22 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   app.add_flag("--keep-scratch", options.keep_scratch, "keep each job's scratch folder");
+  app.add_option("--preview-interval", options.preview_interval_s,
+                 "live jobs: seconds between previews unless the job sets preview_interval_s (0 = none)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  double live_idle_timeout_s = 120.0;
+  app.add_option("--live-idle-timeout", live_idle_timeout_s,
+                 "live jobs: seconds to wait for a disconnected capture client to resume (0 = forever)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   bool once = false;
   app.add_flag("--once", once, "run at most one job, then exit (0 if it succeeded)");
   CLI11_PARSE(app, argc, argv);
   options.heartbeat_period = std::chrono::milliseconds(heartbeat_ms);
+  options.live_idle_timeout = std::chrono::milliseconds(static_cast<int64_t>(live_idle_timeout_s * 1000));
 
-  const rgbd::runner::JobPipelineFn pipeline = rgbd::runner::DefaultJobPipeline(options.threads);
+  const rgbd::runner::HookedJobPipelineFn pipeline = rgbd::runner::DefaultJobPipeline(options.threads);
 
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGINT, OnSignal);

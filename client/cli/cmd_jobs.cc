@@ -111,10 +111,36 @@ class ProgressPrinter {
   Clock::time_point last_;
 };
 
+// A live job's worker against the capture (issue 13): frames processed of those received, lag,
+// newest preview.
+std::string LiveLine(const v1::LiveProgress& live) {
+  return fmt::format("live {}/{} frames{}  lag {:.1f} s (max {:.1f})  preview {}", live.frames_processed(),
+                     live.frames_received(), live.sequence_complete() ? " (all)" : "", live.lag_seconds(),
+                     live.max_lag_seconds(), live.preview_sequence());
+}
+
+// client::JobToJson plus, for a live job, its "live" object.
+nlohmann::json JobJson(const v1::Job& job) {
+  nlohmann::json out = client::JobToJson(job);
+  if (job.has_live()) {
+    const v1::LiveProgress& live = job.live();
+    out["live"] = {{"frames_received", live.frames_received()},
+                   {"frames_processed", live.frames_processed()},
+                   {"newest_frame_index", live.newest_frame_index()},
+                   {"newest_frame_timestamp", live.newest_frame_timestamp()},
+                   {"lag_seconds", live.lag_seconds()},
+                   {"max_lag_seconds", live.max_lag_seconds()},
+                   {"preview_sequence", live.preview_sequence()},
+                   {"sequence_complete", live.sequence_complete()}};
+  }
+  return out;
+}
+
 std::string JobLine(const v1::Job& job) {
   std::string line = fmt::format("job {}: {} {:3.0f}%", job.job_id(), client::JobStateName(job.state()),
                                  100.0 * job.progress());
   if (!job.stage().empty()) line += fmt::format("  stage {} {:3.0f}%", job.stage(), 100.0 * job.stage_progress());
+  if (job.has_live() && job.state() == v1::JOB_STATE_RUNNING) line += "  " + LiveLine(job.live());
   if (!job.error().empty()) line += "  error: " + job.error();
   return line;
 }
@@ -148,6 +174,10 @@ class JobPrinter {
     out += fmt::format("\r\033[K{} {} {:3.0f}%  {}\n", fmt::format("{:<16}", client::JobStateName(job.state())),
                        Bar(job.progress(), 30), 100.0 * job.progress(), job.error());
     ++lines;
+    if (job.has_live()) {
+      out += "\r\033[K  " + LiveLine(job.live()) + "\n";
+      ++lines;
+    }
     // Stages never disappear, so the block only grows; clear leftovers anyway.
     for (int i = lines; i < lines_; ++i) out += "\r\033[K\n";
     lines_ = std::max(lines, lines_);
@@ -192,7 +222,7 @@ int WatchToEnd(const std::string& command, const client::Connection& connection,
   });
   if (!last.ok()) return Fail(command, last.status());
   if (!preview_dir.empty()) FetchPreviews(jobs, job_id, preview_dir);
-  *out = client::JobToJson(*last);
+  *out = JobJson(*last);
   if (!json) std::printf("%s\n", JobLine(*last).c_str());
   if (last->state() == v1::JOB_STATE_SUCCEEDED) return 0;
   if (json) std::printf("%s\n", out->dump().c_str());
@@ -361,7 +391,7 @@ void RegisterJobs(CLI::App& app) {
         auto job = client::JobsClient(*connection).GetJob(*job_id);
         if (!job.ok()) return Fail("status", job.status());
         if (flags->json) {
-          std::printf("%s\n", client::JobToJson(*job).dump().c_str());
+          std::printf("%s\n", JobJson(*job).dump().c_str());
         } else {
           std::printf("%s\n", JobLine(*job).c_str());
           for (const v1::StageProgress& stage : job->stages()) {
@@ -417,7 +447,7 @@ void RegisterJobs(CLI::App& app) {
         if (!jobs.ok()) return Fail("list", jobs.status());
         if (flags->json) {
           nlohmann::json out = {{"jobs", nlohmann::json::array()}};
-          for (const v1::Job& job : *jobs) out["jobs"].push_back(client::JobToJson(job));
+          for (const v1::Job& job : *jobs) out["jobs"].push_back(JobJson(job));
           std::printf("%s\n", out.dump().c_str());
         } else {
           std::printf("%-24s %-10s %8s  %-12s %s\n", "JOB", "STATE", "PROGRESS", "STAGE", "NAME");
@@ -447,7 +477,7 @@ void RegisterJobs(CLI::App& app) {
         auto job = client::JobsClient(*connection).CancelJob(*job_id);
         if (!job.ok()) return Fail("cancel", job.status());
         if (flags->json) {
-          std::printf("%s\n", client::JobToJson(*job).dump().c_str());
+          std::printf("%s\n", JobJson(*job).dump().c_str());
         } else {
           std::printf("%s\n", JobLine(*job).c_str());
         }

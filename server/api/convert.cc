@@ -162,7 +162,7 @@ std::vector<v1::IndexRange> ToRanges(const std::vector<int32_t>& sorted) {
   return out;
 }
 
-std::string JobJson(const JobRecord& job) {
+std::string JobJson(const JobRecord& job, const v1::LiveProgress* live) {
   nlohmann::json stages = nlohmann::json::array();
   for (const auto& s : job.stages) {
     stages.push_back({{"name", s.name}, {"fraction", s.fraction}, {"seconds", s.seconds}});
@@ -183,6 +183,16 @@ std::string JobJson(const JobRecord& job) {
                       {"started_unix_ms", job.started_ms},
                       {"finished_unix_ms", job.finished_ms},
                       {"stages", stages}};
+  if (live != nullptr) {
+    j["live"] = {{"frames_received", live->frames_received()},
+                 {"frames_processed", live->frames_processed()},
+                 {"newest_frame_index", live->newest_frame_index()},
+                 {"newest_frame_timestamp", live->newest_frame_timestamp()},
+                 {"lag_seconds", live->lag_seconds()},
+                 {"max_lag_seconds", live->max_lag_seconds()},
+                 {"preview_sequence", live->preview_sequence()},
+                 {"sequence_complete", live->sequence_complete()}};
+  }
   return j.dump();
 }
 

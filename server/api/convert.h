@@ -29,7 +29,9 @@ absl::StatusOr<SessionRecord> SessionFromProto(const v1::CreateSessionRequest& r
 std::vector<v1::IndexRange> ToRanges(const std::vector<int32_t>& sorted_indices);
 // The JSON of a job for the HTTP gateway: job, session, name, state (queued|running|...), stage,
 // stage_progress, progress, error, attempts, frames, worker, created/started/finished (unix ms),
-// stages [{name, fraction, seconds}].
-std::string JobJson(const JobRecord& job);
+// stages [{name, fraction, seconds}]; with `live` (a live job's worker progress, live_jobs.h) also
+// live {frames_received, frames_processed, newest_frame_index, newest_frame_timestamp,
+// lag_seconds, max_lag_seconds, preview_sequence, sequence_complete}.
+std::string JobJson(const JobRecord& job, const v1::LiveProgress* live = nullptr);
 
 }  // namespace rgbd::server

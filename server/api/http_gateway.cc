@@ -136,7 +136,8 @@ void HttpGateway::Routes() {
     std::string body = "{\"jobs\": [";
     for (size_t i = 0; i < jobs->size(); ++i) {
       if (i) body += ", ";
-      body += JobJson((*jobs)[i]);
+      const auto live = deps_.ingestor->live().Progress((*jobs)[i].id);
+      body += JobJson((*jobs)[i], live ? &*live : nullptr);
     }
     body += "]}";
     res.set_content(body, "application/json");
@@ -148,7 +149,8 @@ void HttpGateway::Routes() {
                  if (!who.ok()) return Error(res, who.status());
                  auto job = HttpJob(deps_, *who, req.matches[1]);
                  if (!job.ok()) return Error(res, job.status());
-                 res.set_content(JobJson(*job), "application/json");
+                 const auto live = deps_.ingestor->live().Progress(job->id);
+                 res.set_content(JobJson(*job, live ? &*live : nullptr), "application/json");
                });
 
   server_->Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/artifacts)",

@@ -191,10 +191,14 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
   counters.upload_frames.fetch_add(1, std::memory_order_relaxed);
   counters.upload_bytes.fetch_add(record.color_size + record.depth_size, std::memory_order_relaxed);
   if (session.live) {
-    // A live session's job starts with its first frame.
-    std::string job_id = JobIdForSession(session.id);
-    auto job = queue_.Enqueue({job_id, session.id, session.owner, session.name, 0});
-    if (job.ok()) (void)store_.SetSessionJob(session.id, job_id);
+    // A live session's job starts with its first frame (once per server process: Enqueue is
+    // idempotent, but two SQLite writes per frame would slow the stream down).
+    if (session.job_id.empty() && live_.MarkStarted(session.id)) {
+      std::string job_id = JobIdForSession(session.id);
+      auto job = queue_.Enqueue({job_id, session.id, session.owner, session.name, 0});
+      if (job.ok()) (void)store_.SetSessionJob(session.id, job_id);
+    }
+    live_.Changed();  // wakes the worker following this session
   }
   return Outcome(IngestOutcome::kStored);
 }

@@ -34,6 +34,7 @@
 #include <unordered_map>
 
 #include "absl/status/status.h"
+#include "server/api/live_jobs.h"
 #include "server/queue/job_queue.h"
 #include "server/store/blob_store.h"
 #include "server/store/metadata_store.h"
@@ -97,6 +98,8 @@ class FrameIngestor {
                                       PreparedFrame* prepared);
   IngestResult Store(const SessionRecord& session, PreparedFrame prepared);
   const IngestLimits& limits() const { return limits_; }
+  // Live sessions: frame notifications for the follow streams and the workers' live progress.
+  LiveJobs& live() { return live_; }
 
  private:
   struct PendingFrame {
@@ -121,6 +124,7 @@ class FrameIngestor {
   std::condition_variable group_done_;
   std::deque<PendingFrame*> pending_;  // guarded by group_mutex_
   bool committing_ = false;            // guarded by group_mutex_: a caller is committing a group
+  LiveJobs live_;
 };
 
 // Splits a stored frame blob into its colour and depth payloads.

@@ -67,6 +67,13 @@ absl::StatusOr<SessionCounts> Counts(const ServiceDeps& deps, const std::string&
   return deps.store->CountFrames(id);
 }
 
+// The rgbd.v1.Job of a record, with a live job's newest LiveProgress (live_jobs.h).
+v1::Job JobProto(const ServiceDeps& deps, const JobRecord& job) {
+  v1::Job out = ToProto(job);
+  if (auto live = deps.ingestor->live().Progress(job.id)) *out.mutable_live() = *std::move(live);
+  return out;
+}
+
 }  // namespace
 
 std::string ContentTypeFor(const std::string& name) {
@@ -341,6 +348,7 @@ grpc::Status CaptureService::CommitSession(grpc::ServerContext* context,
   RGBD_GRPC_ASSIGN_OR_RETURN(
       auto job, deps_.queue->Enqueue({job_id, session.id, session.owner, session.name, counts.frames}));
   if (job.frames != counts.frames) RGBD_GRPC_RETURN_IF_ERROR(deps_.queue->SetFrames(job_id, counts.frames));
+  if (session.live) deps_.ingestor->live().Changed();  // the following worker learns of the commit
   spdlog::info("session {} committed: job {} with {} frames", session.id, job_id, counts.frames);
   response->set_job_id(job_id);
   return grpc::Status::OK;
@@ -368,7 +376,7 @@ grpc::Status JobsService::GetJob(grpc::ServerContext* context, const v1::GetJobR
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
   RGBD_GRPC_ASSIGN_OR_RETURN(auto job, VisibleJob(deps_, who, request->job_id()));
-  *response = ToProto(job);
+  *response = JobProto(deps_, job);
   return grpc::Status::OK;
 }
 
@@ -382,7 +390,7 @@ grpc::Status JobsService::ListJobs(grpc::ServerContext* context, const v1::ListJ
   }
   RGBD_GRPC_ASSIGN_OR_RETURN(auto jobs,
                              deps_.queue->List(who.owner_filter(), state, ClampLimit(request->limit())));
-  for (const auto& j : jobs) *response->add_jobs() = ToProto(j);
+  for (const auto& j : jobs) *response->add_jobs() = JobProto(deps_, j);
   return grpc::Status::OK;
 }
 
@@ -405,7 +413,7 @@ grpc::Status JobsService::WatchJob(grpc::ServerContext* context, const v1::Watch
   std::string last_sent;
   while (true) {
     uint64_t version = deps_.queue->version();
-    v1::Job proto = ToProto(job);
+    v1::Job proto = JobProto(deps_, job);
     std::string bytes = proto.SerializeAsString();
     if (bytes != last_sent) {
       if (!writer->Write(proto)) return grpc::Status::OK;
@@ -501,6 +509,10 @@ grpc::Status WorkerService::Heartbeat(grpc::ServerContext* context,
                                       v1::HeartbeatResponse* response) {
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_RETURN_IF_ERROR(RequireRole(who, {Role::kWorker, Role::kAdmin}));
+  // Before the queue's heartbeat, which wakes the job's watchers: they then see this progress.
+  if (request->has_live() && deps_.queue->CheckLease(request->job_id(), request->lease_id()).ok()) {
+    deps_.ingestor->live().PutProgress(request->job_id(), request->live());
+  }
   RGBD_GRPC_ASSIGN_OR_RETURN(auto result,
                              deps_.queue->Heartbeat(request->job_id(), request->lease_id(),
                                                     FromProto(*request)));
@@ -526,6 +538,8 @@ grpc::Status WorkerService::FetchFrames(grpc::ServerContext* context,
   std::set<int32_t> sent;
   constexpr int32_t kBatch = 32;
   while (true) {
+    // Read before the scan: a frame stored during the scan changes it, so the wait below returns.
+    const uint64_t seen = deps_.ingestor->live().version();
     int32_t cursor = begin;
     bool sent_any = false;
     while (cursor < end) {
@@ -554,6 +568,8 @@ grpc::Status WorkerService::FetchFrames(grpc::ServerContext* context,
       }
     }
     if (!request->follow()) return grpc::Status::OK;
+    // The next scan starts after the frames sent without a gap (a late frame may fill a gap).
+    while (begin < end && sent.count(begin)) ++begin;
     // Live: keep going until the session is committed and everything stored was sent.
     RGBD_GRPC_ASSIGN_OR_RETURN(session, deps_.store->GetSession(session->id));
     if (session->committed && !sent_any) {
@@ -563,7 +579,9 @@ grpc::Status WorkerService::FetchFrames(grpc::ServerContext* context,
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "canceled");
     if (Draining(deps_)) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is draining");
     RGBD_GRPC_RETURN_IF_ERROR(deps_.queue->CheckLease(request->job_id(), request->lease_id()));
-    if (!sent_any) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    // Nothing new: sleep until a live frame is stored or a session committed (live_jobs.h); the
+    // timeout bounds how late a cancel, a lost lease or a drain is noticed.
+    if (!sent_any) deps_.ingestor->live().WaitForChange(seen, std::chrono::milliseconds(500));
   }
 }
 

@@ -62,6 +62,17 @@ rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_D
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()
+# Live mode (issue 13): live uploads at 30 Hz with previews, a worker killed mid-scan, a client
+# that disconnects and resumes; the real rgbd-server, rgbd-worker and rgbd binaries.
+if(TARGET rgbd_client_sdk AND TARGET rgbd_eval)
+  rgbd_test(live_test SOURCES live_test.cc DEPS rgbd_client_sdk rgbd_eval rgbd_dataset draco::draco
+    nlohmann_json::nlohmann_json LABELS integration e2e TIMEOUT 600)
+  foreach(program IN ITEMS rgbd rgbd-server rgbd-worker)
+    if(TARGET live_test AND TARGET ${program})
+      add_dependencies(live_test ${program})
+    endif()
+  endforeach()
+endif()
 # Service (issues 11, 12): /metrics counters, gRPC health + reflection, /readyz, server-side
 # deadlines, full / unwritable disk. The probe messages (probes/grpc_probes.proto) are generated
 # here, for this test only.

@@ -8,6 +8,6 @@
 namespace rgbd::runner {
 
 // `threads` > 0 overrides the job's thread count.
-JobPipelineFn DefaultJobPipeline(int threads);
+HookedJobPipelineFn DefaultJobPipeline(int threads);
 
 }  // namespace rgbd::runner

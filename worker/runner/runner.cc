@@ -1,17 +1,19 @@
 #include "worker/runner/runner.h"
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <unistd.h>
+#include <xxhash.h>
 
+#include <cmath>
 #include <condition_variable>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <optional>
+#include <sstream>
 #include <thread>
 #include <vector>
-
-#include <fmt/format.h>
-#include <spdlog/spdlog.h>
-#include <xxhash.h>
 
 #include "common/codec/frame_codec.h"
 #include "common/util/status_macros.h"
@@ -52,7 +54,10 @@ class Heartbeater {
  public:
   Heartbeater(const client::Connection& connection, v1::Worker::Stub& stub, const v1::LeaseJobResponse& lease,
               std::chrono::milliseconds period, std::chrono::milliseconds call_timeout)
-      : connection_(connection), stub_(stub), job_id_(lease.job().job_id()), lease_id_(lease.lease_id()),
+      : connection_(connection),
+        stub_(stub),
+        job_id_(lease.job().job_id()),
+        lease_id_(lease.lease_id()),
         call_timeout_(call_timeout) {
     SetPeriod(period, lease.lease_ms());
     configured_period_ = period;
@@ -91,6 +96,12 @@ class Heartbeater {
     }
     stage_fraction_ = std::clamp(stage_fraction, 0.0, 1.0);
     overall_ = std::max(overall_, std::clamp(overall, 0.0, 1.0));
+  }
+
+  // Live jobs: what each heartbeat reports as v1::LiveProgress (called on the heartbeat thread).
+  void SetLive(std::function<v1::LiveProgress()> live) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    live_ = std::move(live);
   }
 
   bool cancel() const { return cancel_.load(); }
@@ -148,6 +159,7 @@ class Heartbeater {
         stage->set_seconds(std::chrono::duration<double>((s.name == stage_ ? Clock::now() : s.last) - s.first).count());
       }
       timeout = std::min(call_timeout_, std::max(period_ * 3, std::chrono::milliseconds(2000)));
+      if (live_) *request.mutable_live() = live_();
     }
     v1::HeartbeatResponse response;
     auto context = connection_.NewContext(timeout);
@@ -193,17 +205,17 @@ class Heartbeater {
   double stage_fraction_ = 0.0;
   double overall_ = 0.0;
   std::vector<Stage> stages_;
+  std::function<v1::LiveProgress()> live_;
   std::atomic<bool> cancel_{false};
   std::atomic<bool> lease_lost_{false};
   std::atomic<int> sent_{0};
   std::thread thread_;
 };
 
+// Uploads `in` as artifact `name`, chunked, with its XXH64 on the last message.
 absl::StatusOr<v1::Artifact> UploadArtifactOnce(const client::Connection& connection, v1::Worker::Stub& stub,
-                                                const v1::LeaseJobResponse& lease, const fs::path& path,
-                                                int chunk_bytes) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::InternalError("cannot read " + path.string());
+                                                const v1::LeaseJobResponse& lease, const std::string& name,
+                                                std::istream& in, int chunk_bytes) {
   auto context = connection.NewContext(std::chrono::milliseconds(0));
   v1::UploadArtifactResponse response;
   auto writer = stub.UploadArtifact(context.get(), &response);
@@ -215,12 +227,12 @@ absl::StatusOr<v1::Artifact> UploadArtifactOnce(const client::Connection& connec
   for (;;) {
     in.read(buffer.data(), chunk_bytes);
     const std::streamsize got = in.gcount();
-    const bool last = got < chunk_bytes || in.peek() == std::ifstream::traits_type::eof();
+    const bool last = got < chunk_bytes || in.peek() == std::istream::traits_type::eof();
     v1::UploadArtifactRequest request;
     if (first) {
       request.set_job_id(lease.job().job_id());
       request.set_lease_id(lease.lease_id());
-      request.set_name(path.filename().string());
+      request.set_name(name);
       first = false;
     }
     if (got > 0) {
@@ -240,15 +252,107 @@ absl::StatusOr<v1::Artifact> UploadArtifactOnce(const client::Connection& connec
   return response.artifact();
 }
 
+// An artifact's content: a file the pipeline wrote, or bytes in memory (previews).
+struct ArtifactContent {
+  std::string name;
+  std::optional<fs::path> path;
+  std::string bytes;
+};
+
+// Uploads one artifact, retrying transient failures (the server restarting) while the lease may
+// be live.
+absl::Status UploadArtifact(const client::Connection& connection, v1::Worker::Stub& stub,
+                            const v1::LeaseJobResponse& lease, const ArtifactContent& content,
+                            const RunnerOptions& options, Heartbeater& heartbeater) {
+  client::Backoff backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
+  for (int attempt = 0;; ++attempt) {
+    std::ifstream file;
+    std::istringstream memory;
+    std::istream* in = &memory;
+    if (content.path) {
+      file.open(*content.path, std::ios::binary);
+      if (!file) return absl::InternalError("cannot read " + content.path->string());
+      in = &file;
+    } else {
+      memory.str(content.bytes);
+    }
+    auto artifact = UploadArtifactOnce(connection, stub, lease, content.name, *in, options.upload_chunk_bytes);
+    if (artifact.ok()) return absl::OkStatus();
+    if (!client::IsTransient(artifact.status()) || (attempt >= options.max_retries && !heartbeater.LeaseMayBeLive())) {
+      return artifact.status();
+    }
+    std::this_thread::sleep_for(backoff.Next());
+  }
+}
+
+// Uploads one preview (on the pipeline's preview thread, one at a time): the trajectory, the mesh,
+// then preview.json (sequence, frames, timestamp), so whoever reads preview.json finds the mesh and
+// trajectory of that sequence or a newer one. The server replaces artifacts of the same name.
+absl::Status UploadPreview(const PipelinePreview& preview,
+                           const std::function<absl::Status(const ArtifactContent&)>& upload) {
+  RETURN_IF_ERROR(upload({"preview_trajectory.txt", std::nullopt, preview.trajectory_tum}));
+  if (!preview.mesh_drc.empty()) RETURN_IF_ERROR(upload({"preview_mesh.drc", std::nullopt, preview.mesh_drc}));
+  const nlohmann::json index = {{"sequence", preview.sequence},
+                                {"frames_processed", preview.frames_processed},
+                                {"newest_frame_timestamp", preview.newest_frame_timestamp}};
+  return upload({"preview.json", std::nullopt, index.dump()});
+}
+
+// p-th quantile (0..1) of `values` (nearest rank); 0 when empty.
+double Quantile(std::vector<double> values, double p) {
+  if (values.empty()) return 0.0;
+  std::sort(values.begin(), values.end());
+  const size_t rank = static_cast<size_t>(std::ceil(p * static_cast<double>(values.size())));
+  return values[std::clamp<size_t>(rank, 1, values.size()) - 1];
+}
+
+int64_t SteadyMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now().time_since_epoch()).count();
+}
+
+v1::LiveProgress LiveProgressOf(const LiveSourceStats& stats, int preview_sequence) {
+  v1::LiveProgress live;
+  live.set_frames_received(stats.frames_received);
+  live.set_frames_processed(stats.frames_processed);
+  live.set_newest_frame_index(stats.newest_processed_index);
+  live.set_newest_frame_timestamp(stats.newest_processed_timestamp);
+  live.set_lag_seconds(stats.lag_seconds);
+  live.set_max_lag_seconds(stats.max_lag_seconds);
+  live.set_preview_sequence(preview_sequence);
+  live.set_sequence_complete(stats.complete);
+  return live;
+}
+
+// report.json's "live" object: how far behind the capture the worker ran, per frame (seconds from
+// a frame's arrival at the worker to its tracking), and the previews it published.
+nlohmann::json LiveReport(const SessionFrameSource& frames, int previews) {
+  const std::vector<double> lag = frames.Latencies();
+  return {{"frames_processed", lag.size()},   {"lag_p50_s", Quantile(lag, 0.5)}, {"lag_p90_s", Quantile(lag, 0.9)},
+          {"lag_p99_s", Quantile(lag, 0.99)}, {"lag_max_s", Quantile(lag, 1.0)}, {"previews", previews}};
+}
+
+absl::Status WriteReport(const fs::path& path, const nlohmann::json& report) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << report.dump(2) << "\n";
+  out.close();
+  if (!out) return absl::InternalError("cannot write " + path.string());
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 const char* JobOutcomeName(JobOutcome outcome) {
   switch (outcome) {
-    case JobOutcome::kSucceeded: return "succeeded";
-    case JobOutcome::kFailed: return "failed";
-    case JobOutcome::kCanceled: return "canceled";
-    case JobOutcome::kLeaseLost: return "lease_lost";
-    case JobOutcome::kAbandoned: return "abandoned";
+    case JobOutcome::kSucceeded:
+      return "succeeded";
+    case JobOutcome::kFailed:
+      return "failed";
+    case JobOutcome::kCanceled:
+      return "canceled";
+    case JobOutcome::kLeaseLost:
+      return "lease_lost";
+    case JobOutcome::kAbandoned:
+      return "abandoned";
   }
   return "unknown";
 }
@@ -264,10 +368,22 @@ bool RunnerOptions::Check(std::string* why) const {
     *why = "lease wait, heartbeat period, chunk size, drain time or retries out of range";
     return false;
   }
+  if (!(preview_interval_s >= 0) || live_idle_timeout.count() < 0) {
+    *why = "preview interval and live idle timeout must be >= 0";
+    return false;
+  }
   return true;
 }
 
-Runner::Runner(RunnerOptions options, JobPipelineFn pipeline) : options_(std::move(options)), pipeline_(std::move(pipeline)) {
+Runner::Runner(RunnerOptions options, JobPipelineFn pipeline)
+    : Runner(std::move(options),
+             [pipeline = std::move(pipeline)](FrameSource& source, const std::string& options_json,
+                                              const std::string& output_dir, const JobHooks& hooks) {
+               return pipeline(source, options_json, output_dir, hooks.progress);
+             }) {}
+
+Runner::Runner(RunnerOptions options, HookedJobPipelineFn pipeline)
+    : options_(std::move(options)), pipeline_(std::move(pipeline)) {
   if (options_.worker_id.empty()) options_.worker_id = DefaultWorkerId();
   if (options_.scratch_dir.empty()) options_.scratch_dir = (fs::temp_directory_path() / "rgbd-worker").string();
   std::string why;
@@ -335,14 +451,15 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
   fs::remove_all(scratch, ec);
 
   Heartbeater heartbeater(connection, *stub, lease, options_.heartbeat_period, options_.call_timeout);
-  std::optional<Clock::time_point> stop_seen;
+  // Called from the pipeline's threads and the frame source's waits, hence atomic.
+  std::atomic<int64_t> stop_seen_ms{-1};  // when the stop request was first seen (steady ms)
   auto must_stop = [&] {
     if (heartbeater.cancel() || heartbeater.lease_lost()) return true;
-    if (stop.load()) {
-      if (!stop_seen) stop_seen = Clock::now();
-      return SecondsSince(*stop_seen) > options_.drain_seconds;
-    }
-    return false;
+    if (!stop.load()) return false;
+    const int64_t now = SteadyMs();
+    int64_t unset = -1;
+    stop_seen_ms.compare_exchange_strong(unset, now);
+    return (now - stop_seen_ms.load()) / 1000.0 > options_.drain_seconds;
   };
   auto fail = [&](const std::string& error, bool retryable) {
     report.outcome = JobOutcome::kFailed;
@@ -353,21 +470,57 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
   absl::Status status;
   nlohmann::json result_report;
   heartbeater.Update("fetch", 0.0, 0.0);
-  auto source = SessionFrameSource::Fetch(connection, lease, (scratch / "session").string(), options_.max_retries);
+  SessionSourceOptions source_options;
+  source_options.max_retries = options_.max_retries;
+  source_options.live_idle_timeout = options_.live_idle_timeout;
+  source_options.stop = must_stop;
+  auto source = SessionFrameSource::Open(connection, lease, (scratch / "session").string(), source_options);
   if (!source.ok()) {
     status = source.status();
   } else {
-    report.frames = static_cast<int>((*source)->size());
+    SessionFrameSource& frames = **source;
+    report.live = frames.live();
     heartbeater.Update("fetch", 1.0, 0.0);
-    ProgressCallback progress = [&](const std::string& stage, double stage_fraction, double overall) {
+    // Previews: the pipeline skips one while the previous is still uploading, so a slow upload
+    // never holds the tracking back.
+    std::atomic<int> preview_sequence{0};
+    std::atomic<int> previews{0};
+    if (frames.live()) heartbeater.SetLive([&] { return LiveProgressOf(frames.Stats(), preview_sequence.load()); });
+    JobHooks hooks;
+    hooks.live = frames.live();
+    hooks.preview_interval_s = frames.live() ? options_.preview_interval_s : 0.0;
+    hooks.progress = [&](const std::string& stage, double stage_fraction, double overall) {
       heartbeater.Update(stage, stage_fraction, overall);
       return !must_stop();
     };
-    auto ran = pipeline_(**source, lease.session().pipeline_options_json(), output.string(), progress);
+    hooks.frame_tracked = [&](size_t frames_processed, double) { frames.MarkProcessed(frames_processed); };
+    hooks.preview = [&](const PipelinePreview& preview) {
+      const absl::Status uploaded = UploadPreview(preview, [&](const ArtifactContent& content) {
+        return UploadArtifact(connection, *stub, lease, content, options_, heartbeater);
+      });
+      if (uploaded.ok()) {
+        preview_sequence = preview.sequence;
+        ++previews;
+      } else {
+        spdlog::warn("job {}: preview {} not uploaded: {}", report.job_id, preview.sequence,
+                     std::string(uploaded.message()));
+      }
+    };
+    auto ran = pipeline_(frames, lease.session().pipeline_options_json(), output.string(), hooks);
+    report.previews = previews.load();
+    report.frames = static_cast<int>(frames.size());
     if (ran.ok()) {
       result_report = *std::move(ran);
+      if (frames.live()) {
+        result_report["live"] = LiveReport(frames, previews.load());
+        status = WriteReport(output / "report.json", result_report);
+      }
     } else {
       status = ran.status();
+    }
+    if (frames.live()) {
+      heartbeater.SendOnce();  // the final frames processed and lag
+      heartbeater.SetLive(nullptr);
     }
   }
 
@@ -398,21 +551,9 @@ JobReport Runner::RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bo
     absl::Status upload_status;
     for (size_t i = 0; i < files.size() && upload_status.ok() && !heartbeater.cancel() && !heartbeater.lease_lost();
          ++i) {
-      client::Backoff backoff(std::chrono::milliseconds(200), std::chrono::milliseconds(5000));
-      for (int attempt = 0;; ++attempt) {
-        auto artifact = UploadArtifactOnce(connection, *stub, lease, files[i], options_.upload_chunk_bytes);
-        if (artifact.ok()) {
-          ++report.artifacts;
-          break;
-        }
-        // Transient failures (the server restarting) are retried while the lease may be live.
-        if (!client::IsTransient(artifact.status()) ||
-            (attempt >= options_.max_retries && !heartbeater.LeaseMayBeLive())) {
-          upload_status = artifact.status();
-          break;
-        }
-        std::this_thread::sleep_for(backoff.Next());
-      }
+      upload_status =
+          UploadArtifact(connection, *stub, lease, {files[i].filename().string(), files[i], ""}, options_, heartbeater);
+      if (upload_status.ok()) ++report.artifacts;
       heartbeater.Update("upload", static_cast<double>(i + 1) / files.size(), 1.0);
     }
     if (heartbeater.cancel()) {

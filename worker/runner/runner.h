@@ -10,6 +10,12 @@
 // heartbeat answers `cancel` or `lease_lost`, the progress callback returns false and the pipeline
 // stops at its next check; nothing is uploaded then.
 //
+// Live jobs (issue 13, docs/live.md): the session's frames are followed while the pipeline runs
+// (SessionFrameSource), each heartbeat carries a v1::LiveProgress (frames received and processed,
+// lag), and the pipeline's previews are uploaded as preview_trajectory.txt, preview_mesh.drc and
+// preview.json (their sequence number) from the pipeline's preview thread. report.json gains a
+// "live" object with the per-frame lag distribution.
+//
 // A job's own error (a bad scan, a pipeline failure) fails that job, never the worker: only a
 // refused token ends Run with an error. Stop (e.g. SIGTERM): no new lease; the current job gets
 // `drain_seconds` to finish, then it is abandoned (failed as retryable, so it is leased again).
@@ -18,10 +24,9 @@
 #include <atomic>
 #include <chrono>
 #include <functional>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
-
-#include <nlohmann/json.hpp>
 
 #include "absl/status/statusor.h"
 #include "client/sdk/channel.h"
@@ -31,17 +36,23 @@
 namespace rgbd::runner {
 
 struct RunnerOptions {
-  client::ChannelOptions channel;       // server, token, TLS
-  std::string worker_id;                // lease owner name; empty = "<hostname>-<pid>"
-  std::string scratch_dir;              // per-job folders are made (and removed) here; empty = system temp
-  int threads = 0;                      // pipeline threads; 0 = hardware concurrency
-  int lease_wait_ms = 5000;             // long-poll of one LeaseJob call
+  client::ChannelOptions channel;  // server, token, TLS
+  std::string worker_id;           // lease owner name; empty = "<hostname>-<pid>"
+  std::string scratch_dir;         // per-job folders are made (and removed) here; empty = system temp
+  int threads = 0;                 // pipeline threads; 0 = hardware concurrency
+  int lease_wait_ms = 5000;        // long-poll of one LeaseJob call
   std::chrono::milliseconds heartbeat_period{1000};
-  int upload_chunk_bytes = 1 << 20;     // artifact chunk size
+  int upload_chunk_bytes = 1 << 20;  // artifact chunk size
   std::chrono::milliseconds call_timeout{30000};
-  double drain_seconds = 30.0;          // after a stop request, time the current job gets to finish
-  int max_retries = 5;                  // per transfer (frames, artifacts), on transient errors
-  bool keep_scratch = false;            // keep the per-job folders (debugging)
+  double drain_seconds = 30.0;  // after a stop request, time the current job gets to finish
+  int max_retries = 5;          // per transfer (frames, artifacts), on transient errors
+  bool keep_scratch = false;    // keep the per-job folders (debugging)
+  // Live jobs: a preview every this many seconds unless the job's options set
+  // preview_interval_s; 0 = none.
+  double preview_interval_s = 2.0;
+  // Live jobs: how long to wait for the next frame of an uncommitted session (the capture client
+  // disconnected) before the job fails; 0 = forever.
+  std::chrono::milliseconds live_idle_timeout{std::chrono::minutes(2)};
 
   bool Check(std::string* why) const;
 };
@@ -51,9 +62,19 @@ struct RunnerOptions {
 // returns false when the job must stop. A status of kInvalidArgument, kFailedPrecondition,
 // kOutOfRange, kNotFound, kDataLoss or kUnimplemented means the scan itself is bad (not retried);
 // any other error is treated as transient.
-using JobPipelineFn = std::function<absl::StatusOr<nlohmann::json>(
-    FrameSource& source, const std::string& options_json, const std::string& output_dir,
-    const ProgressCallback& progress)>;
+using JobPipelineFn =
+    std::function<absl::StatusOr<nlohmann::json>(FrameSource& source, const std::string& options_json,
+                                                 const std::string& output_dir, const ProgressCallback& progress)>;
+
+// What a job's pipeline gets besides its frames and options: the pipeline's hooks (progress,
+// frames tracked, previews) and whether the session is live.
+struct JobHooks : PipelineHooks {
+  bool live = false;                // the session is live (still growing when the job starts)
+  double preview_interval_s = 0.0;  // default preview interval (the job's options may override it)
+};
+// A JobPipelineFn that also produces previews (DefaultJobPipeline).
+using HookedJobPipelineFn = std::function<absl::StatusOr<nlohmann::json>(
+    FrameSource& source, const std::string& options_json, const std::string& output_dir, const JobHooks& hooks)>;
 
 enum class JobOutcome { kSucceeded, kFailed, kCanceled, kLeaseLost, kAbandoned };
 const char* JobOutcomeName(JobOutcome outcome);
@@ -61,16 +82,20 @@ const char* JobOutcomeName(JobOutcome outcome);
 struct JobReport {
   std::string job_id;
   JobOutcome outcome = JobOutcome::kFailed;
-  std::string error;          // why it failed (empty on success)
-  bool retryable = false;     // as sent with FailJob
+  std::string error;       // why it failed (empty on success)
+  bool retryable = false;  // as sent with FailJob
   int frames = 0;
   int artifacts = 0;
   int heartbeats = 0;
   double seconds = 0.0;
+  bool live = false;
+  int previews = 0;  // previews uploaded (live jobs)
 };
 
 class Runner {
  public:
+  Runner(RunnerOptions options, HookedJobPipelineFn pipeline);
+  // A pipeline without previews (tests' stand-ins).
   Runner(RunnerOptions options, JobPipelineFn pipeline);
 
   // Leases and runs jobs until `stop` becomes true. Returns OK after a clean stop, or the error
@@ -87,7 +112,7 @@ class Runner {
   JobReport RunJob(const v1::LeaseJobResponse& lease, const std::atomic<bool>& stop);
 
   RunnerOptions options_;
-  JobPipelineFn pipeline_;
+  HookedJobPipelineFn pipeline_;
   std::optional<client::Connection> connection_;
   absl::Status connection_status_;
   int jobs_run_ = 0;

@@ -4,13 +4,17 @@
 //
 // The token comes from the URL fragment (#token=...; kept in sessionStorage for reloads) and goes
 // to the API as "Authorization: Bearer ...". window.viewerState tells a test when the page is done:
-// {ready, error, vertices, triangles, mesh}.
+// {ready, error, vertices, triangles, mesh, preview}.
+//
+// A running live job (issue 13) shows its newest preview (preview_mesh.drc and
+// preview_trajectory.txt) and replaces it whenever the job's live.preview_sequence grows; the page
+// polls the job every 2 s and shows the final mesh once the job has succeeded.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 
-const state = { ready: false, error: null, vertices: 0, triangles: 0, mesh: null };
+const state = { ready: false, error: null, vertices: 0, triangles: 0, mesh: null, preview: 0 };
 window.viewerState = state;
 
 const jobId = decodeURIComponent(location.pathname.split('/').filter(Boolean).pop() || '');
@@ -183,6 +187,26 @@ function trajectoryLine(text, colour) {
 // ---- the job -----------------------------------------------------------------------------------
 let artifacts = new Set();
 
+// A live job's newest preview in place of the previous one; errors (a preview replaced while it
+// was read) wait for the next poll.
+const preview = new THREE.Group();
+world.add(preview);
+async function showPreview(job) {
+  const live = job.live || {};
+  if (!(live.preview_sequence > state.preview)) return;
+  try {
+    const mesh = await loadDrc('preview_mesh.drc');
+    const line = trajectoryLine(await getText(api + '/artifacts/preview_trajectory.txt'), 0xffd050);
+    const first = state.preview === 0;
+    preview.clear();
+    preview.add(mesh, line);
+    if (first) frame(mesh);
+    state.preview = live.preview_sequence;
+  } catch (e) {
+    console.warn('viewer: preview: ' + e.message);
+  }
+}
+
 async function main() {
   if (!jobId) return fail('no job id in the URL');
   let job;
@@ -192,10 +216,15 @@ async function main() {
     return fail(e.message + (token ? '' : ' (no token: open /viewer/JOB#token=YOUR_TOKEN)'));
   }
   if (job.state !== 'succeeded') {
-    setStatus('job is ' + job.state + (job.stage ? ' (' + job.stage + ')' : '') + '; waiting...');
+    const live = job.live;
+    setStatus('job is ' + job.state + (job.stage ? ' (' + job.stage + ')' : '') +
+              (live ? '; live: ' + live.frames_processed + '/' + live.frames_received + ' frames, lag ' +
+                      live.lag_seconds.toFixed(1) + ' s, preview ' + live.preview_sequence : '') + '; waiting...');
+    if (job.state === 'running') await showPreview(job);
     setTimeout(main, 2000);
     return;
   }
+  world.remove(preview);
   const list = await getJson(api + '/artifacts');
   artifacts = new Set(list.artifacts.map((a) => a.name));
   document.getElementById('show-depth').disabled = !artifacts.has('mesh_depth_only.drc');
