@@ -146,6 +146,9 @@ grpc::Status FakeServer::CommitSession(grpc::ServerContext* context, const v1::C
 
 grpc::Status FakeServer::GetJob(grpc::ServerContext* context, const v1::GetJobRequest* request, v1::Job* response) {
   if (grpc::Status s = CheckToken(context); !s.ok()) return s;
+  for (int waited = 0; waited < get_job_delay_ms && !context->IsCancelled(); waited += 10) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   std::lock_guard<std::mutex> lock(mutex);
   auto it = jobs.find(request->job_id());
   if (it == jobs.end()) return grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown job");

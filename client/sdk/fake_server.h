@@ -24,6 +24,7 @@ class FakeServer final : public v1::Capture::Service, public v1::Jobs::Service {
   std::atomic<int> drop_stream_after{-1};   // end a frame stream with UNAVAILABLE after this many frames (once)
   std::atomic<int> drop_fetch_after_chunks{-1};  // end an artifact stream after this many chunks (once)
   std::atomic<int> chunk_size{1000};
+  std::atomic<int> get_job_delay_ms{0};     // GetJob answers this late (or when the call is cancelled)
   std::string required_token = "secret";
 
   // Observations.

@@ -144,6 +144,16 @@ TEST_F(JobsTest, GetListCancel) {
   EXPECT_TRUE(none->empty());
 }
 
+// Unary calls carry a deadline (issue 11): a server that does not answer is DEADLINE_EXCEEDED
+// after the client's call_timeout, not a hang.
+TEST_F(JobsTest, UnaryCallsEndAtTheirDeadline) {
+  server_.get_job_delay_ms = 30'000;
+  JobsClient quick(*connection_, std::chrono::milliseconds(200));
+  EXPECT_EQ(quick.GetJob("j1").status().code(), absl::StatusCode::kDeadlineExceeded);
+  server_.get_job_delay_ms = 0;
+  EXPECT_TRUE(quick.GetJob("j1").ok());
+}
+
 TEST(ConvertTest, CalibrationRoundTrips) {
   RgbdCalibration calibration;
   calibration.color.fx = 517.3;
