@@ -2,8 +2,9 @@
 # Runs every libFuzzer target for SECONDS on its committed seed corpus, from the repository root:
 #   server/fuzz/run_fuzzers.sh BUILD_DIR [SECONDS] [NAME...]   (default 60 s, every fuzzer)
 # Fuzzers and corpora: the service's (server/fuzz/corpus/NAME), the Redwood / 7-Scenes readers
-# (common/dataset/fuzz/corpus/dataset_layouts) and the colour decoder
-# (common/codec/fuzz/corpus/color_decode). New inputs go to a scratch corpus (the committed one
+# (common/dataset/fuzz/corpus/dataset_layouts), the colour decoder
+# (common/codec/fuzz/corpus/color_decode) and the depth decoders (codec_fuzzer,
+# common/codec/fuzz/corpus/codec). New inputs go to a scratch corpus (the committed one
 # stays as it is); a crash leaves its input as BUILD_DIR/fuzz/crash-* and makes the script exit
 # non-zero. This is the bounded command the CI stage runs (tests/run_all.sh; build:
 # server/fuzz/CMakeLists.txt).
@@ -16,10 +17,11 @@ corpus_of() {
   case "$1" in
     dataset_layouts) echo "$root/common/dataset/fuzz/corpus/dataset_layouts" ;;
     color_decode) echo "$root/common/codec/fuzz/corpus/color_decode" ;;
+    codec) echo "$root/common/codec/fuzz/corpus/codec" ;;
     *) echo "$root/server/fuzz/corpus/$1" ;;
   esac
 }
-names=${*:-proto_request http_request calibration dataset_lists dataset_layouts color_decode}
+names=${*:-proto_request http_request calibration dataset_lists dataset_layouts color_decode codec}
 status=0
 for name in $names; do
   bin="$build/fuzz/${name}_fuzzer"

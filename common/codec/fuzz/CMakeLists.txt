@@ -1,5 +1,8 @@
-# libFuzzer targets (clang only; see common/codec/CMakeLists.txt, RGBD_BUILD_FUZZERS).
+# libFuzzer targets (clang only; see common/codec/CMakeLists.txt, RGBD_BUILD_FUZZERS), run by
+# server/fuzz/run_fuzzers.sh. codec_fuzzer's seed corpus (corpus/codec) is its own 60 s run from
+# nothing, minimised with -merge=1.
 add_executable(codec_fuzzer depth_decode_fuzzer.cc)
+set_target_properties(codec_fuzzer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
 target_compile_options(codec_fuzzer PRIVATE -fsanitize=fuzzer,address,undefined)
 target_link_options(codec_fuzzer PRIVATE -fsanitize=fuzzer,address,undefined)
 target_link_libraries(codec_fuzzer PRIVATE rgbd_codec)
