@@ -16,6 +16,8 @@ PKGS=(
   python3-grpcio python3-protobuf python3-xxhash chromium
   # deploy/deploy_test.py parses the Kubernetes, KEDA and compose YAML files.
   python3-yaml
+  # tests/run_all.sh's fuzz stage: clang with libFuzzer and the sanitizer runtimes.
+  clang libclang-rt-14-dev
 )
 # npm fetches the pinned three.js at configure time (server/api/viewer) and playwright-core for
 # the browser test; the machine image may bring its own Node.js with npm, else Debian's.

@@ -1,14 +1,77 @@
 #!/usr/bin/env bash
-# The whole test suite from a fresh Debian 12 machine, as root: installs what is missing, builds
-# (Release, Ninja, into build/) and runs every test with ctest. This is what .ci/run calls.
-#   bash tests/run_all.sh            # everything
-#   BUILD_DIR=build-asan CMAKE_ARGS="-DRGBD_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug" bash tests/run_all.sh
+# The whole test suite from a fresh Debian 12 machine, as root: installs what is missing, then
+# three stages (this is what .ci/run calls):
+#   1. Release build into build/ and every test with ctest.
+#   2. AddressSanitizer + UBSan: a Debug build with -DRGBD_SANITIZE=ON into build-asan/ of the unit
+#      tests only (the tests without a label; the integration, e2e, python, browser and deploy
+#      labels start the real programs and stay in stage 1), run with ctest; two are excluded,
+#      see SANITIZE_EXCLUDE.
+#   3. Fuzzing: a clang build of the libFuzzer targets into build-fuzz/ (server/fuzz/CMakeLists.txt),
+#      each run FUZZ_SECONDS (default 20) on its committed corpus (server/fuzz/run_fuzzers.sh).
+# Environment: BUILD_DIR, ASAN_BUILD_DIR, FUZZ_BUILD_DIR (build folders), JOBS, CMAKE_ARGS (stage 1),
+# FUZZ_SECONDS, STAGES (default "release sanitize fuzz"; e.g. STAGES=release runs stage 1 only).
+#   bash tests/run_all.sh
+#   BUILD_DIR=build-asan CMAKE_ARGS="-DRGBD_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug" STAGES=release bash tests/run_all.sh
+# Measured stage costs (CPU time, 2-core VM): docs/operations.md, "CI".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/install-deps.sh
 BUILD_DIR=${BUILD_DIR:-build}
+ASAN_BUILD_DIR=${ASAN_BUILD_DIR:-build-asan}
+FUZZ_BUILD_DIR=${FUZZ_BUILD_DIR:-build-fuzz}
 JOBS=${JOBS:-$(nproc)}
-cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
-cmake --build "$BUILD_DIR" -j "$JOBS"
-cd "$BUILD_DIR"
-ctest --output-on-failure -j "$JOBS" --timeout 900
+FUZZ_SECONDS=${FUZZ_SECONDS:-20}
+STAGES=${STAGES:-release sanitize fuzz}
+
+# The pinned three.js the viewer embeds is fetched once (stage 1) and reused by the other builds.
+reuse_three() {
+  local tgz
+  for tgz in "$BUILD_DIR"/_deps/npm/three-*.tgz; do
+    if [ -f "$tgz" ]; then export RGBD_THREE_TGZ="$PWD/$tgz"; fi
+  done
+}
+
+# Unit tests under the sanitizers. Excluded, each for a reason outside this stage's reach:
+#   worker/pipeline/pipeline_test: the whole pipeline on TUM frames; under ASan in Debug it runs
+#     for many minutes (it passes in stage 1, Release).
+#   worker/calibration/camera_calibration_test: ASan reports a bad free inside ceres::Covariance
+#     (libceres, not instrumented, freeing memory our instrumented code allocated) in the
+#     calibration's standard deviations (worker/calibration/camera_calibration.cc); not our bug.
+SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
+SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/camera_calibration_test)$'
+
+stage_release() {
+  cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
+  cmake --build "$BUILD_DIR" -j "$JOBS"
+  ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900
+}
+
+stage_sanitize() {
+  reuse_three
+  cmake -S . -B "$ASAN_BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRGBD_SANITIZE=ON \
+    -DRGBD_BUILD_BENCHMARKS=OFF
+  # Only the test binaries this stage runs (ctest -N lists them; a test's target is its name).
+  local targets
+  targets=$(ctest --test-dir "$ASAN_BUILD_DIR" -N -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE" |
+            sed -n 's/^ *Test *#[0-9]*: *//p' | xargs -n1 basename)
+  # shellcheck disable=SC2086
+  cmake --build "$ASAN_BUILD_DIR" -j "$JOBS" --target $targets
+  ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    ctest --test-dir "$ASAN_BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900 \
+      -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE"
+}
+
+stage_fuzz() {
+  reuse_three
+  cmake -S . -B "$FUZZ_BUILD_DIR" -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+    -DCMAKE_BUILD_TYPE=RelWithDebInfo -DRGBD_BUILD_FUZZERS=ON -DRGBD_BUILD_TESTS=OFF \
+    -DRGBD_BUILD_BENCHMARKS=OFF -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined"
+  cmake --build "$FUZZ_BUILD_DIR" -j "$JOBS" --target proto_request_fuzzer http_request_fuzzer \
+    calibration_fuzzer dataset_lists_fuzzer dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
+  sh server/fuzz/run_fuzzers.sh "$FUZZ_BUILD_DIR" "$FUZZ_SECONDS"
+}
+
+for stage in $STAGES; do
+  echo "=== stage: $stage ($(date -u +%H:%M:%S))"
+  "stage_$stage"
+done
