@@ -1,5 +1,7 @@
 #include "worker/dense/dense_enhancement.h"
 
+#include <time.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -25,6 +27,13 @@ constexpr double kSensorSigmaAt1m = 1.43e-3;
 
 double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+// CPU seconds of the calling thread / of the whole process (not wall time: the machine is shared).
+double CpuSeconds(clockid_t clock) {
+  timespec now{};
+  clock_gettime(clock, &now);
+  return now.tv_sec + 1e-9 * now.tv_nsec;
 }
 
 // Calls work(item, thread) for item in [0, count) on `threads` std::threads
@@ -109,10 +118,11 @@ std::string DenseStats::BriefReport() const {
       "consistent %d, fused near %d far %d, far mesh %d "
       "vertices, RGB range %.2f m; views %.2f s, matching "
       "%.2f s (%.2f s CPU per key frame, %.0f planes), "
-      "consistency %.2f s, fusion %.2f s",
+      "consistency %.2f s, fusion %.2f s, %.1f s CPU in all",
       key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
       consistent_pixels, near_pixels_fused, far_pixels_fused, far_vertices, rgb_max_range_m, seconds_views,
-      seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency, seconds_fusion);
+      seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency, seconds_fusion,
+      cpu_seconds);
 }
 
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
@@ -242,6 +252,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError("DenseOptions: " + why);
   const auto start = std::chrono::steady_clock::now();
+  const double process_cpu_start = CpuSeconds(CLOCK_PROCESS_CPUTIME_ID);
   const int count = static_cast<int>(key_frames.size());
   DenseResult result;
   result.stats.key_frames = count;
@@ -281,7 +292,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   const auto matching_start = std::chrono::steady_clock::now();
   ParallelFor(count, options.threads, [&](int i, int thread) {
     if (static_cast<int>(neighbours[i].size()) < required) return;
-    const auto t0 = std::chrono::steady_clock::now();
+    const double t0 = CpuSeconds(CLOCK_THREAD_CPUTIME_ID);
     std::vector<DenseView> moved;
     moved.reserve(neighbours[i].size());
     for (int n : neighbours[i]) {
@@ -310,7 +321,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     } else {
       statuses[i] = map.status();
     }
-    cpu_seconds[i] = Seconds(t0);
+    cpu_seconds[i] = CpuSeconds(CLOCK_THREAD_CPUTIME_ID) - t0;
   });
   for (const absl::Status& status : statuses) RETURN_IF_ERROR(status);
   result.stats.seconds_matching = Seconds(matching_start);
@@ -484,6 +495,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   }
   result.stats.far_vertices = result.far_mesh.num_vertices();
   result.stats.seconds_fusion = Seconds(fusion_start);
+  result.stats.cpu_seconds = CpuSeconds(CLOCK_PROCESS_CPUTIME_ID) - process_cpu_start;
   if (options.keep_depth_maps) result.depth_maps = std::move(maps);
   return result;
 }

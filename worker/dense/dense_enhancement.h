@@ -13,18 +13,22 @@
 //  2b. Optionally (refine_poses), each neighbour's pose relative to the reference is refined by
 //     direct photometric alignment through the reference's sensor depth (pose_refinement.h).
 //  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the sensor's depth
-//     bounding the search where it exists; per-pixel uncertainty sigma_z = z^2 sigma_px / (f b).
+//     bounding the search where it exists; per pixel a uniqueness ratio and a predicted sigma_z
+//     (the stereo error model of plane_sweep.h: epipolar gradient energy, ZNCC residual, disparity
+//     rate). With rolling_shutter_readout_s and a key frame's angular_velocity, each image's rows
+//     are first rotated to the middle row's time.
 //  4. Geometric consistency. A reference depth survives when at least min_consistent_views - 1
 //     neighbours' depth maps agree: the point, moved into the neighbour, has depth z_n' and the
 //     neighbour's map has z_n at the projected pixel with
 //       |z_n' - z_n| <= consistency_sigmas * sqrt(sigma_r^2 + sigma_n^2) + consistency_floor * z_n.
 //     The surviving depth is the inverse-variance mean of the agreeing depths (in the reference
-//     frame), its sigma 1 / sqrt(sum of the inverse variances).
+//     frame), its sigma 1 / sqrt(sum of the inverse variances). It is kept only when its match is
+//     unique (cost_ratio <= max_cost_ratio) and sigma_z / z <= max_relative_sigma (the gates).
 //  5. Fusion, never over good depth. A pixel's RGB depth is used only where the sensor has no
 //     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the depth model, ray-cast
 //     from the key frame, shows no surface there, AND no sensor-measured pixel lies within a ZNCC
-//     window of it (sensor_edge_guard: foreground fattening at depth edges), and
-//     sigma_z / z <= max_relative_sigma. Such pixels nearer than sensor_depth_max - near_margin
+//     window of it (sensor_edge_guard: foreground fattening at depth edges). Such pixels nearer
+//     than sensor_depth_max - near_margin
 //     are integrated into the depth model's TSDF (`depth_model`) with the per-pixel weight
 //     min(near_weight_max, (sigma_sensor(z) / sigma_z)^2), sigma_sensor = 1.43e-3 z^2 (Khoshelham
 //     & Elberink's Kinect model; a sensor pixel has weight 1). The rest (far geometry the 1 cm
@@ -130,7 +134,8 @@ struct DenseStats {
   double seconds_matching = 0.0;
   double seconds_consistency = 0.0;
   double seconds_fusion = 0.0;
-  double matching_cpu_seconds_per_key_frame = 0.0;  // one thread's time per reference
+  double matching_cpu_seconds_per_key_frame = 0.0;  // CPU of one reference's refinement + sweep
+  double cpu_seconds = 0.0;                         // process CPU during RunDenseEnhancement (all threads, all steps)
   double mean_planes = 0.0;
   std::string BriefReport() const;
 };

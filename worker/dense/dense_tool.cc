@@ -237,10 +237,12 @@ int main(int argc, char** argv) {
   app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");
   app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
   app.add_option("--max-relative-sigma", max_relative_sigma, "RGB depths with sigma_z / z above are not fused");
-  double readout = defaults.rolling_shutter_readout_s;
+  double readout = 0.02;  // Kinect v1 colour camera (docs/dense.md: chosen on fr1/rpy from 0, 20, 33 ms)
   app.add_option("--rolling-shutter", readout, "colour camera readout time, first to last row (seconds; 0 = off)");
   app.add_option("--max-cost-ratio", max_cost_ratio, "uniqueness gate: best / second-best minimum cost");
   app.add_option("--disparity-sigma-px", disparity_sigma_px, "floor of the disparity error model (pixels)");
+  int far_min_triangles = static_cast<int>(defaults.far_min_triangles);
+  app.add_option("--far-min-triangles", far_min_triangles, "far mesh pieces smaller than this are removed");
   app.add_option("--far-voxel", far_voxel, "voxel of the coarse TSDF for far geometry (metres)");
   app.add_flag("--no-depth-sync", no_sync,
                "treat depth and colour as simultaneous (default: the depth is moved to the colour time by the poses)");
@@ -343,6 +345,7 @@ int main(int argc, char** argv) {
   options.rolling_shutter_readout_s = readout;
   options.sweep.disparity_sigma_px = disparity_sigma_px;
   options.far_voxel_size = far_voxel;
+  options.far_min_triangles = static_cast<size_t>(std::max(0, far_min_triangles));
   options.pose_refinement.max_rotation_deg = max_refine_deg;
   options.threads = threads;
   options.sensor_depth_max = sensor_max;
@@ -500,6 +503,8 @@ int main(int argc, char** argv) {
         {"rgb_max_range_m", s.rgb_max_range_m},
         {"mean_planes", s.mean_planes},
         {"matching_cpu_seconds_per_key_frame", s.matching_cpu_seconds_per_key_frame},
+        {"cpu_seconds", s.cpu_seconds},
+        {"cpu_seconds_per_key_frame", s.cpu_seconds / std::max<size_t>(1, key_frames.size())},
         {"seconds",
          {{"views", s.seconds_views},
           {"matching", s.seconds_matching},
