@@ -1,14 +1,14 @@
 // Live mode end to end (issue 13, docs/live.md) with the real rgbd-server and rgbd-worker on
 // loopback and the real pipeline on the first frames of TUM fr1/rpy (depth side, no_rgb):
 //
-// - a live upload paced at 30 Hz: the job starts with the first frame, a preview mesh and
-//   trajectory are published before the commit and decode, the job succeeds, its report.json
-//   has the per-frame lag, and its trajectory is as accurate as the offline job's on the same
-//   frames (ATE within 10 %);
+// - a live session streamed at 30 Hz: the job starts with the first frame, a preview mesh and
+//   trajectory are published while the session is open (the test commits after it has seen one)
+//   and decode, the job succeeds, its report.json has the per-frame lag, and its trajectory is as
+//   accurate as the offline job's on the same frames (ATE within 10 %);
 // - the worker killed with -9 mid-scan: the job is leased again, the new worker catches up from
 //   the stored frames, and the result is as accurate;
-// - the capture client killed mid-scan: the job waits, `rgbd upload` run again resumes the
-//   session and the job completes.
+// - the capture client (`rgbd upload --live --rate 30`) killed mid-scan: the job waits, the same
+//   command run again resumes the session and the job completes.
 //
 // The offline reference is a committed (not live) upload of the same frames through the same
 // server and worker, so both runs decode the same JPEG colour and lossless depth.
@@ -21,10 +21,12 @@
 #include <optional>
 #include <thread>
 
+#include "client/sdk/convert.h"
 #include "client/sdk/jobs.h"
 #include "client/sdk/upload.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/eval/trajectory_eval.h"
+#include "common/util/status_macros.h"
 #include "tests/integration/client_e2e_util.h"
 
 namespace rgbd::e2e {
@@ -131,12 +133,10 @@ class LiveTest : public ::testing::Test {
     }
     return last;
   }
-  v1::Job WaitForEnd(const std::string& job_id, double timeout_s = 180) {
-    return WaitFor(
-        job_id,
-        [](const v1::Job& j) { return j.state() != v1::JOB_STATE_QUEUED && j.state() != v1::JOB_STATE_RUNNING; },
-        timeout_s);
+  static bool Ended(const v1::Job& job) {
+    return job.state() != v1::JOB_STATE_QUEUED && job.state() != v1::JOB_STATE_RUNNING;
   }
+  v1::Job WaitForEnd(const std::string& job_id, double timeout_s = 180) { return WaitFor(job_id, Ended, timeout_s); }
 
   bool SessionCommitted(const std::string& session_id) {
     auto stub = v1::Capture::NewStub(connection_->channel());
@@ -159,8 +159,14 @@ class LiveTest : public ::testing::Test {
     return ate.ok() ? *ate : 1e9;
   }
 
-  // The offline reference on this test's server (a committed upload of the same frames).
+  // The offline reference: a committed upload of the same frames, run once for all the tests (the
+  // pipeline is deterministic, whichever server runs it).
   double OfflineAte() {
+    static std::optional<double> ate;
+    if (!ate) ate = RunOffline();
+    return *ate;
+  }
+  double RunOffline() {
     auto uploaded = client::Upload(*connection_, TumDir(), Options("offline", false, 0.0));
     EXPECT_TRUE(uploaded.ok()) << uploaded.status();
     if (!uploaded.ok()) return 1e9;
@@ -179,52 +185,140 @@ class LiveTest : public ::testing::Test {
   std::vector<std::unique_ptr<Process>> workers_;
 };
 
+// Streams the first kFrames frames into a new live session at `rate_hz` (the way `rgbd upload
+// --live --rate` does, but without committing: the test commits once it has seen a preview, so
+// "a preview exists before the commit" does not depend on how fast this machine is).
+class LiveStreamer {
+ public:
+  LiveStreamer(const client::Connection& connection, const std::string& name, double rate_hz)
+      : connection_(connection), stub_(v1::Capture::NewStub(connection.channel())) {
+    DatasetOptions dataset_options;
+    dataset_options.max_frames = kFrames;
+    auto dataset = Dataset::Open(TumDir(), dataset_options);
+    if (!dataset.ok()) {
+      status_ = dataset.status();
+      return;
+    }
+    v1::CreateSessionRequest create;
+    create.set_name(name);
+    *create.mutable_calibration() = client::ToProto(dataset->calibration());
+    create.set_expected_frames(static_cast<int>(dataset->size()));
+    create.set_color_codec(v1::COLOR_CODEC_JPEG);
+    create.set_depth_codec(static_cast<v1::DepthCodec>(codec::kDefaultDepthCodec));
+    create.set_pipeline_options_json(kPipelineOptions);
+    create.set_live(true);
+    v1::Session session;
+    auto context = connection_.NewContext(std::chrono::seconds(30));
+    status_ = client::FromGrpc(stub_->CreateSession(context.get(), create, &session));
+    session_id_ = session.session_id();
+    if (status_.ok())
+      thread_ = std::thread([this, dataset = *std::move(dataset), rate_hz] { Stream(dataset, rate_hz); });
+  }
+  ~LiveStreamer() { Join().IgnoreError(); }
+  // Waits for the last acknowledgement; the stream's status.
+  absl::Status Join() {
+    if (thread_.joinable()) thread_.join();
+    return status_;
+  }
+  absl::StatusOr<std::string> Commit() {
+    v1::CommitSessionRequest request;
+    request.set_session_id(session_id_);
+    v1::CommitSessionResponse response;
+    auto context = connection_.NewContext(std::chrono::seconds(30));
+    RETURN_IF_ERROR(client::FromGrpc(stub_->CommitSession(context.get(), request, &response)));
+    return response.job_id();
+  }
+  const std::string& session_id() const { return session_id_; }
+  int acknowledged() const { return acknowledged_.load(); }
+
+ private:
+  void Stream(const Dataset& dataset, double rate_hz) {
+    auto context = connection_.NewContext(std::chrono::milliseconds(0));
+    auto stream = stub_->StreamFrames(context.get());
+    std::thread acks([&] {
+      v1::FrameAck ack;
+      while (stream->Read(&ack)) {
+        if (ack.result() != v1::FrameAck::RESULT_REJECTED) ++acknowledged_;
+      }
+    });
+    client::UploadOptions options;
+    const auto start = std::chrono::steady_clock::now();
+    for (size_t i = 0; i < dataset.size() && status_.ok(); ++i) {
+      auto frame = dataset.LoadFrame(i);
+      auto encoded = frame.ok() ? client::EncodeFrame(*frame, static_cast<int>(i), options) : frame.status();
+      if (!encoded.ok()) {
+        status_ = encoded.status();
+        break;
+      }
+      encoded->set_session_id(session_id_);
+      std::this_thread::sleep_until(start + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                std::chrono::duration<double>(i / rate_hz)));
+      if (!stream->Write(*encoded)) break;
+    }
+    stream->WritesDone();
+    acks.join();
+    const absl::Status finished = client::FromGrpc(stream->Finish());
+    if (status_.ok()) status_ = finished;
+  }
+
+  const client::Connection& connection_;
+  std::unique_ptr<v1::Capture::Stub> stub_;
+  absl::Status status_;
+  std::string session_id_;
+  std::atomic<int> acknowledged_{0};
+  std::thread thread_;
+};
+
 TEST_F(LiveTest, LiveUploadAt30HzPublishesPreviewsAndMatchesTheOfflineRun) {
   StartWorker("w1");
   const double offline_ate = OfflineAte();
 
-  absl::StatusOr<client::UploadResult> uploaded = absl::UnknownError("not run");
-  std::thread upload([&] { uploaded = client::Upload(*connection_, TumDir(), Options("live", true, 30.0)); });
+  LiveStreamer streamer(*connection_, "live", 30.0);
   const std::string job_id = WaitForJobNamed("live");
   ASSERT_FALSE(job_id.empty()) << "the live job did not start with the first frames";
 
-  // Previews: the first one fetched while the session is not yet committed must decode.
-  bool preview_before_commit = false;
+  // A preview while the session is open: its mesh and trajectory decode.
   std::optional<size_t> preview_faces;
   size_t preview_poses = 0;
-  v1::Job seen = WaitFor(
+  const v1::Job previewed = WaitFor(
       job_id,
       [&](const v1::Job& job) {
-        if (job.live().preview_sequence() < 1) return job.state() != v1::JOB_STATE_RUNNING;
-        if (SessionCommitted(job.session_id())) return true;  // too late: the check fails below
+        if (job.live().preview_sequence() < 1) return Ended(job);
         const std::filesystem::path dir = dir_ / "preview";
         client::FetchOptions options;
         options.only = {"preview_mesh.drc", "preview_trajectory.txt", "preview.json"};
         options.max_retries = 1;
-        if (!jobs_->Fetch(job_id, dir.string(), options).ok()) return false;  // replaced meanwhile: again
-        preview_before_commit = true;
+        auto fetched = jobs_->Fetch(job_id, dir.string(), options);
+        if (!fetched.ok() || fetched->artifacts.size() < 3) return false;  // replaced meanwhile: again
         preview_faces = DracoFaces(dir / "preview_mesh.drc");
         auto poses = ReadTumTrajectory((dir / "preview_trajectory.txt").string());
         preview_poses = poses.ok() ? poses->size() : 0;
         return true;
       },
-      60);
-  upload.join();
-  ASSERT_TRUE(uploaded.ok()) << uploaded.status();
-  EXPECT_EQ(uploaded->job_id, job_id);
-  EXPECT_TRUE(preview_before_commit) << "no preview before the commit; job " << seen.DebugString();
+      120);
+  EXPECT_FALSE(SessionCommitted(streamer.session_id()));
+  ASSERT_GE(previewed.live().preview_sequence(), 1) << "no preview while the session was open";
   ASSERT_TRUE(preview_faces.has_value()) << "preview_mesh.drc does not decode";
   EXPECT_GT(*preview_faces, 0u);
   EXPECT_GT(preview_poses, 0u);
+  EXPECT_LE(preview_poses, static_cast<size_t>(kFrames));
+
+  ASSERT_TRUE(streamer.Join().ok()) << streamer.Join();
+  EXPECT_EQ(streamer.acknowledged(), kFrames);
+  auto committed = streamer.Commit();
+  ASSERT_TRUE(committed.ok()) << committed.status();
+  EXPECT_EQ(*committed, job_id);
 
   const v1::Job done = WaitForEnd(job_id);
   ASSERT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED) << done.error() << "\n" << server_->Log();
+  EXPECT_EQ(done.frames(), kFrames);
   EXPECT_EQ(done.live().frames_processed(), kFrames);
   EXPECT_TRUE(done.live().sequence_complete());
   const double live_ate = JobAte(job_id);
   const nlohmann::json report = nlohmann::json::parse(ReadFile(dir_ / ("fetched-" + job_id) / "report.json"));
   ASSERT_TRUE(report.contains("live")) << report.dump();
   EXPECT_EQ(report["live"]["frames_processed"], kFrames);
+  EXPECT_GE(report["live"]["previews"].get<int>(), 1);
   std::printf("live: ATE %.4f m (offline %.4f m), lag p50 %.3f s p90 %.3f s max %.3f s, %d previews\n", live_ate,
               offline_ate, report["live"]["lag_p50_s"].get<double>(), report["live"]["lag_p90_s"].get<double>(),
               report["live"]["lag_max_s"].get<double>(), report["live"]["previews"].get<int>());
