@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "common/dataset/associate.h"
 #include "common/util/status_macros.h"
 
 namespace rgbd {
@@ -26,22 +27,36 @@ bool RgbFrontEndOptions::Check(std::string* why) const {
   return true;
 }
 
-std::vector<Track> RgbFrontEndResult::KeyFrameTracks(int min_views) const {
+namespace {
+
+// Tracks with >= min_views observations in key frames: restricted to those observations, or whole.
+std::vector<Track> TracksInKeyFrames(const RgbFrontEndResult& result, int min_views, bool restrict) {
   std::vector<char> is_key;
-  for (int k : key_frames) {
+  for (int k : result.key_frames) {
     if (k >= static_cast<int>(is_key.size())) is_key.resize(k + 1, 0);
     is_key[k] = 1;
   }
   std::vector<Track> out;
-  for (const Track& track : tracks) {
+  for (const Track& track : result.tracks) {
     Track restricted = track;
     restricted.observations.clear();
     for (const TrackObservation& o : track.observations) {
       if (o.frame < static_cast<int>(is_key.size()) && is_key[o.frame]) restricted.observations.push_back(o);
     }
-    if (static_cast<int>(restricted.observations.size()) >= min_views) out.push_back(std::move(restricted));
+    if (static_cast<int>(restricted.observations.size()) < min_views) continue;
+    out.push_back(restrict ? std::move(restricted) : track);
   }
   return out;
+}
+
+}  // namespace
+
+std::vector<Track> RgbFrontEndResult::KeyFrameTracks(int min_views) const {
+  return TracksInKeyFrames(*this, min_views, true);
+}
+
+std::vector<Track> RgbFrontEndResult::TracksSeenInKeyFrames(int min_views) const {
+  return TracksInKeyFrames(*this, min_views, false);
 }
 
 std::string RgbFrontEndResult::BriefReport() const {
@@ -77,9 +92,8 @@ struct PairMatch {
   int frame_a, keypoint_a, frame_b, keypoint_b;
 };
 
-// The pose at time t from poses[0..count) taken at ascending times[0..count): translation linear,
-// rotation slerp on the bracketing segment; before the first or after the last time the end
-// segment is extended (constant velocity), by at most one segment. A single pose is returned as is.
+}  // namespace
+
 Rigid3d PoseAtTime(const std::vector<double>& times, const std::vector<Rigid3d>& poses, int count, double t) {
   if (count <= 1) return poses[0];
   int j = 0;
@@ -94,7 +108,26 @@ Rigid3d PoseAtTime(const std::vector<double>& times, const std::vector<Rigid3d>&
   return out;
 }
 
-}  // namespace
+FramePoses PosesAtColorTimes(const Dataset& dataset, const std::vector<StampedPose>& poses, double max_dt_s) {
+  std::vector<double> frame_times, pose_times;
+  std::vector<Rigid3d> pose_values;
+  for (const FrameRecord& r : dataset.records()) frame_times.push_back(r.color_timestamp);
+  for (const StampedPose& p : poses) {
+    pose_times.push_back(p.timestamp);
+    pose_values.push_back(p.world_from_camera);
+  }
+  FramePoses out;
+  for (const TimestampMatch& m : AssociateTimestamps(frame_times, pose_times, max_dt_s)) {
+    out.frame_of.push_back(m.first);
+    // The segment around the colour time (PoseAtTime searches from its start).
+    const size_t first = m.second > 0 ? m.second - 1 : 0;
+    const size_t count = std::min<size_t>(3, poses.size() - first);
+    const std::vector<double> times(pose_times.begin() + first, pose_times.begin() + first + count);
+    const std::vector<Rigid3d> values(pose_values.begin() + first, pose_values.begin() + first + count);
+    out.world_from_camera.push_back(PoseAtTime(times, values, static_cast<int>(count), frame_times[m.first]));
+  }
+  return out;
+}
 
 absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
                                                  const RgbdCalibration& calibration,

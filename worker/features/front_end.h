@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "common/dataset/dataset.h"
 #include "common/dataset/frame.h"
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
@@ -117,8 +118,28 @@ struct RgbFrontEndResult {
 
   // Tracks restricted to the key frames, with >= min_views key-frame observations.
   std::vector<Track> KeyFrameTracks(int min_views = 2) const;
+  // The tracks with >= min_views key-frame observations, with ALL their observations (the same
+  // tracks as KeyFrameTracks, in the same order).
+  std::vector<Track> TracksSeenInKeyFrames(int min_views = 2) const;
   std::string BriefReport() const;
 };
+
+// The pose at time t from poses[0..count) taken at ascending times[0..count): translation linear,
+// rotation slerp on the bracketing segment; before the first or after the last time the end
+// segment is extended (constant velocity), by at most one segment. A single pose is returned as
+// is. The front end's re-timing (RgbFrontEndOptions::retime_poses) uses it.
+Rigid3d PoseAtTime(const std::vector<double>& times, const std::vector<Rigid3d>& poses, int count, double t);
+
+// The frames of `dataset` that `poses` cover (a pose within max_dt_s of the colour timestamp, in
+// order) and their poses interpolated (PoseAtTime) to the colour timestamps. Ground truth (TUM: ~100
+// Hz) taken at the nearest time instead would be up to 5 ms off, i.e. 0.25 deg at fr1/rpy's 50
+// deg/s, about 2 px. A trajectory stamped with the frames' own colour timestamps (the pipeline's)
+// is returned as is.
+struct FramePoses {
+  std::vector<size_t> frame_of;            // tool frame -> dataset record
+  std::vector<Rigid3d> world_from_camera;  // parallel: the pose at that record's colour timestamp
+};
+FramePoses PosesAtColorTimes(const Dataset& dataset, const std::vector<StampedPose>& poses, double max_dt_s = 0.02);
 
 using FrameLoader = std::function<absl::StatusOr<RgbdFrame>(int index)>;
 

@@ -117,6 +117,24 @@ TEST(RgbFrontEndTest, MatchesKeyFramesWithEarlierOnesLookingTheSameWay) {
   EXPECT_GT(mean_views(result->KeyFrameTracks(2)), mean_views(sequential->KeyFrameTracks(2)));
 }
 
+// The re-timing's interpolation (also PosesAtColorTimes'): linear centres, slerp rotations, the end
+// segments extended by at most one segment.
+TEST(RgbFrontEndTest, PoseAtTimeInterpolatesAndExtendsOneSegment) {
+  const std::vector<double> times = {0.0, 1.0, 2.0};
+  std::vector<Rigid3d> poses(3, Rigid3d::Identity());
+  for (int k = 0; k < 3; ++k) {
+    poses[k].linear() = Eigen::AngleAxisd(0.3 * k, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    poses[k].translation() = Eigen::Vector3d(0.1 * k, 0.0, 0.02 * k * k);
+  }
+  const Rigid3d middle = PoseAtTime(times, poses, 3, 1.25);
+  EXPECT_NEAR(Eigen::AngleAxisd(middle.rotation()).angle(), 0.375, 1e-9);
+  EXPECT_NEAR(middle.translation().x(), 0.125, 1e-12);
+  EXPECT_NEAR(middle.translation().z(), 0.02 + 0.25 * 0.06, 1e-12);
+  EXPECT_NEAR(PoseAtTime(times, poses, 3, -0.5).translation().x(), -0.05, 1e-12);  // extended
+  EXPECT_NEAR(PoseAtTime(times, poses, 3, 9.0).translation().x(), 0.3, 1e-12);     // at most one segment
+  EXPECT_NEAR(PoseAtTime(times, poses, 1, 0.7).translation().x(), 0.0, 1e-12);     // a single pose
+}
+
 TEST(RgbFrontEndTest, BadInputsAreErrors) {
   const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
   const std::vector<Rigid3d> poses = testing::CircularTrajectory(3);

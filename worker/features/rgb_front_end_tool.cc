@@ -9,10 +9,9 @@
 // nearest its colour timestamp (within 0.02 s). Prints one JSON object on stdout.
 #include <cstdio>
 #include <cstdlib>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "common/dataset/associate.h"
 #include "common/dataset/dataset.h"
@@ -30,7 +29,10 @@ int Fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) return Fail("usage: rgb_front_end_tool DATASET [--poses FILE] [--max-frames N] [--uv PX] [--xyz M] [--paper-three-views] [--window N] [--contrast C] [--min-overlap R]");
+  if (argc < 2)
+    return Fail(
+        "usage: rgb_front_end_tool DATASET [--poses FILE] [--max-frames N] [--uv PX] [--xyz M] [--paper-three-views] "
+        "[--window N] [--contrast C] [--min-overlap R]");
   const std::string dataset_path = argv[1];
   std::string poses_path;
   rgbd::DatasetOptions dataset_options;
@@ -44,35 +46,37 @@ int main(int argc, char** argv) {
       }
       return argv[++k];
     };
-    if (arg == "--poses") poses_path = next();
-    else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
-    else if (arg == "--uv") options.rejection.uv_threshold_px = std::stod(next());
-    else if (arg == "--xyz") options.rejection.xyz_threshold_m = std::stod(next());
-    else if (arg == "--window") options.match_window = std::stoi(next());
-    else if (arg == "--contrast") options.sift.contrast_threshold = std::stod(next());
-    else if (arg == "--paper-three-views") options.rejection.accept_two_view_tracks = false;
-    else if (arg == "--min-overlap") options.key_frames.min_correspondence_ratio = std::stod(next());
-    else return Fail("unknown argument " + arg);
+    if (arg == "--poses")
+      poses_path = next();
+    else if (arg == "--max-frames")
+      dataset_options.max_frames = std::stoi(next());
+    else if (arg == "--uv")
+      options.rejection.uv_threshold_px = std::stod(next());
+    else if (arg == "--xyz")
+      options.rejection.xyz_threshold_m = std::stod(next());
+    else if (arg == "--window")
+      options.match_window = std::stoi(next());
+    else if (arg == "--contrast")
+      options.sift.contrast_threshold = std::stod(next());
+    else if (arg == "--paper-three-views")
+      options.rejection.accept_two_view_tracks = false;
+    else if (arg == "--min-overlap")
+      options.key_frames.min_correspondence_ratio = std::stod(next());
+    else
+      return Fail("unknown argument " + arg);
   }
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
   absl::StatusOr<std::vector<rgbd::StampedPose>> loaded = rgbd::PosesOrGroundTruth(*dataset, poses_path);
   if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
   const std::vector<rgbd::StampedPose> poses = *std::move(loaded);
-  std::vector<double> frame_times, pose_times;
-  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
-  for (const rgbd::StampedPose& p : poses) pose_times.push_back(p.timestamp);
-  const std::vector<rgbd::TimestampMatch> associated = rgbd::AssociateTimestamps(frame_times, pose_times, 0.02);
-  // Keep the frames that have a pose, in order.
-  std::vector<size_t> frame_of;
-  std::vector<rgbd::Rigid3d> world_from_camera;
-  for (const rgbd::TimestampMatch& m : associated) {
-    frame_of.push_back(m.first);
-    world_from_camera.push_back(poses[m.second].world_from_camera);
-  }
+  // Keep the frames that have a pose, in order, with the poses at their colour timestamps.
+  const rgbd::FramePoses frame_poses = rgbd::PosesAtColorTimes(*dataset, poses);
+  const std::vector<size_t>& frame_of = frame_poses.frame_of;
+  const std::vector<rgbd::Rigid3d>& world_from_camera = frame_poses.world_from_camera;
   const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
-  absl::StatusOr<rgbd::RgbFrontEndResult> result =
-      rgbd::RunRgbFrontEnd(static_cast<int>(frame_of.size()), loader, dataset->calibration(), world_from_camera, options);
+  absl::StatusOr<rgbd::RgbFrontEndResult> result = rgbd::RunRgbFrontEnd(
+      static_cast<int>(frame_of.size()), loader, dataset->calibration(), world_from_camera, options);
   if (!result.ok()) return Fail(std::string(result.status().message()));
 
   nlohmann::json out;
@@ -121,7 +125,8 @@ int main(int argc, char** argv) {
   nlohmann::json key_frames = nlohmann::json::array();
   for (int k : result->key_frames) {
     const rgbd::RgbFrameStats& f = result->frames[k];
-    key_frames.push_back({{"frame", k}, {"baseline_m", f.baseline_m}, {"correspondence_ratio", f.correspondence_ratio}});
+    key_frames.push_back(
+        {{"frame", k}, {"baseline_m", f.baseline_m}, {"correspondence_ratio", f.correspondence_ratio}});
   }
   out["keyframe_details"] = key_frames;
   out["seconds"] = {{"total", result->seconds_total},

@@ -4,12 +4,11 @@
 #include <chrono>
 #include <cmath>
 #include <map>
-#include <unordered_map>
-#include <utility>
-
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
+#include <unordered_map>
+#include <utility>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_format.h"
@@ -34,8 +33,11 @@ struct TrackState {
 class Reconstruction {
  public:
   Reconstruction(std::vector<TrackState> tracks, int num_images, const PinholeCamera& camera, const SfmOptions& options)
-      : tracks_(std::move(tracks)), camera_(camera), options_(options),
-        camera_from_sfm_(num_images, Rigid3d::Identity()), registered_(num_images, false) {}
+      : tracks_(std::move(tracks)),
+        camera_(camera),
+        options_(options),
+        camera_from_sfm_(num_images, Rigid3d::Identity()),
+        registered_(num_images, false) {}
 
   std::vector<TrackState>& tracks() { return tracks_; }
   const std::vector<Rigid3d>& poses() const { return camera_from_sfm_; }
@@ -233,10 +235,14 @@ TrackViews BuildTrackViews(const std::vector<Track>& tracks, const std::vector<i
 
 SfmStatus StatusOfFailedPair(RelativePoseStatus status) {
   switch (status) {
-    case RelativePoseStatus::kNoParallax: return SfmStatus::kNoParallax;
-    case RelativePoseStatus::kCollinearPoints: return SfmStatus::kCollinearPoints;
-    case RelativePoseStatus::kTooFewPoints: return SfmStatus::kTooFewCorrespondences;
-    default: return SfmStatus::kInitializationFailed;
+    case RelativePoseStatus::kNoParallax:
+      return SfmStatus::kNoParallax;
+    case RelativePoseStatus::kCollinearPoints:
+      return SfmStatus::kCollinearPoints;
+    case RelativePoseStatus::kTooFewPoints:
+      return SfmStatus::kTooFewCorrespondences;
+    default:
+      return SfmStatus::kInitializationFailed;
   }
 }
 
@@ -250,7 +256,8 @@ bool SfmOptions::Check(std::string* why) const {
   };
   if (max_initial_pairs < 1) return fail("sfm.max_initial_pairs must be >= 1");
   if (min_pnp_points < 4) return fail("sfm.min_pnp_points must be >= 4");
-  if (min_pnp_inliers < 4 || min_pnp_inliers > min_pnp_points) return fail("sfm.min_pnp_inliers must be in [4, min_pnp_points]");
+  if (min_pnp_inliers < 4 || min_pnp_inliers > min_pnp_points)
+    return fail("sfm.min_pnp_inliers must be in [4, min_pnp_points]");
   if (!(pnp_reprojection_error_px > 0.0)) return fail("sfm.pnp_reprojection_error_px must be > 0");
   if (pnp_iterations < 1) return fail("sfm.pnp_iterations must be >= 1");
   if (!(pnp_confidence > 0.0 && pnp_confidence < 1.0)) return fail("sfm.pnp_confidence must be in (0, 1)");
@@ -259,12 +266,18 @@ bool SfmOptions::Check(std::string* why) const {
 
 const char* ToString(SfmStatus status) {
   switch (status) {
-    case SfmStatus::kOk: return "ok";
-    case SfmStatus::kTooFewFrames: return "too few key frames with observations";
-    case SfmStatus::kTooFewCorrespondences: return "no key-frame pair shares enough tracks";
-    case SfmStatus::kNoParallax: return "no parallax (pure rotation or too short baselines)";
-    case SfmStatus::kCollinearPoints: return "image points on a line";
-    case SfmStatus::kInitializationFailed: return "no initial pair";
+    case SfmStatus::kOk:
+      return "ok";
+    case SfmStatus::kTooFewFrames:
+      return "too few key frames with observations";
+    case SfmStatus::kTooFewCorrespondences:
+      return "no key-frame pair shares enough tracks";
+    case SfmStatus::kNoParallax:
+      return "no parallax (pure rotation or too short baselines)";
+    case SfmStatus::kCollinearPoints:
+      return "image points on a line";
+    case SfmStatus::kInitializationFailed:
+      return "no initial pair";
   }
   return "unknown";
 }
@@ -513,6 +526,10 @@ bool SeededSfmOptions::Check(std::string* why) const {
     if (why) *why = "seeded.rounds must be >= 1";
     return false;
   }
+  if (num_model_frames < 0) {
+    if (why) *why = "seeded.num_model_frames must be >= 0";
+    return false;
+  }
   return true;
 }
 
@@ -533,11 +550,43 @@ absl::StatusOr<std::vector<Rigid3d>> SeedPosesInSfmFrame(const std::vector<Rigid
     distance += first_from_camera.back().translation().norm();
   }
   distance /= static_cast<double>(frames.size());
-  if (!(distance > 1e-9)) return absl::FailedPreconditionError("the key frames share one centre: no scale to normalise");
+  if (!(distance > 1e-9))
+    return absl::FailedPreconditionError("the key frames share one centre: no scale to normalise");
   for (Rigid3d& pose : first_from_camera) pose.translation() /= distance;
   if (mean_distance_m != nullptr) *mean_distance_m = distance;
   return first_from_camera;
 }
+
+namespace {
+
+// SeededSfmOptions::num_model_frames: images from `first` on join the model's points. Each one's
+// rotation is refined against the points it sees (motion-only, from its seed) and its centre put back
+// at the seed (the images fix rotations well, the short baselines centres poorly); then its
+// observations within the reprojection gate are used.
+void AddFramesToModel(int first, const std::vector<Rigid3d>& sfm_from_camera_seed, const PinholeCamera& camera,
+                      const SeededSfmOptions& options, Reconstruction* reconstruction) {
+  const int num_images = static_cast<int>(sfm_from_camera_seed.size());
+  std::vector<std::vector<Eigen::Vector3d>> points(num_images);
+  std::vector<std::vector<Eigen::Vector2d>> pixels(num_images);
+  for (const TrackState& t : reconstruction->tracks()) {
+    if (!t.has_point) continue;
+    for (const View& v : t.views) {
+      if (v.image < first) continue;
+      points[v.image].push_back(t.point);
+      pixels[v.image].push_back(v.pixel);
+    }
+  }
+  for (int i = first; i < num_images; ++i) {
+    if (static_cast<int>(points[i].size()) < options.min_observations_per_frame) continue;
+    Rigid3d camera_from_sfm = sfm_from_camera_seed[i].inverse();
+    RefinePose(points[i], pixels[i], camera, options.bundle_adjustment, &camera_from_sfm);
+    camera_from_sfm.translation() = -(camera_from_sfm.rotation() * sfm_from_camera_seed[i].translation());
+    reconstruction->SetPose(i, camera_from_sfm);
+    reconstruction->AddObservationsOf(i);
+  }
+}
+
+}  // namespace
 
 absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const PinholeCamera& camera,
                                        const std::vector<int>& frames, const std::vector<Rigid3d>& sfm_from_camera_seed,
@@ -567,8 +616,9 @@ absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const P
   {
     std::vector<bool> set(num_images, false);
     for (size_t k = 0; k < frames.size(); ++k) {
-      const int image = static_cast<int>(std::find(views.frame_of_image.begin(), views.frame_of_image.end(), frames[k]) -
-                                         views.frame_of_image.begin());
+      const int image =
+          static_cast<int>(std::find(views.frame_of_image.begin(), views.frame_of_image.end(), frames[k]) -
+                           views.frame_of_image.begin());
       if (!set[image]) seed[image] = sfm_from_camera_seed[k];
       set[image] = true;
     }
@@ -599,10 +649,11 @@ absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const P
   result.initial_frame_a = views.frame_of_image[0];
   result.initial_frame_b = gauge.scale_camera >= 0 ? views.frame_of_image[gauge.scale_camera] : -1;
 
-  for (int round = 0; round < options.rounds; ++round) {
-    reconstruction.TriangulateNewTracks(-1);
-    reconstruction.Adjust(gauge);
-    reconstruction.FilterObservations();
+  // num_model_frames: the further frames wait until the key frames' model stands.
+  const int num_model_images =
+      options.num_model_frames > 0 ? std::min(options.num_model_frames, num_images) : num_images;
+  for (int i = num_model_images; i < num_images; ++i) reconstruction.DropImage(i);
+  auto drop_weak_images = [&]() {
     const std::vector<int> used = reconstruction.UsedObservationsPerImage();
     bool dropped = false;
     for (int i = 1; i < num_images; ++i) {  // the gauge's fixed first key frame stays
@@ -613,6 +664,16 @@ absl::StatusOr<SfmResult> RunSeededSfm(const std::vector<Track>& tracks, const P
       }
     }
     if (dropped) reconstruction.FilterObservations();
+  };
+  for (int round = 0; round < options.rounds; ++round) {
+    reconstruction.TriangulateNewTracks(-1);
+    reconstruction.Adjust(gauge);
+    reconstruction.FilterObservations();
+    drop_weak_images();
+  }
+  if (num_model_images < num_images) {
+    AddFramesToModel(num_model_images, seed, camera, options, &reconstruction);
+    drop_weak_images();
   }
   reconstruction.Adjust(gauge);
   reconstruction.FilterObservations();

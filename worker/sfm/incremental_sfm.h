@@ -139,6 +139,13 @@ struct SeededSfmOptions {
   SeededScaleGauge scale_gauge = SeededScaleGauge::kFarthestFromFirst;
   int min_observations_per_frame = 10;  // kept observations a key frame needs to stay registered
   int rounds = 2;                       // triangulate + adjust + filter rounds (>= 1)
+  // > 0: only the first num_model_frames entries of `frames` (the key frames) build the model
+  // (triangulation and the rounds above); every further frame is added afterwards: its rotation
+  // refined against the model's points (RefinePose from its seed, the centre put back at the seed),
+  // its observations within the reprojection gate joined, and a last adjustment over all. The
+  // points stay the key frames' points; they gain the other frames' observations. 0: all frames
+  // build the model together.
+  int num_model_frames = 0;
 
   bool Check(std::string* why) const;
 

@@ -1,5 +1,7 @@
 #include "worker/sfm/sfm_registration.h"
 
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -7,6 +9,7 @@
 #include <map>
 #include <numeric>
 #include <random>
+#include <set>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_format.h"
@@ -66,6 +69,30 @@ const char* ToString(SfmPath path) {
       return "seeded";
   }
   return "unknown";
+}
+
+Eigen::Matrix3d SfmPointCovariance(const SfmResult& sfm, const SfmPoint& point, const PinholeCamera& camera,
+                                   double sigma_px) {
+  Eigen::Matrix3d information = Eigen::Matrix3d::Zero();
+  int views = 0;
+  for (int frame : point.frames) {
+    const Rigid3d* sfm_from_camera = sfm.SfmFromCamera(frame);
+    if (sfm_from_camera == nullptr) continue;
+    const Eigen::Matrix3d camera_from_sfm = sfm_from_camera->rotation().transpose();
+    const Eigen::Vector3d p = camera_from_sfm * (point.point_in_sfm - sfm_from_camera->translation());
+    if (!(p.z() > 0.0)) continue;
+    // d(f x / z, f y / z) / dp, then chained with dp / dX = camera_from_sfm.
+    Eigen::Matrix<double, 2, 3> d_pixel;
+    d_pixel << camera.fx / p.z(), 0.0, -camera.fx * p.x() / (p.z() * p.z()), 0.0, camera.fy / p.z(),
+        -camera.fy * p.y() / (p.z() * p.z());
+    const Eigen::Matrix<double, 2, 3> jacobian = d_pixel * camera_from_sfm;
+    information += jacobian.transpose() * jacobian;
+    ++views;
+  }
+  const double inf = std::numeric_limits<double>::infinity();
+  Eigen::FullPivLU<Eigen::Matrix3d> lu(information);
+  if (views < 2 || !lu.isInvertible() || !(sigma_px > 0.0)) return Eigen::Matrix3d::Constant(inf);
+  return lu.inverse() * (sigma_px * sigma_px);
 }
 
 absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const std::vector<Track>& tracks,
@@ -211,6 +238,8 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   const auto start = std::chrono::steady_clock::now();
   SfmRegistrationResult result;
   const std::vector<Track> tracks = front_end.KeyFrameTracks(options.min_track_views);
+  std::vector<Track> all_frame_tracks;  // seeded_all_frames: the same tracks with all their observations
+  if (options.seeded_all_frames) all_frame_tracks = front_end.TracksSeenInKeyFrames(options.min_track_views);
   auto finish = [&]() {
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
@@ -229,7 +258,8 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
                  : -1.0;
     }
   };
-  auto register_model = [&](SfmPath path, SfmResult sfm) -> absl::StatusOr<Candidate> {
+  auto register_model = [&](SfmPath path, SfmResult sfm,
+                            const std::vector<Track>& model_tracks) -> absl::StatusOr<Candidate> {
     Candidate c;
     c.path = path;
     c.sfm = std::move(sfm);
@@ -237,7 +267,8 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
       c.message = std::string(ToString(path)) + " sfm: " + ToString(c.sfm.status);
       return c;
     }
-    ASSIGN_OR_RETURN(c.control_points, SelectControlPoints(c.sfm, tracks, world_from_camera, options.control_points));
+    ASSIGN_OR_RETURN(c.control_points,
+                     SelectControlPoints(c.sfm, model_tracks, world_from_camera, options.control_points));
     absl::StatusOr<RegistrationReport> registration =
         RegisterSfmToDepth(c.control_points.control_sfm, c.control_points.control_depth, options.registration);
     if (!registration.ok()) {
@@ -253,9 +284,22 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     return c;
   };
   auto run_seeded = [&]() -> absl::StatusOr<Candidate> {
+    // The cameras and tracks of the seeded model (seeded_all_frames: every frame, and the key-frame
+    // tracks' observations in all of them).
+    std::vector<int> frames = front_end.key_frames;
+    const std::vector<Track>* model_tracks = &tracks;
+    SeededSfmOptions seeded = options.seeded;
+    if (options.seeded_all_frames) {  // the key frames build the model, then the other frames join
+      std::vector<char> is_key(world_from_camera.size(), 0);
+      for (int k : front_end.key_frames) is_key[k] = 1;
+      for (int i = 0; i < static_cast<int>(world_from_camera.size()); ++i) {
+        if (!is_key[i]) frames.push_back(i);
+      }
+      seeded.num_model_frames = static_cast<int>(front_end.key_frames.size());
+      model_tracks = &all_frame_tracks;
+    }
     double mean_distance = 0.0;
-    absl::StatusOr<std::vector<Rigid3d>> seed =
-        SeedPosesInSfmFrame(world_from_camera, front_end.key_frames, &mean_distance);
+    absl::StatusOr<std::vector<Rigid3d>> seed = SeedPosesInSfmFrame(world_from_camera, frames, &mean_distance);
     if (!seed.ok()) {
       if (seed.status().code() != absl::StatusCode::kFailedPrecondition) return seed.status();
       Candidate c;
@@ -264,13 +308,12 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
       return c;
     }
     result.seed_mean_distance_m = mean_distance;
-    SeededSfmOptions seeded = options.seeded;
     if (options.seeded_centre_prior_m > 0.0 && mean_distance > 0.0) {
       seeded.bundle_adjustment.refine_poses = true;
       seeded.bundle_adjustment.centre_prior_sigma = options.seeded_centre_prior_m / mean_distance;
     }
-    ASSIGN_OR_RETURN(SfmResult sfm, RunSeededSfm(tracks, front_end.camera, front_end.key_frames, *seed, seeded));
-    return register_model(SfmPath::kSeeded, std::move(sfm));
+    ASSIGN_OR_RETURN(SfmResult sfm, RunSeededSfm(*model_tracks, front_end.camera, frames, *seed, seeded));
+    return register_model(SfmPath::kSeeded, std::move(sfm), *model_tracks);
   };
 
   Candidate chosen;
@@ -288,7 +331,7 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     if (options.seeded_fallback && insufficient) {
       ASSIGN_OR_RETURN(chosen, run_seeded());
     } else {
-      ASSIGN_OR_RETURN(chosen, register_model(SfmPath::kIncremental, std::move(incremental)));
+      ASSIGN_OR_RETURN(chosen, register_model(SfmPath::kIncremental, std::move(incremental), tracks));
       if (options.seeded_fallback && options.path_choice == SfmPathChoice::kBestRegistration) {
         ASSIGN_OR_RETURN(Candidate seeded, run_seeded());
         result.incremental_inlier_share = chosen.inlier_share();
@@ -306,13 +349,40 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     result.message = chosen.message;
     return finish();
   }
-  result.key_frames = result.sfm.registered_frames;
-  result.depthworld_from_camera =
-      DepthworldFromCameras(result.registration.depthworld_from_sfm, result.sfm.sfm_from_camera);
+  // Eq. 19 for the registered key frames (seeded_all_frames registers other frames too).
+  const std::set<int> key_frames(front_end.key_frames.begin(), front_end.key_frames.end());
+  for (size_t k = 0; k < result.sfm.registered_frames.size(); ++k) {
+    if (!key_frames.count(result.sfm.registered_frames[k])) continue;
+    result.key_frames.push_back(result.sfm.registered_frames[k]);
+    result.depthworld_from_camera.push_back(
+        DepthworldFromCamera(result.registration.depthworld_from_sfm, result.sfm.sfm_from_camera[k]));
+  }
   if (!result.control_points.check_sfm.empty()) {
-    absl::StatusOr<CheckPointReport> check = EvaluateCheckPoints(
-        result.registration.depthworld_from_sfm, result.control_points.check_sfm, result.control_points.check_depth);
+    const Sim3d& sim = result.registration.depthworld_from_sfm;
+    absl::StatusOr<CheckPointReport> check =
+        EvaluateCheckPoints(sim, result.control_points.check_sfm, result.control_points.check_depth);
     if (check.ok()) result.check_points = *check;
+    // The precise subset (see the header): the gate looks only at each point's predicted noise.
+    const double max_depth = options.control_points.max_check_depth_m;
+    result.precise_check_sigma_m = kKinectDepthSigmaPerSquareMetre * max_depth * max_depth;
+    std::map<int, const SfmPoint*> point_of_track;
+    for (const SfmPoint& p : result.sfm.points) point_of_track[p.track] = &p;
+    std::vector<Eigen::Vector3d> precise_sfm, precise_depth;
+    for (size_t k = 0; k < result.control_points.check_tracks.size(); ++k) {
+      const auto it = point_of_track.find(result.control_points.check_tracks[k]);
+      if (it == point_of_track.end()) continue;
+      const Eigen::Matrix3d covariance =
+          SfmPointCovariance(result.sfm, *it->second, front_end.camera, result.sfm.reprojection_rmse_px);
+      if (!covariance.allFinite()) continue;
+      const double sigma = sim.scale * std::sqrt(std::max(0.0, covariance.eigenvalues().real().maxCoeff()));
+      if (sigma > result.precise_check_sigma_m) continue;
+      precise_sfm.push_back(result.control_points.check_sfm[k]);
+      precise_depth.push_back(result.control_points.check_depth[k]);
+    }
+    if (!precise_sfm.empty()) {
+      absl::StatusOr<CheckPointReport> precise = EvaluateCheckPoints(sim, precise_sfm, precise_depth);
+      if (precise.ok()) result.precise_check_points = *precise;
+    }
   }
   result.success = true;
   return finish();

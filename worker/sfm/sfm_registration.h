@@ -63,6 +63,18 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
                                                   const std::vector<Rigid3d>& world_from_camera,
                                                   const ControlPointOptions& options);
 
+// Kinect-class depth noise, sigma_z = 1.425e-3 z^2 (metres; Khoshelham and Elberink 2012), the
+// sensor model behind the paper's "only depth within 3 m" check-point selection.
+inline constexpr double kKinectDepthSigmaPerSquareMetre = 1.425e-3;
+
+// The covariance (sfm units squared) of an SfM point's position from its image observations alone,
+// the cameras held fixed: (sum_k J_k^T J_k)^-1 sigma_px^2 over its registered views, J_k the
+// Jacobian of the ideal projection (pixels) with respect to the point. It grows as the ray angle
+// shrinks (the depth along the rays is ill-conditioned). Infinite entries when fewer than 2 views or
+// the views are parallel.
+Eigen::Matrix3d SfmPointCovariance(const SfmResult& sfm, const SfmPoint& point, const PinholeCamera& camera,
+                                   double sigma_px);
+
 // Which SfM produced the RGB model.
 enum class SfmPath {
   kIncremental,  // RunIncrementalSfm (five-point initial pair, PnP, BA): images only
@@ -102,6 +114,11 @@ struct SfmRegistrationOptions {
   // small baselines cannot fix from the images (bas-relief: the model collapsed without a prior),
   // stay within about this of the depth poses. 0: seeded.bundle_adjustment as given.
   double seeded_centre_prior_m = 0.002;
+  // The seeded SfM's cameras: the key frames only (the paper's SfM), or every frame with an initial
+  // pose. With all frames the same points (tracks with >= min_track_views key-frame views) are
+  // triangulated and adjusted from all their observations, not only the key frames' (on fr1/rpy
+  // 2-4 key-frame views against ~10-30 frames): the ray angle stays, the noise falls.
+  bool seeded_all_frames = false;
   ControlPointOptions control_points;
   RegistrationOptions registration;
 
@@ -125,6 +142,13 @@ struct SfmRegistrationResult {
   std::vector<int> key_frames;                  // registered key frames (frame ids), as sfm.registered_frames
   std::vector<Rigid3d> depthworld_from_camera;  // eq. 19, colour camera of each registered key frame
   CheckPointReport check_points;                // per-axis RMSE and count
+  // The check points whose RGB side is as precise as the paper's worst admitted depth: predicted
+  // SfM position sigma (SfmPointCovariance with the model's reprojection RMSE, scaled to metres by the
+  // registration, largest axis) <= the Kinect depth sigma 1.425e-3 z^2 at z = max_check_depth_m
+  // (1.28 cm at 3 m). The paper's 3 m limit bounds the depth side's noise; this applies the same
+  // bound to the image side, chosen before looking at any residual. Empty when none qualifies.
+  CheckPointReport precise_check_points;
+  double precise_check_sigma_m = 0.0;  // the bound used
   double seconds = 0.0;
 
   std::string BriefReport() const;

@@ -228,6 +228,97 @@ TEST(SfmRegistrationTest, CentrePriorLetsTheImagesFixTheRotations) {
   }
 }
 
+// SfmPointCovariance against the scatter of noisy two-view triangulations: 10 cm baseline, point at
+// 2 m (a 2.9 deg ray angle), 1 px noise. The depth sigma is then ~ sqrt(2) Z^2 sigma / (f b).
+TEST(SfmRegistrationTest, PointCovarianceMatchesTheTriangulationScatter) {
+  const PinholeCamera camera;
+  SfmResult sfm;
+  sfm.registered_frames = {0, 1};
+  sfm.sfm_from_camera = {LookingAt({0, 0, 0}, {0.05, 0, 2}), LookingAt({0.1, 0, 0}, {0.05, 0, 2})};
+  SfmPoint point;
+  point.point_in_sfm = {0.05, 0.02, 2.0};
+  point.frames = {0, 1};
+  const double sigma_px = 1.0;
+  const Eigen::Matrix3d predicted = SfmPointCovariance(sfm, point, camera, sigma_px);
+  ASSERT_TRUE(predicted.allFinite());
+  const std::vector<Rigid3d> camera_from_sfm = {sfm.sfm_from_camera[0].inverse(), sfm.sfm_from_camera[1].inverse()};
+  TriangulationOptions loose;
+  loose.max_reprojection_error_px = 1e9;
+  loose.min_triangulation_angle_deg = 0.0;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> noise(0.0, sigma_px);
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  const int trials = 4000;
+  for (int k = 0; k < trials; ++k) {
+    std::vector<Eigen::Vector2d> pixels;
+    for (const Rigid3d& pose : camera_from_sfm) {
+      pixels.push_back(ProjectIdeal(camera, pose * point.point_in_sfm) + Eigen::Vector2d(noise(rng), noise(rng)));
+    }
+    const Eigen::Vector3d e = TriangulateMultiView(camera_from_sfm, pixels, camera, loose).point - point.point_in_sfm;
+    scatter += e * e.transpose() / trials;
+  }
+  const double depth_sigma = std::sqrt(predicted(2, 2));
+  EXPECT_NEAR(depth_sigma, std::sqrt(2.0) * 4.0 * sigma_px / (camera.fx * 0.1), 0.1 * depth_sigma);
+  for (int axis = 0; axis < 3; ++axis) {
+    EXPECT_NEAR(std::sqrt(scatter(axis, axis)), std::sqrt(predicted(axis, axis)),
+                0.1 * std::sqrt(predicted(axis, axis)))
+        << axis;
+  }
+  point.frames = {0};  // one view: no position
+  EXPECT_FALSE(SfmPointCovariance(sfm, point, camera, sigma_px).allFinite());
+}
+
+// seeded_all_frames: 25 frames of a mostly rotating camera, every third a key frame, each track seen
+// in 7 consecutive frames (so in 2-3 key frames). The key frames' model is built first, then the
+// other frames join it: the same kind of points get ~3 times the observations and lie closer to
+// their depth points.
+TEST(SfmRegistrationTest, AllFramesJoinTheKeyFrameModel) {
+  std::vector<Rigid3d> world_from_camera;
+  for (int i = 0; i < 25; ++i) {
+    const double s = (i - 12) / 12.0;
+    const Eigen::Vector3d centre(0.2 * s, 0.02 * std::sin(3.0 * s), 0.03 * std::cos(2.0 * s));
+    const double yaw = 20.0 * s * M_PI / 180.0;
+    world_from_camera.push_back(LookingAt(centre, centre + Eigen::Vector3d(std::sin(yaw), 0.05, std::cos(yaw))));
+  }
+  RgbFrontEndResult front_end;
+  front_end.camera = PinholeCamera{};
+  const std::vector<Eigen::Vector3d> points = RandomPoints(2000, {0, 0, 1.2}, {1.1, 0.7, 0.4}, 51);
+  front_end.tracks = MakeTracks(points, world_from_camera, front_end.camera, 0.5, 0.005, 52);
+  std::mt19937_64 rng(53);
+  for (Track& track : front_end.tracks) {
+    if (track.observations.size() <= 7) continue;
+    const size_t begin = rng() % (track.observations.size() - 7 + 1);
+    track.observations =
+        std::vector<TrackObservation>(track.observations.begin() + begin, track.observations.begin() + begin + 7);
+  }
+  for (int i = 0; i < 25; i += 3) front_end.key_frames.push_back(i);
+  std::vector<Rigid3d> initial = world_from_camera;
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (size_t i = 1; i < initial.size(); ++i) {
+    initial[i].translation() += 0.001 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    const Eigen::Vector3d w = 0.1 * M_PI / 180.0 * Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    initial[i].linear() = initial[i].linear() * Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+  }
+  SfmRegistrationOptions options;
+  options.path_choice = SfmPathChoice::kSeededOnly;
+  const absl::StatusOr<SfmRegistrationResult> key_only = RunSfmAndRegister(front_end, initial, options);
+  options.seeded_all_frames = true;
+  const absl::StatusOr<SfmRegistrationResult> all = RunSfmAndRegister(front_end, initial, options);
+  ASSERT_TRUE(key_only.ok() && all.ok());
+  ASSERT_TRUE(key_only->success) << key_only->BriefReport();
+  ASSERT_TRUE(all->success) << all->BriefReport();
+  std::printf("key frames only: %s\nall frames: %s\n", key_only->BriefReport().c_str(), all->BriefReport().c_str());
+  EXPECT_GT(all->sfm.num_registered_images, 20);
+  const double views_key = static_cast<double>(key_only->sfm.num_observations) / key_only->sfm.num_points;
+  const double views_all = static_cast<double>(all->sfm.num_observations) / all->sfm.num_points;
+  EXPECT_GT(views_all, 2.0 * views_key);
+  // Eq. 19 is reported for the key frames only.
+  for (int frame : all->key_frames) {
+    EXPECT_TRUE(std::count(front_end.key_frames.begin(), front_end.key_frames.end(), frame)) << frame;
+  }
+  EXPECT_LT(all->check_points.rmse_3d, 0.8 * key_only->check_points.rmse_3d);
+}
+
 TEST(SfmRegistrationTest, SeedPosesAreNormalised) {
   const std::vector<Rigid3d> world_from_camera = RotatingCameras();
   double mean_distance = 0.0;

@@ -13,11 +13,15 @@
 //   initial_keyframes.txt  the initial poses of the same key frames (for comparison),
 //   keyframe_images.txt    the key frames' colour image paths (e.g. for COLMAP),
 // and prints one JSON object on stdout.
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -181,6 +185,124 @@ nlohmann::json PointDiagnostics(const rgbd::SfmRegistrationResult& r, const std:
   return out;
 }
 
+// Inputs of DumpPoints beyond the result: where each frame's images and poses come from.
+struct FrameSources {
+  const rgbd::Dataset* dataset = nullptr;
+  std::vector<size_t> frame_of;                 // tool frame -> dataset record
+  std::vector<rgbd::Rigid3d> world_from_color;  // colour camera at the colour instant (re-timed)
+  std::vector<rgbd::Rigid3d> world_from_depth;  // colour camera at the depth instant (eq. 10's pose)
+};
+
+// One JSON object per line for every SfM point with a depth point: its role, ray angle, residual
+// against the registration, predicted image-only uncertainty, the spread of its key-frame depth
+// points, the depth image around them (edges, holes) and the colour / depth time offset.
+bool DumpPoints(const std::string& path, const rgbd::SfmRegistrationResult& r, const std::vector<rgbd::Track>& tracks,
+                const rgbd::PinholeCamera& camera, const FrameSources& frames) {
+  std::ofstream out(path);
+  if (!out) return false;
+  if (!r.success) return true;  // nothing registered: no residuals
+  const rgbd::RgbdCalibration& calibration = frames.dataset->calibration();
+  std::map<int, cv::Mat> depth_images;
+  auto depth_image = [&](int frame) -> const cv::Mat& {
+    auto it = depth_images.find(frame);
+    if (it == depth_images.end()) {
+      absl::StatusOr<rgbd::RgbdFrame> f = frames.dataset->LoadFrame(frames.frame_of[frame]);
+      it = depth_images.emplace(frame, f.ok() ? f->depth : cv::Mat()).first;
+    }
+    return it->second;
+  };
+  std::map<int, int> role;
+  for (int t : r.control_points.control_tracks) role[t] = 1;
+  for (int t : r.control_points.check_tracks) role[t] = 2;
+  const rgbd::Sim3d& sim = r.registration.depthworld_from_sfm;
+  const int num_frames = static_cast<int>(frames.world_from_color.size());
+  for (const rgbd::SfmPoint& p : r.sfm.points) {
+    const rgbd::Track& t = tracks[p.track];
+    if (!(t.has_point && t.point_from_depth)) continue;
+    nlohmann::json j;
+    j["track"] = p.track;
+    j["role"] = role.count(p.track) ? role[p.track] : 0;
+    j["views"] = p.frames.size();
+    j["rmse_px"] = p.rmse_px;
+    double max_angle = 0.0, min_z = 1e9, max_dt = 0.0, max_rate = 0.0;
+    std::vector<Eigen::Vector3d> rays;
+    for (int frame : p.frames) {
+      const rgbd::Rigid3d* pose = r.sfm.SfmFromCamera(frame);
+      if (pose != nullptr) rays.push_back((p.point_in_sfm - pose->translation()).normalized());
+      min_z = std::min(min_z, (frames.world_from_color[frame].inverse() * t.point_in_world).z());
+      const rgbd::FrameRecord& record = frames.dataset->records()[frames.frame_of[frame]];
+      max_dt = std::max(max_dt, std::abs(record.color_timestamp - record.depth_timestamp));
+      if (frame > 0 && frame + 1 < num_frames) {
+        const double dt = frames.dataset->records()[frames.frame_of[frame + 1]].color_timestamp -
+                          frames.dataset->records()[frames.frame_of[frame - 1]].color_timestamp;
+        const Eigen::AngleAxisd turn(frames.world_from_color[frame - 1].rotation().transpose() *
+                                     frames.world_from_color[frame + 1].rotation());
+        if (dt > 0) max_rate = std::max(max_rate, turn.angle() * 180.0 / M_PI / dt);
+      }
+    }
+    for (size_t a = 0; a < rays.size(); ++a)
+      for (size_t b = a + 1; b < rays.size(); ++b)
+        max_angle = std::max(max_angle, std::acos(std::clamp(rays[a].dot(rays[b]), -1.0, 1.0)) * 180.0 / M_PI);
+    j["angle_deg"] = max_angle;
+    j["z_m"] = min_z;
+    j["dt_max_ms"] = max_dt * 1e3;
+    j["rot_rate_deg_s"] = max_rate;
+    const Eigen::Vector3d predicted = sim * p.point_in_sfm;
+    j["e"] = Vec(t.point_in_world - predicted);
+    const Eigen::Matrix3d cov = sim.scale * sim.scale * sim.rotation *
+                                rgbd::SfmPointCovariance(r.sfm, p, camera, r.sfm.reprojection_rmse_px) *
+                                sim.rotation.transpose();
+    j["sigma_sfm_m"] = Vec(cov.diagonal().cwiseMax(0.0).cwiseSqrt());
+    j["sigma_sfm_max_m"] =
+        cov.allFinite() ? std::sqrt(std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues()(2)))
+                        : 1e9;
+    // The key frames' own depth points of this track and the depth image around each.
+    std::vector<Eigen::Vector3d> points;
+    double max_edge = 0.0;
+    int holes = 0;
+    for (const rgbd::TrackObservation& o : t.observations) {
+      if (!o.has_point) continue;
+      points.push_back(o.point_in_world);
+      const Eigen::Vector3d in_depth_camera = frames.world_from_depth[o.frame].inverse() * o.point_in_world;
+      const Eigen::Vector2d raw = calibration.color.Project(in_depth_camera);
+      const cv::Mat& depth = depth_image(o.frame);
+      const int u = static_cast<int>(std::lround(raw.x())), v = static_cast<int>(std::lround(raw.y()));
+      for (int dv = -2; dv <= 2; ++dv)
+        for (int du = -2; du <= 2; ++du) {
+          if (depth.empty() || u + du < 0 || v + dv < 0 || u + du >= depth.cols || v + dv >= depth.rows) continue;
+          const double z = depth.at<uint16_t>(v + dv, u + du) / calibration.depth_units_per_metre;
+          if (z <= 0) {
+            ++holes;
+            continue;
+          }
+          max_edge = std::max(max_edge, std::abs(z - in_depth_camera.z()));
+        }
+    }
+    j["depth_obs"] = points.size();
+    j["edge_dz_m"] = max_edge;
+    j["holes"] = holes;
+    if (!points.empty()) {
+      Eigen::Vector3d mean = Eigen::Vector3d::Zero(), median;
+      double spread = 0.0;
+      for (const Eigen::Vector3d& q : points) {
+        mean += q / static_cast<double>(points.size());
+        spread += (q - t.point_in_world).squaredNorm() / static_cast<double>(points.size());
+      }
+      for (int axis = 0; axis < 3; ++axis) {
+        std::vector<double> values;
+        for (const Eigen::Vector3d& q : points) values.push_back(q[axis]);
+        std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
+        median[axis] = values[values.size() / 2];
+      }
+      j["spread_m"] = std::sqrt(spread);
+      j["e_kf_mean"] = Vec(mean - predicted);
+      j["e_kf_median"] = Vec(median - predicted);
+    }
+    out << j.dump() << "\n";
+  }
+  return static_cast<bool>(out);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -196,8 +318,9 @@ int main(int argc, char** argv) {
   front_options.key_frames.min_correspondence_ratio = 0.05;
   rgbd::SfmRegistrationOptions options;
   bool sweep = false;
+  bool splits = true;  // the check points under 5 other control / check splits
   bool poses_are_depth = false;
-  std::string save_front_end, load_front_end;
+  std::string save_front_end, load_front_end, dump_points;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
     auto next = [&]() -> std::string {
@@ -248,6 +371,8 @@ int main(int argc, char** argv) {
       options.control_points.check_fraction = std::stod(next());
     else if (arg == "--no-seeded")
       options.seeded_fallback = false;
+    else if (arg == "--seeded-all-frames")
+      options.seeded_all_frames = true;
     else if (arg == "--seeded-min-angle")
       options.seeded.triangulation.min_triangulation_angle_deg = std::stod(next());
     else if (arg == "--max-frames")
@@ -271,10 +396,14 @@ int main(int argc, char** argv) {
       options.registration.rigid.inlier_threshold = std::stod(next());
     else if (arg == "--sweep")
       sweep = true;
+    else if (arg == "--no-splits")
+      splits = false;
     else if (arg == "--save-front-end")
       save_front_end = next();
     else if (arg == "--load-front-end")
       load_front_end = next();
+    else if (arg == "--dump-points")
+      dump_points = next();
     else if (arg == "--control") {
       const std::string value = next();
       if (value == "track-mean")
@@ -295,18 +424,14 @@ int main(int argc, char** argv) {
   // A depth trajectory is the depth images' instants; ground truth and --poses the colour images'.
   front_options.pose_time =
       poses_are_depth ? rgbd::InitialPoseTime::kDepthTimestamp : rgbd::InitialPoseTime::kColorTimestamp;
-  std::vector<double> frame_times, pose_times;
-  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
-  for (const rgbd::StampedPose& p : poses) pose_times.push_back(p.timestamp);
-  const std::vector<rgbd::TimestampMatch> associated = rgbd::AssociateTimestamps(frame_times, pose_times, 0.02);
-  std::vector<size_t> frame_of;
+  // The frames with a pose, and the colour camera's pose at their colour timestamps (interpolated:
+  // ground truth's nearest sample can be 5 ms off).
+  const rgbd::FramePoses frame_poses = rgbd::PosesAtColorTimes(*dataset, poses);
+  const std::vector<size_t>& frame_of = frame_poses.frame_of;
   std::vector<rgbd::Rigid3d> world_from_camera;
   const rgbd::Rigid3d camera_from_pose =
       poses_are_depth ? dataset->calibration().color_from_depth.inverse() : rgbd::Rigid3d::Identity();
-  for (const rgbd::TimestampMatch& m : associated) {
-    frame_of.push_back(m.first);
-    world_from_camera.push_back(poses[m.second].world_from_camera * camera_from_pose);  // colour camera
-  }
+  for (const rgbd::Rigid3d& pose : frame_poses.world_from_camera) world_from_camera.push_back(pose * camera_from_pose);
   const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
   absl::StatusOr<rgbd::RgbFrontEndResult> front_end;
   if (!load_front_end.empty()) {
@@ -330,12 +455,18 @@ int main(int argc, char** argv) {
   std::vector<rgbd::StampedPose> sfm_poses, rgb_poses, initial_poses;
   std::ofstream images(out_dir + "/keyframe_images.txt");
   for (int frame : front_end->key_frames) images << dataset->records()[frame_of[frame]].color_path << "\n";
+  // The registered key frames (with --seeded-all-frames the SfM registers other frames as well).
+  const std::set<int> key_frames(front_end->key_frames.begin(), front_end->key_frames.end());
   for (size_t k = 0; k < sfm.registered_frames.size(); ++k) {
     const int frame = sfm.registered_frames[k];
+    if (!key_frames.count(frame)) continue;
     const double t = dataset->records()[frame_of[frame]].color_timestamp;
     sfm_poses.push_back({t, sfm.sfm_from_camera[k]});
     initial_poses.push_back({t, used_poses[frame]});
-    if (result->success) rgb_poses.push_back({t, result->depthworld_from_camera[k]});
+  }
+  for (size_t k = 0; k < result->key_frames.size() && result->success; ++k) {
+    const double t = dataset->records()[frame_of[result->key_frames[k]]].color_timestamp;
+    rgb_poses.push_back({t, result->depthworld_from_camera[k]});
   }
   auto by_time = [](const rgbd::StampedPose& a, const rgbd::StampedPose& b) { return a.timestamp < b.timestamp; };
   std::sort(sfm_poses.begin(), sfm_poses.end(), by_time);
@@ -397,11 +528,14 @@ int main(int argc, char** argv) {
                            {"checkpoints", result->check_points.num_points},
                            {"checkpoint_rmse_m", Vec(result->check_points.rmse)},
                            {"checkpoint_mean_m", Vec(result->check_points.mean)},
-                           {"checkpoint_rmse_3d_m", result->check_points.rmse_3d}};
+                           {"checkpoint_rmse_3d_m", result->check_points.rmse_3d},
+                           {"precise_checkpoints", result->precise_check_points.num_points},
+                           {"precise_checkpoint_rmse_m", Vec(result->precise_check_points.rmse)},
+                           {"precise_check_sigma_m", result->precise_check_sigma_m}};
   }
   out["seconds_sfm_and_registration"] = result->seconds;
   out["poses_retimed"] = front_end->poses_retimed;
-  {
+  if (splits) {
     // The check-point RMSE under other control / check splits (its spread over random splits).
     nlohmann::json splits = nlohmann::json::array();
     for (uint64_t seed : {1, 2, 3, 4, 5}) {
@@ -415,11 +549,36 @@ int main(int argc, char** argv) {
       splits.push_back({{"seed", seed},
                         {"checkpoints", r->check_points.num_points},
                         {"checkpoint_rmse_m", Vec(r->check_points.rmse)},
+                        {"precise_checkpoints", r->precise_check_points.num_points},
+                        {"precise_checkpoint_rmse_m", Vec(r->precise_check_points.rmse)},
                         {"scale", r->registration.depthworld_from_sfm.scale}});
     }
     out["check_splits"] = splits;
   }
-  out["diagnostics"] = PointDiagnostics(*result, front_end->KeyFrameTracks(options.min_track_views), used_poses);
+  // The tracks the chosen model's points refer to.
+  const std::vector<rgbd::Track> model_tracks = result->sfm_path == rgbd::SfmPath::kSeeded && options.seeded_all_frames
+                                                    ? front_end->TracksSeenInKeyFrames(options.min_track_views)
+                                                    : front_end->KeyFrameTracks(options.min_track_views);
+  if (!dump_points.empty()) {
+    FrameSources sources;
+    sources.dataset = &*dataset;
+    sources.frame_of = frame_of;
+    sources.world_from_color = used_poses;
+    sources.world_from_depth = world_from_camera;
+    if (!poses_are_depth) {  // ground truth is at the colour instants: interpolate to the depth ones
+      std::vector<double> color_times;
+      for (size_t f : frame_of) color_times.push_back(dataset->records()[f].color_timestamp);
+      for (size_t i = 0; i < frame_of.size(); ++i) {
+        sources.world_from_depth[i] =
+            rgbd::PoseAtTime(color_times, world_from_camera, static_cast<int>(frame_of.size()),
+                             dataset->records()[frame_of[i]].depth_timestamp);
+      }
+    }
+    if (!DumpPoints(dump_points, *result, model_tracks, front_end->camera, sources)) {
+      return Fail("cannot write " + dump_points);
+    }
+  }
+  out["diagnostics"] = PointDiagnostics(*result, model_tracks, used_poses);
   if (sweep) {
     // The same front end under other SfM gates (cheap: the SfM takes well under a second here).
     nlohmann::json variants = nlohmann::json::array();
