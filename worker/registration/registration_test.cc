@@ -1,11 +1,12 @@
 #include "worker/registration/registration.h"
 
+#include <gtest/gtest.h>
+
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "worker/registration/internal/synthetic_control_points.h"
 
@@ -119,8 +120,8 @@ TEST(RegistrationTest, NoisyWithOutliers) { ExpectRegistration(0.005, 7, 0.002, 
 
 TEST(RegistrationTest, TrajectoryAndPointsFollowEq18And19) {
   const Sim3d depthworld_from_sfm = TrueDepthworldFromSfm();
-  const Rigid3d sfm_from_camera =
-      MakeRigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitY())), Eigen::Vector3d(0.1, 0.2, -0.3));
+  const Rigid3d sfm_from_camera = MakeRigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitY())),
+                                              Eigen::Vector3d(0.1, 0.2, -0.3));
   const Rigid3d depthworld_from_camera = DepthworldFromCamera(depthworld_from_sfm, sfm_from_camera);
   EXPECT_LT(std::abs(depthworld_from_camera.linear().determinant() - 1.0), 1e-12);
   // A point at p (RGB-model units) in the camera's frame lies at S p metres in the metric camera.
@@ -177,6 +178,30 @@ TEST(RegistrationTest, DegenerateInputsAreRefused) {
   std::string why;
   EXPECT_FALSE(bad_scale.Check(&why));
   EXPECT_FALSE(why.empty());
+}
+
+// All pairs unrelated (100 % outliers): there is no similarity to find, and Algorithms 2-3 must say
+// so (an error status) rather than return a transform; with only a few chance inliers a returned
+// rigid fit may not claim more than a handful of the pairs.
+TEST(RegistrationTest, UnrelatedPointSetsGiveNoTransform) {
+  const ControlPoints points = MakeControlPoints(100, 0.0, 0.0, 10);
+  std::vector<Eigen::Vector3d> shuffled = points.depth;
+  std::mt19937_64 rng(11);
+  std::shuffle(shuffled.begin(), shuffled.end(), rng);
+  const auto registration = RegisterSfmToDepth(points.sfm, shuffled, RegistrationOptions());
+  if (registration.ok()) {
+    EXPECT_LE(registration->rigid.num_inliers, 5) << registration->BriefReport();
+  } else {
+    EXPECT_EQ(registration.status().code(), absl::StatusCode::kFailedPrecondition) << registration.status();
+  }
+  std::vector<Eigen::Vector3d> scaled;
+  for (const Eigen::Vector3d& p : points.sfm) scaled.push_back(2.7 * p);
+  const auto rigid = EstimateRigidRobust(scaled, shuffled, RigidOptions());
+  if (rigid.ok()) {
+    EXPECT_LE(rigid->num_inliers, 5) << rigid->BriefReport();
+  } else {
+    EXPECT_EQ(rigid.status().code(), absl::StatusCode::kFailedPrecondition) << rigid.status();
+  }
 }
 
 TEST(RegistrationTest, ExactlyThreeInlierPairsSuffice) {
