@@ -8,7 +8,8 @@
 // - the worker killed with -9 mid-scan: the job is leased again, the new worker catches up from
 //   the stored frames, and the result is as accurate;
 // - the capture client (`rgbd upload --live --rate 30`) killed mid-scan: the job waits, the same
-//   command run again resumes the session and the job completes.
+//   command run again resumes the session and the job completes; a client that never comes back
+//   fails the job after the worker's --live-idle-timeout.
 //
 // The offline reference is a committed (not live) upload of the same frames through the same
 // server and worker, so both runs decode the same JPEG colour and lossless depth.
@@ -83,13 +84,27 @@ class LiveTest : public ::testing::Test {
     if (!HasFailure()) std::filesystem::remove_all(dir_);
   }
 
-  Process& StartWorker(const std::string& id) {
+  Process& StartWorker(const std::string& id, const std::vector<std::string>& extra = {}) {
     workers_.push_back(std::make_unique<Process>());
-    const bool started =
-        workers_.back()->Start({Bin("rgbd-worker"), "--server", server_->grpc(), "--token", worker_token_,
-                                "--worker-id", id, "--threads", "2", "--lease-wait-ms", "500", "--heartbeat-ms", "250",
-                                "--preview-interval", "1", "--scratch", (dir_ / ("scratch-" + id)).string()},
-                               (dir_ / ("worker-" + id + ".log")).string());
+    std::vector<std::string> argv = {Bin("rgbd-worker"),
+                                     "--server",
+                                     server_->grpc(),
+                                     "--token",
+                                     worker_token_,
+                                     "--worker-id",
+                                     id,
+                                     "--threads",
+                                     "2",
+                                     "--lease-wait-ms",
+                                     "500",
+                                     "--heartbeat-ms",
+                                     "250",
+                                     "--preview-interval",
+                                     "1",
+                                     "--scratch",
+                                     (dir_ / ("scratch-" + id)).string()};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    const bool started = workers_.back()->Start(argv, (dir_ / ("worker-" + id + ".log")).string());
     EXPECT_TRUE(started);
     return *workers_.back();
   }
@@ -190,10 +205,10 @@ class LiveTest : public ::testing::Test {
 // "a preview exists before the commit" does not depend on how fast this machine is).
 class LiveStreamer {
  public:
-  LiveStreamer(const client::Connection& connection, const std::string& name, double rate_hz)
+  LiveStreamer(const client::Connection& connection, const std::string& name, double rate_hz, int frames = kFrames)
       : connection_(connection), stub_(v1::Capture::NewStub(connection.channel())) {
     DatasetOptions dataset_options;
-    dataset_options.max_frames = kFrames;
+    dataset_options.max_frames = frames;
     auto dataset = Dataset::Open(TumDir(), dataset_options);
     if (!dataset.ok()) {
       status_ = dataset.status();
@@ -388,6 +403,20 @@ TEST_F(LiveTest, TheJobWaitsForACaptureClientThatDisconnectedAndResumes) {
   ASSERT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED) << done.error() << "\n" << server_->Log();
   EXPECT_EQ(done.attempts(), 1) << "the worker waited; the job was not leased again";
   EXPECT_EQ(done.live().frames_processed(), kFrames);
+}
+
+TEST_F(LiveTest, AClientThatDoesNotComeBackFailsTheJobAfterTheIdleTimeout) {
+  StartWorker("w1", {"--live-idle-timeout", "2"});
+  LiveStreamer streamer(*connection_, "live-abandoned", 30.0, 10);
+  ASSERT_TRUE(streamer.Join().ok()) << streamer.Join();  // 10 frames, never committed
+  const std::string job_id = WaitForJobNamed("live-abandoned");
+  ASSERT_FALSE(job_id.empty());
+  const v1::Job done = WaitForEnd(job_id, 120);
+  EXPECT_EQ(done.state(), v1::JOB_STATE_FAILED);
+  EXPECT_NE(done.error().find("no frame for"), std::string::npos) << done.error();
+  EXPECT_EQ(done.attempts(), 1) << "an abandoned scan is not retried";
+  EXPECT_EQ(done.live().frames_processed(), 10);
+  EXPECT_FALSE(SessionCommitted(streamer.session_id()));
 }
 
 }  // namespace
