@@ -300,6 +300,47 @@ TEST(PlaneSweepTest, TextureAlongTheBaselineOnlyCarriesNoDepth) {
   EXPECT_LT(along.passing, 0.05 * std::max(1, along.matched) + 1);
 }
 
+// A rolling-shutter image: row v shows the scene from `pose` turned by exp(w tau(v)), tau(v) =
+// (v / (h - 1) - 0.5) readout, rendered in blocks of 4 rows. PrepareDenseView with the angular
+// velocity and the readout must bring it back to the global-shutter image at the middle row's time.
+TEST(PlaneSweepTest, RollingShutterCorrectionRestoresTheGlobalShutterImage) {
+  const testing::SyntheticScene scene(WallScene());
+  const RgbdCalibration calibration = scene.calibration();
+  const Rigid3d pose = LookingAlongX({0.0, 0.0, 1.25});
+  const Eigen::Vector3d w(0.3, 1.0, 0.2);  // rad/s in the camera frame (~60 deg/s)
+  const double readout = 0.03;
+  const int height = calibration.color.height, block = 4;
+  cv::Mat rolling;
+  for (int v0 = 0; v0 < height; v0 += block) {
+    const double tau = ((v0 + 0.5 * (block - 1)) / (height - 1) - 0.5) * readout;
+    Rigid3d turned = pose;
+    turned.linear() = pose.rotation() * Eigen::AngleAxisd(w.norm() * tau, w.normalized()).toRotationMatrix();
+    const RgbdFrame frame = scene.Render(turned, 0);
+    if (rolling.empty()) rolling = cv::Mat(frame.color.size(), frame.color.type());
+    frame.color.rowRange(v0, std::min(height, v0 + block)).copyTo(rolling.rowRange(v0, std::min(height, v0 + block)));
+  }
+  KeyFrameView global_frame;
+  global_frame.color = scene.Render(pose, 0).color;
+  global_frame.world_from_camera = pose;
+  KeyFrameView rolling_frame = global_frame;
+  rolling_frame.color = rolling;
+  rolling_frame.angular_velocity = w;
+  const absl::StatusOr<DenseView> truth = PrepareDenseView(global_frame, calibration, 1, 10.0);
+  const absl::StatusOr<DenseView> corrected = PrepareDenseView(rolling_frame, calibration, 1, 10.0, readout);
+  const absl::StatusOr<DenseView> uncorrected = PrepareDenseView(rolling_frame, calibration, 1, 10.0, 0.0);
+  ASSERT_TRUE(truth.ok() && corrected.ok() && uncorrected.ok());
+  // Mean absolute grey difference to the global-shutter image, away from the borders.
+  auto difference = [&](const DenseView& view) {
+    const cv::Rect inner(16, 16, truth->grey.cols - 32, truth->grey.rows - 32);
+    cv::Mat diff;
+    cv::absdiff(view.grey(inner), truth->grey(inner), diff);
+    return cv::mean(diff)[0];
+  };
+  const double before = difference(*uncorrected), after = difference(*corrected);
+  std::printf("mean |grey difference| to the global shutter: uncorrected %.2f, corrected %.2f\n", before, after);
+  EXPECT_LT(after, 0.5 * before);
+}
+
 TEST(PlaneSweepTest, RejectsBadInput) {
   PlaneSweepWorkspace workspace;
   DenseView reference;
