@@ -325,7 +325,13 @@ TEST_F(OpsTest, StreamsPastTheServerDeadlineAreDeadlineExceeded) {
   ASSERT_TRUE(capture_->GetSession(Ctx(client_token_).get(), get, &stored).ok());
   ASSERT_GE(stored.stored_size(), 1);
   EXPECT_EQ(stored.stored(0).begin(), 0);  // frame 0, acknowledged, is stored
-  EXPECT_EQ(Metric("rgbd_active_streams"), 0);
+  // The client has its status at the deadline; the handler returns once its last store is done,
+  // and only then does the stream stop counting (waited for, up to 10 s).
+  double active = -1;
+  for (int i = 0; i < 100 && (active = Metric("rgbd_active_streams")) != 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_EQ(active, 0);
 }
 
 TEST_F(OpsTest, FullOrUnwritableDiskRefusesFramesCleanlyAndRecovers) {
