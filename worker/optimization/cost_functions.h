@@ -8,13 +8,33 @@
 
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/cost_function.h>
+#include <ceres/rotation.h>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
 
 namespace rgbd {
+
+// One pose's parameter blocks as Ceres sees them (the parameterisation above).
+struct PoseBlock {
+  double rotation[4];  // Eigen quaternion storage: x, y, z, w
+  double translation[3];
+};
+
+inline PoseBlock ToBlock(const Rigid3d& pose) {
+  PoseBlock block;
+  Eigen::Map<Eigen::Quaterniond>(block.rotation) = Eigen::Quaterniond(pose.rotation()).normalized();
+  Eigen::Map<Eigen::Vector3d>(block.translation) = pose.translation();
+  return block;
+}
+
+inline Rigid3d FromBlock(const PoseBlock& block) {
+  return MakeRigid3d(Eigen::Map<const Eigen::Quaterniond>(block.rotation).normalized(),
+                     Eigen::Map<const Eigen::Vector3d>(block.translation));
+}
 
 // Eq. 12: the discrepancy of one feature match seen with depth in frames a and b,
 //
@@ -100,6 +120,116 @@ class RelativePoseError {
   const Eigen::Quaterniond rotation_measured_;
   const Eigen::Vector3d translation_measured_;
   const Eigen::Matrix<double, 6, 6> sqrt_information_;
+};
+
+// The camera point of a world landmark l in a camera rigidly attached to the pose (q, t) =
+// world_from_pose by the fixed pose_from_camera = (R_o, t_o): p = R_o^T (R^T (l - t) - t_o).
+template <typename T>
+Eigen::Matrix<T, 3, 1> LandmarkInAttachedCamera(const T* const rotation, const T* const translation,
+                                                const T* const landmark,
+                                                const Eigen::Matrix3d& pose_from_camera_rotation,
+                                                const Eigen::Vector3d& pose_from_camera_translation) {
+  const Eigen::Map<const Eigen::Quaternion<T>> q(rotation);
+  const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(translation);
+  const Eigen::Map<const Eigen::Matrix<T, 3, 1>> l(landmark);
+  const Eigen::Matrix<T, 3, 1> in_pose = q.conjugate() * (l - t);
+  return pose_from_camera_rotation.transpose().cast<T>() * (in_pose - pose_from_camera_translation.cast<T>());
+}
+
+// Reprojection of a track's landmark into the colour camera at the instant its row was read (the
+// RGB half of the joint problem, docs/optimization.md "Joint RGB-D refinement"). The unknown pose
+// is the depth camera at the depth image's instant, world_from_depth; the colour camera at the colour
+// timestamp is world_from_depth * depth_from_color_time (fixed per frame: the calibration's
+// depth_from_color and the small motion between the two instants, from the initial poses). A
+// rolling shutter reads row v at s = row_offset * readout seconds after that timestamp, row_offset =
+// (v - cy) / height and readout (one parameter, seconds) the time from the first to the last row;
+// the camera then has moved by Exp(s xi), xi = (omega, velocity) its twist per second in its own
+// frame (fixed, from the initial poses), i.e. to first order the point is R(-s omega) (p - s velocity).
+//
+//   r = ( pi(p_row) - pixel ) / sigma_px,   pi the ideal pinhole
+class ColorReprojectionError {
+ public:
+  ColorReprojectionError(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time,
+                         const PinholeCamera& camera, double sigma_px, double row_offset,
+                         const Eigen::Vector3d& angular_velocity, const Eigen::Vector3d& velocity)
+      : pixel_(pixel),
+        offset_rotation_(depth_from_color_time.rotation()),
+        offset_translation_(depth_from_color_time.translation()),
+        fx_(camera.fx),
+        fy_(camera.fy),
+        cx_(camera.cx),
+        cy_(camera.cy),
+        inverse_sigma_(1.0 / sigma_px),
+        row_offset_(row_offset),
+        angular_velocity_(angular_velocity),
+        velocity_(velocity) {}
+
+  template <typename T>
+  bool operator()(const T* const rotation, const T* const translation, const T* const landmark, const T* const readout,
+                  T* residual) const {
+    const Eigen::Matrix<T, 3, 1> p =
+        LandmarkInAttachedCamera(rotation, translation, landmark, offset_rotation_, offset_translation_);
+    const T s = T(row_offset_) * readout[0];
+    const Eigen::Matrix<T, 3, 1> moved = p - s * velocity_.cast<T>();
+    const Eigen::Matrix<T, 3, 1> turn = -s * angular_velocity_.cast<T>();
+    T p_row[3];
+    ceres::AngleAxisRotatePoint(turn.data(), moved.data(), p_row);
+    if (!(p_row[2] > T(1e-6))) return false;  // behind the camera: this evaluation is invalid
+    residual[0] = (T(fx_) * p_row[0] / p_row[2] + T(cx_) - T(pixel_.x())) * T(inverse_sigma_);
+    residual[1] = (T(fy_) * p_row[1] / p_row[2] + T(cy_) - T(pixel_.y())) * T(inverse_sigma_);
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time,
+                                     const PinholeCamera& camera, double sigma_px, double row_offset,
+                                     const Eigen::Vector3d& angular_velocity, const Eigen::Vector3d& velocity) {
+    return new ceres::AutoDiffCostFunction<ColorReprojectionError, 2, 4, 3, 3, 1>(new ColorReprojectionError(
+        pixel, depth_from_color_time, camera, sigma_px, row_offset, angular_velocity, velocity));
+  }
+
+ private:
+  const Eigen::Vector2d pixel_;
+  const Eigen::Matrix3d offset_rotation_;
+  const Eigen::Vector3d offset_translation_;
+  const double fx_, fy_, cx_, cy_, inverse_sigma_;
+  const double row_offset_;
+  const Eigen::Vector3d angular_velocity_;  // rad/s, colour camera frame
+  const Eigen::Vector3d velocity_;          // m/s, colour camera frame
+};
+
+// The depth half of the joint problem: the landmark's depth in the camera that took the depth image
+// (at the depth instant, world_from_depth * depth_from_sensor with depth_from_sensor fixed: the
+// frame the key point's depth point is expressed in) against the measured depth z,
+//
+//   r = ( p.z - z ) / sigma_z,   sigma_z = Khoshelham & Elberink (2012) 1.43e-3 z^2 (floored).
+//
+// Only the range: the direction of the ray is the reprojection's (at the right instant).
+class DepthRangeError {
+ public:
+  DepthRangeError(double measured_z, const Rigid3d& depth_from_sensor, double sigma_z)
+      : measured_z_(measured_z),
+        offset_rotation_(depth_from_sensor.rotation()),
+        offset_translation_(depth_from_sensor.translation()),
+        inverse_sigma_(1.0 / sigma_z) {}
+
+  template <typename T>
+  bool operator()(const T* const rotation, const T* const translation, const T* const landmark, T* residual) const {
+    const Eigen::Matrix<T, 3, 1> p =
+        LandmarkInAttachedCamera(rotation, translation, landmark, offset_rotation_, offset_translation_);
+    residual[0] = (p.z() - T(measured_z_)) * T(inverse_sigma_);
+    return true;
+  }
+
+  static ceres::CostFunction* Create(double measured_z, const Rigid3d& depth_from_sensor, double sigma_z) {
+    return new ceres::AutoDiffCostFunction<DepthRangeError, 1, 4, 3, 3>(
+        new DepthRangeError(measured_z, depth_from_sensor, sigma_z));
+  }
+
+ private:
+  const double measured_z_;
+  const Eigen::Matrix3d offset_rotation_;
+  const Eigen::Vector3d offset_translation_;
+  const double inverse_sigma_;
 };
 
 }  // namespace rgbd

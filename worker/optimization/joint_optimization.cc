@@ -1,13 +1,13 @@
 #include "worker/optimization/joint_optimization.h"
 
+#include <ceres/ceres.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <memory>
 #include <unordered_set>
-
-#include <ceres/ceres.h>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -16,23 +16,6 @@
 
 namespace rgbd {
 namespace {
-
-struct PoseBlock {
-  double rotation[4];     // Eigen quaternion storage: x, y, z, w
-  double translation[3];
-};
-
-PoseBlock ToBlock(const Rigid3d& pose) {
-  PoseBlock block;
-  Eigen::Map<Eigen::Quaterniond>(block.rotation) = Eigen::Quaterniond(pose.rotation()).normalized();
-  Eigen::Map<Eigen::Vector3d>(block.translation) = pose.translation();
-  return block;
-}
-
-Rigid3d FromBlock(const PoseBlock& block) {
-  return MakeRigid3d(Eigen::Map<const Eigen::Quaterniond>(block.rotation).normalized(),
-                     Eigen::Map<const Eigen::Vector3d>(block.translation));
-}
 
 // Covariance of a depth point in its camera frame: sigma_z along the optical axis, sigma_lateral
 // across it (a good approximation of the ray direction for the narrow Kinect field of view).
@@ -112,8 +95,10 @@ std::string JointOptimizationSummary::BriefReport() const {
       converged ? "converged" : "not converged", seconds);
 }
 
-Eigen::Matrix3d PointPairSqrtInformation(const Eigen::Vector3d& point_in_a, const Eigen::Matrix3d& world_from_a_rotation,
-                                         const Eigen::Vector3d& point_in_b, const Eigen::Matrix3d& world_from_b_rotation,
+Eigen::Matrix3d PointPairSqrtInformation(const Eigen::Vector3d& point_in_a,
+                                         const Eigen::Matrix3d& world_from_a_rotation,
+                                         const Eigen::Vector3d& point_in_b,
+                                         const Eigen::Matrix3d& world_from_b_rotation,
                                          const JointOptimizationOptions& options) {
   const Eigen::Matrix3d covariance =
       world_from_a_rotation * PointCovariance(point_in_a, options) * world_from_a_rotation.transpose() +
@@ -247,7 +232,8 @@ absl::StatusOr<JointOptimizationResult> OptimizeTrajectory(const std::vector<Rig
       pair.frame_b = loop.frame_b;
       pair.point_in_a = loop.points_in_a[i];
       pair.point_in_b = loop.points_in_b[i];
-      pair.sqrt_information = PointPairSqrtInformation(pair.point_in_a, rotation_a, pair.point_in_b, rotation_b, options);
+      pair.sqrt_information =
+          PointPairSqrtInformation(pair.point_in_a, rotation_a, pair.point_in_b, rotation_b, options);
       loop_pairs[l].push_back(pair);
     }
     loop_active[l] = !loop_pairs[l].empty();
@@ -323,7 +309,8 @@ absl::StatusOr<JointOptimizationResult> OptimizeTrajectory(const std::vector<Rig
       const Rigid3d world_from_b = FromBlock(blocks[slot_of[loop_edges[l].frame_b]]);
       std::vector<double> errors;
       for (const PointPair& pair : loop_pairs[l]) {
-        errors.push_back((pair.sqrt_information * (world_from_a * pair.point_in_a - world_from_b * pair.point_in_b)).norm());
+        errors.push_back(
+            (pair.sqrt_information * (world_from_a * pair.point_in_a - world_from_b * pair.point_in_b)).norm());
       }
       std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
       loop_error[l] = errors[errors.size() / 2];
@@ -361,9 +348,9 @@ absl::StatusOr<JointOptimizationResult> OptimizeTrajectory(const std::vector<Rig
       continue;
     }
     const int reference = anchor >= 0 ? anchor : problem_frames.front();
-    result.world_from_camera[frame] = Orthonormalized(
-        FromBlock(blocks[slot_of[reference]]) * initial_world_from_camera[reference].inverse() *
-        initial_world_from_camera[frame]);
+    result.world_from_camera[frame] =
+        Orthonormalized(FromBlock(blocks[slot_of[reference]]) * initial_world_from_camera[reference].inverse() *
+                        initial_world_from_camera[frame]);
   }
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;

@@ -1,0 +1,127 @@
+// Joint RGB-D refinement of the depth trajectory (Tang et al. 2016, §3.4.2, eq. 11-13, read as a
+// joint problem; docs/optimization.md "Joint RGB-D refinement"): the pipeline's entry point of
+// issue 7. It runs after the features stage (RunRgbFrontEnd) on the depth odometry's poses.
+//
+// Unknowns: world_from_depth of every frame (the depth camera at its depth image's instant, as the
+// odometry gives it; unit quaternion + translation) and one 3D landmark per kept track (initialised
+// at the track's point, Algorithm 1's depth mean).
+//
+// Residuals:
+//  - reprojection (ColorReprojectionError) of the landmark at every observation's undistorted
+//    pixel, in the colour camera at the colour instant: world_from_depth_i * depth_from_color_time_i,
+//    the second factor fixed from the initial poses (the front end's re-timed colour poses, so the
+//    10-20 ms between fr1's colour and depth images are respected). sigma = pixel_sigma_px.
+//  - depth range (DepthRangeError, eq. 12's depth term) of the landmark at every observation with a
+//    depth point, in the camera that measured it (at the depth instant), sigma_z = 1.43e-3 z^2
+//    (Khoshelham & Elberink 2012). The pixels fix the rays (the rotation, which eq. 12's 3D point
+//    differences, noisy as z^2, fix poorly), the depth fixes the range (scale and translation).
+//  - the ICP odometry (RelativePoseError) between consecutive frames, fixed sigmas per frame.
+// Robust losses (Huber) on the feature residuals; after a solve, observations whose residual exceeds
+// outlier_sigmas are removed and the problem is solved again (outlier_rounds).
+//
+// Sliding window (local refinement while frames arrive): window_first_frame > 0 holds every frame
+// before it at its input pose; tracks seen only there drop out, those also seen in the window keep
+// their old observations as anchors. RefineSlidingWindow picks the window from the last key frames.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "common/dataset/dataset.h"
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+#include "worker/features/front_end.h"
+
+namespace rgbd {
+
+struct RefinementOptions {
+  double pixel_sigma_px = 1.0;               // key-point localisation
+  double depth_noise_coefficient = 1.43e-3;  // sigma_z = coefficient * z^2, 1 / metre
+  double min_depth_sigma_m = 2e-3;           // floor of sigma_z (the raw depth's quantisation)
+  double max_depth_m = 4.0;                  // depth points beyond this give no range residual
+  double loss_scale = 2.0;                   // Huber, whitened units, reprojection and range
+  bool use_depth = true;                     // the range residuals
+  bool use_reprojection = true;              // the reprojection residuals
+  // ICP relative-pose priors between consecutive frames (per frame; <= 0 leaves them out).
+  double odometry_sigma_translation_m = 0.003;
+  double odometry_sigma_rotation_deg = 0.3;
+  // Rolling shutter of the colour camera: seconds from its first to its last row (0: global
+  // shutter). Row v is read (v - cy) / height * readout after the colour timestamp, while the camera
+  // moves with its twist from the initial poses (ColorReprojectionError). estimate_readout makes the
+  // readout one more unknown of the problem (self-calibration, kept within [0, max_readout_s]),
+  // starting from color_row_readout_s.
+  double color_row_readout_s = 0.0;
+  bool estimate_readout = true;
+  double max_readout_s = 0.066;  // two frame periods at 30 Hz
+  int min_track_views = 2;       // tracks with fewer observations in the problem are skipped
+  double outlier_sigmas = 4.0;   // whitened residual norm beyond which an observation is dropped
+  int outlier_rounds = 1;        // re-solves after dropping outliers
+  int window_first_frame = 0;    // frames before this are held at their input poses
+  int max_iterations = 50;
+  int num_threads = 2;
+  bool Check(std::string* why) const;
+};
+
+// report.json "optimization".
+struct RefinementSummary {
+  int num_frames = 0;       // poses returned
+  int num_free_frames = 0;  // poses optimized (the rest held: gauge or sliding window)
+  int num_landmarks = 0;    // tracks in the problem
+  int num_reprojection_residuals = 0;
+  int num_depth_residuals = 0;
+  int num_odometry_residuals = 0;
+  int num_residual_blocks = 0;    // of the last solve
+  int observations_rejected = 0;  // feature residuals dropped as outliers
+  int num_solves = 0;
+  int num_iterations = 0;                      // of all solves
+  double initial_cost = 0.0;                   // of the first solve
+  double final_cost = 0.0;                     // of the last solve
+  bool converged = false;                      // the last solve ended with CONVERGENCE
+  double readout_s = 0.0;                      // the colour rolling shutter's readout used (estimated or given)
+  double median_reprojection_px_before = 0.0;  // over the kept observations, at the initial poses
+  double median_reprojection_px_after = 0.0;
+  double seconds = 0.0;
+  nlohmann::json ToJson() const;
+  std::string BriefReport() const;
+};
+
+struct TrajectoryRefinement {
+  // Every frame, in the order and with the timestamps of the input odometry: the depth camera at
+  // the depth instant (what the TSDF fusion integrates with), refined.
+  std::vector<StampedPose> world_from_depth;
+  // The colour camera at each frame's colour instant, refined (for the SfM / texturing).
+  std::vector<Rigid3d> world_from_color;
+  RefinementSummary summary;
+};
+
+// Refines the depth odometry's poses with the front end's tracks. Requirements (as the pipeline
+// calls the front end): front_end ran on world_from_color_i = odometry[i].world_from_camera *
+// calibration.color_from_depth^-1 with RgbFrontEndOptions::pose_time = kDepthTimestamp, and
+// front_end.world_from_camera holds one pose per odometry frame. Fails on bad options or sizes.
+absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResult& front_end,
+                                                           const std::vector<StampedPose>& odometry,
+                                                           const RgbdCalibration& calibration,
+                                                           const RefinementOptions& options = {});
+
+// The local refinement: RefineDepthTrajectory over the frames from the window_key_frames-th last key
+// frame of front_end.key_frames on (earlier frames held), e.g. called every few key frames while
+// the scan goes on. The front end and the odometry may cover only the frames so far.
+absl::StatusOr<TrajectoryRefinement> RefineSlidingWindow(const RgbFrontEndResult& front_end,
+                                                         const std::vector<StampedPose>& odometry,
+                                                         const RgbdCalibration& calibration, int window_key_frames,
+                                                         RefinementOptions options = {});
+
+// Table 3 of the paper: the mean error of the relative motion between adjacent key frames, estimate
+// against ground truth (pairs where either frame lacks ground truth are skipped).
+struct AdjacentKeyFrameError {
+  double translation_m = 0.0;
+  double rotation_deg = 0.0;
+  int pairs = 0;
+};
+AdjacentKeyFrameError MeanAdjacentKeyFrameError(const std::vector<int>& key_frames,
+                                                const std::vector<Rigid3d>& estimate, const std::vector<Rigid3d>& truth,
+                                                const std::vector<bool>& has_truth);
+
+}  // namespace rgbd

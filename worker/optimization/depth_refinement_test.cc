@@ -1,0 +1,177 @@
+#include "worker/optimization/depth_refinement.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+namespace rgbd {
+namespace {
+
+// A camera turning in place (yaw +-40 deg, pitch +-10 deg, a 5 cm circle of its centre) in a room
+// whose walls are 2-3 m away, as fr1/rpy. The depth camera is 2.5 cm beside the colour camera. The
+// odometry drifts by a per-frame random error plus a yaw bias; the tracks carry pixel noise, depth
+// noise as the Kinect's (sigma_z = 1.43e-3 z^2) and 3 % gross pixel outliers, their depth points
+// placed through the drifted poses as the front end places them.
+struct Scene {
+  RgbdCalibration calibration;
+  std::vector<Rigid3d> truth;         // world_from_depth
+  std::vector<StampedPose> odometry;  // drifted world_from_depth
+  RgbFrontEndResult front_end;
+};
+
+Rigid3d Pose(double yaw, double pitch, const Eigen::Vector3d& centre) {
+  Rigid3d pose = Rigid3d::Identity();
+  pose.linear() =
+      (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()) * Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  pose.translation() = centre;
+  return pose;
+}
+
+double Rms(const std::vector<Rigid3d>& truth, const std::vector<StampedPose>& estimate, int first = 0) {
+  double sum = 0.0;
+  for (size_t i = first; i < truth.size(); ++i) {
+    sum += (truth[i].translation() - estimate[i].world_from_camera.translation()).squaredNorm();
+  }
+  return std::sqrt(sum / static_cast<double>(truth.size() - first));
+}
+
+Scene MakeScene(int num_frames, uint64_t seed) {
+  Scene scene;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  scene.calibration.color_from_depth.translation() = Eigen::Vector3d(0.025, 0.0, 0.0);
+  const Rigid3d depth_from_color = scene.calibration.color_from_depth.inverse();
+  const PinholeCamera camera;  // 640 x 480, f = 525, no distortion
+  scene.front_end.camera = camera;
+
+  // Landmarks on the walls x = +-2, z = 2.5 and on floor and ceiling y = +-1.2 (camera y is down).
+  std::vector<Eigen::Vector3d> landmarks;
+  for (int k = 0; k < 600; ++k) {
+    Eigen::Vector3d p(-2 + 4 * uniform(rng), -1.2 + 2.4 * uniform(rng), 0.3 + 2.2 * uniform(rng));
+    const int face = k % 5;
+    if (face == 0) p.z() = 2.5;
+    if (face == 1) p.x() = -2;
+    if (face == 2) p.x() = 2;
+    if (face == 3) p.y() = -1.2;
+    if (face == 4) p.y() = 1.2;
+    landmarks.push_back(p);
+  }
+  for (int i = 0; i < num_frames; ++i) {
+    const double phase = 2.0 * M_PI * i / 60.0;
+    scene.truth.push_back(Pose(0.7 * std::sin(phase), 0.17 * std::sin(2.0 * M_PI * i / 40.0),
+                               0.05 * Eigen::Vector3d(std::cos(phase) - 1.0, 0.0, std::sin(phase))));
+  }
+  // Drifted odometry: true motion times a random error, plus a yaw bias.
+  Rigid3d pose = scene.truth[0];
+  for (int i = 0; i < num_frames; ++i) {
+    if (i > 0) {
+      Eigen::Matrix<double, 6, 1> twist;
+      // (rotation, translation): 0.11 deg and 2 mm random per frame, 0.11 deg yaw and 0.5 mm bias.
+      twist << 0.002 * unit(rng), 0.002 * unit(rng) + 0.002, 0.002 * unit(rng), 0.002 * unit(rng) + 0.0005,
+          0.002 * unit(rng), 0.002 * unit(rng);
+      pose = pose * scene.truth[i - 1].inverse() * scene.truth[i] * ExpSe3(twist);
+    }
+    scene.odometry.push_back({0.033 * i, pose});
+    scene.front_end.world_from_camera.push_back(pose * depth_from_color);  // no re-timing
+  }
+  // One track per landmark over the frames that see it.
+  for (const Eigen::Vector3d& landmark : landmarks) {
+    Track track;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (int i = 0; i < num_frames; ++i) {
+      const Eigen::Vector3d p = (scene.truth[i] * depth_from_color).inverse() * landmark;
+      if (p.z() < 0.3) continue;
+      Eigen::Vector2d pixel(camera.fx * p.x() / p.z() + camera.cx, camera.fy * p.y() / p.z() + camera.cy);
+      if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > camera.width - 1 || pixel.y() > camera.height - 1) continue;
+      pixel += 0.7 * Eigen::Vector2d(unit(rng), unit(rng));
+      if (uniform(rng) < 0.03) pixel += Eigen::Vector2d(30.0, -20.0);  // a wrong match
+      const double z = p.z() + 1.43e-3 * p.z() * p.z() * unit(rng);
+      TrackObservation o;
+      o.frame = i;
+      o.pixel = pixel;
+      o.has_point = true;
+      o.point_in_world = scene.front_end.world_from_camera[i] * camera.Unproject(pixel, z);
+      sum += o.point_in_world;
+      track.observations.push_back(o);
+    }
+    if (track.observations.size() < 3) continue;
+    track.has_point = track.point_from_depth = true;
+    track.point_in_world = sum / static_cast<double>(track.observations.size());
+    scene.front_end.tracks.push_back(track);
+  }
+  for (int i = 0; i < num_frames; i += 10) scene.front_end.key_frames.push_back(i);
+  return scene;
+}
+
+TEST(DepthRefinementTest, JointRefinementRemovesOdometryDrift) {
+  const Scene scene = MakeScene(120, 1);
+  const double before = Rms(scene.truth, scene.odometry);
+  ASSERT_GT(before, 0.02);  // the scene has drift worth removing
+  absl::StatusOr<TrajectoryRefinement> refined =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  ASSERT_EQ(refined->world_from_depth.size(), scene.odometry.size());
+  const double after = Rms(scene.truth, refined->world_from_depth);
+  EXPECT_LT(after, 0.2 * before) << refined->summary.BriefReport();
+  EXPECT_LT(after, 0.005);
+  EXPECT_GT(refined->summary.observations_rejected, 0);  // the injected wrong matches
+  EXPECT_LT(refined->summary.median_reprojection_px_after, refined->summary.median_reprojection_px_before);
+  EXPECT_GT(refined->summary.num_reprojection_residuals, 0);
+  EXPECT_GT(refined->summary.num_depth_residuals, 0);
+  EXPECT_EQ(refined->summary.num_odometry_residuals, 119);
+  EXPECT_EQ(refined->summary.ToJson()["frames"], 120);
+  // The rotations too: the colour poses follow the depth poses by the fixed offset.
+  for (size_t i = 0; i < scene.truth.size(); ++i) {
+    EXPECT_LT(RotationAngleDeg(scene.truth[i].inverse() * refined->world_from_depth[i].world_from_camera), 0.2) << i;
+  }
+}
+
+TEST(DepthRefinementTest, EachHalfAloneIsWorseThanTheJointProblem) {
+  const Scene scene = MakeScene(120, 2);
+  RefinementOptions joint;
+  const double joint_error = Rms(
+      scene.truth, RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, joint)->world_from_depth);
+  RefinementOptions depth_only = joint;
+  depth_only.use_reprojection = false;
+  const double depth_error =
+      Rms(scene.truth,
+          RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, depth_only)->world_from_depth);
+  EXPECT_LT(joint_error, depth_error);
+}
+
+TEST(DepthRefinementTest, SlidingWindowHoldsEarlierFramesAndRefinesTheWindow) {
+  const Scene scene = MakeScene(120, 3);
+  // 12 key frames (every 10th frame): the last 4 start at frame 80.
+  absl::StatusOr<TrajectoryRefinement> refined =
+      RefineSlidingWindow(scene.front_end, scene.odometry, scene.calibration, 4);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_EQ(refined->summary.num_free_frames, 40);
+  for (int i = 0; i < 80; ++i) {
+    EXPECT_TRUE(refined->world_from_depth[i].world_from_camera.isApprox(scene.odometry[i].world_from_camera, 1e-12))
+        << i;
+  }
+  // The window's frames no longer drift away from the held frames: their error stays near frame
+  // 79's (they are tied to the same landmarks), far below the odometry's, which keeps growing.
+  const double held_error = (scene.truth[79].translation() - scene.odometry[79].world_from_camera.translation()).norm();
+  const double before = Rms(scene.truth, scene.odometry, 80);
+  const double after = Rms(scene.truth, refined->world_from_depth, 80);
+  EXPECT_LT(after, before);
+  EXPECT_LT(after, held_error + 0.5 * (before - held_error));
+}
+
+TEST(DepthRefinementTest, RejectsBadInput) {
+  Scene scene = MakeScene(20, 4);
+  RefinementOptions options;
+  options.pixel_sigma_px = 0.0;
+  EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options).ok());
+  EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, {}, scene.calibration).ok());
+  scene.odometry.pop_back();  // one pose fewer than the front end has
+  EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration).ok());
+}
+
+}  // namespace
+}  // namespace rgbd
