@@ -136,7 +136,8 @@ def main():
     frames = ["--max-frames", str(args.frames)] if args.frames > 0 else []
     print("load before: %s" % open("/proc/loadavg").read().strip())
     stack = Stack(os.path.abspath(args.bin), work,
-                  ["--threads", str(args.threads), "--preview-interval", str(args.preview_interval)])
+                  ["--threads", str(args.threads), "--preview-interval", str(args.preview_interval),
+                   "--heartbeat-ms", "250"])
     try:
         # 1. Offline reference: a committed session of the same frames.
         started = time.time()
@@ -202,7 +203,13 @@ def main():
     streaming = [p[1]["lag_seconds"] for p in polls if p[0] <= committed - started]
     print("lag_seconds polled while streaming: " + distribution(streaming))
     print("previews: %d published, newest sequence before the commit %d" % (lag["previews"], previews_before_commit))
-    print("commit -> final artifacts fetchable: %.2f s" % (fetchable - committed))
+    tracked_all = next((p[0] for p in polls if p[1]["frames_processed"] >= frames_total), None)
+    print("commit -> final artifacts fetchable: %.2f s (commit -> every frame tracked %s, then the global stages "
+          "and the upload %s)" % (fetchable - committed,
+                                  "%.2f s" % max(0.0, tracked_all - (committed - started)) if tracked_all else "?",
+                                  "%.2f s" % (fetchable - started - tracked_all) if tracked_all else "?"))
+    stages = report.get("stages", {})
+    print("pipeline stage seconds: " + ", ".join("%s %.2f" % (k, v["seconds"]) for k, v in stages.items()))
     print("ATE live %.4f m, offline %.4f m (%+.1f %%); offline run %.1f s wall" % (
         live_ate, offline_ate, 100.0 * (live_ate / offline_ate - 1.0), offline_seconds))
     print("worker CPU: offline job %.1f s user + %.1f s system, live job %.1f s + %.1f s" % (

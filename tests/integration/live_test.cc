@@ -379,6 +379,12 @@ TEST_F(LiveTest, TheJobWaitsForACaptureClientThatDisconnectedAndResumes) {
   ASSERT_TRUE(client->Start(upload, (dir_ / "client.log").string()));
   const std::string job_id = WaitForJobNamed("live-resume");
   ASSERT_FALSE(job_id.empty());
+  // `rgbd watch --preview` follows the job to its end and keeps the newest preview.
+  const std::filesystem::path previews = dir_ / "watched";
+  Process watch;
+  ASSERT_TRUE(watch.Start({Bin("rgbd"), "watch", job_id, "--preview", previews.string(), "--quiet", "--json",
+                           "--server", server_->grpc(), "--token", client_token_},
+                          (dir_ / "watch.log").string()));
   const v1::Job partial = WaitFor(
       job_id, [](const v1::Job& j) { return j.live().frames_received() >= 15; }, 60);
   client->Kill(SIGKILL);  // the capture client goes away mid-scan
@@ -403,6 +409,14 @@ TEST_F(LiveTest, TheJobWaitsForACaptureClientThatDisconnectedAndResumes) {
   ASSERT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED) << done.error() << "\n" << server_->Log();
   EXPECT_EQ(done.attempts(), 1) << "the worker waited; the job was not leased again";
   EXPECT_EQ(done.live().frames_processed(), kFrames);
+
+  const std::string watched = watch.ReadAll();
+  EXPECT_EQ(watch.Wait(), 0) << ReadFile(dir_ / "watch.log");
+  EXPECT_EQ(nlohmann::json::parse(watched).at("state"), "succeeded");
+  const nlohmann::json index = nlohmann::json::parse(ReadFile(previews / "preview.json"), nullptr, false);
+  ASSERT_TRUE(index.is_object()) << "rgbd watch --preview kept no preview.json";
+  EXPECT_GE(index.value("sequence", 0), 1);
+  EXPECT_TRUE(DracoFaces(previews / "preview_mesh.drc").has_value());
 }
 
 TEST_F(LiveTest, AClientThatDoesNotComeBackFailsTheJobAfterTheIdleTimeout) {
