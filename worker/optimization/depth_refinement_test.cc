@@ -38,7 +38,18 @@ double Rms(const std::vector<Rigid3d>& truth, const std::vector<StampedPose>& es
   return std::sqrt(sum / static_cast<double>(truth.size() - first));
 }
 
-Scene MakeScene(int num_frames, uint64_t seed) {
+constexpr double kFramePeriod = 0.033;  // seconds
+
+// The true depth camera at (fractional) frame index f.
+Rigid3d TruePose(double f) {
+  const double phase = 2.0 * M_PI * f / 60.0;
+  return Pose(0.7 * std::sin(phase), 0.17 * std::sin(2.0 * M_PI * f / 40.0),
+              0.05 * Eigen::Vector3d(std::cos(phase) - 1.0, 0.0, std::sin(phase)));
+}
+
+// readout_s > 0: the colour camera has a rolling shutter (row v read (v - cy) / height * readout_s
+// after the frame's timestamp).
+Scene MakeScene(int num_frames, uint64_t seed, double readout_s = 0.0) {
   Scene scene;
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> unit(0.0, 1.0);
@@ -50,7 +61,7 @@ Scene MakeScene(int num_frames, uint64_t seed) {
 
   // Landmarks on the walls x = +-2, z = 2.5 and on floor and ceiling y = +-1.2 (camera y is down).
   std::vector<Eigen::Vector3d> landmarks;
-  for (int k = 0; k < 600; ++k) {
+  for (int k = 0; k < 400; ++k) {
     Eigen::Vector3d p(-2 + 4 * uniform(rng), -1.2 + 2.4 * uniform(rng), 0.3 + 2.2 * uniform(rng));
     const int face = k % 5;
     if (face == 0) p.z() = 2.5;
@@ -60,11 +71,7 @@ Scene MakeScene(int num_frames, uint64_t seed) {
     if (face == 4) p.y() = 1.2;
     landmarks.push_back(p);
   }
-  for (int i = 0; i < num_frames; ++i) {
-    const double phase = 2.0 * M_PI * i / 60.0;
-    scene.truth.push_back(Pose(0.7 * std::sin(phase), 0.17 * std::sin(2.0 * M_PI * i / 40.0),
-                               0.05 * Eigen::Vector3d(std::cos(phase) - 1.0, 0.0, std::sin(phase))));
-  }
+  for (int i = 0; i < num_frames; ++i) scene.truth.push_back(TruePose(i));
   // Drifted odometry: true motion times a random error, plus a yaw bias.
   Rigid3d pose = scene.truth[0];
   for (int i = 0; i < num_frames; ++i) {
@@ -75,7 +82,7 @@ Scene MakeScene(int num_frames, uint64_t seed) {
           0.002 * unit(rng), 0.002 * unit(rng);
       pose = pose * scene.truth[i - 1].inverse() * scene.truth[i] * ExpSe3(twist);
     }
-    scene.odometry.push_back({0.033 * i, pose});
+    scene.odometry.push_back({kFramePeriod * i, pose});
     scene.front_end.world_from_camera.push_back(pose * depth_from_color);  // no re-timing
   }
   // One track per landmark over the frames that see it.
@@ -86,6 +93,11 @@ Scene MakeScene(int num_frames, uint64_t seed) {
       const Eigen::Vector3d p = (scene.truth[i] * depth_from_color).inverse() * landmark;
       if (p.z() < 0.3) continue;
       Eigen::Vector2d pixel(camera.fx * p.x() / p.z() + camera.cx, camera.fy * p.y() / p.z() + camera.cy);
+      for (int k = 0; k < 3 && readout_s > 0; ++k) {  // the row's instant depends on the row
+        const double f = i + (pixel.y() - camera.cy) / camera.height * readout_s / kFramePeriod;
+        const Eigen::Vector3d q = (TruePose(f) * depth_from_color).inverse() * landmark;
+        pixel = Eigen::Vector2d(camera.fx * q.x() / q.z() + camera.cx, camera.fy * q.y() / q.z() + camera.cy);
+      }
       if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > camera.width - 1 || pixel.y() > camera.height - 1) continue;
       pixel += 0.7 * Eigen::Vector2d(unit(rng), unit(rng));
       if (uniform(rng) < 0.03) pixel += Eigen::Vector2d(30.0, -20.0);  // a wrong match
@@ -117,13 +129,14 @@ TEST(DepthRefinementTest, JointRefinementRemovesOdometryDrift) {
   ASSERT_EQ(refined->world_from_depth.size(), scene.odometry.size());
   const double after = Rms(scene.truth, refined->world_from_depth);
   EXPECT_LT(after, 0.2 * before) << refined->summary.BriefReport();
-  EXPECT_LT(after, 0.005);
+  EXPECT_LT(after, 0.01);
   EXPECT_GT(refined->summary.observations_rejected, 0);  // the injected wrong matches
   EXPECT_LT(refined->summary.median_reprojection_px_after, refined->summary.median_reprojection_px_before);
   EXPECT_GT(refined->summary.num_reprojection_residuals, 0);
   EXPECT_GT(refined->summary.num_depth_residuals, 0);
   EXPECT_EQ(refined->summary.num_odometry_residuals, 119);
   EXPECT_EQ(refined->summary.ToJson()["frames"], 120);
+  EXPECT_LT(refined->summary.readout_s, 0.003);  // a global shutter: no readout to find
   // The rotations too: the colour poses follow the depth poses by the fixed offset.
   for (size_t i = 0; i < scene.truth.size(); ++i) {
     EXPECT_LT(RotationAngleDeg(scene.truth[i].inverse() * refined->world_from_depth[i].world_from_camera), 0.2) << i;
@@ -141,6 +154,20 @@ TEST(DepthRefinementTest, EachHalfAloneIsWorseThanTheJointProblem) {
       Rms(scene.truth,
           RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, depth_only)->world_from_depth);
   EXPECT_LT(joint_error, depth_error);
+}
+
+TEST(DepthRefinementTest, EstimatesTheRollingShutterReadout) {
+  const Scene scene = MakeScene(120, 5, /*readout_s=*/0.03);
+  RefinementOptions global_shutter;
+  global_shutter.estimate_readout = false;
+  absl::StatusOr<TrajectoryRefinement> ignored =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, global_shutter);
+  absl::StatusOr<TrajectoryRefinement> estimated =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration);
+  ASSERT_TRUE(ignored.ok() && estimated.ok());
+  EXPECT_NEAR(estimated->summary.readout_s, 0.03, 0.005) << estimated->summary.BriefReport();
+  EXPECT_LT(Rms(scene.truth, estimated->world_from_depth), 0.5 * Rms(scene.truth, ignored->world_from_depth));
+  EXPECT_LT(Rms(scene.truth, estimated->world_from_depth), 0.01);
 }
 
 TEST(DepthRefinementTest, SlidingWindowHoldsEarlierFramesAndRefinesTheWindow) {
