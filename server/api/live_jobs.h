@@ -70,6 +70,15 @@ class LiveJobs {
       }
     }
   }
+  // A new lease: the previous worker's progress no longer holds; the job shows an empty one until
+  // its new worker's first heartbeat.
+  void ForgetProgress(const std::string& job_id) {
+    std::lock_guard lock(mutex_);
+    auto it = progress_.find(job_id);
+    if (it == progress_.end()) return;
+    it->second.Clear();
+    it->second.set_newest_frame_index(-1);
+  }
   std::optional<v1::LiveProgress> Progress(const std::string& job_id) const {
     std::lock_guard lock(mutex_);
     auto it = progress_.find(job_id);

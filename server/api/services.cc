@@ -496,6 +496,7 @@ grpc::Status WorkerService::LeaseJob(grpc::ServerContext* context,
     return grpc::Status(grpc::StatusCode::INTERNAL, "leased a job without a session");
   }
   RGBD_GRPC_ASSIGN_OR_RETURN(auto counts, Counts(deps_, grant->job.session_id));
+  deps_.ingestor->live().ForgetProgress(grant->job.id);  // a previous lease's live progress
   *response->mutable_job() = ToProto(grant->job);
   *response->mutable_session() = ToProto(**session, counts);
   response->set_lease_id(grant->lease_id);

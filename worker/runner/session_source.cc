@@ -63,8 +63,10 @@ absl::StatusOr<std::unique_ptr<SessionFrameSource>> SessionFrameSource::Open(con
   source->lease_ = lease;
   source->options_ = std::move(options);
   source->frames_dir_ = dir.string();
-  // A committed session (even one opened live) is fetched whole: nothing more can arrive.
-  source->live_ = lease.session().live() && !lease.session().committed();
+  // A live session is followed even when it was committed before this lease (a worker replacing
+  // one that died): the pipeline starts on the first frames while the rest download, and the job
+  // still reports its live progress.
+  source->live_ = lease.session().live();
   source->last_arrival_ = Clock::now();
 
   if (source->live_) {
