@@ -62,6 +62,8 @@ int main(int argc, char** argv) {
       options.rejection.accept_two_view_tracks = false;
     else if (arg == "--min-overlap")
       options.key_frames.min_correspondence_ratio = std::stod(next());
+    else if (arg == "--flann-checks")
+      options.match.checks = std::stoi(next());
     else
       return Fail("unknown argument " + arg);
   }
