@@ -12,20 +12,20 @@
 // Prints JSON: the summary (report.json "optimization"), loop statistics and, when the dataset has
 // ground truth, the paper's Table 3 measures (mean translational / angular error of the relative
 // motion between adjacent key frames) for the ICP and the optimized poses.
-#include <chrono>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "common/dataset/associate.h"
 #include "common/dataset/dataset.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
 #include "worker/features/front_end.h"
+#include "worker/optimization/depth_refinement.h"
 #include "worker/optimization/joint_optimization.h"
 #include "worker/optimization/loop_closure.h"
 
@@ -34,34 +34,6 @@ namespace {
 int Fail(const std::string& message) {
   std::fprintf(stderr, "optimization_tool: %s\n", message.c_str());
   return 1;
-}
-
-struct AdjacentError {
-  double translation_m = 0.0;
-  double rotation_deg = 0.0;
-  int pairs = 0;
-};
-
-// Table 3: mean over adjacent key frames of the error of the estimated relative motion against the
-// ground truth's.
-AdjacentError AdjacentKeyFrameError(const std::vector<int>& key_frames, const std::vector<rgbd::Rigid3d>& estimate,
-                                    const std::vector<rgbd::Rigid3d>& truth, const std::vector<bool>& has_truth) {
-  AdjacentError error;
-  for (size_t k = 1; k < key_frames.size(); ++k) {
-    const int a = key_frames[k - 1], b = key_frames[k];
-    if (!has_truth[a] || !has_truth[b]) continue;
-    const rgbd::Rigid3d estimated = estimate[a].inverse() * estimate[b];
-    const rgbd::Rigid3d actual = truth[a].inverse() * truth[b];
-    const rgbd::Rigid3d difference = actual.inverse() * estimated;
-    error.translation_m += difference.translation().norm();
-    error.rotation_deg += rgbd::RotationAngleDeg(difference);
-    ++error.pairs;
-  }
-  if (error.pairs > 0) {
-    error.translation_m /= error.pairs;
-    error.rotation_deg /= error.pairs;
-  }
-  return error;
 }
 
 // A cache of the front end's tracks and key frames and of the detected loops, so that option sweeps
@@ -164,27 +136,46 @@ int main(int argc, char** argv) {
       if (k + 1 >= argc) return "";
       return argv[++k];
     };
-    if (arg == "--poses") poses_path = next();
-    else if (arg == "--out") out_path = next();
-    else if (arg == "--key-frames-only") key_frames_only = true;
-    else if (arg == "--no-loops") use_loops = false;
-    else if (arg == "--cache") cache_path = next();
-    else if (arg == "--loop-every") loop_every = std::stoi(next());
-    else if (arg == "--sigma-scale") options.odometry_sigma_scale = std::stod(next());
-    else if (arg == "--loop-loss-scale") options.loop_loss_scale = std::stod(next());
-    else if (arg == "--pixel-sigma") options.pixel_sigma_px = std::stod(next());
-    else if (arg == "--sigma-t") sigma_t = std::stod(next());
-    else if (arg == "--sigma-r") sigma_r_deg = std::stod(next());
-    else if (arg == "--loss-scale") options.loss_scale = std::stod(next());
-    else if (arg == "--pair-offset") options.max_pair_offset = std::stoi(next());
-    else if (arg == "--max-frames") dataset_options.max_frames = std::stoi(next());
+    if (arg == "--poses")
+      poses_path = next();
+    else if (arg == "--out")
+      out_path = next();
+    else if (arg == "--key-frames-only")
+      key_frames_only = true;
+    else if (arg == "--no-loops")
+      use_loops = false;
+    else if (arg == "--cache")
+      cache_path = next();
+    else if (arg == "--loop-every")
+      loop_every = std::stoi(next());
+    else if (arg == "--sigma-scale")
+      options.odometry_sigma_scale = std::stod(next());
+    else if (arg == "--loop-loss-scale")
+      options.loop_loss_scale = std::stod(next());
+    else if (arg == "--pixel-sigma")
+      options.pixel_sigma_px = std::stod(next());
+    else if (arg == "--sigma-t")
+      sigma_t = std::stod(next());
+    else if (arg == "--sigma-r")
+      sigma_r_deg = std::stod(next());
+    else if (arg == "--loss-scale")
+      options.loss_scale = std::stod(next());
+    else if (arg == "--pair-offset")
+      options.max_pair_offset = std::stoi(next());
+    else if (arg == "--max-frames")
+      dataset_options.max_frames = std::stoi(next());
     else if (arg == "--loss") {
       const std::string loss = next();
-      if (loss == "none") options.loss = rgbd::RobustLoss::kNone;
-      else if (loss == "huber") options.loss = rgbd::RobustLoss::kHuber;
-      else if (loss == "cauchy") options.loss = rgbd::RobustLoss::kCauchy;
-      else return Fail("unknown loss " + loss);
-    } else return Fail("unknown argument " + arg);
+      if (loss == "none")
+        options.loss = rgbd::RobustLoss::kNone;
+      else if (loss == "huber")
+        options.loss = rgbd::RobustLoss::kHuber;
+      else if (loss == "cauchy")
+        options.loss = rgbd::RobustLoss::kCauchy;
+      else
+        return Fail("unknown loss " + loss);
+    } else
+      return Fail("unknown argument " + arg);
   }
   if (poses_path.empty() || out_path.empty()) return Fail("--poses and --out are required");
 
@@ -266,17 +257,26 @@ int main(int argc, char** argv) {
   json["frames"] = num_frames;
   json["key_frames"] = cache.key_frames.size();
   json["tracks"] = cache.tracks.size();
-  json["optimization"] = {{"residual_blocks", s.num_residual_blocks}, {"point_residuals", s.num_point_residuals},
-                          {"odometry_residuals", s.num_odometry_residuals}, {"loop_residuals", s.num_loop_residuals},
-                          {"problem_frames", s.num_problem_frames}, {"iterations", s.num_iterations},
-                          {"solves", s.num_solves}, {"initial_cost", s.initial_cost}, {"final_cost", s.final_cost},
-                          {"loops_accepted", s.loops_accepted}, {"loops_rejected", s.loops_rejected},
-                          {"converged", s.converged}, {"seconds", s.seconds}};
+  json["optimization"] = {{"residual_blocks", s.num_residual_blocks},
+                          {"point_residuals", s.num_point_residuals},
+                          {"odometry_residuals", s.num_odometry_residuals},
+                          {"loop_residuals", s.num_loop_residuals},
+                          {"problem_frames", s.num_problem_frames},
+                          {"iterations", s.num_iterations},
+                          {"solves", s.num_solves},
+                          {"initial_cost", s.initial_cost},
+                          {"final_cost", s.final_cost},
+                          {"loops_accepted", s.loops_accepted},
+                          {"loops_rejected", s.loops_rejected},
+                          {"converged", s.converged},
+                          {"seconds", s.seconds}};
   json["loop_detection"] = {{"pairs_considered", loop_stats.pairs_considered},
                             {"pose_candidates", loop_stats.pose_candidates},
                             {"appearance_candidates", loop_stats.appearance_candidates},
-                            {"verified", loop_stats.verified}, {"rejected_ransac", loop_stats.rejected_ransac},
-                            {"rejected_disagreement", loop_stats.rejected_disagreement}, {"seconds", loop_seconds}};
+                            {"verified", loop_stats.verified},
+                            {"rejected_ransac", loop_stats.rejected_ransac},
+                            {"rejected_disagreement", loop_stats.rejected_disagreement},
+                            {"seconds", loop_seconds}};
   json["seconds_front_end"] = front_end_seconds;
   json["from_cache"] = cached;
 
@@ -293,8 +293,10 @@ int main(int argc, char** argv) {
       truth[m.first] = gt[m.second].world_from_camera;
       has_truth[m.first] = true;
     }
-    const AdjacentError before = AdjacentKeyFrameError(cache.key_frames, initial, truth, has_truth);
-    const AdjacentError after = AdjacentKeyFrameError(cache.key_frames, result->world_from_camera, truth, has_truth);
+    const rgbd::AdjacentKeyFrameError before =
+        rgbd::MeanAdjacentKeyFrameError(cache.key_frames, initial, truth, has_truth);
+    const rgbd::AdjacentKeyFrameError after =
+        rgbd::MeanAdjacentKeyFrameError(cache.key_frames, result->world_from_camera, truth, has_truth);
     json["table3"] = {{"key_frame_pairs", before.pairs},
                       {"icp", {{"translation_m", before.translation_m}, {"rotation_deg", before.rotation_deg}}},
                       {"optimized", {{"translation_m", after.translation_m}, {"rotation_deg", after.rotation_deg}}}};
