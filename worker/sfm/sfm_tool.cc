@@ -351,6 +351,8 @@ int main(int argc, char** argv) {
       options.control_points.min_ray_angle_deg = std::stod(next());
     else if (arg == "--kf-match")
       front_options.key_frame_match_count = std::stoi(next());
+    else if (arg == "--rejection-seed")  // Algorithm 1's RANSAC sampling (the pipeline passes its --seed)
+      front_options.rejection.random_seed = std::stoull(next());
     else if (arg == "--flann-checks")
       front_options.match.checks = std::stoi(next());
     else if (arg == "--kf-angle")
