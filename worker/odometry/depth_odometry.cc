@@ -47,10 +47,9 @@ bool DepthOdometryOptions::Check(std::string* why) const {
 }
 
 std::string OdometryResult::BriefReport() const {
-  return absl::StrFormat("frame %d t=%.3f target=%s it=%d inliers=%d (%.0f%%) rmse=%.2fmm%s%s %.1fms",
-                         frame_index, timestamp, OdometryTargetKindName(target), icp.iterations, inliers,
-                         100.0 * inlier_fraction, 1000.0 * rmse,
-                         fell_back ? " FELL BACK: " : "", failure_reason, 1000.0 * seconds);
+  return absl::StrFormat("frame %d t=%.3f target=%s it=%d inliers=%d (%.0f%%) rmse=%.2fmm%s%s %.1fms", frame_index,
+                         timestamp, OdometryTargetKindName(target), icp.iterations, inliers, 100.0 * inlier_fraction,
+                         1000.0 * rmse, fell_back ? " FELL BACK: " : "", failure_reason, 1000.0 * seconds);
 }
 
 DepthOdometry::DepthOdometry(const RgbdCalibration& calibration, DepthOdometryOptions options)
@@ -79,8 +78,7 @@ void DepthOdometry::Reset() {
 }
 
 absl::Status DepthOdometry::SetModelTarget(const cv::Mat& vertex_map, const cv::Mat& normal_map,
-                                           const PinholeCamera& camera,
-                                           const Rigid3d& world_from_prediction,
+                                           const PinholeCamera& camera, const Rigid3d& world_from_prediction,
                                            const cv::Mat& intensity) {
   if (!status_.ok()) return status_;
   const absl::Status status =
@@ -147,16 +145,14 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     time_step = std::clamp(time_step, options_.min_time_step, options_.max_time_step);
 
     // Motion prior: where the camera is expected to be.
-    const Rigid3d prior_motion = options_.motion_prior == MotionPrior::kConstantVelocity
-                                     ? last_motion_
-                                     : Rigid3d::Identity();
+    const Rigid3d prior_motion =
+        options_.motion_prior == MotionPrior::kConstantVelocity ? last_motion_ : Rigid3d::Identity();
     const Rigid3d world_from_predicted = Orthonormalized(world_from_last_ * prior_motion);
 
     const DepthPyramid* target = &reference_;
     Rigid3d world_from_target = world_from_reference_;
-    result.target = options_.target_mode == OdometryTargetMode::kKeyframe
-                        ? OdometryTargetKind::kKeyframe
-                        : OdometryTargetKind::kPreviousFrame;
+    result.target = options_.target_mode == OdometryTargetMode::kKeyframe ? OdometryTargetKind::kKeyframe
+                                                                          : OdometryTargetKind::kPreviousFrame;
     if (model_pending_) {
       target = &model_;
       world_from_target = world_from_model_;
@@ -164,8 +160,7 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
       model_pending_ = false;
     }
     const Rigid3d initial_target_from_camera = world_from_target.inverse() * world_from_predicted;
-    absl::StatusOr<IcpResult> icp =
-        AlignPointToPlane(current_, *target, initial_target_from_camera, options_.icp);
+    absl::StatusOr<IcpResult> icp = AlignPointToPlane(current_, *target, initial_target_from_camera, options_.icp);
     if (!icp.ok()) return icp.status();
     result.icp = *icp;
     result.inliers = icp->inliers;
@@ -178,17 +173,16 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     if (icp->inliers < options_.min_inliers) {
       result.failure_reason = absl::StrFormat("too few inliers (%d < %d)", icp->inliers, options_.min_inliers);
     } else if (icp->inlier_fraction < options_.min_inlier_fraction) {
-      result.failure_reason = absl::StrFormat("inlier fraction %.3f < %.3f", icp->inlier_fraction,
-                                              options_.min_inlier_fraction);
+      result.failure_reason =
+          absl::StrFormat("inlier fraction %.3f < %.3f", icp->inlier_fraction, options_.min_inlier_fraction);
     } else if (!(icp->hessian_condition >= options_.min_hessian_condition)) {
-      result.failure_reason = absl::StrFormat("degenerate geometry (Hessian condition %.2e)",
-                                              icp->hessian_condition);
+      result.failure_reason = absl::StrFormat("degenerate geometry (Hessian condition %.2e)", icp->hessian_condition);
     } else if (motion.translation().norm() > options_.max_speed * time_step) {
       result.failure_reason = absl::StrFormat("translation %.3f m in %.3f s beyond the speed bound",
                                               motion.translation().norm(), time_step);
     } else if (RotationAngleDeg(motion) > options_.max_angular_speed_deg * time_step) {
-      result.failure_reason = absl::StrFormat("rotation %.1f deg in %.3f s beyond the bound",
-                                              RotationAngleDeg(motion), time_step);
+      result.failure_reason =
+          absl::StrFormat("rotation %.1f deg in %.3f s beyond the bound", RotationAngleDeg(motion), time_step);
     }
     result.fell_back = !result.failure_reason.empty();
     if (result.fell_back) world_from_camera = world_from_predicted;
@@ -214,7 +208,10 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     } else {
       last_ = &current_;
     }
-    last_motion_ = result.previous_from_camera;
+    // After a fall-back the motion is unknown: the next prior starts from this pose without
+    // extrapolating, since re-applying a rejected frame's velocity frame after frame walks the
+    // camera away (measured on fr1/rpy: a run of fall-backs drifting 6 cm a frame).
+    last_motion_ = result.fell_back ? Rigid3d::Identity() : result.previous_from_camera;
     world_from_last_ = world_from_camera;
   }
   last_timestamp_ = depth_timestamp;

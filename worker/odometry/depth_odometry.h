@@ -24,10 +24,9 @@
 #pragma once
 
 #include <chrono>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
-
-#include <opencv2/core.hpp>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -62,16 +61,16 @@ struct DepthOdometryOptions {
   Rigid3d initial_world_from_camera = Rigid3d::Identity();  // the first frame's pose
 
   // Key frames (kKeyframe): a new reference when the camera moved more than this from it ...
-  double keyframe_max_translation = 0.10;    // metres
-  double keyframe_max_rotation_deg = 10.0;   // degrees
+  double keyframe_max_translation = 0.10;   // metres
+  double keyframe_max_rotation_deg = 10.0;  // degrees
   // ... or when fewer than this share of the frame's points matched the key frame.
   double keyframe_min_inlier_fraction = 0.6;
 
   // Failure check.
-  int min_inliers = 800;               // correspondences on the finest level
-  double min_inlier_fraction = 0.15;   // inliers / valid source points
-  double min_hessian_condition = 1e-5; // smallest / largest Hessian eigenvalue
-  double max_speed = 3.0;              // metres per second (hand-held camera bound)
+  int min_inliers = 800;                 // correspondences on the finest level
+  double min_inlier_fraction = 0.15;     // inliers / valid source points
+  double min_hessian_condition = 1e-5;   // smallest / largest Hessian eigenvalue
+  double max_speed = 3.0;                // metres per second (hand-held camera bound)
   double max_angular_speed_deg = 360.0;  // degrees per second
   // Time step assumed when the timestamps do not give a positive one (seconds); the step used is
   // clamped to [min_time_step, max_time_step].
@@ -84,18 +83,18 @@ struct DepthOdometryOptions {
 
 struct OdometryResult {
   int frame_index = 0;
-  double timestamp = 0.0;                            // the frame's depth timestamp, seconds
-  Rigid3d world_from_camera = Rigid3d::Identity();   // the frame's pose (after any fall-back)
-  Rigid3d previous_from_camera = Rigid3d::Identity();  // motion since the previous frame
+  double timestamp = 0.0;                                 // the frame's depth timestamp, seconds
+  Rigid3d world_from_camera = Rigid3d::Identity();        // the frame's pose (after any fall-back)
+  Rigid3d previous_from_camera = Rigid3d::Identity();     // motion since the previous frame
   OdometryTargetKind target = OdometryTargetKind::kNone;  // what it was aligned to
-  IcpResult icp;                 // the alignment's statistics (default for the first frame)
-  int inliers = 0;               // = icp.inliers
-  double inlier_fraction = 0.0;  // = icp.inlier_fraction
-  double rmse = 0.0;             // = icp.rmse, metres
-  bool fell_back = false;        // the alignment was rejected; the motion prior's pose was kept
-  std::string failure_reason;    // why it fell back (empty otherwise)
-  bool new_reference = false;    // the frame became the next frame's reference (key frame)
-  double seconds = 0.0;          // wall time of Track()
+  IcpResult icp;                                          // the alignment's statistics (default for the first frame)
+  int inliers = 0;                                        // = icp.inliers
+  double inlier_fraction = 0.0;                           // = icp.inlier_fraction
+  double rmse = 0.0;                                      // = icp.rmse, metres
+  bool fell_back = false;      // the alignment was rejected; the motion prior's pose was kept
+  std::string failure_reason;  // why it fell back (empty otherwise)
+  bool new_reference = false;  // the frame became the next frame's reference (key frame)
+  double seconds = 0.0;        // wall time of Track()
   std::string BriefReport() const;
 };
 
@@ -127,9 +126,8 @@ class DepthOdometry {
   // camera without distortion, as TsdfVolume::Raycast renders), predicted from
   // world_from_prediction (usually the last tracked pose). `intensity` (CV_32FC1 in [0, 1]) is
   // optional and enables the photometric term against the model.
-  absl::Status SetModelTarget(const cv::Mat& vertex_map, const cv::Mat& normal_map,
-                              const PinholeCamera& camera, const Rigid3d& world_from_prediction,
-                              const cv::Mat& intensity = cv::Mat());
+  absl::Status SetModelTarget(const cv::Mat& vertex_map, const cv::Mat& normal_map, const PinholeCamera& camera,
+                              const Rigid3d& world_from_prediction, const cv::Mat& intensity = cv::Mat());
 
   // The last tracked frame's depth in metres on the undistorted pinhole grid of
   // undistorted_camera() (0 = invalid), for TsdfVolume::Integrate. Empty before the first frame.

@@ -1,10 +1,10 @@
 #include "worker/odometry/icp.h"
 
-#include <algorithm>
-#include <cmath>
+#include <omp.h>
 
 #include <Eigen/Eigenvalues>
-#include <omp.h>
+#include <algorithm>
+#include <cmath>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -23,6 +23,7 @@ struct NormalEquations {
   double photometric_hessian[21] = {};
   double photometric_gradient[6] = {};
   double squared_residuals = 0.0;  // sum of r^2 over geometric inliers
+  double depth_weights = 0.0;      // sum of the geometric inliers' depth-noise weights
   int inliers = 0;
   int candidates = 0;
 
@@ -36,6 +37,7 @@ struct NormalEquations {
       photometric_gradient[i] += other.photometric_gradient[i];
     }
     squared_residuals += other.squared_residuals;
+    depth_weights += other.depth_weights;
     inliers += other.inliers;
     candidates += other.candidates;
   }
@@ -107,11 +109,16 @@ inline float Bilinear(const cv::Mat& image, float x, float y) {
 // ProjectToPixel with the camera's coefficients converted to float once per level.
 struct Projector {
   explicit Projector(const PinholeCamera& camera)
-      : fx(static_cast<float>(camera.fx)), fy(static_cast<float>(camera.fy)),
-        cx(static_cast<float>(camera.cx)), cy(static_cast<float>(camera.cy)),
-        k1(static_cast<float>(camera.distortion[0])), k2(static_cast<float>(camera.distortion[1])),
-        p1(static_cast<float>(camera.distortion[2])), p2(static_cast<float>(camera.distortion[3])),
-        k3(static_cast<float>(camera.distortion[4])), distorted(camera.HasDistortion()) {}
+      : fx(static_cast<float>(camera.fx)),
+        fy(static_cast<float>(camera.fy)),
+        cx(static_cast<float>(camera.cx)),
+        cy(static_cast<float>(camera.cy)),
+        k1(static_cast<float>(camera.distortion[0])),
+        k2(static_cast<float>(camera.distortion[1])),
+        p1(static_cast<float>(camera.distortion[2])),
+        p2(static_cast<float>(camera.distortion[3])),
+        k3(static_cast<float>(camera.distortion[4])),
+        distorted(camera.HasDistortion()) {}
 
   Eigen::Vector2f operator()(const Eigen::Vector3f& point) const {
     const float inv_z = 1.0f / point.z();
@@ -149,6 +156,9 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
   const float robust_scale = static_cast<float>(options.robust_scale);
   const float photo_scale = static_cast<float>(options.photometric_robust_scale);
   const float fx = project.fx, fy = project.fy;
+  const bool depth_weights = options.depth_noise_weights;
+  const float noise_coefficient = static_cast<float>(options.depth_noise_coefficient);
+  const float noise_floor_sq = static_cast<float>(options.depth_noise_floor * options.depth_noise_floor);
   const int rows = source.vertex_map.rows, cols = source.vertex_map.cols;
   const int stride = level.stride;
 
@@ -193,7 +203,15 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
         if (rotated_normal.dot(target_normal) < level.min_normal_cos) continue;
 
         const float residual = target_normal.dot(difference);
-        const float weight = RobustWeight(options.loss, residual, robust_scale);
+        float weight = RobustWeight(options.loss, residual, robust_scale);
+        if (depth_weights) {
+          // The residual's information: 1 / (floor^2 + sigma_z^2), sigma_z = k z^2 (Khoshelham &
+          // Elberink 2012), i.e. flat near the camera and z^-4 far from it.
+          const float sigma_z = noise_coefficient * point.z() * point.z();
+          const float depth_weight = 1.0f / (noise_floor_sq + sigma_z * sigma_z);
+          weight *= depth_weight;
+          local.depth_weights += depth_weight;
+        }
         const Eigen::Vector3f moment = point.cross(target_normal);
         const float jacobian[6] = {moment.x(),        moment.y(),        moment.z(),
                                    target_normal.x(), target_normal.y(), target_normal.z()};
@@ -204,8 +222,7 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
         if (level.photometric && pixel.x() >= 0.0f && pixel.y() >= 0.0f &&
             pixel.x() < static_cast<float>(target.intensity.cols - 1) &&
             pixel.y() < static_cast<float>(target.intensity.rows - 1)) {
-          const float photo_residual =
-              Bilinear(target.intensity, pixel.x(), pixel.y()) - source_intensity[u];
+          const float photo_residual = Bilinear(target.intensity, pixel.x(), pixel.y()) - source_intensity[u];
           const float gx = Bilinear(target.intensity_dx, pixel.x(), pixel.y());
           const float gy = Bilinear(target.intensity_dy, pixel.x(), pixel.y());
           // d intensity / d point through the pinhole projection (distortion's Jacobian dropped).
@@ -227,13 +244,20 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
 #pragma omp critical
     total.Add(local);
   }
+  if (depth_weights && total.depth_weights > 0.0) {
+    // Relative weights: the geometric term keeps its total weight (one per inlier), so its balance
+    // with the photometric term does not change with how far the scene is.
+    const double scale = total.inliers / total.depth_weights;
+    for (double& h : total.geometric_hessian) h *= scale;
+    for (double& g : total.geometric_gradient) g *= scale;
+  }
   return total;
 }
 
 absl::Status CheckLevel(const DepthLevel& level, const char* what, int index) {
   if (level.vertex_map.type() != CV_32FC3 || level.normal_map.type() != CV_32FC3 ||
-      level.vertex_map.size() != level.normal_map.size() ||
-      level.vertex_map.cols != level.camera.width || level.vertex_map.rows != level.camera.height) {
+      level.vertex_map.size() != level.normal_map.size() || level.vertex_map.cols != level.camera.width ||
+      level.vertex_map.rows != level.camera.height) {
     return absl::InvalidArgumentError(
         absl::StrCat(what, " level ", index, ": maps must be CV_32FC3 of the camera's size"));
   }
@@ -269,31 +293,31 @@ bool IcpOptions::Check(std::string* why) const {
     return fail("convergence thresholds must be >= 0");
   }
   if (!(damping >= 0.0)) return fail("damping must be >= 0");
+  if (!(depth_noise_coefficient > 0.0) || !(depth_noise_floor > 0.0)) {
+    return fail("depth_noise_coefficient and depth_noise_floor must be > 0");
+  }
   if (threads < 0) return fail("threads must be >= 0");
   return true;
 }
 
 std::string IcpResult::BriefReport() const {
-  return absl::StrFormat(
-      "ICP: %d/%d inliers (%.1f%%), rmse %.2f mm, %d iterations, %s, condition %.2e", inliers,
-      candidates, 100.0 * inlier_fraction, 1000.0 * rmse, iterations,
-      converged ? "converged" : "not converged", hessian_condition);
+  return absl::StrFormat("ICP: %d/%d inliers (%.1f%%), rmse %.2f mm, %d iterations, %s, condition %.2e", inliers,
+                         candidates, 100.0 * inlier_fraction, 1000.0 * rmse, iterations,
+                         converged ? "converged" : "not converged", hessian_condition);
 }
 
 absl::StatusOr<IcpResult> AlignPointToPlane(const DepthPyramid& source, const DepthPyramid& target,
-                                            const Rigid3d& initial_target_from_source,
-                                            const IcpOptions& options) {
+                                            const Rigid3d& initial_target_from_source, const IcpOptions& options) {
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
-  const int num_levels = std::min({source.num_levels(), target.num_levels(),
-                                   static_cast<int>(options.iterations_per_level.size())});
+  const int num_levels =
+      std::min({source.num_levels(), target.num_levels(), static_cast<int>(options.iterations_per_level.size())});
   if (num_levels == 0) return absl::InvalidArgumentError("empty pyramid");
   for (int level = 0; level < num_levels; ++level) {
     if (auto status = CheckLevel(source.levels[level], "source", level); !status.ok()) return status;
     if (auto status = CheckLevel(target.levels[level], "target", level); !status.ok()) return status;
   }
-  const float min_normal_cos =
-      static_cast<float>(std::cos(options.max_normal_angle_deg * M_PI / 180.0));
+  const float min_normal_cos = static_cast<float>(std::cos(options.max_normal_angle_deg * M_PI / 180.0));
 
   IcpResult result;
   Rigid3d target_from_source = initial_target_from_source;
@@ -306,8 +330,7 @@ absl::StatusOr<IcpResult> AlignPointToPlane(const DepthPyramid& source, const De
     const DepthLevel& target_level = target.levels[level];
     LevelSettings settings;
     settings.stride = options.stride_per_level[std::min<size_t>(level, options.stride_per_level.size() - 1)];
-    const size_t gate_index =
-        std::min<size_t>(level, options.max_correspondence_distance.size() - 1);
+    const size_t gate_index = std::min<size_t>(level, options.max_correspondence_distance.size() - 1);
     settings.max_distance = static_cast<float>(options.max_correspondence_distance[gate_index]);
     settings.min_normal_cos = min_normal_cos;
     settings.photometric = options.photometric_weight > 0.0 && source_level.has_intensity() &&

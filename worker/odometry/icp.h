@@ -23,10 +23,9 @@
 // Threads: the accumulation of the normal equations is split over rows (OpenMP).
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/rigid3.h"
@@ -47,9 +46,9 @@ struct IcpOptions {
   // Correspondence distance gate |T p - q| per level (metres), index = level; the last entry is
   // used for deeper levels.
   std::vector<double> max_correspondence_distance = {0.03, 0.05, 0.10};
-  double max_normal_angle_deg = 45.0;   // source/target normal compatibility gate
+  double max_normal_angle_deg = 45.0;  // source/target normal compatibility gate
   RobustLoss loss = RobustLoss::kTukey;
-  double robust_scale = 0.03;           // metres: Huber threshold / Tukey cut-off, geometric term
+  double robust_scale = 0.03;  // metres: Huber threshold / Tukey cut-off, geometric term
   // Pixel sub-sampling stride per level, index = level (1 = every pixel, 2 = every other row and
   // column); the last entry is used for deeper levels.
   std::vector<int> stride_per_level = {4, 2, 1};
@@ -63,6 +62,16 @@ struct IcpOptions {
   // Levenberg-style damping added to the Hessian's diagonal, relative to its trace / 6, so a
   // degenerate system takes a bounded step instead of a huge one.
   double damping = 1e-6;
+  // Weights of the point-to-plane residuals by their noise: the axial noise of the depth sensor
+  // grows with the square of the distance (sigma_z = depth_noise_coefficient * z^2, Khoshelham &
+  // Elberink 2012, Kinect v1), on top of a floor that does not (the model's own error: a TSDF of
+  // 1 cm voxels places its surface to about voxel / sqrt(12) = 3 mm). Weight = 1 / (floor^2 +
+  // sigma_z^2): equal below ~1.4 m, z^-4 beyond. The weights are relative: the geometric term
+  // keeps one unit of weight per inlier, so its balance with the photometric term does not depend
+  // on how far the scene is. Measured on TUM fr1/rpy (docs/odometry.md).
+  bool depth_noise_weights = true;
+  double depth_noise_coefficient = 1.43e-3;  // 1 / metre
+  double depth_noise_floor = 0.003;          // metres
   // Threads for the accumulation; 0 = automatic: up to the cores, fewer when the machine is busy
   // (enables OpenMP's dynamic adjustment, omp_set_dynamic, for the calling thread).
   int threads = 0;
@@ -74,12 +83,12 @@ struct IcpOptions {
 // used.
 struct IcpResult {
   Rigid3d target_from_source = Rigid3d::Identity();
-  int inliers = 0;              // correspondences that passed every gate (finest level)
-  int candidates = 0;           // valid source points tried (finest level)
-  double inlier_fraction = 0;   // inliers / candidates
-  double rmse = 0;              // RMS point-to-plane residual of the inliers, metres
-  int iterations = 0;           // Gauss-Newton iterations, all levels
-  bool converged = false;       // the finest level met the convergence thresholds
+  int inliers = 0;             // correspondences that passed every gate (finest level)
+  int candidates = 0;          // valid source points tried (finest level)
+  double inlier_fraction = 0;  // inliers / candidates
+  double rmse = 0;             // RMS point-to-plane residual of the inliers, metres
+  int iterations = 0;          // Gauss-Newton iterations, all levels
+  bool converged = false;      // the finest level met the convergence thresholds
   // Eigenvalues of the geometric Gauss-Newton Hessian J^T W J at the solution (ascending), and
   // their ratio min / max: near 0 when the geometry leaves a motion unconstrained (a plane, a
   // corridor).
@@ -92,7 +101,6 @@ struct IcpResult {
 // when the pyramids are empty or their levels' sizes disagree with their cameras; a poor alignment
 // is not an error: judge it by the result's counts and Hessian.
 absl::StatusOr<IcpResult> AlignPointToPlane(const DepthPyramid& source, const DepthPyramid& target,
-                                            const Rigid3d& initial_target_from_source,
-                                            const IcpOptions& options);
+                                            const Rigid3d& initial_target_from_source, const IcpOptions& options);
 
 }  // namespace rgbd

@@ -397,6 +397,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   odometry_options.depth.depth_max = options.depth_max;
   odometry_options.icp.threads = options.threads;
   odometry_options.icp.iterations_per_level = options.icp_iterations;
+  odometry_options.icp.depth_noise_weights = options.icp_depth_noise_weights;
+  odometry_options.icp.depth_noise_floor = options.voxel_size / std::sqrt(12.0);
   const bool frame_to_model = options.odometry_target == "model";
   odometry_options.target_mode =
       options.odometry_target == "keyframe" ? OdometryTargetMode::kKeyframe : OdometryTargetMode::kPreviousFrame;
@@ -571,6 +573,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           {"checkpoint_rmse_m", {sfm.check_points.rmse.x(), sfm.check_points.rmse.y(), sfm.check_points.rmse.z()}},
           {"success", true},
           {"registered_keyframes", sfm.key_frames.size()},
+          // The check points whose SfM position is predicted as precise as the depth at 3 m
+          // (worker/sfm, docs/rgb_side.md), reported beside all of them, not instead.
+          {"precise_checkpoints", sfm.precise_check_points.num_points},
+          {"precise_checkpoint_rmse_m",
+           {sfm.precise_check_points.rmse.x(), sfm.precise_check_points.rmse.y(), sfm.precise_check_points.rmse.z()}},
+          {"precise_checkpoint_sigma_m", sfm.precise_check_sigma_m},
           // For the seeded SfM the model's true scale is known (the normaliser
           // of its seed poses): a check on Algorithm 2's estimate.
           {"seed_scale", sfm.seed_mean_distance_m}};

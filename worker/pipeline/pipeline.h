@@ -68,6 +68,10 @@ struct PipelineOptions {
   // level stops early once its update is below 1e-4 rad / 0.1 mm). Measured on fr1/rpy
   // (docs/benchmarks.md): {4, 5, 5} gives ATE 2.53 cm for 0.8 s less CPU than {6, 8, 10} (2.54 cm).
   std::vector<int> icp_iterations = {4, 5, 5};
+  // The ICP weighs its residuals by the depth noise model (IcpOptions::depth_noise_weights; the
+  // floor is the TSDF's voxel_size / sqrt(12)). Measured on fr1/rpy: ATE 1.83-2.05 cm over five
+  // iteration settings, against 2.49-2.65 cm with equal weights (docs/odometry.md).
+  bool icp_depth_noise_weights = true;
   // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Off by default:
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
