@@ -104,7 +104,10 @@ class LiveTest : public ::testing::Test {
                                      "--scratch",
                                      (dir_ / ("scratch-" + id)).string()};
     argv.insert(argv.end(), extra.begin(), extra.end());
-    const bool started = workers_.back()->Start(argv, (dir_ / ("worker-" + id + ".log")).string());
+    // The worker logs to stdout: into its log file too, so a pipe nobody reads never blocks it.
+    const std::string log = (dir_ / ("worker-" + id + ".log")).string();
+    argv.insert(argv.begin(), {"/bin/sh", "-c", "log=$1; shift; exec \"$@\" >>\"$log\" 2>&1", "sh", log});
+    const bool started = workers_.back()->Start(argv, log);
     EXPECT_TRUE(started);
     return *workers_.back();
   }
@@ -344,20 +347,25 @@ TEST_F(LiveTest, AWorkerKilledMidScanIsReplacedAndTheResultMatchesTheOfflineRun)
   Process& first = StartWorker("w1");
   const double offline_ate = OfflineAte();
 
-  // 10 Hz: a 6 s capture, so the kill lands mid-scan.
-  absl::StatusOr<client::UploadResult> uploaded = absl::UnknownError("not run");
-  std::thread upload([&] { uploaded = client::Upload(*connection_, TumDir(), Options("live-kill", true, 10.0)); });
+  // The session stays open until after the kill and the catch-up, so the kill is mid-scan
+  // whatever this machine's speed.
+  LiveStreamer streamer(*connection_, "live-kill", 30.0);
   const std::string job_id = WaitForJobNamed("live-kill");
   ASSERT_FALSE(job_id.empty());
   const v1::Job tracking = WaitFor(
-      job_id, [](const v1::Job& j) { return j.live().frames_processed() >= 10; }, 60);
-  const bool committed_at_kill = SessionCommitted(tracking.session_id());
+      job_id, [](const v1::Job& j) { return j.live().frames_processed() >= 10; }, 120);
+  ASSERT_GE(tracking.live().frames_processed(), 10);
   first.Kill(SIGKILL);
   StartWorker("w2");
-  upload.join();
-  ASSERT_TRUE(uploaded.ok()) << uploaded.status();
-  EXPECT_FALSE(committed_at_kill) << "the worker was killed after the commit, not mid-scan";
-  EXPECT_GE(tracking.live().frames_processed(), 10);
+  // The new worker gets the job once the lease expires and catches up from the stored frames.
+  const v1::Job caught_up = WaitFor(
+      job_id, [](const v1::Job& j) { return j.worker() == "w2" && j.live().frames_processed() >= 20; }, 120);
+  EXPECT_EQ(caught_up.worker(), "w2");
+  EXPECT_GE(caught_up.live().frames_processed(), 20);
+  EXPECT_FALSE(SessionCommitted(streamer.session_id()));
+  ASSERT_TRUE(streamer.Join().ok()) << streamer.Join();
+  auto committed = streamer.Commit();
+  ASSERT_TRUE(committed.ok()) << committed.status();
 
   const v1::Job done = WaitForEnd(job_id);
   ASSERT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED) << done.error() << "\n" << server_->Log();
