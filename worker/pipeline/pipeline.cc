@@ -44,6 +44,7 @@
 #include "worker/meshing/mesh_cleanup.h"
 #include "worker/meshing/vertex_clustering.h"
 #include "worker/odometry/depth_odometry.h"
+#include "worker/optimization/depth_refinement.h"
 #include "worker/sfm/sfm_registration.h"
 
 namespace rgbd {
@@ -321,6 +322,32 @@ class FusionThread {
   std::thread thread_;
 };
 
+// Fuses every frame of `source` into a fresh `volume` at `poses` (the joint optimization's refined
+// depth poses): the frame loop's fusion ran with the odometry's, which the refinement corrects.
+// Integration runs on its own thread while the next frame is read.
+absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& poses, const RgbdCalibration& calibration,
+                       const DepthPreprocessor& preprocessor, const TsdfOptions& tsdf_options,
+                       const PinholeCamera& fusion_camera, const cv::Mat& undistort_x, const cv::Mat& undistort_y,
+                       TsdfVolume* volume) {
+  *volume = TsdfVolume(tsdf_options);
+  Recycler<cv::Mat> depth_buffers;
+  FusionThread fusion(*volume, fusion_camera, undistort_x, undistort_y, depth_buffers);
+  cv::Mat depth_m;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    ASSIGN_OR_RETURN(RgbdFrame frame, source.LoadFrame(i));
+    RawDepthToMetres(frame.depth, calibration.depth_units_per_metre, tsdf_options.depth_min, tsdf_options.depth_max,
+                     &depth_m);
+    FusionThread::Item item;
+    item.depth_m = depth_buffers.Take();
+    preprocessor.UndistortDepth(depth_m, &item.depth_m);
+    if (calibration.depth_registered_to_color) item.colour = std::move(frame.color);
+    item.world_from_camera = poses[i].world_from_camera;
+    fusion.Push(std::move(item));
+  }
+  fusion.Drain();
+  return absl::OkStatus();
+}
+
 // Reports progress and turns a "stop" answer into a cancellation.
 class Progress {
  public:
@@ -526,6 +553,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   std::vector<StampedPose> color_trajectory;                         // trajectory_rgb.txt
   std::map<size_t, Rigid3d> registered_color_poses;                  // frame -> eq. 19 pose, when registered
   double checkpoint_rmse = std::numeric_limits<double>::infinity();  // 3D, metres
+  nlohmann::json optimization_report = {{"applied", false}, {"message", "not run (--no-rgb or optimize off)"}};
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
@@ -554,6 +582,41 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
     stages.Add("features", features_watch.Seconds());
+
+    // Joint optimization of the depth poses (§3.4.2, eq. 11-13; worker/optimization,
+    // docs/optimization.md): the tracks' colour reprojections with the rolling shutter, their depth
+    // ranges and the ICP priors, over every frame. The refined poses replace the odometry's in
+    // trajectory.txt and the model is fused again with them. The SfM below keeps the front end's
+    // initial colour poses, which its tracks' depth points were computed with.
+    if (options.optimize) {
+      RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.80, 0.81));
+      Stopwatch optimization_watch;
+      absl::StatusOr<TrajectoryRefinement> refined =
+          RefineDepthTrajectory(*front_end, trajectory, calibration, RefinementOptions{});
+      // Kept only when it fits the features better than the odometry did (a failed solve must not
+      // replace a working trajectory).
+      const bool better = refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
+                          refined->summary.median_reprojection_px_after < refined->summary.median_reprojection_px_before;
+      if (refined.ok()) {
+        optimization_report = refined->summary.ToJson();
+      } else {
+        optimization_report = {{"message", std::string(refined.status().message())}};
+      }
+      optimization_report["applied"] = better;
+      if (better) {
+        for (size_t i = 0; i < trajectory.size(); ++i) {
+          trajectory[i].world_from_camera = refined->world_from_depth[i].world_from_camera;
+        }
+      }
+      stages.Add("optimization", optimization_watch.Seconds());
+      if (better) {
+        Stopwatch refuse_watch;
+        ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
+        RETURN_IF_ERROR(FuseAgain(source, trajectory, calibration, preprocessor, tsdf_options, fusion_camera,
+                                  undistort_x, undistort_y, &volume));
+        stages.Add("fusion", refuse_watch.Seconds());
+      }
+    }
 
     // SfM of the key frames (§3.3.2), then Algorithms 2-3 register it into the
     // depth model and eq. 19 gives the colour cameras' absolute poses (§3.4.3).
@@ -651,9 +714,23 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       }
       ASSIGN_OR_RETURN(RgbdFrame frame, source.LoadFrame(k));
       views.push_back({trajectory[k].timestamp, std::move(frame.color), std::move(frame.depth), world_from_color});
+      // The colour camera's angular velocity in its own frame, from the neighbouring frames'
+      // poses (R(t + dt) = R(t) Exp(w dt)), for the dense stage's rolling-shutter correction.
+      if (k > 0 && k + 1 < trajectory.size()) {
+        const double dt = trajectory[k + 1].timestamp - trajectory[k - 1].timestamp;
+        const Eigen::Matrix3d before = (trajectory[k - 1].world_from_camera * depth_from_color).linear();
+        const Eigen::Matrix3d after = (trajectory[k + 1].world_from_camera * depth_from_color).linear();
+        const Eigen::AngleAxisd turn(before.transpose() * after);
+        if (dt > 0.0) views.back().angular_velocity = turn.axis() * (turn.angle() / dt);
+      }
     }
     DenseOptions dense_options;
     dense_options.sensor_depth_max = options.depth_max;
+    // The colour camera's rolling-shutter readout as the joint optimization estimated it
+    // (self-calibrated, docs/optimization.md); a global shutter without it.
+    if (optimization_report.value("applied", false)) {
+      dense_options.rolling_shutter_readout_s = optimization_report.value("readout_s", 0.0);
+    }
     dense_options.threads =
         options.threads > 0 ? options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     ASSIGN_OR_RETURN(const DenseResult dense, RunDenseEnhancement(views, calibration, dense_options, &volume));
@@ -732,6 +809,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["peak_rss_mb"] = PeakRssMb();
   report["rejection"] = rejection;
   report["registration"] = registration;
+  report["optimization"] = optimization_report;
   rgb_report["status"] = options.no_rgb ? "not run (--no-rgb)"
                          : same_mesh    ? "SIFT, Algorithm 1, key frames, SfM and registration ran; the dense RGB "
                                           "model was not (too few key frames or dense off): mesh.drc is the depth model"

@@ -76,6 +76,10 @@ struct PipelineOptions {
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
   double decimation_error = 0.0;
+  // The joint optimization of the depth poses with the RGB tracks (§3.4.2, worker/optimization
+  // RefineDepthTrajectory), with the RGB side only. On fr1/rpy 2.54 -> 1.44 cm ATE
+  // (docs/optimization.md).
+  bool optimize = true;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;

@@ -57,6 +57,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"model_raycast_every", model_raycast_every},
           {"icp_iterations", icp_iterations},
           {"icp_depth_noise_weights", icp_depth_noise_weights},
+          {"optimize", optimize},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
@@ -94,6 +95,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.icp_iterations = value.get<std::vector<int>>();
       } else if (key == "icp_depth_noise_weights") {
         options.icp_depth_noise_weights = value.get<bool>();
+      } else if (key == "optimize") {
+        options.optimize = value.get<bool>();
       } else if (key == "dense") {
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {

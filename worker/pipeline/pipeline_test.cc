@@ -2,9 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <mutex>
+#include <thread>
 
 #include "common/dataset/trajectory_io.h"
 #include "common/eval/trajectory_eval.h"
@@ -142,6 +146,86 @@ TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthRange) {
   EXPECT_GT(report["mesh"]["max_range_m"].get<double>(), 5.0) << report["mesh"].dump(2);  // measured 6.25
   EXPECT_GT(report["mesh"]["vertices"].get<size_t>(), report["mesh"]["vertices_depth_only"].get<size_t>());
   EXPECT_NE(fs::file_size(out / "mesh.drc"), fs::file_size(out / "mesh_depth_only.drc"));
+  fs::remove_all(out);
+}
+
+// A live session's frames (FrameSource::WaitForFrame): the source reveals one frame every few
+// milliseconds from another thread, as a capture streaming in would, and completes after the last.
+class GrowingFrameSource : public SyntheticFrameSource {
+ public:
+  using SyntheticFrameSource::SyntheticFrameSource;
+  ~GrowingFrameSource() override { Stop(); }
+  void Start() {
+    feeder_ = std::thread([this] {
+      for (size_t i = 1; i <= poses().size(); ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(15));
+        std::lock_guard<std::mutex> lock(mutex_);
+        available_ = i;
+        changed_.notify_all();
+      }
+      std::lock_guard<std::mutex> lock(mutex_);
+      complete_ = true;
+      changed_.notify_all();
+    });
+  }
+  void Stop() {
+    if (feeder_.joinable()) feeder_.join();
+  }
+  size_t size() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return available_;
+  }
+  absl::StatusOr<bool> WaitForFrame(size_t index) override {
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [&] { return index < available_ || complete_; });
+    return index < available_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::condition_variable changed_;
+  size_t available_ = 0;
+  bool complete_ = false;
+  std::thread feeder_;
+};
+
+TEST(PipelineTest, LiveSourceIsConsumedAsItGrowsAndPublishesPreviews) {
+  GrowingFrameSource source(testing::SyntheticScene(SceneOptions()), testing::CircularTrajectory(30, 0.5, 0.08));
+  const fs::path out = TempOutput("live");
+  PipelineOptions options;
+  options.voxel_size = 0.02;
+  options.truncation = 0.08;
+  options.no_rgb = true;
+  options.preview_interval_s = 1e-3;  // a preview whenever the last one is published
+  PipelineHooks hooks;
+  std::mutex mutex;
+  std::vector<PipelinePreview> previews;
+  std::vector<size_t> tracked;
+  hooks.frame_tracked = [&](size_t frames, double) { tracked.push_back(frames); };
+  hooks.preview = [&](const PipelinePreview& preview) {
+    std::lock_guard<std::mutex> lock(mutex);
+    previews.push_back(preview);
+  };
+  source.Start();
+  auto result = RunPipeline(source, options, out.string(), hooks);
+  source.Stop();
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->report["frames"], 30);
+  ASSERT_EQ(tracked.size(), 30u);
+  for (size_t i = 0; i < tracked.size(); ++i) EXPECT_EQ(tracked[i], i + 1);
+  ASSERT_FALSE(previews.empty());
+  int last_sequence = 0;
+  for (const PipelinePreview& preview : previews) {
+    EXPECT_GT(preview.sequence, last_sequence);  // in publication order
+    last_sequence = preview.sequence;
+    EXPECT_GT(preview.frames_processed, 0u);
+    EXPECT_LE(preview.frames_processed, 30u);
+    EXPECT_FALSE(preview.trajectory_tum.empty());
+    const absl::StatusOr<TriangleMesh> mesh = DecodeDraco(preview.mesh_drc);
+    ASSERT_TRUE(mesh.ok()) << mesh.status();
+    EXPECT_GT(mesh->num_triangles(), 10u);
+    EXPECT_TRUE(mesh->has_colors());
+  }
   fs::remove_all(out);
 }
 
