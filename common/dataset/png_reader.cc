@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
@@ -159,7 +160,12 @@ std::optional<cv::Mat> DecodePngFast(std::string_view bytes) {
 }
 
 cv::Mat ReadPng(const std::string& path, int flags) {
-  std::ifstream file(path, std::ios::binary | std::ios::ate);
+  // Only a regular file is read here: an ifstream opens a directory too, and its tellg() is
+  // then a huge number (a std::bad_alloc; found by server/fuzz/dataset_lists_fuzzer with a list
+  // entry naming a folder). Anything else goes to cv::imread, which refuses it.
+  std::error_code ec;
+  std::ifstream file;
+  if (std::filesystem::is_regular_file(path, ec)) file.open(path, std::ios::binary | std::ios::ate);
   if (file) {
     const std::streamsize size = file.tellg();
     std::string bytes(static_cast<size_t>(std::max<std::streamsize>(size, 0)), '\0');
