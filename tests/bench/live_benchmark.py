@@ -128,7 +128,7 @@ def main():
     parser.add_argument("--rate", type=float, default=30.0, help="live upload pace, frames per second")
     parser.add_argument("--frames", type=int, default=0, help="first N frames only (0 = all)")
     parser.add_argument("--threads", type=int, default=2, help="worker pipeline threads")
-    parser.add_argument("--preview-interval", type=float, default=2.0)
+    parser.add_argument("--preview-interval", type=float, default=5.0)
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder")
     args = parser.parse_args()
 

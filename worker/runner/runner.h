@@ -49,7 +49,7 @@ struct RunnerOptions {
   bool keep_scratch = false;    // keep the per-job folders (debugging)
   // Live jobs: a preview every this many seconds unless the job's options set
   // preview_interval_s; 0 = none.
-  double preview_interval_s = 2.0;
+  double preview_interval_s = 5.0;  // a preview costs ~0.3 s of the frame loop (meshing), 14-21 % at 2 s
   // Live jobs: how long to wait for the next frame of an uncommitted session (the capture client
   // disconnected) before the job fails; 0 = forever.
   std::chrono::milliseconds live_idle_timeout{std::chrono::minutes(2)};
