@@ -322,6 +322,40 @@ class FusionThread {
   std::thread thread_;
 };
 
+// The refined poses with their high-frequency part taken from the odometry: the refinement's
+// correction of each frame, refined_i * odometry_i^-1, is averaged over its neighbours (Gaussian,
+// sigma = `sigma_frames`) and applied to the odometry pose. The features fix the drift (low
+// frequencies) but jitter from frame to frame with their pixel noise, while frame-to-model ICP is
+// locally precise: on fr1/rpy the frame-to-frame error's median went 4.0 -> 2.9 mm with sigma 1,
+// ATE unchanged (1.33 cm), so the model is fused with locally consistent poses.
+std::vector<StampedPose> SmoothedCorrections(const std::vector<StampedPose>& odometry,
+                                             const std::vector<StampedPose>& refined, double sigma_frames) {
+  const int n = static_cast<int>(odometry.size());
+  const int reach = static_cast<int>(std::ceil(3.0 * sigma_frames));
+  std::vector<Rigid3d> correction(n);
+  for (int i = 0; i < n; ++i) correction[i] = refined[i].world_from_camera * odometry[i].world_from_camera.inverse();
+  std::vector<StampedPose> out = odometry;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Quaterniond reference(correction[i].linear());
+    Eigen::Vector4d quaternion_sum = Eigen::Vector4d::Zero();
+    Eigen::Vector3d translation_sum = Eigen::Vector3d::Zero();
+    double weight_sum = 0.0;
+    for (int j = std::max(0, i - reach); j <= std::min(n - 1, i + reach); ++j) {
+      const double weight = std::exp(-0.5 * (j - i) * (j - i) / (sigma_frames * sigma_frames));
+      Eigen::Quaterniond q(correction[j].linear());
+      if (q.dot(reference) < 0.0) q.coeffs() = -q.coeffs();  // the same hemisphere, so the sum averages
+      quaternion_sum += weight * q.coeffs();
+      translation_sum += weight * correction[j].translation();
+      weight_sum += weight;
+    }
+    Rigid3d mean = Rigid3d::Identity();
+    mean.linear() = Eigen::Quaterniond(quaternion_sum / weight_sum).normalized().toRotationMatrix();
+    mean.translation() = translation_sum / weight_sum;
+    out[i].world_from_camera = Orthonormalized(mean * odometry[i].world_from_camera);
+  }
+  return out;
+}
+
 // Fuses every frame of `source` into a fresh `volume` at `poses` (the joint optimization's refined
 // depth poses): the frame loop's fusion ran with the odometry's, which the refinement corrects.
 // Integration runs on its own thread while the next frame is read.
@@ -603,11 +637,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
         optimization_report = {{"message", std::string(refined.status().message())}};
       }
       optimization_report["applied"] = better;
-      if (better) {
-        for (size_t i = 0; i < trajectory.size(); ++i) {
-          trajectory[i].world_from_camera = refined->world_from_depth[i].world_from_camera;
-        }
-      }
+      if (better) trajectory = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
       stages.Add("optimization", optimization_watch.Seconds());
       if (better) {
         Stopwatch refuse_watch;
