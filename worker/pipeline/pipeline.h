@@ -23,7 +23,9 @@ class FrameSource {
  public:
   virtual ~FrameSource() = default;
   virtual const RgbdCalibration& calibration() const = 0;
-  // The number of frames; for a live source, the number known so far.
+  // The number of frames; for a live source, the number known so far. The pipeline reads frames
+  // (WaitForFrame, LoadFrame) on its prefetch thread while it asks size() on its own for the
+  // progress, so a growing source must answer size() thread-safely.
   virtual size_t size() const = 0;
   virtual absl::StatusOr<RgbdFrame> LoadFrame(size_t index) = 0;
   // Blocks until frame `index` can be loaded (true) or the sequence is complete without it
