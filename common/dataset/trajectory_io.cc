@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/dataset/associate.h"
 
 namespace rgbd {
 
@@ -65,6 +66,19 @@ absl::StatusOr<std::vector<StampedPose>> PosesOrGroundTruth(const Dataset& datas
   }
   if (poses.empty()) return absl::InvalidArgumentError("no poses (no --poses and no ground truth)");
   return poses;
+}
+
+FramesWithPoses AssociateFramesWithPoses(const Dataset& dataset, const std::vector<StampedPose>& poses,
+                                         double max_difference) {
+  std::vector<double> frame_times, pose_times;
+  for (const FrameRecord& record : dataset.records()) frame_times.push_back(record.color_timestamp);
+  for (const StampedPose& pose : poses) pose_times.push_back(pose.timestamp);
+  FramesWithPoses out;
+  for (const TimestampMatch& match : AssociateTimestamps(frame_times, pose_times, max_difference)) {
+    out.frame_of.push_back(match.first);
+    out.poses_of.push_back(poses[match.second]);
+  }
+  return out;
 }
 
 }  // namespace rgbd

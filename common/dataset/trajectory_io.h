@@ -20,4 +20,13 @@ std::string FormatTumTrajectory(const std::vector<StampedPose>& poses);
 // truth when `path` is empty; an error when that leaves no poses.
 absl::StatusOr<std::vector<StampedPose>> PosesOrGroundTruth(const Dataset& dataset, const std::string& path);
 
+// The dataset's frames that have a pose in `poses` (colour timestamps associated within
+// `max_difference` seconds), in frame order: frame_of[i] is the dataset frame of poses_of[i].
+struct FramesWithPoses {
+  std::vector<size_t> frame_of;
+  std::vector<StampedPose> poses_of;
+};
+FramesWithPoses AssociateFramesWithPoses(const Dataset& dataset, const std::vector<StampedPose>& poses,
+                                         double max_difference = 0.02);
+
 }  // namespace rgbd

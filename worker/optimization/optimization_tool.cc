@@ -185,15 +185,10 @@ int main(int argc, char** argv) {
   if (!icp.ok()) return Fail(std::string(icp.status().message()));
 
   // The frames with an ICP pose, in order.
-  std::vector<double> frame_times, pose_times;
-  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
-  for (const rgbd::StampedPose& p : *icp) pose_times.push_back(p.timestamp);
-  std::vector<size_t> frame_of;
+  const rgbd::FramesWithPoses associated = rgbd::AssociateFramesWithPoses(*dataset, *icp);
+  const std::vector<size_t>& frame_of = associated.frame_of;
   std::vector<rgbd::Rigid3d> initial;
-  for (const rgbd::TimestampMatch& m : rgbd::AssociateTimestamps(frame_times, pose_times, 0.02)) {
-    frame_of.push_back(m.first);
-    initial.push_back((*icp)[m.second].world_from_camera);
-  }
+  for (const rgbd::StampedPose& pose : associated.poses_of) initial.push_back(pose.world_from_camera);
   const int num_frames = static_cast<int>(frame_of.size());
   if (num_frames == 0) return Fail("no frame has an ICP pose");
 

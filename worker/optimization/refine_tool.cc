@@ -112,15 +112,9 @@ int main(int argc, char** argv) {
   absl::StatusOr<std::vector<rgbd::StampedPose>> icp = rgbd::ReadTumTrajectory(poses_path);
   if (!icp.ok()) return Fail(std::string(icp.status().message()));
   // The frames with a pose, in order (the pipeline writes one per frame, colour timestamps).
-  std::vector<double> frame_times, pose_times;
-  for (const rgbd::FrameRecord& r : dataset->records()) frame_times.push_back(r.color_timestamp);
-  for (const rgbd::StampedPose& p : *icp) pose_times.push_back(p.timestamp);
-  std::vector<size_t> frame_of;
-  std::vector<rgbd::StampedPose> odometry;
-  for (const rgbd::TimestampMatch& m : rgbd::AssociateTimestamps(frame_times, pose_times, 0.02)) {
-    frame_of.push_back(m.first);
-    odometry.push_back((*icp)[m.second]);
-  }
+  rgbd::FramesWithPoses associated = rgbd::AssociateFramesWithPoses(*dataset, *icp);
+  const std::vector<size_t>& frame_of = associated.frame_of;
+  const std::vector<rgbd::StampedPose>& odometry = associated.poses_of;
   const int num_frames = static_cast<int>(frame_of.size());
   if (num_frames == 0) return Fail("no frame has an ICP pose");
 
