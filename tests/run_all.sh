@@ -35,13 +35,14 @@ reuse_three() {
 # Unit tests under the sanitizers. Excluded, each for a reason outside this stage's reach:
 #   worker/pipeline/pipeline_test: the whole pipeline on TUM frames; under ASan in Debug it runs
 #     for many minutes (it passes in stage 1, Release).
-#   worker/calibration/camera_calibration_test: reported to ASan-fail with a bad free inside
-#     ceres::Covariance (the calibration's standard deviations, camera_calibration.cc), in
-#     libceres, not in our code (not re-run here: see docs/operations.md, "CI").
-#   worker/meshing/synthetic_room_test: a whole synthetic room fused and meshed; past its 300 s
-#     timeout under ASan in Debug on the 2-core VM (passes in stage 1).
+#   worker/calibration/calibration_file_test: ASan "bad-free" inside ceres::Covariance
+#     (CovarianceImpl::ComputeCovarianceValuesUsingDenseSVD, called by CalibrateStereo for the
+#     standard deviations, worker/calibration/camera_calibration.cc:435): libceres frees memory
+#     it did not malloc; not our code (measured here, 2026-12-13).
+#   worker/calibration/rendered_board_test: past its 120 s timeout under ASan/Debug (it runs the
+#     same calibration; passes in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
-SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/camera_calibration_test|worker/meshing/synthetic_room_test)$'
+SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test)$'
 
 # The fuzzers of the CI stage. calibration_fuzzer is left out: within seconds it finds inputs on
 # which OpenCV's own YAML parser (cv::FileStorage::open, behind ReadCalibration) does not return
