@@ -41,8 +41,10 @@ reuse_three() {
 #     it did not malloc; not our code (measured here, 2026-12-13).
 #   worker/calibration/rendered_board_test: past its 120 s timeout under ASan/Debug (it runs the
 #     same calibration; passes in stage 1).
+#   worker/optimization/depth_refinement_test: Ceres solves over synthetic sequences (12 s in
+#     Release); past its 300 s timeout under ASan/Debug on the loaded VM (passes in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
-SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test)$'
+SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test)$'
 
 # The fuzzers of the CI stage. calibration_fuzzer is left out: within seconds it finds inputs on
 # which OpenCV's own YAML parser (cv::FileStorage::open, behind ReadCalibration) does not return
