@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
 #include <opencv2/imgproc.hpp>
 
 #include "absl/strings/str_cat.h"
@@ -33,6 +32,7 @@ bool DepthPreprocessOptions::Check(std::string* why) const {
   if (!(depth_min >= 0.0)) return fail("depth_min must be >= 0");
   if (!(depth_max > depth_min)) return fail("depth_max must exceed depth_min");
   if (pyramid_levels < 1 || pyramid_levels > 6) return fail("pyramid_levels must be in 1..6");
+  if (finest_level_stride < 1 || finest_level_stride > 16) return fail("finest_level_stride must be in 1..16");
   if (bilateral_diameter < 0 || (bilateral_diameter > 0 && bilateral_diameter % 2 == 0)) {
     return fail("bilateral_diameter must be 0 or odd");
   }
@@ -75,8 +75,8 @@ int DepthLevel::CountValid() const {
   return count;
 }
 
-void RawDepthToMetres(const cv::Mat& raw_depth, double units_per_metre, double depth_min,
-                      double depth_max, cv::Mat* depth_m) {
+void RawDepthToMetres(const cv::Mat& raw_depth, double units_per_metre, double depth_min, double depth_max,
+                      cv::Mat* depth_m) {
   depth_m->create(raw_depth.size(), CV_32FC1);
   const float scale = static_cast<float>(1.0 / units_per_metre);
   const float lo = static_cast<float>(depth_min), hi = static_cast<float>(depth_max);
@@ -90,13 +90,14 @@ void RawDepthToMetres(const cv::Mat& raw_depth, double units_per_metre, double d
   }
 }
 
-void ComputeVertexMap(const cv::Mat& depth_m, const RayTable& rays, cv::Mat* vertex_map) {
+void ComputeVertexMap(const cv::Mat& depth_m, const RayTable& rays, cv::Mat* vertex_map, int stride) {
   vertex_map->create(depth_m.size(), CV_32FC3);
-  for (int v = 0; v < depth_m.rows; ++v) {
+  if (stride > 1) vertex_map->setTo(cv::Scalar::all(kNaN));
+  for (int v = 0; v < depth_m.rows; v += stride) {
     const float* depth = depth_m.ptr<float>(v);
     const cv::Vec2f* ray = rays.rays().ptr<cv::Vec2f>(v);
     cv::Vec3f* out = vertex_map->ptr<cv::Vec3f>(v);
-    for (int u = 0; u < depth_m.cols; ++u) {
+    for (int u = 0; u < depth_m.cols; u += stride) {
       const float z = depth[u];
       out[u] = z > 0.0f ? cv::Vec3f(z * ray[u][0], z * ray[u][1], z) : cv::Vec3f(kNaN, kNaN, kNaN);
     }
@@ -133,12 +134,13 @@ void ComputeNormalMap(const cv::Mat& vertex_map, double max_depth_step, cv::Mat*
   }
 }
 
-void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step,
-                               cv::Mat* normal_map) {
+void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step, cv::Mat* normal_map,
+                               int stride) {
   normal_map->create(depth_m.size(), CV_32FC3);
   const float step = static_cast<float>(max_depth_step);
   const cv::Vec3f invalid(kNaN, kNaN, kNaN);
-  for (int v = 0; v < depth_m.rows; ++v) {
+  if (stride > 1) normal_map->setTo(cv::Scalar::all(kNaN));
+  for (int v = 0; v < depth_m.rows; v += stride) {
     cv::Vec3f* out = normal_map->ptr<cv::Vec3f>(v);
     if (v == 0 || v + 1 == depth_m.rows) {
       for (int u = 0; u < depth_m.cols; ++u) out[u] = invalid;
@@ -152,14 +154,14 @@ void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, dou
     const cv::Vec2f* ray_down = rays.rays().ptr<cv::Vec2f>(v + 1);
     out[0] = invalid;
     out[depth_m.cols - 1] = invalid;
-    for (int u = 1; u + 1 < depth_m.cols; ++u) {
+    for (int u = stride > 1 ? stride : 1; u + 1 < depth_m.cols; u += stride) {
       out[u] = invalid;
       const float z = row[u];
       const float zl = row[u - 1], zr = row[u + 1], zu = up[u], zd = down[u];
       const float limit = step * z;
       // Zero (no depth) neighbours fail the test: z > 0 and limit < z for step < 1.
-      if (!(z > 0.0f && std::abs(zl - z) <= limit && std::abs(zr - z) <= limit &&
-            std::abs(zu - z) <= limit && std::abs(zd - z) <= limit)) {
+      if (!(z > 0.0f && std::abs(zl - z) <= limit && std::abs(zr - z) <= limit && std::abs(zu - z) <= limit &&
+            std::abs(zd - z) <= limit)) {
         continue;
       }
       const cv::Vec3f left(zl * ray_row[u - 1][0], zl * ray_row[u - 1][1], zl);
@@ -208,17 +210,14 @@ void DownsampleDepth(const cv::Mat& depth_m, double max_jump, cv::Mat* half) {
   }
 }
 
-absl::Status BuildPyramidFromMaps(const cv::Mat& vertex_map, const cv::Mat& normal_map,
-                                  const cv::Mat& intensity, const PinholeCamera& camera,
-                                  int num_levels, double max_jump, DepthPyramid* pyramid) {
+absl::Status BuildPyramidFromMaps(const cv::Mat& vertex_map, const cv::Mat& normal_map, const cv::Mat& intensity,
+                                  const PinholeCamera& camera, int num_levels, double max_jump, DepthPyramid* pyramid) {
   if (vertex_map.type() != CV_32FC3 || normal_map.type() != CV_32FC3) {
     return absl::InvalidArgumentError("model maps must be CV_32FC3");
   }
-  if (vertex_map.size() != normal_map.size() || vertex_map.cols != camera.width ||
-      vertex_map.rows != camera.height) {
-    return absl::InvalidArgumentError(absl::StrCat("model maps are ", vertex_map.cols, "x",
-                                                   vertex_map.rows, ", camera is ", camera.width,
-                                                   "x", camera.height));
+  if (vertex_map.size() != normal_map.size() || vertex_map.cols != camera.width || vertex_map.rows != camera.height) {
+    return absl::InvalidArgumentError(absl::StrCat("model maps are ", vertex_map.cols, "x", vertex_map.rows,
+                                                   ", camera is ", camera.width, "x", camera.height));
   }
   if (!intensity.empty() && (intensity.type() != CV_32FC1 || intensity.size() != vertex_map.size())) {
     return absl::InvalidArgumentError("model intensity must be CV_32FC1 of the maps' size");
@@ -300,8 +299,7 @@ absl::StatusOr<DepthPreprocessor> DepthPreprocessor::Create(const RgbdCalibratio
   if (!(calibration.depth_units_per_metre > 0.0)) {
     return absl::InvalidArgumentError("depth_units_per_metre must be > 0");
   }
-  if ((camera.width >> (options.pyramid_levels - 1)) < 8 ||
-      (camera.height >> (options.pyramid_levels - 1)) < 8) {
+  if ((camera.width >> (options.pyramid_levels - 1)) < 8 || (camera.height >> (options.pyramid_levels - 1)) < 8) {
     return absl::InvalidArgumentError("image too small for the pyramid");
   }
   DepthPreprocessor preprocessor;
@@ -330,25 +328,22 @@ absl::Status DepthPreprocessor::Process(const RgbdFrame& frame, DepthPyramid* py
   if (frame.depth.empty()) return absl::InvalidArgumentError("frame has no depth image");
   if (frame.depth.type() != CV_16UC1) return absl::InvalidArgumentError("depth must be CV_16UC1");
   if (frame.depth.cols != camera_.width || frame.depth.rows != camera_.height) {
-    return absl::InvalidArgumentError(absl::StrCat("depth is ", frame.depth.cols, "x",
-                                                   frame.depth.rows, ", calibration says ",
-                                                   camera_.width, "x", camera_.height));
+    return absl::InvalidArgumentError(absl::StrCat("depth is ", frame.depth.cols, "x", frame.depth.rows,
+                                                   ", calibration says ", camera_.width, "x", camera_.height));
   }
   const int num_levels = options_.pyramid_levels;
   pyramid->levels.resize(num_levels);
   smoothed_levels_.resize(num_levels);
-  const bool with_intensity = options_.compute_intensity && intensity_registered_ &&
-                              !frame.color.empty() && frame.color.size() == frame.depth.size() &&
-                              frame.color.type() == CV_8UC3;
+  const bool with_intensity = options_.compute_intensity && intensity_registered_ && !frame.color.empty() &&
+                              frame.color.size() == frame.depth.size() && frame.color.type() == CV_8UC3;
 
   DepthLevel& base = pyramid->levels[0];
   base.camera = rays_[0].camera();
   RawDepthToMetres(frame.depth, units_per_metre_, options_.depth_min, options_.depth_max, &base.depth);
   cv::Mat& smoothed = smoothed_levels_[0];
   if (options_.bilateral_diameter > 0) {
-    cv::bilateralFilter(base.depth, smoothed, options_.bilateral_diameter,
-                        options_.bilateral_sigma_depth, options_.bilateral_sigma_space,
-                        cv::BORDER_REPLICATE);
+    cv::bilateralFilter(base.depth, smoothed, options_.bilateral_diameter, options_.bilateral_sigma_depth,
+                        options_.bilateral_sigma_space, cv::BORDER_REPLICATE);
     // Keep holes holes (the filter fills them with a blend of their neighbours).
     for (int v = 0; v < smoothed.rows; ++v) {
       const float* raw = base.depth.ptr<float>(v);
@@ -370,13 +365,13 @@ absl::Status DepthPreprocessor::Process(const RgbdFrame& frame, DepthPyramid* py
     if (level > 0) {
       const DepthLevel& fine = pyramid->levels[level - 1];
       DownsampleDepth(fine.depth, options_.pyramid_depth_jump, &out.depth);
-      DownsampleDepth(smoothed_levels_[level - 1], options_.pyramid_depth_jump,
-                      &smoothed_levels_[level]);
+      DownsampleDepth(smoothed_levels_[level - 1], options_.pyramid_depth_jump, &smoothed_levels_[level]);
       if (with_intensity) HalveIntensity(fine.intensity, &out.intensity);
     }
-    ComputeVertexMap(out.depth, rays_[level], &out.vertex_map);
-    ComputeNormalMapFromDepth(smoothed_levels_[level], rays_[level], options_.normal_max_depth_step,
-                              &out.normal_map);
+    const int stride = level == 0 ? options_.finest_level_stride : 1;
+    ComputeVertexMap(out.depth, rays_[level], &out.vertex_map, stride);
+    ComputeNormalMapFromDepth(smoothed_levels_[level], rays_[level], options_.normal_max_depth_step, &out.normal_map,
+                              stride);
     if (with_intensity) {
       ComputeGradients(out.intensity, &out.intensity_dx, &out.intensity_dy);
     } else {
@@ -393,8 +388,8 @@ void DepthPreprocessor::UndistortDepth(const cv::Mat& depth_m, cv::Mat* undistor
     depth_m.copyTo(*undistorted);
     return;
   }
-  cv::remap(depth_m, *undistorted, undistort_map_x_, undistort_map_y_, cv::INTER_NEAREST,
-            cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::remap(depth_m, *undistorted, undistort_map_x_, undistort_map_y_, cv::INTER_NEAREST, cv::BORDER_CONSTANT,
+            cv::Scalar(0));
 }
 
 }  // namespace rgbd

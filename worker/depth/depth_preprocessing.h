@@ -22,11 +22,10 @@
 // per-frame hot loop does not allocate.
 #pragma once
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -36,9 +35,9 @@
 namespace rgbd {
 
 struct DepthPreprocessOptions {
-  double depth_min = 0.1;            // metres; nearer depth is invalid
-  double depth_max = 4.0;            // metres; further depth is invalid
-  int pyramid_levels = 3;            // levels incl. full resolution (1..6)
+  double depth_min = 0.1;  // metres; nearer depth is invalid
+  double depth_max = 4.0;  // metres; further depth is invalid
+  int pyramid_levels = 3;  // levels incl. full resolution (1..6)
   // Bilateral window for the depth that normals are computed from (pixels, odd; 0 = no smoothing).
   // Off by default: on TUM fr1/rpy it made the odometry worse (docs/odometry.md).
   int bilateral_diameter = 0;
@@ -49,7 +48,12 @@ struct DepthPreprocessOptions {
   // A normal is invalid where neighbouring depths differ by more than this fraction of the depth
   // (a depth edge, not a surface).
   double normal_max_depth_step = 0.05;
-  bool compute_intensity = true;     // grey image + gradients (needs colour registered to depth)
+  bool compute_intensity = true;  // grey image + gradients (needs colour registered to depth)
+  // The finest level's vertex and normal maps only at every stride-th row and column (the other
+  // pixels NaN): enough for a frame that is only ever an ICP source sampled with that stride
+  // (IcpOptions::stride_per_level[0]; frame-to-model tracking), at 1/stride^2 of the cost. The
+  // depth and intensity stay complete. 1 = every pixel (a frame that may become a target).
+  int finest_level_stride = 1;
 
   bool Check(std::string* why) const;
 };
@@ -123,11 +127,11 @@ struct DepthPyramid {
 
 // Converts raw depth units to metres (CV_32F), zeroing depth outside [depth_min, depth_max].
 // Writes into *depth_m (reallocated only when the size changes).
-void RawDepthToMetres(const cv::Mat& raw_depth, double units_per_metre, double depth_min,
-                      double depth_max, cv::Mat* depth_m);
+void RawDepthToMetres(const cv::Mat& raw_depth, double units_per_metre, double depth_min, double depth_max,
+                      cv::Mat* depth_m);
 
 // Vertex map from depth and rays: vertex(u, v) = depth(u, v) * ray(u, v), NaN where depth is 0.
-void ComputeVertexMap(const cv::Mat& depth_m, const RayTable& rays, cv::Mat* vertex_map);
+void ComputeVertexMap(const cv::Mat& depth_m, const RayTable& rays, cv::Mat* vertex_map, int stride = 1);
 
 // Normals from a vertex map by central differences: n = (V(u+1) - V(u-1)) x (V(v+1) - V(v-1)),
 // normalised and oriented towards the camera; NaN at borders, holes and depth edges (neighbour
@@ -136,8 +140,8 @@ void ComputeNormalMap(const cv::Mat& vertex_map, double max_depth_step, cv::Mat*
 
 // The same normals computed straight from a depth image and its rays (no vertex map is written):
 // what Process() uses on the smoothed depth.
-void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step,
-                               cv::Mat* normal_map);
+void ComputeNormalMapFromDepth(const cv::Mat& depth_m, const RayTable& rays, double max_depth_step, cv::Mat* normal_map,
+                               int stride = 1);
 
 // Halves a depth image: mean of the valid depths of each 2x2 block within `max_jump` metres of the
 // block's nearest valid depth.
@@ -147,9 +151,8 @@ void DownsampleDepth(const cv::Mat& depth_m, double max_jump, cv::Mat* half);
 // the maps as they are (CV_32FC3, NaN = none) on `camera`'s grid; coarser levels average the valid
 // vertices of each 2x2 block near the block's nearest one and renormalise the averaged normals.
 // `intensity` (CV_32FC1 in [0, 1]) is optional.
-absl::Status BuildPyramidFromMaps(const cv::Mat& vertex_map, const cv::Mat& normal_map,
-                                  const cv::Mat& intensity, const PinholeCamera& camera,
-                                  int num_levels, double max_jump, DepthPyramid* pyramid);
+absl::Status BuildPyramidFromMaps(const cv::Mat& vertex_map, const cv::Mat& normal_map, const cv::Mat& intensity,
+                                  const PinholeCamera& camera, int num_levels, double max_jump, DepthPyramid* pyramid);
 
 class DepthPreprocessor {
  public:

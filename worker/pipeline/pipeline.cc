@@ -461,6 +461,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   odometry_options.icp.depth_noise_weights = options.icp_depth_noise_weights;
   odometry_options.icp.depth_noise_floor = options.voxel_size / std::sqrt(12.0);
   const bool frame_to_model = options.odometry_target == "model";
+  // Frame-to-model: a frame is only ever the ICP's source, sampled at the finest level's stride, so
+  // its finest maps are computed at those pixels only (a third of the preprocessing's CPU).
+  if (frame_to_model) odometry_options.depth.finest_level_stride = odometry_options.icp.stride_per_level[0];
   odometry_options.target_mode =
       options.odometry_target == "keyframe" ? OdometryTargetMode::kKeyframe : OdometryTargetMode::kPreviousFrame;
   DepthOdometry odometry(calibration, odometry_options);
