@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-RGBD = os.path.join(ROOT, "build", "bin", "rgbd")
+RGBD = os.environ.get("RGBD_BIN", os.path.join(ROOT, "build", "bin", "rgbd"))  # RGBD_BIN: another build
 
 
 def run_timed(cmd):
