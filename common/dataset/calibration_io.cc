@@ -2,6 +2,7 @@
 
 #include <cctype>
 #include <filesystem>
+#include <fstream>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -76,10 +77,34 @@ absl::StatusOr<RgbdCalibration> ParseCalibration(const cv::FileStorage& fs, cons
 
 }  // namespace
 
+namespace {
+
+// A calibration file is YAML or JSON text. OpenCV's parser never returns on some inputs with NUL
+// or other control bytes (server/fuzz/findings/calibration/timeout-opencv-yaml-hang), so anything
+// that is not text is refused before it gets there.
+absl::Status CheckIsText(const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return absl::InvalidArgumentError(absl::StrCat("cannot read calibration file: ", path));
+  char c;
+  size_t offset = 0;
+  while (file.get(c)) {
+    const auto byte = static_cast<unsigned char>(c);
+    if ((byte < 0x20 && c != '\n' && c != '\r' && c != '\t') || byte == 0x7f) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("calibration file ", path, " is not text (control byte ", byte, " at offset ", offset, ")"));
+    }
+    ++offset;
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
   if (!std::filesystem::exists(path)) {
     return absl::NotFoundError(absl::StrCat("calibration file not found: ", path));
   }
+  if (absl::Status text = CheckIsText(path); !text.ok()) return text;
   cv::FileStorage fs;
   try {
     if (!fs.open(path, cv::FileStorage::READ)) {
