@@ -43,8 +43,12 @@ reuse_three() {
 #     same calibration; passes in stage 1).
 #   worker/optimization/depth_refinement_test: Ceres solves over synthetic sequences (12 s in
 #     Release); past its 300 s timeout under ASan/Debug on the loaded VM (passes in stage 1).
+#   worker/dense/plane_sweep_test, worker/dense/dense_enhancement_test: plane sweeps over whole
+#     synthetic images; plane_sweep_test ran past its 300 s timeout under ASan/Debug in a clean
+#     CI run (10:41, 2026-12-13), dense_enhancement_test is the same work over several key
+#     frames (both pass in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
-SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test)$'
+SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
 
 # The fuzzers of the CI stage. calibration_fuzzer once found an input on which OpenCV's YAML
 # parser (cv::FileStorage::open) never returns (server/fuzz/findings/calibration/
