@@ -9,6 +9,14 @@ if(RGBD_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# Under AddressSanitizer Eigen stops trusting malloc's 16-byte alignment (Memory.h tests
+# __SANITIZE_ADDRESS__) and switches to its offset "handmade" allocator, while Debian's libceres was
+# built without it and frees the same header-instantiated matrices with plain free(): ASan reports a
+# bad-free inside ceres::Covariance. glibc's and ASan's malloc both return 16-byte aligned blocks on
+# x86-64 (Eigen asserts it in Debug), so the build says so and both sides agree again.
+if(RGBD_SANITIZE OR CMAKE_CXX_FLAGS MATCHES "sanitize=[a-z,-]*address")
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
+endif()
 
 # For engineers building while others edit the same tree: with RGBD_TOLERATE_MISSING=ON a library
 # or test whose sources are not all present yet is skipped with a warning. Off by default (and in CI).

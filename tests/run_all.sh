@@ -6,6 +6,8 @@
 #      tests only (the tests without a label; the integration, e2e, python, browser and deploy
 #      labels start the real programs and stay in stage 1), run with ctest; two are excluded,
 #      see SANITIZE_EXCLUDE.
+#      (Ceres's covariance used to report a bad-free here: Eigen's allocator mismatch under ASan,
+#      fixed in cmake/rgbd.cmake, EIGEN_MALLOC_ALREADY_ALIGNED.)
 #   3. Fuzzing: a clang build of the libFuzzer targets into build-fuzz/ (server/fuzz/CMakeLists.txt),
 #      each run FUZZ_SECONDS (default 20) on its committed corpus (server/fuzz/run_fuzzers.sh);
 #      FUZZ_NAMES picks them.
@@ -35,10 +37,6 @@ reuse_three() {
 # Unit tests under the sanitizers. Excluded, each for a reason outside this stage's reach:
 #   worker/pipeline/pipeline_test: the whole pipeline on TUM frames; under ASan in Debug it runs
 #     for many minutes (it passes in stage 1, Release).
-#   worker/calibration/calibration_file_test: ASan "bad-free" inside ceres::Covariance
-#     (CovarianceImpl::ComputeCovarianceValuesUsingDenseSVD, called by CalibrateStereo for the
-#     standard deviations, worker/calibration/camera_calibration.cc:435): libceres frees memory
-#     it did not malloc; not our code (measured here, 2026-12-13).
 #   worker/calibration/rendered_board_test: past its 120 s timeout under ASan/Debug (it runs the
 #     same calibration; passes in stage 1).
 #   worker/optimization/depth_refinement_test: Ceres solves over synthetic sequences (12 s in
@@ -48,14 +46,12 @@ reuse_three() {
 #     CI run (10:41, 2026-12-13), dense_enhancement_test is the same work over several key
 #     frames (both pass in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
-SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/calibration_file_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
+SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
 
-# The fuzzers of the CI stage. calibration_fuzzer is left out: OpenCV's YAML parser
-# (cv::FileStorage::open, behind ReadCalibration) never returns on some inputs. ReadCalibration
-# now refuses non-text files, which stops the first one found (server/fuzz/findings/calibration/
-# timeout-opencv-yaml-hang, NUL bytes), but a clean-clone CI run (2026-12-13) found another, a text
-# one, within 20 s. Run it by hand: server/fuzz/run_fuzzers.sh BUILD 60 calibration.
-FUZZ_NAMES=${FUZZ_NAMES:-proto_request http_request dataset_lists dataset_layouts color_decode codec}
+# The fuzzers of the CI stage: every target. (calibration_fuzzer was left out while the reader was
+# cv::FileStorage, whose YAML parser never returned on two inputs it found, kept in
+# server/fuzz/findings/calibration; the reader is now common/dataset/document.h.)
+FUZZ_NAMES=${FUZZ_NAMES:-proto_request http_request calibration dataset_lists dataset_layouts color_decode codec}
 
 stage_release() {
   cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
@@ -84,7 +80,7 @@ stage_fuzz() {
     -DCMAKE_BUILD_TYPE=RelWithDebInfo -DRGBD_BUILD_FUZZERS=ON -DRGBD_BUILD_TESTS=OFF \
     -DRGBD_BUILD_BENCHMARKS=OFF -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined"
   cmake --build "$FUZZ_BUILD_DIR" -j "$JOBS" --target proto_request_fuzzer http_request_fuzzer \
-    dataset_lists_fuzzer dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
+    calibration_fuzzer dataset_lists_fuzzer dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
   sh server/fuzz/run_fuzzers.sh "$FUZZ_BUILD_DIR" "$FUZZ_SECONDS" $FUZZ_NAMES
 }
 

@@ -1,29 +1,60 @@
 #include "common/dataset/calibration_io.h"
 
 #include <cctype>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <opencv2/core.hpp>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/dataset/document.h"
+#include "common/util/status_macros.h"
 
 namespace rgbd {
 namespace {
 
-bool ReadCamera(const cv::FileNode& node, PinholeCamera* camera) {
-  if (node.empty() || !node.isMap()) return false;
-  camera->width = static_cast<int>(node["width"]);
-  camera->height = static_cast<int>(node["height"]);
-  camera->fx = static_cast<double>(node["fx"]);
-  camera->fy = static_cast<double>(node["fy"]);
-  camera->cx = static_cast<double>(node["cx"]);
-  camera->cy = static_cast<double>(node["cy"]);
-  std::vector<double> dist;
-  if (!node["dist"].empty()) node["dist"] >> dist;
+// Reads an integer that must be a whole number in [minimum, maximum].
+absl::StatusOr<int> ReadInteger(const DocumentNode& node, const std::string& what, int minimum, int maximum) {
+  absl::StatusOr<double> value = DocumentNumber(node, what);
+  if (!value.ok()) return value.status();
+  if (*value != std::floor(*value) || *value < minimum || *value > maximum) {
+    const std::string range = absl::StrCat("[", minimum, ", ", maximum, "]");
+    return absl::InvalidArgumentError(absl::StrCat(what, ": ", *value, " is not a whole number in ", range));
+  }
+  return static_cast<int>(*value);
+}
+
+absl::Status ReadCamera(const DocumentNode& node, const std::string& name, PinholeCamera* camera) {
+  if (!node.IsMap()) return absl::InvalidArgumentError(absl::StrCat("'", name, "' is not a map of camera parameters"));
+  auto field = [&](const char* key) -> absl::StatusOr<const DocumentNode*> {
+    const DocumentNode* value = node.Find(key);
+    if (value == nullptr) return absl::InvalidArgumentError(absl::StrCat("'", name, "' has no '", key, "'"));
+    return value;
+  };
+  constexpr int kMaxImageSide = 1 << 16;
+  for (auto [key, out] : {std::pair{"width", &camera->width}, std::pair{"height", &camera->height}}) {
+    ASSIGN_OR_RETURN(const DocumentNode* value, field(key));
+    ASSIGN_OR_RETURN(*out, ReadInteger(*value, absl::StrCat(name, ".", key), 1, kMaxImageSide));
+  }
+  for (auto [key, out] : {std::pair{"fx", &camera->fx}, std::pair{"fy", &camera->fy}, std::pair{"cx", &camera->cx},
+                          std::pair{"cy", &camera->cy}}) {
+    ASSIGN_OR_RETURN(const DocumentNode* value, field(key));
+    ASSIGN_OR_RETURN(*out, DocumentNumber(*value, absl::StrCat(name, ".", key)));
+  }
+  if (!(camera->fx > 0) || !(camera->fy > 0)) {
+    return absl::InvalidArgumentError(absl::StrCat("'", name, "': focal lengths must be positive"));
+  }
   camera->distortion = {0, 0, 0, 0, 0};
-  for (size_t i = 0; i < dist.size() && i < 5; ++i) camera->distortion[i] = dist[i];
-  return camera->width > 0 && camera->height > 0 && camera->fx > 0 && camera->fy > 0;
+  if (const DocumentNode* dist = node.Find("dist"); dist != nullptr) {
+    ASSIGN_OR_RETURN(std::vector<double> values, DocumentNumbers(*dist, absl::StrCat(name, ".dist")));
+    if (values.size() > 5) {  // OpenCV's rational and thin-prism terms would be silently dropped
+      return absl::InvalidArgumentError(
+          absl::StrCat("'", name, ".dist' has ", values.size(), " coefficients; at most 5 (k1 k2 p1 p2 k3)"));
+    }
+    for (size_t i = 0; i < values.size(); ++i) camera->distortion[i] = values[i];
+  }
+  return absl::OkStatus();
 }
 
 void WriteCamera(cv::FileStorage& fs, const std::string& name, const PinholeCamera& camera) {
@@ -34,42 +65,46 @@ void WriteCamera(cv::FileStorage& fs, const std::string& name, const PinholeCame
   fs << "}";
 }
 
-// The parse proper; OpenCV's FileNode accessors throw cv::Exception (and the standard library
-// std::length_error and friends) on malformed nodes, which the caller turns into a status.
-absl::StatusOr<RgbdCalibration> ParseCalibration(const cv::FileStorage& fs, const std::string& path) {
+absl::StatusOr<RgbdCalibration> ParseCalibration(const DocumentNode& root) {
+  if (!root.IsMap()) return absl::InvalidArgumentError("not a map of calibration keys");
   RgbdCalibration calibration;
-  if (!ReadCamera(fs["color"], &calibration.color)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(path, ": missing or invalid 'color' camera (width, height, fx, fy, cx, cy)"));
+  const DocumentNode* color = root.Find("color");
+  if (color == nullptr) {
+    return absl::InvalidArgumentError("missing 'color' camera (width, height, fx, fy, cx, cy)");
   }
+  RETURN_IF_ERROR(ReadCamera(*color, "color", &calibration.color));
   calibration.depth = calibration.color;
-  if (!fs["depth"].empty() && !ReadCamera(fs["depth"], &calibration.depth)) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ": invalid 'depth' camera"));
+  if (const DocumentNode* depth = root.Find("depth"); depth != nullptr) {
+    RETURN_IF_ERROR(ReadCamera(*depth, "depth", &calibration.depth));
   }
-  const cv::FileNode relation = fs["color_from_depth"];
-  if (!relation.empty()) {
-    std::vector<double> rotation, translation;
-    relation["rotation"] >> rotation;
-    relation["translation"] >> translation;
+  if (const DocumentNode* relation = root.Find("color_from_depth"); relation != nullptr) {
+    const DocumentNode* rotation_node = relation->Find("rotation");
+    const DocumentNode* translation_node = relation->Find("translation");
+    if (rotation_node == nullptr || translation_node == nullptr) {
+      return absl::InvalidArgumentError("color_from_depth needs 'rotation' and 'translation'");
+    }
+    ASSIGN_OR_RETURN(std::vector<double> rotation, DocumentNumbers(*rotation_node, "color_from_depth.rotation"));
+    ASSIGN_OR_RETURN(std::vector<double> translation,
+                     DocumentNumbers(*translation_node, "color_from_depth.translation"));
     if (rotation.size() != 9 || translation.size() != 3) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(path, ": color_from_depth needs 9 rotation and 3 translation values"));
+      return absl::InvalidArgumentError("color_from_depth needs 9 rotation and 3 translation values");
     }
     calibration.color_from_depth.linear() = Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rotation.data());
     calibration.color_from_depth.translation() = Eigen::Vector3d(translation[0], translation[1], translation[2]);
   }
-  if (!fs["depth_units_per_metre"].empty()) {
-    calibration.depth_units_per_metre = static_cast<double>(fs["depth_units_per_metre"]);
-  }
-  if (!fs["depth_registered_to_color"].empty()) {
-    calibration.depth_registered_to_color = static_cast<int>(fs["depth_registered_to_color"]) != 0;
-  }
-  if (!fs["depth_to_color_affine"].empty()) {
-    std::vector<double> affine;
-    fs["depth_to_color_affine"] >> affine;
-    if (affine.size() != 6) {
-      return absl::InvalidArgumentError(absl::StrCat(path, ": depth_to_color_affine needs 6 values"));
+  if (const DocumentNode* units = root.Find("depth_units_per_metre"); units != nullptr) {
+    ASSIGN_OR_RETURN(calibration.depth_units_per_metre, DocumentNumber(*units, "depth_units_per_metre"));
+    if (!(calibration.depth_units_per_metre > 0)) {
+      return absl::InvalidArgumentError("depth_units_per_metre must be positive");
     }
+  }
+  if (const DocumentNode* registered = root.Find("depth_registered_to_color"); registered != nullptr) {
+    ASSIGN_OR_RETURN(const int value, ReadInteger(*registered, "depth_registered_to_color", 0, 1));
+    calibration.depth_registered_to_color = value != 0;
+  }
+  if (const DocumentNode* affine_node = root.Find("depth_to_color_affine"); affine_node != nullptr) {
+    ASSIGN_OR_RETURN(std::vector<double> affine, DocumentNumbers(*affine_node, "depth_to_color_affine"));
+    if (affine.size() != 6) return absl::InvalidArgumentError("depth_to_color_affine needs 6 values");
     for (int i = 0; i < 6; ++i) calibration.depth_to_color_affine[i] = affine[i];
   }
   return calibration;
@@ -77,49 +112,34 @@ absl::StatusOr<RgbdCalibration> ParseCalibration(const cv::FileStorage& fs, cons
 
 }  // namespace
 
-namespace {
-
-// A calibration file is YAML or JSON text. OpenCV's parser never returns on some inputs with NUL
-// or other control bytes (server/fuzz/findings/calibration/timeout-opencv-yaml-hang), so anything
-// that is not text is refused before it gets there.
-absl::Status CheckIsText(const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file) return absl::InvalidArgumentError(absl::StrCat("cannot read calibration file: ", path));
-  char c;
-  size_t offset = 0;
-  while (file.get(c)) {
-    const auto byte = static_cast<unsigned char>(c);
-    if ((byte < 0x20 && c != '\n' && c != '\r' && c != '\t') || byte == 0x7f) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("calibration file ", path, " is not text (control byte ", byte, " at offset ", offset, ")"));
-    }
-    ++offset;
-  }
-  return absl::OkStatus();
-}
-
-}  // namespace
-
 absl::StatusOr<RgbdCalibration> ReadCalibration(const std::string& path) {
-  if (!std::filesystem::exists(path)) {
+  std::error_code error;
+  if (!std::filesystem::exists(path, error)) {
     return absl::NotFoundError(absl::StrCat("calibration file not found: ", path));
   }
-  if (absl::Status text = CheckIsText(path); !text.ok()) return text;
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) {
-      return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file: ", path));
-    }
-  } catch (const std::exception& e) {  // cv::Exception, or std::length_error from its parser
-    return absl::InvalidArgumentError(absl::StrCat("cannot parse calibration file ", path, ": ", e.what()));
+  const auto size = std::filesystem::file_size(path, error);
+  if (error || size > kMaxDocumentBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("calibration file ", path, " is not a readable file of at most ", kMaxDocumentBytes, " bytes"));
   }
-  try {
-    return ParseCalibration(fs, path);
-  } catch (const cv::Exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("malformed calibration file ", path, ": ", e.what()));
-  } catch (const std::exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("malformed calibration file ", path, ": ", e.what()));
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return absl::InvalidArgumentError(absl::StrCat("cannot read calibration file: ", path));
+  const std::string text((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+  // JSON by extension or by content (OpenCV's FileStorage guesses the same way); YAML otherwise.
+  const std::string extension = std::filesystem::path(path).extension().string();
+  const size_t first = text.find_first_not_of(" \t\r\n");
+  const bool json = extension == ".json" ||
+                    (extension != ".yaml" && extension != ".yml" && first != std::string::npos && text[first] == '{');
+  absl::StatusOr<DocumentNode> document = json ? ParseJsonDocument(text) : ParseYamlDocument(text);
+  if (!document.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("cannot parse calibration file ", path, ": ", document.status().message()));
   }
+  absl::StatusOr<RgbdCalibration> calibration = ParseCalibration(*document);
+  if (!calibration.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("calibration file ", path, ": ", calibration.status().message()));
+  }
+  return calibration;
 }
 
 absl::Status WriteCalibration(const std::string& path, const RgbdCalibration& calibration) {

@@ -1,6 +1,8 @@
 // Reading and writing calibration files (docs/calibration.md).
 //
-// The file is an OpenCV FileStorage document: YAML for `.yaml`/`.yml`, JSON for `.json`. Keys:
+// The file is YAML (`.yaml`/`.yml`) or JSON (`.json`; other names: JSON when it starts with '{'),
+// written by OpenCV's FileStorage and read by the bounded parser of common/dataset/document.h (not by
+// FileStorage, whose YAML parser can hang on malformed input). Keys:
 //   color: {width, height, fx, fy, cx, cy, dist: [k1, k2, p1, p2, k3]}
 //   depth: {...same...}                  (optional; defaults to `color`)
 //   color_from_depth: {rotation: 3x3 row-major list of 9, translation: [tx, ty, tz] metres}

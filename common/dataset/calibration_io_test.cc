@@ -29,7 +29,10 @@ RgbdCalibration Example() {
 TEST(CalibrationIoTest, RoundTripsYamlAndJson) {
   for (const char* extension : {".yaml", ".json"}) {
     const fs::path path = fs::temp_directory_path() / (std::string("rgbd_calibration_test") + extension);
-    ASSERT_TRUE(WriteCalibration(path.string(), Example()).ok());
+    // With extra keys, as `rgbd calibrate` writes them (wrapped flow sequences in OpenCV's YAML).
+    const std::vector<CalibrationExtraKey> extra = {
+        {"color_std", {0.7, 0.71, 0.95, 0.94, 0.012, 0.094, 2e-4, 2.6e-4, 0.2}}, {"stereo_rms_px", {0.44}}};
+    ASSERT_TRUE(WriteCalibration(path.string(), Example(), extra).ok());
     const auto read = ReadCalibration(path.string());
     ASSERT_TRUE(read.ok()) << read.status();
     EXPECT_DOUBLE_EQ(read->color.fx, 517.3);
@@ -53,8 +56,9 @@ TEST(CalibrationIoTest, ErrorsNameTheProblem) {
   fs::remove(path);
 }
 
-// The inputs the calibration fuzzer (server/fuzz) found crashing the reader: malformed nodes on
-// which OpenCV's FileNode accessors throw. They must come back as an error status.
+// The inputs the calibration fuzzer (server/fuzz) found crashing or hanging the reader when it was
+// cv::FileStorage (malformed nodes on which OpenCV's accessors throw, two inputs on which its YAML
+// parser never returns). They must come back as an error status, at once.
 TEST(CalibrationIoTest, FuzzerFindingsAreErrorsNotCrashes) {
   const std::filesystem::path findings = "server/fuzz/findings/calibration";
   ASSERT_TRUE(std::filesystem::exists(findings)) << "run from the repository root";
@@ -65,7 +69,7 @@ TEST(CalibrationIoTest, FuzzerFindingsAreErrorsNotCrashes) {
     EXPECT_EQ(calibration.status().code(), absl::StatusCode::kInvalidArgument) << entry.path();
     ++files;
   }
-  EXPECT_GE(files, 3);
+  EXPECT_GE(files, 6);
 }
 
 TEST(CalibrationIoTest, CalibrationFileOverridesDatasetDefaults) {
