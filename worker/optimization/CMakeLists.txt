@@ -6,6 +6,7 @@ rgbd_test(joint_optimization_test SOURCES joint_optimization_test.cc DEPS rgbd_o
 rgbd_test(loop_closure_test SOURCES loop_closure_test.cc DEPS rgbd_optimization)
 rgbd_test(depth_refinement_test SOURCES depth_refinement_test.cc DEPS rgbd_optimization)
 rgbd_benchmark(joint_optimization_benchmark SOURCES joint_optimization_benchmark.cc DEPS rgbd_optimization)
+rgbd_benchmark(depth_refinement_benchmark SOURCES depth_refinement_benchmark.cc DEPS rgbd_optimization)
 
 # Offline measurement tools (not tests): ICP poses + RGB front end + loop closure + joint optimization
 # (optimization_tool) or the joint RGB-D refinement (refine_tool) over a dataset, writing the
