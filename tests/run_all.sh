@@ -3,9 +3,8 @@
 # three stages (this is what .ci/run calls):
 #   1. Release build into build/ and every test with ctest.
 #   2. AddressSanitizer + UBSan: a Debug build with -DRGBD_SANITIZE=ON into build-asan/ of the unit
-#      tests only (the tests without a label; the integration, e2e, python, browser and deploy
-#      labels start the real programs and stay in stage 1), run with ctest; two are excluded,
-#      see SANITIZE_EXCLUDE.
+#      tests (the tests without a label; a few excluded, see SANITIZE_EXCLUDE) and of the server's
+#      integration tests (SANITIZE_INTEGRATION), run with ctest.
 #      (Ceres's covariance used to report a bad-free here: Eigen's allocator mismatch under ASan,
 #      fixed in cmake/rgbd.cmake, EIGEN_MALLOC_ALREADY_ALIGNED.)
 #   3. Fuzzing: a clang build of the libFuzzer targets into build-fuzz/ (server/fuzz/CMakeLists.txt),
@@ -46,6 +45,11 @@ reuse_three() {
 #     CI run (10:41, 2026-12-13), dense_enhancement_test is the same work over several key
 #     frames (both pass in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
+# The integration tests that also run under the sanitizers: the real rgbd-server (ASan build) on
+# loopback with the hostile-input, auth, limit, crash and restart tests, and the CLI against it.
+# The ones that run whole reconstructions in a worker (client_worker, e2e_*, live) stay in stage 1:
+# the pipeline in a Debug ASan build takes many minutes a job.
+SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test)$'
 SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
 
 # The fuzzers of the CI stage: every target. (calibration_fuzzer was left out while the reader was
@@ -65,13 +69,16 @@ stage_sanitize() {
     -DRGBD_BUILD_BENCHMARKS=OFF
   # Only the test binaries this stage runs (ctest -N lists them; a test's target is its name).
   local targets
-  targets=$(ctest --test-dir "$ASAN_BUILD_DIR" -N -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE" |
+  targets=$( (ctest --test-dir "$ASAN_BUILD_DIR" -N -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE"
+              ctest --test-dir "$ASAN_BUILD_DIR" -N -R "$SANITIZE_INTEGRATION") |
             sed -n 's/^ *Test *#[0-9]*: *//p' | xargs -n1 basename)
   # shellcheck disable=SC2086
   cmake --build "$ASAN_BUILD_DIR" -j "$JOBS" --target $targets
   ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir "$ASAN_BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900 \
       -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE"
+  ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    ctest --test-dir "$ASAN_BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900 -R "$SANITIZE_INTEGRATION"
 }
 
 stage_fuzz() {

@@ -22,9 +22,9 @@
 #include <future>
 #include <map>
 #include <mutex>
-#include <optional>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -209,24 +209,24 @@ class PreviewPublisher {
   void Offer(TriangleMesh mesh, std::vector<StampedPose> trajectory) {
     if (Busy()) return;
     const int sequence = ++sequence_;
-    in_flight_ = std::async(std::launch::async, [this, sequence, mesh = std::move(mesh),
-                                                 trajectory = std::move(trajectory)] {
-      PipelinePreview preview;
-      preview.sequence = sequence;
-      preview.frames_processed = trajectory.size();
-      preview.newest_frame_timestamp = trajectory.empty() ? 0.0 : trajectory.back().timestamp;
-      preview.trajectory_tum = FormatTumTrajectory(trajectory);
-      const TriangleMesh coarse = ClusterVertices(mesh, cell_size_);
-      DracoOptions draco;
-      draco.position_bits = 10;
-      draco.normal_bits = 0;  // a preview is looked at, not measured: colours only
-      draco.compression_level = 3;
-      if (coarse.num_triangles() > 0) {
-        absl::StatusOr<std::string> bytes = EncodeDraco(coarse, draco);
-        if (bytes.ok()) preview.mesh_drc = std::move(*bytes);
-      }
-      callback_(preview);
-    });
+    in_flight_ =
+        std::async(std::launch::async, [this, sequence, mesh = std::move(mesh), trajectory = std::move(trajectory)] {
+          PipelinePreview preview;
+          preview.sequence = sequence;
+          preview.frames_processed = trajectory.size();
+          preview.newest_frame_timestamp = trajectory.empty() ? 0.0 : trajectory.back().timestamp;
+          preview.trajectory_tum = FormatTumTrajectory(trajectory);
+          const TriangleMesh coarse = ClusterVertices(mesh, cell_size_);
+          DracoOptions draco;
+          draco.position_bits = 10;
+          draco.normal_bits = 0;  // a preview is looked at, not measured: colours only
+          draco.compression_level = 3;
+          if (coarse.num_triangles() > 0) {
+            absl::StatusOr<std::string> bytes = EncodeDraco(coarse, draco);
+            if (bytes.ok()) preview.mesh_drc = std::move(*bytes);
+          }
+          callback_(preview);
+        });
   }
 
  private:
@@ -352,6 +352,37 @@ std::vector<StampedPose> SmoothedCorrections(const std::vector<StampedPose>& odo
     mean.linear() = Eigen::Quaterniond(quaternion_sum / weight_sum).normalized().toRotationMatrix();
     mean.translation() = translation_sum / weight_sum;
     out[i].world_from_camera = Orthonormalized(mean * odometry[i].world_from_camera);
+  }
+  return out;
+}
+
+// The front end's colour poses and depth points moved into the refined world (§3.4.2 before §3.4.3):
+// frame i's correction C_i = refined_i * odometry_i^-1 (on the world side) is applied to its colour
+// pose and to the depth points its observations placed with the odometry pose; a track's point
+// moves by the mean of its observations' moves. The SfM and Algorithms 2-3 then register the RGB
+// model into the depth model the refined poses fused (mesh, trajectory.txt) rather than into the
+// odometry's, and the seeded SfM starts from the refined colour poses.
+RgbFrontEndResult FrontEndInRefinedWorld(const RgbFrontEndResult& front_end, const std::vector<StampedPose>& odometry,
+                                         const std::vector<StampedPose>& refined) {
+  const size_t n = std::min({odometry.size(), refined.size(), front_end.world_from_camera.size()});
+  std::vector<Rigid3d> correction(n);
+  for (size_t i = 0; i < n; ++i) correction[i] = refined[i].world_from_camera * odometry[i].world_from_camera.inverse();
+  RgbFrontEndResult out = front_end;
+  for (size_t i = 0; i < n; ++i)
+    out.world_from_camera[i] = Orthonormalized(correction[i] * front_end.world_from_camera[i]);
+  for (Track& track : out.tracks) {
+    Eigen::Vector3d shift = Eigen::Vector3d::Zero();
+    int moved = 0;
+    for (TrackObservation& observation : track.observations) {
+      if (observation.frame < 0 || static_cast<size_t>(observation.frame) >= n) continue;
+      const Rigid3d& c = correction[static_cast<size_t>(observation.frame)];
+      const Eigen::Vector3d before = observation.has_point ? observation.point_in_world : track.point_in_world;
+      const Eigen::Vector3d after = c * before;
+      shift += after - before;
+      ++moved;
+      if (observation.has_point) observation.point_in_world = after;
+    }
+    if (track.has_point && moved > 0) track.point_in_world += shift / moved;
   }
   return out;
 }
@@ -623,8 +654,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // Joint optimization of the depth poses (§3.4.2, eq. 11-13; worker/optimization,
     // docs/optimization.md): the tracks' colour reprojections with the rolling shutter, their depth
     // ranges and the ICP priors, over every frame. The refined poses replace the odometry's in
-    // trajectory.txt and the model is fused again with them. The SfM below keeps the front end's
-    // initial colour poses, which its tracks' depth points were computed with.
+    // trajectory.txt and the model is fused again with them; the SfM below gets the front end's
+    // tracks and colour poses moved into that refined world (FrontEndInRefinedWorld).
+    std::optional<RgbFrontEndResult> refined_front_end;  // the tracks in the refined world, when refined
     if (options.optimize) {
       RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.80, 0.81));
       Stopwatch optimization_watch;
@@ -632,15 +664,23 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           RefineDepthTrajectory(*front_end, trajectory, calibration, RefinementOptions{});
       // Kept only when it fits the features better than the odometry did (a failed solve must not
       // replace a working trajectory).
-      const bool better = refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
-                          refined->summary.median_reprojection_px_after < refined->summary.median_reprojection_px_before;
+      const bool better =
+          refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
+          refined->summary.median_reprojection_px_after < refined->summary.median_reprojection_px_before;
       if (refined.ok()) {
         optimization_report = refined->summary.ToJson();
       } else {
         optimization_report = {{"message", std::string(refined.status().message())}};
       }
       optimization_report["applied"] = better;
-      if (better) trajectory = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
+      if (better) {
+        const std::vector<StampedPose> odometry_poses = trajectory;
+        trajectory = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
+        refined_front_end = FrontEndInRefinedWorld(*front_end, odometry_poses, trajectory);
+        for (size_t k = 0; k < trajectory.size(); ++k) {
+          world_from_color[k] = trajectory[k].world_from_camera * depth_from_color;
+        }
+      }
       stages.Add("optimization", optimization_watch.Seconds());
       if (better) {
         Stopwatch refuse_watch;
@@ -655,7 +695,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // depth model and eq. 19 gives the colour cameras' absolute poses (§3.4.3).
     RETURN_IF_ERROR(progress.Report("registration", 0.0, 0.80, 0.82));
     Stopwatch sfm_watch;
-    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm, RunSfmAndRegister(*front_end, world_from_color));
+    ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
+                     RunSfmAndRegister(refined_front_end ? *refined_front_end : *front_end, world_from_color));
     stages.Add("registration", sfm_watch.Seconds());
     rgb_report["sfm"] = sfm.BriefReport();
     rgb_report["sfm_path"] = ToString(sfm.sfm_path);
