@@ -3,12 +3,17 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <map>
+#include <mutex>
+#include <optional>
+#include <thread>
 #include <unordered_map>
 #include <utility>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "common/dataset/associate.h"
 #include "common/util/status_macros.h"
 
@@ -20,6 +25,8 @@ bool RgbFrontEndOptions::Check(std::string* why) const {
     return false;
   }
   if (match_window < 1) return *why = "match_window must be >= 1", false;
+  if (extraction_threads < 1) return *why = "extraction_threads must be >= 1", false;
+  if (extraction_lookahead < 1) return *why = "extraction_lookahead must be >= 1", false;
   if (key_frame_match_count < 0) return *why = "key_frame_match_count must be >= 0", false;
   if (!(key_frame_match_max_angle_deg > 0.0 && key_frame_match_max_angle_deg <= 180.0)) {
     return *why = "key_frame_match_max_angle_deg must be in (0, 180]", false;
@@ -69,13 +76,126 @@ std::string RgbFrontEndResult::BriefReport() const {
       " matches_in=", rejection.matches_in, " rejected_ransac=", rejection.rejected_ransac,
       " rejected_depth_aided=", rejection.rejected_depth_aided, " tracks_in=", false_match_stats.tracks_in,
       " tracks_kept=", false_match_stats.tracks_kept, " tracks_without_depth=", false_match_stats.tracks_without_depth,
-      " conflicting=", track_stats.num_conflicting_tracks);
+      " conflicting=", track_stats.num_conflicting_tracks,
+      absl::StrFormat(" seconds: sift=%.1f matching=%.1f rejection=%.1f total=%.1f", seconds_features, seconds_matching,
+                      seconds_rejection, seconds_total));
 }
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
 double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
+
+// Loads frames and extracts their SIFT features on `threads` threads, ahead
+// of a consumer that takes them in frame order, at most `lookahead` frames ahead of it. SIFT is
+// most of the front end's time and independent per frame; the matching that follows depends on
+// the frames before, so it stays on the caller's thread. Calls to `load` are serialised.
+class AheadExtractor {
+ public:
+  AheadExtractor(int num_frames, const FrameLoader& load, const PinholeCamera& camera,
+                 const RgbFrontEndOptions& options)
+      : num_frames_(num_frames),
+        lookahead_(options.extraction_lookahead),
+        load_(load),
+        camera_(camera),
+        options_(options),
+        slots_(static_cast<size_t>(num_frames)) {
+    for (int t = 0; t < std::min(options.extraction_threads, std::max(num_frames, 1)); ++t) {
+      threads_.emplace_back([this] { Run(); });
+    }
+  }
+  ~AheadExtractor() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    changed_.notify_all();
+    for (std::thread& thread : threads_) thread.join();
+  }
+  AheadExtractor(const AheadExtractor&) = delete;
+  AheadExtractor& operator=(const AheadExtractor&) = delete;
+
+  // Frame i (the next in order) with its features; blocks until they are ready.
+  absl::Status Take(int i, RgbdFrame* frame, FrameFeatures* features, double* seconds) {
+    Slot slot;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      changed_.wait(lock, [&] { return slots_[static_cast<size_t>(i)].has_value(); });
+      slot = std::move(*slots_[static_cast<size_t>(i)]);
+      slots_[static_cast<size_t>(i)].reset();
+      taken_ = i + 1;
+    }
+    changed_.notify_all();
+    RETURN_IF_ERROR(slot.status);
+    *frame = std::move(slot.frame);
+    *features = std::move(slot.features);
+    *seconds = slot.seconds;
+    return absl::OkStatus();
+  }
+
+ private:
+  struct Slot {
+    absl::Status status;
+    RgbdFrame frame;
+    FrameFeatures features;
+    double seconds = 0.0;
+  };
+
+  void Run() {
+    while (true) {
+      int i = 0;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        changed_.wait(lock, [&] { return stop_ || next_ >= num_frames_ || next_ < taken_ + lookahead_; });
+        if (stop_ || next_ >= num_frames_) return;
+        i = next_++;
+      }
+      Slot slot;
+      {
+        std::lock_guard<std::mutex> lock(load_mutex_);
+        absl::StatusOr<RgbdFrame> frame = load_(i);
+        if (frame.ok()) {
+          slot.frame = *std::move(frame);
+        } else {
+          slot.status = frame.status();
+        }
+      }
+      if (slot.status.ok()) {
+        const Clock::time_point t = Clock::now();
+        try {
+          absl::StatusOr<FrameFeatures> features = ExtractSiftFeatures(slot.frame.color, camera_, options_.sift);
+          if (features.ok()) {
+            slot.features = *std::move(features);
+          } else {
+            slot.status = features.status();
+          }
+        } catch (const std::exception& e) {  // cv::Exception from OpenCV on an unusable image
+          slot.status = absl::InternalError(absl::StrCat("SIFT on frame ", i, ": ", e.what()));
+        }
+        slot.seconds = Seconds(t);
+      }
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        slots_[static_cast<size_t>(i)] = std::move(slot);
+      }
+      changed_.notify_all();
+    }
+  }
+
+  const int num_frames_;
+  const int lookahead_;
+  const FrameLoader& load_;
+  const PinholeCamera camera_;
+  const RgbFrontEndOptions& options_;
+  std::mutex load_mutex_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::vector<std::optional<Slot>> slots_;
+  int next_ = 0;   // the next frame to extract
+  int taken_ = 0;  // frames the consumer has taken
+  bool stop_ = false;
+  std::vector<std::thread> threads_;
+};
 
 // What is kept of a frame once it has been described.
 struct FrameData {
@@ -167,13 +287,18 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
   };
 
   const bool use_depth = calibration.depth_registered_to_color && calibration.depth_units_per_metre > 0;
+  AheadExtractor extractor(num_frames, load_frame, calibration.color, options);
   for (int i = 0; i < num_frames; ++i) {
     const Clock::time_point frame_start = Clock::now();
-    ASSIGN_OR_RETURN(RgbdFrame frame, load_frame(i));
-    Clock::time_point t = Clock::now();
-    ASSIGN_OR_RETURN(data[i].features, ExtractSiftFeatures(frame.color, calibration.color, options.sift));
+    RgbdFrame frame;
+    double extraction_seconds = 0.0;
+    RETURN_IF_ERROR(extractor.Take(i, &frame, &data[i].features, &extraction_seconds));
+    // The FLANN index is built here, in frame order: its randomised k-d trees draw from the C
+    // library's rand(), whose one global sequence would otherwise be shared between the threads
+    // in a timing-dependent order (and the results would change from run to run).
+    const Clock::time_point index_start = Clock::now();
     BuildMatchIndex(&data[i].features, options.match);
-    result.seconds_features += Seconds(t);
+    result.seconds_features += extraction_seconds + Seconds(index_start);
     FrameData& current = data[i];
     const int n = current.features.size();
     current.has_point.assign(n, 0);

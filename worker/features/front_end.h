@@ -73,6 +73,12 @@ struct RgbFrontEndOptions {
   // between the two instants applied to the ray; their < 2 mm translation is ignored).
   InitialPoseTime pose_time = InitialPoseTime::kDepthTimestamp;
   bool retime_poses = true;
+  // Threads that load frames and extract their SIFT features ahead of the (sequential) matching
+  // loop, at most extraction_lookahead frames ahead of it. The loader is called by one thread at a
+  // time (it need not be thread-safe), possibly slightly out of frame order. Results do not depend
+  // on the thread count.
+  int extraction_threads = 2;
+  int extraction_lookahead = 6;
 
   bool Check(std::string* why) const;
 };
@@ -111,7 +117,7 @@ struct RgbFrontEndResult {
   int64_t pairs_without_model = 0;     // pairs rejected as a whole (too few matches / no model)
   int64_t key_frame_pairs = 0;         // of matched_pairs: the extra key-frame pairs (key_frame_match_count)
   int64_t key_frame_pair_matches = 0;  // their verified matches
-  double seconds_features = 0.0;       // SIFT
+  double seconds_features = 0.0;       // SIFT (summed over the extraction threads) + match index
   double seconds_matching = 0.0;       // FLANN + F/H RANSAC
   double seconds_rejection = 0.0;      // tracks + Algorithm 1
   double seconds_total = 0.0;

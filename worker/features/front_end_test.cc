@@ -135,6 +135,45 @@ TEST(RgbFrontEndTest, PoseAtTimeInterpolatesAndExtendsOneSegment) {
   EXPECT_NEAR(PoseAtTime(times, poses, 1, 0.7).translation().x(), 0.0, 1e-12);     // a single pose
 }
 
+// SIFT runs on extraction threads ahead of the matching loop: the result must not depend on how
+// many, nor on how far ahead they run (the FLANN index, which draws from rand(), is built in order).
+TEST(RgbFrontEndTest, ResultDoesNotDependOnTheExtractionThreads) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  const std::vector<Rigid3d> poses = testing::CircularTrajectory(10, 0.5, 0.06);
+  const FrameLoader loader = [&](int i) -> absl::StatusOr<RgbdFrame> { return scene.Render(poses[i], i); };
+  std::vector<RgbFrontEndResult> results;
+  for (const auto& [threads, lookahead] : {std::pair{1, 1}, std::pair{2, 6}, std::pair{4, 2}}) {
+    RgbFrontEndOptions options;
+    options.extraction_threads = threads;
+    options.extraction_lookahead = lookahead;
+    absl::StatusOr<RgbFrontEndResult> result = RunRgbFrontEnd(10, loader, scene.calibration(), poses, options);
+    ASSERT_TRUE(result.ok()) << result.status();
+    results.push_back(*std::move(result));
+  }
+  ASSERT_GT(results[0].tracks.size(), 100u);
+  for (size_t r = 1; r < results.size(); ++r) {
+    EXPECT_EQ(results[r].key_frames, results[0].key_frames);
+    EXPECT_EQ(results[r].rejection.matches_in, results[0].rejection.matches_in);
+    ASSERT_EQ(results[r].tracks.size(), results[0].tracks.size());
+    for (size_t t = 0; t < results[0].tracks.size(); ++t) {
+      const std::vector<TrackObservation>& a = results[0].tracks[t].observations;
+      const std::vector<TrackObservation>& b = results[r].tracks[t].observations;
+      ASSERT_EQ(a.size(), b.size());
+      for (size_t o = 0; o < a.size(); ++o) {
+        EXPECT_EQ(a[o].frame, b[o].frame);
+        EXPECT_EQ(a[o].keypoint, b[o].keypoint);
+      }
+    }
+  }
+  // A frame that fails to load fails the run (and the extraction threads stop).
+  const FrameLoader failing = [&](int i) -> absl::StatusOr<RgbdFrame> {
+    if (i == 6) return absl::DataLossError("frame 6 is damaged");
+    return scene.Render(poses[i], i);
+  };
+  const absl::StatusOr<RgbFrontEndResult> failed = RunRgbFrontEnd(10, failing, scene.calibration(), poses);
+  EXPECT_EQ(failed.status().code(), absl::StatusCode::kDataLoss);
+}
+
 TEST(RgbFrontEndTest, BadInputsAreErrors) {
   const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
   const std::vector<Rigid3d> poses = testing::CircularTrajectory(3);

@@ -633,6 +633,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // their features.
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
+    front_end_options.extraction_threads =
+        options.threads > 0 ? options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     absl::Status progress_status;
     auto load = [&](int index) -> absl::StatusOr<RgbdFrame> {
       progress_status.Update(progress.Report("features", static_cast<double>(index) / frame_count, 0.55, 0.80));
