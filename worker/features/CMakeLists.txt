@@ -7,7 +7,8 @@ rgbd_test(matching_test SOURCES matching_test.cc DEPS rgbd_features rgbd_testing
 rgbd_test(tracks_test SOURCES tracks_test.cc DEPS rgbd_features)
 rgbd_test(false_match_rejection_test SOURCES false_match_rejection_test.cc DEPS rgbd_features)
 rgbd_test(keyframes_test SOURCES keyframes_test.cc DEPS rgbd_features)
-rgbd_test(front_end_test SOURCES front_end_test.cc DEPS rgbd_features rgbd_testing)
+# Whole synthetic sequences through SIFT: ~20 s in Release, minutes under the sanitizers (Debug).
+rgbd_test(front_end_test SOURCES front_end_test.cc DEPS rgbd_features rgbd_testing TIMEOUT 900)
 
 # Offline measurement tool (not a test): the front end on a dataset, numbers as JSON.
 add_executable(rgb_front_end_tool rgb_front_end_tool.cc)

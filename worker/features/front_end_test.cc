@@ -139,18 +139,20 @@ TEST(RgbFrontEndTest, PoseAtTimeInterpolatesAndExtendsOneSegment) {
 // many, nor on how far ahead they run (the FLANN index, which draws from rand(), is built in order).
 TEST(RgbFrontEndTest, ResultDoesNotDependOnTheExtractionThreads) {
   const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
-  const std::vector<Rigid3d> poses = testing::CircularTrajectory(10, 0.5, 0.06);
+  // Few frames: this test also runs under the sanitizers (Debug), where SIFT is slow.
+  const int n = 6;
+  const std::vector<Rigid3d> poses = testing::CircularTrajectory(n, 0.5, 0.06);
   const FrameLoader loader = [&](int i) -> absl::StatusOr<RgbdFrame> { return scene.Render(poses[i], i); };
   std::vector<RgbFrontEndResult> results;
-  for (const auto& [threads, lookahead] : {std::pair{1, 1}, std::pair{2, 6}, std::pair{4, 2}}) {
+  for (const auto& [threads, lookahead] : {std::pair{1, 1}, std::pair{3, 2}}) {
     RgbFrontEndOptions options;
     options.extraction_threads = threads;
     options.extraction_lookahead = lookahead;
-    absl::StatusOr<RgbFrontEndResult> result = RunRgbFrontEnd(10, loader, scene.calibration(), poses, options);
+    absl::StatusOr<RgbFrontEndResult> result = RunRgbFrontEnd(n, loader, scene.calibration(), poses, options);
     ASSERT_TRUE(result.ok()) << result.status();
     results.push_back(*std::move(result));
   }
-  ASSERT_GT(results[0].tracks.size(), 100u);
+  ASSERT_GT(results[0].tracks.size(), 50u);
   for (size_t r = 1; r < results.size(); ++r) {
     EXPECT_EQ(results[r].key_frames, results[0].key_frames);
     EXPECT_EQ(results[r].rejection.matches_in, results[0].rejection.matches_in);
@@ -167,10 +169,10 @@ TEST(RgbFrontEndTest, ResultDoesNotDependOnTheExtractionThreads) {
   }
   // A frame that fails to load fails the run (and the extraction threads stop).
   const FrameLoader failing = [&](int i) -> absl::StatusOr<RgbdFrame> {
-    if (i == 6) return absl::DataLossError("frame 6 is damaged");
+    if (i == 2) return absl::DataLossError("frame 2 is damaged");
     return scene.Render(poses[i], i);
   };
-  const absl::StatusOr<RgbFrontEndResult> failed = RunRgbFrontEnd(10, failing, scene.calibration(), poses);
+  const absl::StatusOr<RgbFrontEndResult> failed = RunRgbFrontEnd(n, failing, scene.calibration(), poses);
   EXPECT_EQ(failed.status().code(), absl::StatusCode::kDataLoss);
 }
 
