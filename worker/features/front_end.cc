@@ -389,7 +389,7 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     // Release descriptors no longer needed: the frame leaving the window (unless it is a key frame
     // still to be matched) and the key frame that was just replaced (unless it is still in the
     // window or key frames keep theirs).
-    const bool keep_key_descriptors = options.key_frame_match_count > 0;
+    const bool keep_key_descriptors = options.key_frame_match_count > 0 || options.keep_key_frame_features;
     const int leaving = i - options.match_window;
     if (leaving >= 0 && leaving != previous_key && !(keep_key_descriptors && result.frames[leaving].is_key_frame)) {
       data[leaving].features.ReleaseDescriptors();
@@ -398,6 +398,17 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
       data[old_key].features.ReleaseDescriptors();
     }
     stats.seconds = Seconds(frame_start);
+  }
+
+  if (options.keep_key_frame_features) {
+    for (int k : result.key_frames) {
+      KeyFrameFeatures key_frame;
+      key_frame.frame = k;
+      key_frame.features = data[k].features;  // copied: the tracks below still read the pixels
+      key_frame.points_in_camera = data[k].point_in_camera;
+      key_frame.has_point.assign(data[k].has_point.begin(), data[k].has_point.end());
+      result.key_frame_features.push_back(std::move(key_frame));
+    }
   }
 
   // The poses at the colour times (the tracks' pixels) and at the depth times (eq. 10).

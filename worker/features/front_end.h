@@ -49,6 +49,15 @@ enum class InitialPoseTime {
   kColorTimestamp,  // world_from_camera[i] is the colour camera at frame i's colour timestamp
 };
 
+// One key frame's features with their depth points, for loop closure (worker/optimization/
+// loop_closure.h).
+struct KeyFrameFeatures {
+  int frame = 0;                                  // index into the pose vector
+  FrameFeatures features;                         // with descriptors
+  std::vector<Eigen::Vector3d> points_in_camera;  // per key point, metres, colour camera (eq. 9)
+  std::vector<bool> has_point;                    // per key point: the depth gave a point
+};
+
 struct RgbFrontEndOptions {
   SiftOptions sift;
   MatchOptions match;
@@ -77,6 +86,9 @@ struct RgbFrontEndOptions {
   // loop, at most extraction_lookahead frames ahead of it. The loader is called by one thread at a
   // time (it need not be thread-safe), possibly slightly out of frame order. Results do not depend
   // on the thread count.
+  // Keep every key frame's features (descriptors, ~1 MB each) and depth points in
+  // RgbFrontEndResult::key_frame_features, for loop closure.
+  bool keep_key_frame_features = false;
   int extraction_threads = 2;
   int extraction_lookahead = 6;
 
@@ -113,6 +125,10 @@ struct RgbFrontEndResult {
   TrackBuildStats track_stats;  // before Algorithm 1
   FalseMatchStats false_match_stats;
   std::vector<RgbFrameStats> frames;
+  // With keep_key_frame_features: per key frame (in key_frames' order), its features and depth
+  // points, read as the tracks' are (at the re-timed pixel, in the colour camera at the depth
+  // image's instant).
+  std::vector<KeyFrameFeatures> key_frame_features;
   int64_t matched_pairs = 0;
   int64_t pairs_without_model = 0;     // pairs rejected as a whole (too few matches / no model)
   int64_t key_frame_pairs = 0;         // of matched_pairs: the extra key-frame pairs (key_frame_match_count)

@@ -12,6 +12,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cmath>
 
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
@@ -230,6 +231,56 @@ class DepthRangeError {
   const Eigen::Matrix3d offset_rotation_;
   const Eigen::Vector3d offset_translation_;
   const double inverse_sigma_;
+};
+
+// A switchable loop-closure pair (Suenderhauf & Protzel 2012, "Switchable constraints for robust
+// pose graph SLAM"): eq. 12's PointMatchError scaled by the loop's switch s in [0, 1], one switch
+// per loop edge shared by all its pairs,
+//
+//   r = s * L * ( (R_a p_a + t_a) - (R_b p_b + t_b) ).
+//
+// With the switch prior below the solver can turn off a loop that the rest of the problem
+// contradicts, at a bounded price, instead of bending the map to it.
+class SwitchedPointMatchError {
+ public:
+  SwitchedPointMatchError(const Eigen::Vector3d& point_in_a, const Eigen::Vector3d& point_in_b,
+                          const Eigen::Matrix3d& sqrt_information)
+      : match_(point_in_a, point_in_b, sqrt_information) {}
+
+  template <typename T>
+  bool operator()(const T* const rotation_a, const T* const translation_a, const T* const rotation_b,
+                  const T* const translation_b, const T* const switch_value, T* residual) const {
+    if (!match_(rotation_a, translation_a, rotation_b, translation_b, residual)) return false;
+    for (int k = 0; k < 3; ++k) residual[k] *= switch_value[0];
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector3d& point_in_a, const Eigen::Vector3d& point_in_b,
+                                     const Eigen::Matrix3d& sqrt_information) {
+    return new ceres::AutoDiffCostFunction<SwitchedPointMatchError, 3, 4, 3, 4, 3, 1>(
+        new SwitchedPointMatchError(point_in_a, point_in_b, sqrt_information));
+  }
+
+ private:
+  const PointMatchError match_;
+};
+
+// The prior that keeps a loop's switch on: r = sqrt(weight) * (1 - s). Its weight is set against the
+// loop's own expected cost (docs/optimization.md "Loop edges").
+class SwitchPriorError {
+ public:
+  explicit SwitchPriorError(double weight) : sqrt_weight_(std::sqrt(weight)) {}
+  template <typename T>
+  bool operator()(const T* const switch_value, T* residual) const {
+    residual[0] = T(sqrt_weight_) * (T(1.0) - switch_value[0]);
+    return true;
+  }
+  static ceres::CostFunction* Create(double weight) {
+    return new ceres::AutoDiffCostFunction<SwitchPriorError, 1, 1>(new SwitchPriorError(weight));
+  }
+
+ private:
+  const double sqrt_weight_;
 };
 
 }  // namespace rgbd

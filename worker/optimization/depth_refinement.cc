@@ -57,7 +57,7 @@ void CameraTwist(const std::vector<StampedPose>& poses, int i, Eigen::Vector3d* 
 // The whitened residual norm of one block at the current parameters.
 double BlockNorm(const ceres::Problem& problem, ceres::ResidualBlockId block) {
   double cost = 0.0;
-  double residuals[2] = {0.0, 0.0};
+  double residuals[3] = {0.0, 0.0, 0.0};  // the largest block here (PointMatchError) has 3
   if (!problem.EvaluateResidualBlock(block, /*apply_loss_function=*/false, &cost, residuals, nullptr)) {
     return std::numeric_limits<double>::infinity();
   }
@@ -85,6 +85,8 @@ bool RefinementOptions::Check(std::string* why) const {
     return fail("color_row_readout_s must be in [0, max_readout_s]");
   }
   if (window_first_frame < 0) return fail("window_first_frame must be >= 0");
+  if (!(loop_loss_scale > 0)) return fail("loop_loss_scale must be > 0");
+  if (!(loop_switch_weight > 0)) return fail("loop_switch_weight must be > 0");
   if (max_iterations < 1) return fail("max_iterations must be >= 1");
   if (num_threads < 1) return fail("num_threads must be >= 1");
   return true;
@@ -98,6 +100,9 @@ nlohmann::json RefinementSummary::ToJson() const {
           {"reprojection_residuals", num_reprojection_residuals},
           {"depth_residuals", num_depth_residuals},
           {"odometry_residuals", num_odometry_residuals},
+          {"loop_residuals", num_loop_residuals},
+          {"loops_accepted", loops_accepted},
+          {"loops_rejected", loops_rejected},
           {"residual_blocks", num_residual_blocks},
           {"observations_rejected", observations_rejected},
           {"solves", num_solves},
@@ -113,17 +118,20 @@ nlohmann::json RefinementSummary::ToJson() const {
 
 std::string RefinementSummary::BriefReport() const {
   return absl::StrFormat(
-      "refinement: %d of %d frames, %d landmarks, %d reprojection + %d depth + %d odometry residuals, %d rejected, "
-      "%d solves, %d iterations, cost %.6g -> %.6g, median reprojection %.2f -> %.2f px, %s, %.2f s",
+      "refinement: %d of %d frames, %d landmarks, %d reprojection + %d depth + %d odometry + %d loop residuals, %d "
+      "rejected, loops %d accepted / %d rejected, %d solves, %d iterations, cost %.6g -> %.6g, median reprojection "
+      "%.2f -> %.2f px, %s, %.2f s",
       num_free_frames, num_frames, num_landmarks, num_reprojection_residuals, num_depth_residuals,
-      num_odometry_residuals, observations_rejected, num_solves, num_iterations, initial_cost, final_cost,
-      median_reprojection_px_before, median_reprojection_px_after, converged ? "converged" : "not converged", seconds);
+      num_odometry_residuals, num_loop_residuals, observations_rejected, loops_accepted, loops_rejected, num_solves,
+      num_iterations, initial_cost, final_cost, median_reprojection_px_before, median_reprojection_px_after,
+      converged ? "converged" : "not converged", seconds);
 }
 
 absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResult& front_end,
                                                            const std::vector<StampedPose>& odometry,
                                                            const RgbdCalibration& calibration,
-                                                           const RefinementOptions& options) {
+                                                           const RefinementOptions& options,
+                                                           const std::vector<LoopEdge>& loops) {
   const auto start = std::chrono::steady_clock::now();
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(absl::StrCat("refinement options: ", why));
@@ -186,6 +194,41 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     observations.insert(observations.end(), track_observations.begin(), track_observations.end());
   }
 
+  // Loop edges: their point pairs moved into the depth cameras (the pose blocks' frames), whitened
+  // with the depth noise of both points at the initial rotations. A loop between two held frames
+  // constrains nothing and is left out.
+  JointOptimizationOptions noise;
+  noise.depth_noise_coefficient = options.depth_noise_coefficient;
+  noise.min_depth_sigma_m = options.min_depth_sigma_m;
+  noise.pixel_sigma_px = options.pixel_sigma_px;
+  noise.focal_length_px = front_end.camera.fx;
+  struct LoopPair {
+    Eigen::Vector3d in_a, in_b;  // depth camera frames
+    Eigen::Matrix3d sqrt_information;
+  };
+  std::vector<std::vector<LoopPair>> loop_pairs(loops.size());
+  std::vector<bool> loop_active(loops.size(), false);
+  for (size_t l = 0; l < loops.size(); ++l) {
+    const LoopEdge& loop = loops[l];
+    if (loop.frame_a < 0 || loop.frame_a >= num_frames || loop.frame_b < 0 || loop.frame_b >= num_frames ||
+        loop.frame_a == loop.frame_b || loop.points_in_a.size() != loop.points_in_b.size()) {
+      return absl::InvalidArgumentError(absl::StrCat("refinement: loop edge ", l, " is malformed"));
+    }
+    if (loop.frame_a < first_free && loop.frame_b < first_free) continue;
+    const Eigen::Matrix3d rotation_a =
+        odometry[loop.frame_a].world_from_camera.rotation() * depth_from_color.rotation();
+    const Eigen::Matrix3d rotation_b =
+        odometry[loop.frame_b].world_from_camera.rotation() * depth_from_color.rotation();
+    for (size_t k = 0; k < loop.points_in_a.size(); ++k) {
+      if (!(loop.points_in_a[k].z() > 0) || !(loop.points_in_b[k].z() > 0)) continue;
+      loop_pairs[l].push_back(
+          {depth_from_color * loop.points_in_a[k], depth_from_color * loop.points_in_b[k],
+           PointPairSqrtInformation(loop.points_in_a[k], rotation_a, loop.points_in_b[k], rotation_b, noise)});
+    }
+    loop_active[l] = !loop_pairs[l].empty();
+  }
+  std::unique_ptr<ceres::LossFunction> loop_loss(new ceres::HuberLoss(options.loop_loss_scale));
+
   std::vector<PoseBlock> poses;
   for (const StampedPose& pose : odometry) poses.push_back(ToBlock(pose.world_from_camera));
   std::unique_ptr<ceres::LossFunction> loss(new ceres::HuberLoss(options.loss_scale));
@@ -203,6 +246,7 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
   summary.num_frames = num_frames;
   summary.num_free_frames = std::max(0, num_frames - first_free);
   summary.num_landmarks = static_cast<int>(landmarks.size());
+  std::vector<double> switches(loops.size(), 1.0);
   for (int round = 0; round <= options.outlier_rounds; ++round) {
     ceres::Problem::Options problem_options;
     problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
@@ -235,6 +279,23 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
                                                  loss.get(), pose.rotation, pose.translation, landmark);
         ++summary.num_depth_residuals;
       }
+    }
+    summary.num_loop_residuals = 0;
+    for (size_t l = 0; l < loops.size(); ++l) {
+      if (!loop_active[l]) continue;
+      PoseBlock& a = poses[loops[l].frame_a];
+      PoseBlock& b = poses[loops[l].frame_b];
+      problem.AddParameterBlock(&switches[l], 1);
+      problem.SetParameterLowerBound(&switches[l], 0, 0.0);
+      problem.SetParameterUpperBound(&switches[l], 0, 1.0);
+      for (const LoopPair& pair : loop_pairs[l]) {
+        problem.AddResidualBlock(SwitchedPointMatchError::Create(pair.in_a, pair.in_b, pair.sqrt_information),
+                                 loop_loss.get(), a.rotation, a.translation, b.rotation, b.translation, &switches[l]);
+      }
+      problem.AddResidualBlock(
+          SwitchPriorError::Create(options.loop_switch_weight * static_cast<double>(loop_pairs[l].size())), nullptr,
+          &switches[l]);
+      summary.num_loop_residuals += static_cast<int>(loop_pairs[l].size());
     }
     summary.num_odometry_residuals = 0;
     for (int i = first_free; with_odometry && i < num_frames; ++i) {
@@ -275,6 +336,9 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
       ordering->AddElementToGroup(pose.translation, 1);
     }
     ordering->AddElementToGroup(&readout, 1);
+    for (size_t l = 0; l < loops.size(); ++l) {
+      if (loop_active[l]) ordering->AddElementToGroup(&switches[l], 1);
+    }
     solver_options.linear_solver_ordering = ordering;
     solver_options.max_num_iterations = options.max_iterations;
     solver_options.num_threads = options.num_threads;
@@ -310,6 +374,14 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     const Rigid3d world_from_depth = FromBlock(poses[i]);
     result.world_from_depth.push_back({odometry[i].timestamp, world_from_depth});
     result.world_from_color.push_back(world_from_depth * depth_from_color_time[i]);
+  }
+  result.loop_accepted.assign(loops.size(), false);
+  result.loop_switches.assign(loops.size(), 0.0);
+  for (size_t l = 0; l < loops.size(); ++l) {
+    if (!loop_active[l]) continue;
+    result.loop_switches[l] = switches[l];
+    result.loop_accepted[l] = switches[l] >= 0.5;
+    ++(result.loop_accepted[l] ? summary.loops_accepted : summary.loops_rejected);
   }
   summary.readout_s = readout;
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -16,6 +16,13 @@
 //    (Khoshelham & Elberink 2012). The pixels fix the rays (the rotation, which eq. 12's 3D point
 //    differences, noisy as z^2, fix poorly), the depth fixes the range (scale and translation).
 //  - the ICP odometry (RelativePoseError) between consecutive frames, fixed sigmas per frame.
+//  - loop closures (loop_closure.h, DetectLoopClosures): eq. 12 (PointMatchError) on every inlier
+//    point pair of a verified loop edge between two key frames, weighted by the depth noise model
+//    of both points (PointPairSqrtInformation), under their own, wider Huber loss, and scaled by
+//    the loop's switch s in [0, 1] (switchable constraints, Suenderhauf & Protzel 2012): one more
+//    unknown per loop with the prior sqrt(loop_switch_weight * pairs) * (1 - s). A loop the rest of
+//    the problem contradicts is switched off instead of bending the map; it counts as rejected
+//    when its switch ends below 0.5.
 // Robust losses (Huber) on the feature residuals; after a solve, observations whose residual exceeds
 // outlier_sigmas are removed and the problem is solved again (outlier_rounds).
 //
@@ -33,6 +40,7 @@
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
 #include "worker/features/front_end.h"
+#include "worker/optimization/joint_optimization.h"
 
 namespace rgbd {
 
@@ -59,6 +67,12 @@ struct RefinementOptions {
   double outlier_sigmas = 4.0;   // whitened residual norm beyond which an observation is dropped
   int outlier_rounds = 1;        // re-solves after dropping outliers
   int window_first_frame = 0;    // frames before this are held at their input poses
+  // Loop edges (the `loops` argument of RefineDepthTrajectory).
+  double loop_loss_scale = 10.0;  // Huber, whitened units: a true loop seen through drift still pulls
+  // The switch prior's weight per pair. A loop of N pairs whose data cost is C at s = 1 settles at
+  // s = w N / (w N + 2 C): a consistent loop (C ~ 1.5 N, three whitened unit residuals per pair)
+  // at 0.91, one whose pairs are off by 5.5 sigmas on average at 0.5.
+  double loop_switch_weight = 30.0;
   int max_iterations = 50;
   int num_threads = 2;
   bool Check(std::string* why) const;
@@ -72,6 +86,9 @@ struct RefinementSummary {
   int num_reprojection_residuals = 0;
   int num_depth_residuals = 0;
   int num_odometry_residuals = 0;
+  int num_loop_residuals = 0;     // point pairs of the loops kept in the last solve
+  int loops_accepted = 0;         // loop edges kept
+  int loops_rejected = 0;         // loop edges switched off (switch < 0.5)
   int num_residual_blocks = 0;    // of the last solve
   int observations_rejected = 0;  // feature residuals dropped as outliers
   int num_solves = 0;
@@ -93,17 +110,22 @@ struct TrajectoryRefinement {
   std::vector<StampedPose> world_from_depth;
   // The colour camera at each frame's colour instant, refined (for the SfM / texturing).
   std::vector<Rigid3d> world_from_color;
+  std::vector<bool> loop_accepted;    // per input loop edge: its switch ended >= 0.5
+  std::vector<double> loop_switches;  // per input loop edge (0 for a loop that constrained nothing)
   RefinementSummary summary;
 };
 
 // Refines the depth odometry's poses with the front end's tracks. Requirements (as the pipeline
 // calls the front end): front_end ran on world_from_color_i = odometry[i].world_from_camera *
 // calibration.color_from_depth^-1 with RgbFrontEndOptions::pose_time = kDepthTimestamp, and
-// front_end.world_from_camera holds one pose per odometry frame. Fails on bad options or sizes.
+// front_end.world_from_camera holds one pose per odometry frame. `loops` name odometry frames; their
+// points are in the colour camera at the depth instant (as MakeLoopKeyFrame gives them). Fails on bad
+// options, sizes or loop edges.
 absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResult& front_end,
                                                            const std::vector<StampedPose>& odometry,
                                                            const RgbdCalibration& calibration,
-                                                           const RefinementOptions& options = {});
+                                                           const RefinementOptions& options = {},
+                                                           const std::vector<LoopEdge>& loops = {});
 
 // The local refinement: RefineDepthTrajectory over the frames from the window_key_frames-th last key
 // frame of front_end.key_frames on (earlier frames held), e.g. called every few key frames while

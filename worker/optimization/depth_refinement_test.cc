@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <vector>
 
@@ -19,6 +20,7 @@ struct Scene {
   std::vector<Rigid3d> truth;         // world_from_depth
   std::vector<StampedPose> odometry;  // drifted world_from_depth
   RgbFrontEndResult front_end;
+  std::vector<Eigen::Vector3d> landmarks;  // true positions
 };
 
 Rigid3d Pose(double yaw, double pitch, const Eigen::Vector3d& centre) {
@@ -71,6 +73,7 @@ Scene MakeScene(int num_frames, uint64_t seed, double readout_s = 0.0) {
     if (face == 4) p.y() = 1.2;
     landmarks.push_back(p);
   }
+  scene.landmarks = landmarks;
   for (int i = 0; i < num_frames; ++i) scene.truth.push_back(TruePose(i));
   // Drifted odometry: true motion times a random error, plus a yaw bias.
   Rigid3d pose = scene.truth[0];
@@ -188,6 +191,99 @@ TEST(DepthRefinementTest, SlidingWindowHoldsEarlierFramesAndRefinesTheWindow) {
   const double after = Rms(scene.truth, refined->world_from_depth, 80);
   EXPECT_LT(after, before);
   EXPECT_LT(after, held_error + 0.5 * (before - held_error));
+}
+
+// Splits every track into pieces of at most `length` consecutive frames: only the loop edges then
+// tie frames far apart.
+void ShortenTracks(Scene* scene, int length) {
+  std::vector<Track> pieces;
+  for (const Track& track : scene->front_end.tracks) {
+    Track piece;
+    auto flush = [&]() {
+      if (piece.observations.size() >= 2) {
+        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+        for (const TrackObservation& o : piece.observations) sum += o.point_in_world;
+        piece.has_point = piece.point_from_depth = true;
+        piece.point_in_world = sum / static_cast<double>(piece.observations.size());
+        pieces.push_back(piece);
+      }
+      piece = Track();
+    };
+    for (const TrackObservation& o : track.observations) {
+      if (!piece.observations.empty() && o.frame / length != piece.observations.front().frame / length) flush();
+      piece.observations.push_back(o);
+    }
+    flush();
+  }
+  scene->front_end.tracks = std::move(pieces);
+}
+
+// A loop edge between frames a and b: the landmarks both colour cameras see (true poses), as depth
+// points in each (at the depth instant, which is the colour instant here) with the Kinect's noise.
+LoopEdge TrueLoop(const Scene& scene, int a, int b, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  const Rigid3d depth_from_color = scene.calibration.color_from_depth.inverse();
+  const Rigid3d color_a = scene.truth[a] * depth_from_color, color_b = scene.truth[b] * depth_from_color;
+  auto noisy = [&](const Eigen::Vector3d& p) { return p * (1.0 + 1.43e-3 * p.z() * unit(rng)); };
+  LoopEdge loop;
+  loop.frame_a = a;
+  loop.frame_b = b;
+  for (const Eigen::Vector3d& landmark : scene.landmarks) {
+    const Eigen::Vector3d in_a = color_a.inverse() * landmark, in_b = color_b.inverse() * landmark;
+    if (in_a.z() < 0.3 || in_b.z() < 0.3 || std::abs(in_a.x() / in_a.z()) > 0.6 || std::abs(in_b.x() / in_b.z()) > 0.6)
+      continue;
+    loop.points_in_a.push_back(noisy(in_a));
+    loop.points_in_b.push_back(noisy(in_b));
+  }
+  loop.a_from_b = color_a.inverse() * color_b;
+  return loop;
+}
+
+TEST(DepthRefinementTest, LoopEdgesCloseTheLoopAndAFalseLoopIsRejected) {
+  // 240 frames: the camera's motion repeats after 120, so frame k + 120 sees what frame k saw.
+  Scene scene = MakeScene(240, 6);
+  ShortenTracks(&scene, 8);
+  std::vector<LoopEdge> loops;
+  for (int k = 0; k < 120; k += 10) loops.push_back(TrueLoop(scene, k, k + 120, 100 + k));
+  for (const LoopEdge& loop : loops) ASSERT_GE(loop.points_in_a.size(), 20u);
+
+  RefinementOptions options;
+  const absl::StatusOr<TrajectoryRefinement> without =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options);
+  const absl::StatusOr<TrajectoryRefinement> with =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options, loops);
+  ASSERT_TRUE(without.ok() && with.ok());
+  std::printf("odometry %.4f m, refined without loops %.4f m, with loops %.4f m\n", Rms(scene.truth, scene.odometry),
+              Rms(scene.truth, without->world_from_depth), Rms(scene.truth, with->world_from_depth));
+  const double error_without = Rms(scene.truth, without->world_from_depth);
+  const double error_with = Rms(scene.truth, with->world_from_depth);
+  EXPECT_LT(error_with, 0.5 * error_without) << with->summary.BriefReport();
+  EXPECT_EQ(with->summary.loops_accepted, static_cast<int>(loops.size()));
+  EXPECT_EQ(with->summary.loops_rejected, 0);
+  EXPECT_GT(with->summary.num_loop_residuals, 0);
+  EXPECT_EQ(with->summary.ToJson()["loops_accepted"], static_cast<int>(loops.size()));
+
+  // A false loop: the pairs of the loop 30 -> 150 put between frames 60 and 170, which saw other
+  // parts of the room (its rigid fit would pass RANSAC: the pairs are self-consistent).
+  std::vector<LoopEdge> with_false = loops;
+  LoopEdge wrong = loops[3];
+  wrong.frame_a = 60;
+  wrong.frame_b = 170;
+  with_false.push_back(wrong);
+  const absl::StatusOr<TrajectoryRefinement> guarded =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options, with_false);
+  ASSERT_TRUE(guarded.ok());
+  EXPECT_FALSE(guarded->loop_accepted.back()) << guarded->summary.BriefReport();
+  EXPECT_LT(guarded->loop_switches.back(), 0.2);
+  for (size_t l = 0; l < loops.size(); ++l) EXPECT_GT(guarded->loop_switches[l], 0.8) << l;
+  EXPECT_EQ(guarded->summary.loops_rejected, 1);
+  EXPECT_LT(Rms(scene.truth, guarded->world_from_depth), 1.2 * error_with + 0.001);
+
+  // A loop naming a frame that does not exist is refused.
+  std::vector<LoopEdge> bad = loops;
+  bad.front().frame_b = 240;
+  EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options, bad).ok());
 }
 
 TEST(DepthRefinementTest, RejectsBadInput) {

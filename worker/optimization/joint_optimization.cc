@@ -40,13 +40,13 @@ Eigen::Matrix<double, 6, 6> EdgeSqrtInformation(const OdometryEdge& edge, double
   return sqrt_information;
 }
 
-ceres::LossFunction* MakeLoss(RobustLoss loss, double scale) {
+ceres::LossFunction* MakeLoss(PointPairLoss loss, double scale) {
   switch (loss) {
-    case RobustLoss::kHuber:
+    case PointPairLoss::kHuber:
       return new ceres::HuberLoss(scale);
-    case RobustLoss::kCauchy:
+    case PointPairLoss::kCauchy:
       return new ceres::CauchyLoss(scale);
-    case RobustLoss::kNone:
+    case PointPairLoss::kNone:
       break;
   }
   return nullptr;

@@ -27,10 +27,9 @@
 // the solver's damping then picks one).
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "common/geometry/rigid3.h"
@@ -59,7 +58,7 @@ struct LoopEdge {
   std::vector<Eigen::Vector3d> points_in_b;  // same size: points_in_a[i] <-> points_in_b[i]
 };
 
-enum class RobustLoss { kNone, kHuber, kCauchy };
+enum class PointPairLoss { kNone, kHuber, kCauchy };
 enum class GaugeFixing { kFixFirstFrame, kNone };
 
 struct JointOptimizationOptions {
@@ -69,18 +68,18 @@ struct JointOptimizationOptions {
   double pixel_sigma_px = 1.0;               // key-point localisation, pixels
   double focal_length_px = 525.0;            // of the camera that gave the pixels
   int max_pair_offset = 2;                   // pairs per observation along its track (>= 1)
-  RobustLoss loss = RobustLoss::kCauchy;
-  double loss_scale = 3.0;                   // whitened units (sigmas)
+  PointPairLoss loss = PointPairLoss::kCauchy;
+  double loss_scale = 3.0;  // whitened units (sigmas)
 
   // Loop edges.
-  double loop_loss_scale = 10.0;             // whitened units; wider than loss_scale so that a
-                                             // true loop seen through accumulated drift still pulls
-  double loop_rejection_threshold = 6.0;     // median whitened residual norm above which a loop
-                                             // edge is rejected after a solve
+  double loop_loss_scale = 10.0;          // whitened units; wider than loss_scale so that a
+                                          // true loop seen through accumulated drift still pulls
+  double loop_rejection_threshold = 6.0;  // median whitened residual norm above which a loop
+                                          // edge is rejected after a solve
   int max_loop_rejection_rounds = 3;
 
   // Odometry priors: used when the edges carry no sigmas of their own (sigma <= 0), and as a scale.
-  double odometry_sigma_scale = 1.0;         // multiplies every edge's sigmas
+  double odometry_sigma_scale = 1.0;  // multiplies every edge's sigmas
 
   GaugeFixing gauge = GaugeFixing::kFixFirstFrame;
 
@@ -97,19 +96,19 @@ struct JointOptimizationOptions {
 
 // report.json "optimization".
 struct JointOptimizationSummary {
-  int num_frames = 0;               // poses returned
-  int num_problem_frames = 0;       // poses optimized
-  int num_residual_blocks = 0;      // of the final solve
-  int num_point_residuals = 0;      // eq. 12 from tracks
+  int num_frames = 0;           // poses returned
+  int num_problem_frames = 0;   // poses optimized
+  int num_residual_blocks = 0;  // of the final solve
+  int num_point_residuals = 0;  // eq. 12 from tracks
   int num_odometry_residuals = 0;
-  int num_loop_residuals = 0;       // eq. 12 from accepted loop edges
-  int num_iterations = 0;           // of all solves
+  int num_loop_residuals = 0;  // eq. 12 from accepted loop edges
+  int num_iterations = 0;      // of all solves
   int num_solves = 0;
-  double initial_cost = 0.0;        // of the first solve
-  double final_cost = 0.0;          // of the last solve
+  double initial_cost = 0.0;  // of the first solve
+  double final_cost = 0.0;    // of the last solve
   int loops_accepted = 0;
   int loops_rejected = 0;
-  bool converged = false;           // the last solve ended with CONVERGENCE
+  bool converged = false;  // the last solve ended with CONVERGENCE
   double seconds = 0.0;
   std::string BriefReport() const;
 };
@@ -123,8 +122,10 @@ struct JointOptimizationResult {
 // The 3x3 square-root information L (L^T L = Sigma^-1) of the world-frame difference of two depth
 // points, Sigma = R_a Sigma_a R_a^T + R_b Sigma_b R_b^T with Sigma_x the depth noise model of the
 // point in its camera (see the header comment).
-Eigen::Matrix3d PointPairSqrtInformation(const Eigen::Vector3d& point_in_a, const Eigen::Matrix3d& world_from_a_rotation,
-                                         const Eigen::Vector3d& point_in_b, const Eigen::Matrix3d& world_from_b_rotation,
+Eigen::Matrix3d PointPairSqrtInformation(const Eigen::Vector3d& point_in_a,
+                                         const Eigen::Matrix3d& world_from_a_rotation,
+                                         const Eigen::Vector3d& point_in_b,
+                                         const Eigen::Matrix3d& world_from_b_rotation,
                                          const JointOptimizationOptions& options);
 
 // Odometry edges between consecutive frames from a trajectory (e.g. the ICP's poses), a_from_b =

@@ -1,10 +1,10 @@
 #include "worker/optimization/joint_optimization.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <random>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "worker/estimators/similarity_transform.h"
 
@@ -15,11 +15,11 @@ namespace {
 // camera looking outward. Exact ground truth; depth-like noise on the observed points; the
 // odometry drifts by a per-step random error plus a yaw bias.
 struct LoopScene {
-  std::vector<Rigid3d> ground_truth;     // world_from_camera
-  std::vector<Rigid3d> initial;          // drifted odometry poses
-  std::vector<OdometryEdge> odometry;    // consecutive edges of the drifted odometry
-  std::vector<Track> tracks;             // within-lap tracks (no track spans the two laps)
-  std::vector<LoopEdge> loops;           // true loops: lap-2 frame with the lap-1 frame at its spot
+  std::vector<Rigid3d> ground_truth;   // world_from_camera
+  std::vector<Rigid3d> initial;        // drifted odometry poses
+  std::vector<OdometryEdge> odometry;  // consecutive edges of the drifted odometry
+  std::vector<Track> tracks;           // within-lap tracks (no track spans the two laps)
+  std::vector<LoopEdge> loops;         // true loops: lap-2 frame with the lap-1 frame at its spot
   int frames_per_lap = 0;
 };
 
@@ -74,9 +74,8 @@ LoopScene MakeLoopScene(int frames_per_lap, uint64_t seed) {
   for (int i = 1; i < num_frames; ++i) {
     const Rigid3d motion = scene.ground_truth[i - 1].inverse() * scene.ground_truth[i];
     Eigen::Matrix<double, 6, 1> noise;
-    noise << kStepSigmaRotation * unit(rng), kStepSigmaRotation * unit(rng) + kYawBias,
-        kStepSigmaRotation * unit(rng), kStepSigmaTranslation * unit(rng), kStepSigmaTranslation * unit(rng),
-        kStepSigmaTranslation * unit(rng);
+    noise << kStepSigmaRotation * unit(rng), kStepSigmaRotation * unit(rng) + kYawBias, kStepSigmaRotation * unit(rng),
+        kStepSigmaTranslation * unit(rng), kStepSigmaTranslation * unit(rng), kStepSigmaTranslation * unit(rng);
     scene.initial.push_back(Orthonormalized(scene.initial.back() * motion * ExpSe3(noise)));
   }
   scene.odometry = ConsecutiveOdometryEdges(scene.initial, kStepSigmaTranslation, kStepSigmaRotation + kYawBias);
@@ -227,7 +226,7 @@ TEST(JointOptimizationTest, AFalseLoopWithoutRobustnessWrecksTheMap) {
   std::vector<LoopEdge> loops = scene.loops;
   loops.push_back(FalseLoop(scene));
   JointOptimizationOptions options = TestOptions();
-  options.loss = RobustLoss::kNone;
+  options.loss = PointPairLoss::kNone;
   options.max_loop_rejection_rounds = 0;
   options.max_iterations = 20;
   absl::StatusOr<JointOptimizationResult> result =

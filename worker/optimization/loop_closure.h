@@ -14,32 +14,29 @@
 //     depth-backed matches, refitted on the inliers (eq. 17), and when a_from_b agrees with the
 //     current estimates within max_disagreement_m / max_disagreement_deg.
 // Accepted loops are LoopEdges (joint_optimization.h) carrying their inlier point pairs; the
-// optimization's robust loss and its post-solve rejection guard against the false ones that pass.
+// optimization's robust loss and its post-solve rejection (OptimizeTrajectory), or the loops'
+// switches (RefineDepthTrajectory, the pipeline's), guard against the false ones that pass.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "common/dataset/frame.h"
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
+#include "worker/features/front_end.h"
 #include "worker/features/matching.h"
 #include "worker/features/sift.h"
 #include "worker/optimization/joint_optimization.h"
 
 namespace rgbd {
 
-// One key frame's features with their depth points.
-struct LoopKeyFrame {
-  int frame = 0;                                  // index into the pose vector
-  FrameFeatures features;                         // with descriptors
-  std::vector<Eigen::Vector3d> points_in_camera;  // per key point, metres, colour camera frame
-  std::vector<bool> has_point;                    // per key point: the depth gave a point
-};
+// One key frame's features with their depth points (front_end.h; the front end keeps them with
+// RgbFrontEndOptions::keep_key_frame_features, its depth read at the re-timed pixel).
+using LoopKeyFrame = KeyFrameFeatures;
 
 // SIFT of `frame`'s colour image, and per key point the registered raw depth at its raw pixel
 // (rounded), unprojected through its undistorted pixel. Depth 0 or beyond max_depth_m gives no
@@ -49,30 +46,30 @@ absl::StatusOr<LoopKeyFrame> MakeLoopKeyFrame(const RgbdFrame& frame, int frame_
                                               double max_depth_m = 8.0);
 
 struct LoopClosureOptions {
-  int min_frame_gap = 15;             // frames a < b with b - a >= this are candidates
-  double max_distance_m = 1.0;        // pose proximity: camera centres within this
-  double max_angle_deg = 60.0;        // and optical axes within this
-  int max_candidates_per_frame = 3;   // appearance: the best few by match count
-  int min_matches = 30;               // descriptor matches needed
+  int min_frame_gap = 15;            // frames a < b with b - a >= this are candidates
+  double max_distance_m = 1.0;       // pose proximity: camera centres within this
+  double max_angle_deg = 60.0;       // and optical axes within this
+  int max_candidates_per_frame = 3;  // appearance: the best few by match count
+  int min_matches = 30;              // descriptor matches needed
   MatchOptions match;
-  double ransac_threshold_m = 0.03;   // inlier distance, metres
+  double ransac_threshold_m = 0.03;  // inlier distance, metres
   int ransac_max_trials = 1000;
   int min_inliers = 25;
-  double min_inlier_ratio = 0.3;      // inliers / depth-backed matches
-  double max_disagreement_m = 0.5;    // RANSAC a_from_b vs the estimates' a_from_b, translation
-  double max_disagreement_deg = 30.0; // and rotation
+  double min_inlier_ratio = 0.3;       // inliers / depth-backed matches
+  double max_disagreement_m = 0.5;     // RANSAC a_from_b vs the estimates' a_from_b, translation
+  double max_disagreement_deg = 30.0;  // and rotation
   uint64_t random_seed = 7;
 
   bool Check(std::string* why) const;
 };
 
 struct LoopClosureStats {
-  int pairs_considered = 0;      // key frame pairs beyond the gap
-  int pose_candidates = 0;       // passing pose proximity
-  int appearance_candidates = 0; // passing the match count (and the per-frame cap)
-  int verified = 0;              // accepted loops
-  int rejected_ransac = 0;       // too few inliers
-  int rejected_disagreement = 0; // inconsistent with the estimates
+  int pairs_considered = 0;       // key frame pairs beyond the gap
+  int pose_candidates = 0;        // passing pose proximity
+  int appearance_candidates = 0;  // passing the match count (and the per-frame cap)
+  int verified = 0;               // accepted loops
+  int rejected_ransac = 0;        // too few inliers
+  int rejected_disagreement = 0;  // inconsistent with the estimates
 };
 
 // Detects loops among `key_frames` (ascending frame order) with the current pose estimates

@@ -167,11 +167,11 @@ int main(int argc, char** argv) {
     else if (arg == "--loss") {
       const std::string loss = next();
       if (loss == "none")
-        options.loss = rgbd::RobustLoss::kNone;
+        options.loss = rgbd::PointPairLoss::kNone;
       else if (loss == "huber")
-        options.loss = rgbd::RobustLoss::kHuber;
+        options.loss = rgbd::PointPairLoss::kHuber;
       else if (loss == "cauchy")
-        options.loss = rgbd::RobustLoss::kCauchy;
+        options.loss = rgbd::PointPairLoss::kCauchy;
       else
         return Fail("unknown loss " + loss);
     } else

@@ -4,7 +4,12 @@
 //   refine_tool DATASET --poses ICP_TRAJ --out REFINED_TRAJ [--cache FILE] [--max-frames N]
 //               [--sigma-t M] [--sigma-r DEG] [--pixel-sigma PX] [--loss-scale S] [--no-depth]
 //               [--no-reprojection] [--outlier-rounds N] [--window-key-frames N] [--out-color TRAJ]
-//               [--readout S] [--fixed-readout]
+//               [--readout S] [--fixed-readout] [--loops] [--loop-threshold M] [--false-loop]
+//
+// --loops detects loops among the key frames (DetectLoopClosures on the front end's key-frame
+// features, as the pipeline does; the cache is then neither read nor written) and adds
+// them to the problem; --false-loop also injects one wrong loop (the first and the middle key frame
+// with the true pairs of another loop), to see it rejected.
 //
 // ICP_TRAJ: the pipeline's trajectory.txt (`rgbd reconstruct --no-rgb`: the depth camera at the
 // depth instants, written with the colour timestamps). The front end runs as the pipeline runs it
@@ -26,6 +31,7 @@
 #include "worker/features/front_end.h"
 #include "worker/optimization/depth_refinement.h"
 #include "worker/optimization/front_end_cache.h"
+#include "worker/optimization/loop_closure.h"
 
 namespace {
 
@@ -67,6 +73,8 @@ int main(int argc, char** argv) {
   const std::string dataset_path = argv[1];
   std::string poses_path, out_path, cache_path, color_out_path;
   int window_key_frames = 0;
+  bool with_loops = false, false_loop = false;
+  rgbd::LoopClosureOptions loop_options;
   rgbd::DatasetOptions dataset_options;
   rgbd::RefinementOptions options;
   for (int k = 2; k < argc; ++k) {
@@ -100,6 +108,12 @@ int main(int argc, char** argv) {
       options.use_reprojection = false;
     else if (arg == "--outlier-rounds")
       options.outlier_rounds = std::stoi(next());
+    else if (arg == "--loops")
+      with_loops = true;
+    else if (arg == "--false-loop")
+      with_loops = false_loop = true;
+    else if (arg == "--loop-threshold")
+      loop_options.ransac_threshold_m = std::stod(next());
     else if (arg == "--window-key-frames")
       window_key_frames = std::stoi(next());
     else
@@ -119,7 +133,8 @@ int main(int argc, char** argv) {
   if (num_frames == 0) return Fail("no frame has an ICP pose");
 
   absl::StatusOr<rgbd::RgbFrontEndResult> front_end = absl::NotFoundError("no cache");
-  if (!cache_path.empty()) front_end = rgbd::LoadFrontEndCache(cache_path);
+  // The cache holds no key-frame features: loop detection runs the front end again.
+  if (!cache_path.empty() && !with_loops) front_end = rgbd::LoadFrontEndCache(cache_path);
   const bool cached = front_end.ok();
   if (!cached) {
     // As the pipeline's features stage (worker/pipeline/pipeline.cc) runs it.
@@ -130,19 +145,38 @@ int main(int argc, char** argv) {
     rgbd::RgbFrontEndOptions front_end_options;
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = 42;
+    front_end_options.keep_key_frame_features = with_loops;
     const rgbd::FrameLoader loader = [&](int i) { return dataset->LoadFrame(frame_of[i]); };
     front_end = rgbd::RunRgbFrontEnd(num_frames, loader, dataset->calibration(), world_from_color, front_end_options);
     if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
-    if (!cache_path.empty()) {
+    if (!cache_path.empty() && !with_loops) {
       if (absl::Status saved = rgbd::SaveFrontEndCache(cache_path, *front_end); !saved.ok()) {
         return Fail(std::string(saved.message()));
       }
     }
   }
+  std::vector<rgbd::LoopEdge> loops;
+  rgbd::LoopClosureStats loop_stats;
+  if (with_loops) {
+    const rgbd::Rigid3d depth_from_color = dataset->calibration().color_from_depth.inverse();
+    std::vector<rgbd::Rigid3d> world_from_color;
+    for (const rgbd::StampedPose& pose : odometry)
+      world_from_color.push_back(pose.world_from_camera * depth_from_color);
+    absl::StatusOr<std::vector<rgbd::LoopEdge>> detected =
+        rgbd::DetectLoopClosures(front_end->key_frame_features, world_from_color, loop_options, &loop_stats);
+    if (!detected.ok()) return Fail(std::string(detected.status().message()));
+    loops = std::move(*detected);
+    if (false_loop && !loops.empty() && front_end->key_frames.size() > 2) {
+      rgbd::LoopEdge wrong = loops.front();
+      wrong.frame_a = front_end->key_frames.front();
+      wrong.frame_b = front_end->key_frames[front_end->key_frames.size() / 2];
+      loops.push_back(wrong);
+    }
+  }
   absl::StatusOr<rgbd::TrajectoryRefinement> refined =
       window_key_frames > 0
           ? rgbd::RefineSlidingWindow(*front_end, odometry, dataset->calibration(), window_key_frames, options)
-          : rgbd::RefineDepthTrajectory(*front_end, odometry, dataset->calibration(), options);
+          : rgbd::RefineDepthTrajectory(*front_end, odometry, dataset->calibration(), options, loops);
   if (!refined.ok()) return Fail(std::string(refined.status().message()));
   if (absl::Status written = rgbd::WriteTumTrajectory(out_path, refined->world_from_depth); !written.ok()) {
     return Fail(std::string(written.message()));
@@ -154,6 +188,20 @@ int main(int argc, char** argv) {
   json["tracks"] = front_end->tracks.size();
   json["from_cache"] = cached;
   json["optimization"] = refined->summary.ToJson();
+  if (with_loops) {
+    json["loops"] = {{"pairs_considered", loop_stats.pairs_considered},
+                     {"pose_candidates", loop_stats.pose_candidates},
+                     {"appearance_candidates", loop_stats.appearance_candidates},
+                     {"verified", loop_stats.verified},
+                     {"rejected_ransac", loop_stats.rejected_ransac},
+                     {"rejected_disagreement", loop_stats.rejected_disagreement}};
+    std::vector<std::string> edges;
+    for (size_t l = 0; l < loops.size(); ++l) {
+      edges.push_back(std::to_string(loops[l].frame_a) + "-" + std::to_string(loops[l].frame_b) + ":" +
+                      std::to_string(loops[l].points_in_a.size()) + (refined->loop_accepted[l] ? "" : ":rejected"));
+    }
+    json["loop_edges"] = edges;
+  }
   json["icp"] = Accuracy(*dataset, odometry, front_end->key_frames);
   json["refined"] = Accuracy(*dataset, refined->world_from_depth, front_end->key_frames);
   // The colour camera at the colour instants (what TUM's ground truth describes), before and after:

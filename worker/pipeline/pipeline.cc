@@ -45,6 +45,7 @@
 #include "worker/meshing/vertex_clustering.h"
 #include "worker/odometry/depth_odometry.h"
 #include "worker/optimization/depth_refinement.h"
+#include "worker/optimization/loop_closure.h"
 #include "worker/sfm/sfm_registration.h"
 
 namespace rgbd {
@@ -633,6 +634,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // their features.
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
+    front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
     front_end_options.extraction_threads =
         options.threads > 0 ? options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     absl::Status progress_status;
@@ -662,8 +664,24 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     if (options.optimize) {
       RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.80, 0.81));
       Stopwatch optimization_watch;
+      const RefinementOptions refinement_options;
+      std::vector<LoopEdge> loops;
+      LoopClosureStats loop_stats;
+      if (options.loop_closure) {
+        // The colour camera at each frame's depth instant: the frame of the key frames' depth points.
+        std::vector<Rigid3d> color_at_depth_time;
+        for (const StampedPose& pose : trajectory)
+          color_at_depth_time.push_back(pose.world_from_camera * depth_from_color);
+        LoopClosureOptions loop_options;
+        loop_options.random_seed = options.random_seed;
+        absl::StatusOr<std::vector<LoopEdge>> detected =
+            DetectLoopClosures(front_end->key_frame_features, color_at_depth_time, loop_options, &loop_stats);
+        RETURN_IF_ERROR(detected.status());
+        loops = std::move(*detected);
+        front_end->key_frame_features.clear();  // the descriptors are not needed any more
+      }
       absl::StatusOr<TrajectoryRefinement> refined =
-          RefineDepthTrajectory(*front_end, trajectory, calibration, RefinementOptions{});
+          RefineDepthTrajectory(*front_end, trajectory, calibration, refinement_options, loops);
       // Kept only when it fits the features better than the odometry did (a failed solve must not
       // replace a working trajectory).
       const bool better =
@@ -675,6 +693,13 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
         optimization_report = {{"message", std::string(refined.status().message())}};
       }
       optimization_report["applied"] = better;
+      optimization_report["loop_detection"] = {{"enabled", options.loop_closure},
+                                               {"key_frame_pairs", loop_stats.pairs_considered},
+                                               {"pose_candidates", loop_stats.pose_candidates},
+                                               {"appearance_candidates", loop_stats.appearance_candidates},
+                                               {"verified", loop_stats.verified},
+                                               {"rejected_ransac", loop_stats.rejected_ransac},
+                                               {"rejected_disagreement", loop_stats.rejected_disagreement}};
       if (better) {
         const std::vector<StampedPose> odometry_poses = trajectory;
         trajectory = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);

@@ -82,18 +82,23 @@ struct PipelineOptions {
   // RefineDepthTrajectory), with the RGB side only. On fr1/rpy 2.54 -> 1.44 cm ATE
   // (docs/optimization.md).
   bool optimize = true;
+  // Explicit loop edges in that optimization (worker/optimization/loop_closure.h): the front end's
+  // key frames matched against earlier ones near them, verified by rigid RANSAC on their depth
+  // points, added as switchable eq. 12 point pairs. See docs/optimization.md "Loop edges" for what
+  // they do on fr1/rpy.
+  bool loop_closure = true;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;
   // The dense matching uses the registered colour poses (eq. 19) when the registration's 3D
   // check-point RMSE is at most this (metres), the depth odometry's otherwise.
   double dense_max_checkpoint_rmse = 0.03;
-  int draco_position_bits = 11;     // Draco position quantization
-  int draco_normal_bits = 6;        // Draco normal quantization (octahedral), 6 bits = about 3 degrees
+  int draco_position_bits = 11;  // Draco position quantization
+  int draco_normal_bits = 6;     // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   // Draco encoder speed/ratio, 0 (fast) .. 10 (small). 4 (Draco's standard edgebreaker): mesh.drc
   // 1/12.3 of the PLY on fr1/rpy for ~1 s less CPU than 7 (valence edgebreaker, 1/12.9).
   int draco_compression_level = 4;
-  uint64_t random_seed = 42;        // every randomized stage draws from this, so runs repeat
+  uint64_t random_seed = 42;  // every randomized stage draws from this, so runs repeat
   // Live previews (PipelineHooks::preview): every this many seconds of the frame loop, the model so
   // far is meshed, simplified and published; 0 = never.
   double preview_interval_s = 0.0;

@@ -58,6 +58,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"icp_iterations", icp_iterations},
           {"icp_depth_noise_weights", icp_depth_noise_weights},
           {"optimize", optimize},
+          {"loop_closure", loop_closure},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
@@ -97,6 +98,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.icp_depth_noise_weights = value.get<bool>();
       } else if (key == "optimize") {
         options.optimize = value.get<bool>();
+      } else if (key == "loop_closure") {
+        options.loop_closure = value.get<bool>();
       } else if (key == "dense") {
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {
