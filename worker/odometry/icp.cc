@@ -348,6 +348,7 @@ absl::StatusOr<IcpResult> AlignPointToPlane(const DepthPyramid& source, const De
         result.inlier_fraction =
             equations.candidates > 0 ? static_cast<double>(equations.inliers) / equations.candidates : 0.0;
         result.rmse = equations.inliers > 0 ? std::sqrt(equations.squared_residuals / equations.inliers) : 0.0;
+        result.hessian = geometric_hessian;
         Eigen::SelfAdjointEigenSolver<Matrix6d> eigen(geometric_hessian, Eigen::EigenvaluesOnly);
         result.hessian_eigenvalues = eigen.eigenvalues();
         const double largest = result.hessian_eigenvalues(5);

@@ -94,6 +94,12 @@ struct IcpResult {
   // corridor).
   Eigen::Matrix<double, 6, 1> hessian_eigenvalues = Eigen::Matrix<double, 6, 1>::Zero();
   double hessian_condition = 0;
+  // The geometric Gauss-Newton Hessian J^T W J itself (finest level, last linearisation; the
+  // weights average at most 1 per inlier): variables (rotation, translation) of a left perturbation
+  // of target_from_source in the target's frame. Up to the residual variance and the correlation of
+  // neighbouring pixels, the information of the alignment (the joint refinement's ICP priors use
+  // its shape, IcpPriorInformation in worker/optimization/depth_refinement.h).
+  Eigen::Matrix<double, 6, 6> hessian = Eigen::Matrix<double, 6, 6>::Zero();
   std::string BriefReport() const;
 };
 

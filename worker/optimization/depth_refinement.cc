@@ -100,6 +100,7 @@ nlohmann::json RefinementSummary::ToJson() const {
           {"reprojection_residuals", num_reprojection_residuals},
           {"depth_residuals", num_depth_residuals},
           {"odometry_residuals", num_odometry_residuals},
+          {"odometry_information_priors", num_information_priors},
           {"loop_residuals", num_loop_residuals},
           {"loops_accepted", loops_accepted},
           {"loops_rejected", loops_rejected},
@@ -231,6 +232,7 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
 
   std::vector<PoseBlock> poses;
   for (const StampedPose& pose : odometry) poses.push_back(ToBlock(pose.world_from_camera));
+  int summary_information_frames = 0;
   std::unique_ptr<ceres::LossFunction> loss(new ceres::HuberLoss(options.loss_scale));
   const bool with_odometry = options.odometry_sigma_translation_m > 0 && options.odometry_sigma_rotation_deg > 0;
   Eigen::Matrix<double, 6, 6> odometry_sqrt_information = Eigen::Matrix<double, 6, 6>::Zero();
@@ -241,8 +243,26 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     }
   }
 
+  // Per frame: the given information's upper Cholesky factor U (U^T U = information), or the fixed
+  // sigmas'.
+  std::vector<Eigen::Matrix<double, 6, 6>> prior_sqrt_information(num_frames, odometry_sqrt_information);
+  if (!options.odometry_information.empty()) {
+    if (static_cast<int>(options.odometry_information.size()) != num_frames) {
+      return absl::InvalidArgumentError(absl::StrCat("refinement: ", options.odometry_information.size(),
+                                                     " odometry information matrices for ", num_frames, " frames"));
+    }
+    for (int i = 1; i < num_frames; ++i) {
+      const Eigen::Matrix<double, 6, 6>& information = options.odometry_information[i];
+      if (information.isZero(0.0) || !information.allFinite()) continue;
+      const Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(0.5 * (information + information.transpose()));
+      if (llt.info() == Eigen::Success) prior_sqrt_information[i] = llt.matrixU();
+      summary_information_frames += llt.info() == Eigen::Success ? 1 : 0;
+    }
+  }
+
   TrajectoryRefinement result;
   RefinementSummary& summary = result.summary;
+  summary.num_information_priors = summary_information_frames;
   summary.num_frames = num_frames;
   summary.num_free_frames = std::max(0, num_frames - first_free);
   summary.num_landmarks = static_cast<int>(landmarks.size());
@@ -300,7 +320,7 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     summary.num_odometry_residuals = 0;
     for (int i = first_free; with_odometry && i < num_frames; ++i) {
       const Rigid3d measured = odometry[i - 1].world_from_camera.inverse() * odometry[i].world_from_camera;
-      problem.AddResidualBlock(RelativePoseError::Create(measured, odometry_sqrt_information), nullptr,
+      problem.AddResidualBlock(RelativePoseError::Create(measured, prior_sqrt_information[i]), nullptr,
                                poses[i - 1].rotation, poses[i - 1].translation, poses[i].rotation,
                                poses[i].translation);
       ++summary.num_odometry_residuals;
@@ -397,6 +417,56 @@ absl::StatusOr<TrajectoryRefinement> RefineSlidingWindow(const RgbFrontEndResult
   options.window_first_frame =
       static_cast<int>(keys.size()) <= window_key_frames ? 0 : keys[keys.size() - window_key_frames];
   return RefineDepthTrajectory(front_end, odometry, calibration, options);
+}
+
+std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(const std::vector<StampedPose>& odometry,
+                                                             const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
+                                                             const std::vector<Rigid3d>& target_from_source,
+                                                             const RefinementOptions& options) {
+  using Matrix6d = Eigen::Matrix<double, 6, 6>;
+  const size_t n = odometry.size();
+  std::vector<Matrix6d> information(n, Matrix6d::Zero());
+  if (icp_hessian.size() != n || target_from_source.size() != n) return information;
+  auto skew = [](const Eigen::Vector3d& v) {
+    Eigen::Matrix3d m;
+    m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+    return m;
+  };
+  std::vector<double> strengths;
+  Matrix6d fixed_sqrt_inverse = Matrix6d::Zero();  // F^-1/2, F the fixed sigmas' information
+  const double sigma_r = options.odometry_sigma_rotation_deg * M_PI / 180.0;
+  for (int k = 0; k < 3; ++k) {
+    fixed_sqrt_inverse(k, k) = options.odometry_sigma_translation_m;
+    fixed_sqrt_inverse(k + 3, k + 3) = sigma_r;
+  }
+  for (size_t i = 1; i < n; ++i) {
+    const Matrix6d& hessian = icp_hessian[i];
+    if (hessian.isZero(0.0) || !hessian.allFinite()) continue;
+    const Rigid3d& world_from_previous = odometry[i - 1].world_from_camera;
+    const Rigid3d& world_from_current = odometry[i].world_from_camera;
+    const Rigid3d world_from_target = world_from_current * target_from_source[i].inverse();
+    const Rigid3d x = world_from_previous.inverse() * world_from_target;
+    const Rigid3d previous_from_current = world_from_previous.inverse() * world_from_current;
+    Matrix6d adjoint = Matrix6d::Zero();  // (omega, v) -> (omega, v) in frame i-1
+    adjoint.topLeftCorner<3, 3>() = x.rotation();
+    adjoint.bottomLeftCorner<3, 3>() = skew(x.translation()) * x.rotation();
+    adjoint.bottomRightCorner<3, 3>() = x.rotation();
+    Matrix6d a = Matrix6d::Zero();  // (omega, v) in frame i-1 -> (translation error, rotation error)
+    a.topLeftCorner<3, 3>() = -skew(previous_from_current.translation());
+    a.topRightCorner<3, 3>() = Eigen::Matrix3d::Identity();
+    a.bottomLeftCorner<3, 3>() = previous_from_current.rotation().transpose();
+    const Matrix6d m_inverse = (a * adjoint).inverse();
+    if (!m_inverse.allFinite()) continue;
+    information[i] = m_inverse.transpose() * hessian * m_inverse;
+    information[i] = 0.5 * (information[i] + information[i].transpose());
+    strengths.push_back((fixed_sqrt_inverse * information[i] * fixed_sqrt_inverse).trace() / 6.0);
+  }
+  if (strengths.empty()) return information;
+  std::nth_element(strengths.begin(), strengths.begin() + strengths.size() / 2, strengths.end());
+  const double median = strengths[strengths.size() / 2];
+  if (!(median > 0)) return std::vector<Matrix6d>(n, Matrix6d::Zero());
+  for (Matrix6d& m : information) m /= median;
+  return information;
 }
 
 AdjacentKeyFrameError MeanAdjacentKeyFrameError(const std::vector<int>& key_frames,

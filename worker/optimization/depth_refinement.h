@@ -55,6 +55,10 @@ struct RefinementOptions {
   // ICP relative-pose priors between consecutive frames (per frame; <= 0 leaves them out).
   double odometry_sigma_translation_m = 0.003;
   double odometry_sigma_rotation_deg = 0.3;
+  // Per frame i, the information (6x6, RelativePoseError's order: translation in frame i-1, then
+  // rotation) of the prior between frames i-1 and i, e.g. from IcpPriorInformation. Empty, or a
+  // zero matrix for a frame, gives the fixed sigmas above.
+  std::vector<Eigen::Matrix<double, 6, 6>> odometry_information;
   // Rolling shutter of the colour camera: seconds from its first to its last row (0: global
   // shutter). Row v is read (v - cy) / height * readout after the colour timestamp, while the camera
   // moves with its twist from the initial poses (ColorReprojectionError). estimate_readout makes the
@@ -86,6 +90,7 @@ struct RefinementSummary {
   int num_reprojection_residuals = 0;
   int num_depth_residuals = 0;
   int num_odometry_residuals = 0;
+  int num_information_priors = 0;  // of those, with the ICP's information (odometry_information)
   int num_loop_residuals = 0;     // point pairs of the loops kept in the last solve
   int loops_accepted = 0;         // loop edges kept
   int loops_rejected = 0;         // loop edges switched off (switch < 0.5)
@@ -134,6 +139,25 @@ absl::StatusOr<TrajectoryRefinement> RefineSlidingWindow(const RgbFrontEndResult
                                                          const std::vector<StampedPose>& odometry,
                                                          const RgbdCalibration& calibration, int window_key_frames,
                                                          RefinementOptions options = {});
+
+// The ICP priors with the alignments' own information (issue 7: "relative-pose priors from the ICP
+// odometry with their information"). Frame i's ICP Hessian H_i (IcpResult::hessian: a left
+// perturbation delta = (omega, v) of target_from_source_i in the target's frame) is carried to
+// RelativePoseError's residual e between frames i-1 and i (translation in frame i-1, then the
+// rotation's right perturbation): with X = world_from_(i-1)^-1 * world_from_target_i the
+// perturbation in frame i-1 is Ad_X delta, and e = A Ad_X delta with A = [[-[t]x, I], [R^T, 0]]
+// for (R, t) = (i-1)_from_i; so Lambda_i = M^-T H_i M^-1, M = A Ad_X.
+// The Hessian counts every (strided) pixel as an independent measurement, which neighbouring pixels
+// are not, so its overall scale is not used: all Lambda_i are multiplied by one factor that makes
+// the median over frames of trace(F^-1/2 Lambda_i F^-1/2) / 6 equal 1, F the information of the
+// fixed sigmas in `options`. What the Hessians add is their shape (a wall or a corridor leaves
+// directions unconstrained; a far scene fixes the rotation better than the translation) and the
+// frames' relative strength. A frame without an alignment (the first; a fall-back; a singular
+// Hessian: pass a zero matrix) gets a zero matrix, i.e. the fixed sigmas.
+std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(const std::vector<StampedPose>& odometry,
+                                                             const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
+                                                             const std::vector<Rigid3d>& target_from_source,
+                                                             const RefinementOptions& options);
 
 // Table 3 of the paper: the mean error of the relative motion between adjacent key frames, estimate
 // against ground truth (pairs where either frame lacks ground truth are skipped).

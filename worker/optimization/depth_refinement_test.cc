@@ -286,6 +286,50 @@ TEST(DepthRefinementTest, LoopEdgesCloseTheLoopAndAFalseLoopIsRejected) {
   EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options, bad).ok());
 }
 
+TEST(DepthRefinementTest, IcpPriorInformationCarriesTheHessianToTheRelativePose) {
+  using Matrix6d = Eigen::Matrix<double, 6, 6>;
+  // Three frames; frame 1 aligned to frame 0 (its target) with a Hessian that fixes the rotation
+  // well and leaves the translation along x free; frame 2 fell back (zero Hessian).
+  std::vector<StampedPose> odometry(3);
+  odometry[0].world_from_camera = Pose(0.1, 0.0, Eigen::Vector3d(0.2, 0.0, 0.0));
+  odometry[1].world_from_camera = odometry[0].world_from_camera * Pose(0.02, 0.01, Eigen::Vector3d(0.01, 0.0, 0.0));
+  odometry[2].world_from_camera = odometry[1].world_from_camera;
+  Matrix6d hessian = Matrix6d::Zero();
+  hessian.diagonal() << 400.0, 400.0, 400.0, 1e-6, 100.0, 100.0;  // (omega, v)
+  std::vector<Matrix6d> hessians = {Matrix6d::Zero(), hessian, Matrix6d::Zero()};
+  std::vector<Rigid3d> target_from_source = {Rigid3d::Identity(),
+                                             odometry[0].world_from_camera.inverse() * odometry[1].world_from_camera,
+                                             Rigid3d::Identity()};
+  RefinementOptions options;
+  const std::vector<Matrix6d> information = IcpPriorInformation(odometry, hessians, target_from_source, options);
+  ASSERT_EQ(information.size(), 3u);
+  EXPECT_TRUE(information[0].isZero(0.0));
+  EXPECT_TRUE(information[2].isZero(0.0));
+  // The only aligned frame is the median: its mean whitened information is 1.
+  Matrix6d fixed_sqrt_inverse = Matrix6d::Zero();
+  fixed_sqrt_inverse.diagonal() << 0.003, 0.003, 0.003, 0.3 * M_PI / 180, 0.3 * M_PI / 180, 0.3 * M_PI / 180;
+  EXPECT_NEAR((fixed_sqrt_inverse * information[1] * fixed_sqrt_inverse).trace() / 6.0, 1.0, 1e-9);
+  // Shape: with the target being frame 0 itself, e = A delta; the free direction (translation
+  // along x) stays free, the constrained ones keep their ratio.
+  const Eigen::Vector3d free_x = Eigen::Vector3d::UnitX();
+  Eigen::Matrix<double, 6, 1> translation_x = Eigen::Matrix<double, 6, 1>::Zero();
+  translation_x.head<3>() = free_x;
+  Eigen::Matrix<double, 6, 1> translation_y = Eigen::Matrix<double, 6, 1>::Zero();
+  translation_y(1) = 1.0;
+  EXPECT_LT(translation_x.dot(information[1] * translation_x), 1e-6 * translation_y.dot(information[1] * translation_y));
+  // A refinement given these uses them for frame 1 and the fixed sigmas for frame 2; sizes must agree.
+  Scene scene = MakeScene(20, 7);
+  RefinementOptions with_information;
+  with_information.odometry_information.assign(20, Matrix6d::Zero());
+  with_information.odometry_information[5] = information[1];
+  absl::StatusOr<TrajectoryRefinement> refined =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, with_information);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_EQ(refined->summary.num_information_priors, 1);
+  with_information.odometry_information.pop_back();
+  EXPECT_FALSE(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, with_information).ok());
+}
+
 TEST(DepthRefinementTest, RejectsBadInput) {
   Scene scene = MakeScene(20, 4);
   RefinementOptions options;

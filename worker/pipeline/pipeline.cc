@@ -528,6 +528,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   }
 
   std::vector<StampedPose> trajectory;
+  // Per frame, the ICP alignment's Hessian and target_from_source (zero / identity for the first
+  // frame and fall-backs), for the joint refinement's ICP priors (IcpPriorInformation).
+  std::vector<Eigen::Matrix<double, 6, 6>> icp_hessians;
+  std::vector<Rigid3d> icp_target_from_source;
   trajectory.reserve(source.size());
   int fallbacks = 0;
   double inlier_fraction_sum = 0.0;
@@ -581,6 +585,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       fallbacks += tracked.fell_back ? 1 : 0;
       inlier_fraction_sum += tracked.inlier_fraction;
       trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
+      const bool aligned = tracked.target != OdometryTargetKind::kNone && !tracked.fell_back;
+      icp_hessians.push_back(aligned ? tracked.icp.hessian : Eigen::Matrix<double, 6, 6>::Zero());
+      icp_target_from_source.push_back(aligned ? tracked.icp.target_from_source : Rigid3d::Identity());
 
       FusionThread::Item item;
       item.depth_m = std::move(prepared->undistorted_depth);
@@ -664,7 +671,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     if (options.optimize) {
       RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.80, 0.81));
       Stopwatch optimization_watch;
-      const RefinementOptions refinement_options;
+      RefinementOptions refinement_options;
+      if (options.icp_information_priors) {
+        refinement_options.odometry_information =
+            IcpPriorInformation(trajectory, icp_hessians, icp_target_from_source, refinement_options);
+      }
       std::vector<LoopEdge> loops;
       LoopClosureStats loop_stats;
       if (options.loop_closure) {

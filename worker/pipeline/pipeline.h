@@ -87,6 +87,9 @@ struct PipelineOptions {
   // points, added as switchable eq. 12 point pairs. See docs/optimization.md "Loop edges" for what
   // they do on fr1/rpy.
   bool loop_closure = true;
+  // The refinement's ICP priors with the shape of each alignment's Hessian (IcpPriorInformation,
+  // docs/optimization.md "ICP priors with their information"); false: fixed sigmas.
+  bool icp_information_priors = true;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;

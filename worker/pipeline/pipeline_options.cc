@@ -59,6 +59,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"icp_depth_noise_weights", icp_depth_noise_weights},
           {"optimize", optimize},
           {"loop_closure", loop_closure},
+          {"icp_information_priors", icp_information_priors},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
@@ -100,6 +101,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.optimize = value.get<bool>();
       } else if (key == "loop_closure") {
         options.loop_closure = value.get<bool>();
+      } else if (key == "icp_information_priors") {
+        options.icp_information_priors = value.get<bool>();
       } else if (key == "dense") {
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {
