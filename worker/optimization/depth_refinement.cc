@@ -93,7 +93,7 @@ bool RefinementOptions::Check(std::string* why) const {
 }
 
 nlohmann::json RefinementSummary::ToJson() const {
-  return {{"method", "joint RGB-D refinement (reprojection + depth range + ICP priors)"},
+  return {{"method", "joint RGB-D refinement (reprojection + depth range + ICP priors + loop edges)"},
           {"frames", num_frames},
           {"free_frames", num_free_frames},
           {"landmarks", num_landmarks},
@@ -233,7 +233,12 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
   std::vector<PoseBlock> poses;
   for (const StampedPose& pose : odometry) poses.push_back(ToBlock(pose.world_from_camera));
   int summary_information_frames = 0;
-  std::unique_ptr<ceres::LossFunction> loss(new ceres::HuberLoss(options.loss_scale));
+  std::unique_ptr<ceres::LossFunction> loss;
+  if (options.loss == FeatureLoss::kCauchy) {
+    loss = std::make_unique<ceres::CauchyLoss>(options.loss_scale);
+  } else {
+    loss = std::make_unique<ceres::HuberLoss>(options.loss_scale);
+  }
   const bool with_odometry = options.odometry_sigma_translation_m > 0 && options.odometry_sigma_rotation_deg > 0;
   Eigen::Matrix<double, 6, 6> odometry_sqrt_information = Eigen::Matrix<double, 6, 6>::Zero();
   if (with_odometry) {

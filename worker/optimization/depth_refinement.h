@@ -23,8 +23,9 @@
 //    unknown per loop with the prior sqrt(loop_switch_weight * pairs) * (1 - s). A loop the rest of
 //    the problem contradicts is switched off instead of bending the map; it counts as rejected
 //    when its switch ends below 0.5.
-// Robust losses (Huber) on the feature residuals; after a solve, observations whose residual exceeds
-// outlier_sigmas are removed and the problem is solved again (outlier_rounds).
+// A robust loss on the feature residuals (Cauchy by default: docs/optimization.md "Robust loss");
+// after a solve, observations whose residual exceeds outlier_sigmas are removed and the problem is
+// solved again (outlier_rounds).
 //
 // Sliding window (local refinement while frames arrive): window_first_frame > 0 holds every frame
 // before it at its input pose; tracks seen only there drop out, those also seen in the window keep
@@ -44,12 +45,18 @@
 
 namespace rgbd {
 
+// The robust loss of the reprojection and depth-range residuals. Cauchy redescends: a wrong match
+// that survived Algorithm 1 has an influence that falls off with its residual, where Huber's stays
+// constant and lets many of them pull the solution.
+enum class FeatureLoss { kHuber, kCauchy };
+
 struct RefinementOptions {
   double pixel_sigma_px = 1.0;               // key-point localisation
   double depth_noise_coefficient = 1.43e-3;  // sigma_z = coefficient * z^2, 1 / metre
   double min_depth_sigma_m = 2e-3;           // floor of sigma_z (the raw depth's quantisation)
   double max_depth_m = 4.0;                  // depth points beyond this give no range residual
-  double loss_scale = 2.0;                   // Huber, whitened units, reprojection and range
+  FeatureLoss loss = FeatureLoss::kCauchy;   // reprojection and range
+  double loss_scale = 2.0;                   // whitened units
   bool use_depth = true;                     // the range residuals
   bool use_reprojection = true;              // the reprojection residuals
   // ICP relative-pose priors between consecutive frames (per frame; <= 0 leaves them out).

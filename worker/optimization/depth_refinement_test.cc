@@ -49,9 +49,10 @@ Rigid3d TruePose(double f) {
               0.05 * Eigen::Vector3d(std::cos(phase) - 1.0, 0.0, std::sin(phase)));
 }
 
+// wrong_match_fraction of the observations are moved by (30, -20) px (wrong matches).
 // readout_s > 0: the colour camera has a rolling shutter (row v read (v - cy) / height * readout_s
 // after the frame's timestamp).
-Scene MakeScene(int num_frames, uint64_t seed, double readout_s = 0.0) {
+Scene MakeScene(int num_frames, uint64_t seed, double readout_s = 0.0, double wrong_match_fraction = 0.03) {
   Scene scene;
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> unit(0.0, 1.0);
@@ -103,7 +104,7 @@ Scene MakeScene(int num_frames, uint64_t seed, double readout_s = 0.0) {
       }
       if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > camera.width - 1 || pixel.y() > camera.height - 1) continue;
       pixel += 0.7 * Eigen::Vector2d(unit(rng), unit(rng));
-      if (uniform(rng) < 0.03) pixel += Eigen::Vector2d(30.0, -20.0);  // a wrong match
+      if (uniform(rng) < wrong_match_fraction) pixel += Eigen::Vector2d(30.0, -20.0);  // a wrong match
       const double z = p.z() + 1.43e-3 * p.z() * p.z() * unit(rng);
       TrackObservation o;
       o.frame = i;
@@ -157,6 +158,27 @@ TEST(DepthRefinementTest, EachHalfAloneIsWorseThanTheJointProblem) {
       Rms(scene.truth,
           RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, depth_only)->world_from_depth);
   EXPECT_LT(joint_error, depth_error);
+}
+
+TEST(DepthRefinementTest, CauchyLossResistsWrongMatchesBetterThanHuber) {
+  // 15 % wrong matches, all displaced the same way (as a repeated texture would): Huber's constant
+  // influence lets them pull the poses; Cauchy's falls off.
+  // The loss alone: no outlier rounds.
+  const Scene scene = MakeScene(120, 8, 0.0, 0.15);
+  RefinementOptions cauchy;
+  cauchy.outlier_rounds = 0;
+  RefinementOptions huber = cauchy;
+  huber.loss = FeatureLoss::kHuber;
+  const absl::StatusOr<TrajectoryRefinement> with_cauchy =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, cauchy);
+  const absl::StatusOr<TrajectoryRefinement> with_huber =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, huber);
+  ASSERT_TRUE(with_cauchy.ok() && with_huber.ok());
+  const double error_cauchy = Rms(scene.truth, with_cauchy->world_from_depth);
+  const double error_huber = Rms(scene.truth, with_huber->world_from_depth);
+  std::printf("odometry %.4f m, Huber %.4f m, Cauchy %.4f m\n", Rms(scene.truth, scene.odometry), error_huber,
+              error_cauchy);
+  EXPECT_LT(error_cauchy, 0.9 * error_huber);
 }
 
 TEST(DepthRefinementTest, EstimatesTheRollingShutterReadout) {

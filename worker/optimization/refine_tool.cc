@@ -4,7 +4,7 @@
 //   refine_tool DATASET --poses ICP_TRAJ --out REFINED_TRAJ [--cache FILE] [--max-frames N]
 //               [--sigma-t M] [--sigma-r DEG] [--pixel-sigma PX] [--loss-scale S] [--no-depth]
 //               [--no-reprojection] [--outlier-rounds N] [--window-key-frames N] [--out-color TRAJ]
-//               [--readout S] [--fixed-readout] [--loops] [--loop-threshold M] [--false-loop]
+//               [--readout S] [--fixed-readout] [--huber] [--loops] [--loop-threshold M] [--false-loop]
 //
 // --loops detects loops among the key frames (DetectLoopClosures on the front end's key-frame
 // features, as the pipeline does; the cache is then neither read nor written) and adds
@@ -98,6 +98,8 @@ int main(int argc, char** argv) {
       options.pixel_sigma_px = std::stod(next());
     else if (arg == "--loss-scale")
       options.loss_scale = std::stod(next());
+    else if (arg == "--huber")
+      options.loss = rgbd::FeatureLoss::kHuber;
     else if (arg == "--readout")
       options.color_row_readout_s = std::stod(next());
     else if (arg == "--fixed-readout")
