@@ -79,8 +79,8 @@ struct PipelineOptions {
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
   double decimation_error = 0.0;
   // The joint optimization of the depth poses with the RGB tracks (§3.4.2, worker/optimization
-  // RefineDepthTrajectory), with the RGB side only. On fr1/rpy 2.54 -> 1.44 cm ATE
-  // (docs/optimization.md).
+  // RefineDepthTrajectory), with the RGB side only. On fr1/rpy 1.87 -> 1.22 cm ATE (1.07 cm without
+  // loop edges; docs/optimization.md, docs/benchmarks.md).
   bool optimize = true;
   // Explicit loop edges in that optimization (worker/optimization/loop_closure.h): the front end's
   // key frames matched against earlier ones near them, verified by rigid RANSAC on their depth
