@@ -103,11 +103,29 @@ TEST(RgbFrontEndTest, MatchesKeyFramesWithEarlierOnesLookingTheSameWay) {
   SCOPED_TRACE(result->BriefReport());
   EXPECT_GT(result->key_frame_pairs, 0);
   EXPECT_GT(result->key_frame_pair_matches, 100);
+  EXPECT_TRUE(result->key_frame_features.empty());  // not asked for
   options.key_frame_match_count = 0;
+  options.keep_key_frame_features = true;  // kept even though no key-frame matching needs them
   absl::StatusOr<RgbFrontEndResult> sequential =
       RunRgbFrontEnd(static_cast<int>(poses.size()), loader, scene.calibration(), poses, options);
   ASSERT_TRUE(sequential.ok());
   EXPECT_EQ(sequential->key_frame_pairs, 0);
+  ASSERT_EQ(sequential->key_frame_features.size(), sequential->key_frames.size());
+  for (size_t k = 0; k < sequential->key_frames.size(); ++k) {
+    const KeyFrameFeatures& kept = sequential->key_frame_features[k];
+    EXPECT_EQ(kept.frame, sequential->key_frames[k]);
+    EXPECT_GT(kept.features.size(), 50);
+    EXPECT_EQ(kept.features.descriptors.rows, kept.features.size());  // descriptors not released
+    EXPECT_EQ(kept.has_point.size(), static_cast<size_t>(kept.features.size()));
+    EXPECT_EQ(kept.points_in_camera.size(), static_cast<size_t>(kept.features.size()));
+    int with_depth = 0;
+    for (size_t j = 0; j < kept.has_point.size(); ++j) {
+      if (!kept.has_point[j]) continue;
+      ++with_depth;
+      EXPECT_GT(kept.points_in_camera[j].z(), 0.0);
+    }
+    EXPECT_GT(with_depth, kept.features.size() / 2);  // the synthetic scene has depth everywhere
+  }
   // Longer key-frame tracks with the extra pairs.
   auto mean_views = [](const std::vector<Track>& tracks) {
     double views = 0.0;

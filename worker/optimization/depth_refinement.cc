@@ -424,10 +424,9 @@ absl::StatusOr<TrajectoryRefinement> RefineSlidingWindow(const RgbFrontEndResult
   return RefineDepthTrajectory(front_end, odometry, calibration, options);
 }
 
-std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(const std::vector<StampedPose>& odometry,
-                                                             const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
-                                                             const std::vector<Rigid3d>& target_from_source,
-                                                             const RefinementOptions& options) {
+std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(
+    const std::vector<StampedPose>& odometry, const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
+    const std::vector<Rigid3d>& target_from_source, const RefinementOptions& options) {
   using Matrix6d = Eigen::Matrix<double, 6, 6>;
   const size_t n = odometry.size();
   std::vector<Matrix6d> information(n, Matrix6d::Zero());

@@ -98,11 +98,11 @@ struct RefinementSummary {
   int num_depth_residuals = 0;
   int num_odometry_residuals = 0;
   int num_information_priors = 0;  // of those, with the ICP's information (odometry_information)
-  int num_loop_residuals = 0;     // point pairs of the loops kept in the last solve
-  int loops_accepted = 0;         // loop edges kept
-  int loops_rejected = 0;         // loop edges switched off (switch < 0.5)
-  int num_residual_blocks = 0;    // of the last solve
-  int observations_rejected = 0;  // feature residuals dropped as outliers
+  int num_loop_residuals = 0;      // point pairs of the loops kept in the last solve
+  int loops_accepted = 0;          // loop edges kept
+  int loops_rejected = 0;          // loop edges switched off (switch < 0.5)
+  int num_residual_blocks = 0;     // of the last solve
+  int observations_rejected = 0;   // feature residuals dropped as outliers
   int num_solves = 0;
   int num_iterations = 0;                      // of all solves
   double initial_cost = 0.0;                   // of the first solve
@@ -161,10 +161,9 @@ absl::StatusOr<TrajectoryRefinement> RefineSlidingWindow(const RgbFrontEndResult
 // directions unconstrained; a far scene fixes the rotation better than the translation) and the
 // frames' relative strength. A frame without an alignment (the first; a fall-back; a singular
 // Hessian: pass a zero matrix) gets a zero matrix, i.e. the fixed sigmas.
-std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(const std::vector<StampedPose>& odometry,
-                                                             const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
-                                                             const std::vector<Rigid3d>& target_from_source,
-                                                             const RefinementOptions& options);
+std::vector<Eigen::Matrix<double, 6, 6>> IcpPriorInformation(
+    const std::vector<StampedPose>& odometry, const std::vector<Eigen::Matrix<double, 6, 6>>& icp_hessian,
+    const std::vector<Rigid3d>& target_from_source, const RefinementOptions& options);
 
 // Table 3 of the paper: the mean error of the relative motion between adjacent key frames, estimate
 // against ground truth (pairs where either frame lacks ground truth are skipped).

@@ -338,7 +338,8 @@ TEST(DepthRefinementTest, IcpPriorInformationCarriesTheHessianToTheRelativePose)
   translation_x.head<3>() = free_x;
   Eigen::Matrix<double, 6, 1> translation_y = Eigen::Matrix<double, 6, 1>::Zero();
   translation_y(1) = 1.0;
-  EXPECT_LT(translation_x.dot(information[1] * translation_x), 1e-6 * translation_y.dot(information[1] * translation_y));
+  EXPECT_LT(translation_x.dot(information[1] * translation_x),
+            1e-6 * translation_y.dot(information[1] * translation_y));
   // A refinement given these uses them for frame 1 and the fixed sigmas for frame 2; sizes must agree.
   Scene scene = MakeScene(20, 7);
   RefinementOptions with_information;
