@@ -10,7 +10,9 @@ arrival at the worker to tracked; and the lag_seconds samples of the polls), the
 commit (the upload returning) to the final artifacts being fetchable, and the live ATE against the
 offline one. Also the load average before and after, and the worker's CPU seconds per job.
 
-  /usr/bin/python3 tests/bench/live_benchmark.py [--bin build/bin] [--rate 30] [--frames 0]
+  /usr/bin/python3 tests/bench/live_benchmark.py [--bin build/bin] [--rate 30] [--frames 0] [--rgb]
+
+--rgb runs both jobs with the RGB side instead of --no-rgb.
 """
 import argparse
 import json
@@ -130,10 +132,14 @@ def main():
     parser.add_argument("--threads", type=int, default=2, help="worker pipeline threads")
     parser.add_argument("--preview-interval", type=float, default=5.0)
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    parser.add_argument("--rgb", action="store_true",
+                        help="both jobs with the RGB side (features, sliding windows while streaming, joint "
+                        "optimization, SfM, dense); default: --no-rgb")
     args = parser.parse_args()
 
     work = tempfile.mkdtemp(prefix="rgbd_live_bench_")
     frames = ["--max-frames", str(args.frames)] if args.frames > 0 else []
+    rgb = [] if args.rgb else ["--no-rgb"]
     print("load before: %s" % open("/proc/loadavg").read().strip())
     stack = Stack(os.path.abspath(args.bin), work,
                   ["--threads", str(args.threads), "--preview-interval", str(args.preview_interval),
@@ -141,7 +147,7 @@ def main():
     try:
         # 1. Offline reference: a committed session of the same frames.
         started = time.time()
-        offline = stack.cli(["upload", TUM, "--no-rgb", "--json", "--quiet", "--name", "offline"] + frames)
+        offline = stack.cli(["upload", TUM] + rgb + ["--json", "--quiet", "--name", "offline"] + frames)
         if offline.returncode != 0:
             raise RuntimeError(offline.stderr)
         offline_job = json.loads(offline.stdout)["job"]
@@ -156,8 +162,8 @@ def main():
         polls = []  # (seconds since start, live dict)
         started = time.time()
         upload = subprocess.Popen([os.path.join(stack.bin, "rgbd"), "upload", TUM, "--live", "--rate", str(args.rate),
-                                   "--no-rgb", "--json", "--quiet", "--name", "live", "--server", stack.grpc,
-                                   "--token", stack.token] + frames, stdout=subprocess.PIPE,
+                                   "--json", "--quiet", "--name", "live", "--server", stack.grpc,
+                                   "--token", stack.token] + rgb + frames, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
         job_id = None
         while upload.poll() is None:

@@ -249,29 +249,23 @@ FramePoses PosesAtColorTimes(const Dataset& dataset, const std::vector<StampedPo
   return out;
 }
 
-absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
-                                                 const RgbdCalibration& calibration,
-                                                 const std::vector<Rigid3d>& world_from_camera,
-                                                 const RgbFrontEndOptions& options) {
-  std::string why;
-  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
-  if (num_frames < 0 || static_cast<int>(world_from_camera.size()) != num_frames) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("RGB front end: ", num_frames, " frames but ", world_from_camera.size(), " poses"));
-  }
-  const Clock::time_point start = Clock::now();
-  RgbFrontEndResult result;
-  result.camera = calibration.color.WithoutDistortion();
-  result.frames.resize(num_frames);
-  std::vector<FrameData> data(num_frames);
+struct IncrementalRgbFrontEnd::State {
+  RgbdCalibration calibration;
+  RgbFrontEndOptions options;
+  absl::Status status;
+  bool use_depth = false;
+  RgbFrontEndResult result;  // the counts, frame stats and key frames so far (no tracks)
+  std::vector<FrameData> data;
+  std::vector<Rigid3d> world_from_camera;  // the initial poses so far
   // Re-timing (options.pose_time): the instants of the input poses and of each frame's images.
-  std::vector<double> pose_times(num_frames, 0.0), color_times(num_frames, 0.0), depth_times(num_frames, 0.0);
+  std::vector<double> pose_times, color_times, depth_times;
   bool distinct_times = false;
   TrackBuilder track_builder;
   std::vector<PairMatch> verified;
   int previous_key = -1;
+  double seconds = 0.0;  // spent in AddFrame and Snapshot
 
-  auto match_pair = [&](int a, int b) -> int {
+  int MatchPair(int a, int b) {
     const Clock::time_point t = Clock::now();
     const std::vector<FeatureMatch> matches = MatchFeatures(data[a].features, data[b].features, options.match);
     const VerificationResult verification =
@@ -284,149 +278,185 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     for (const FeatureMatch& m : verification.inliers) verified.push_back({a, m.index_a, b, m.index_b});
     result.seconds_matching += Seconds(t);
     return static_cast<int>(verification.inliers.size());
-  };
+  }
+};
 
-  const bool use_depth = calibration.depth_registered_to_color && calibration.depth_units_per_metre > 0;
-  AheadExtractor extractor(num_frames, load_frame, calibration.color, options);
-  for (int i = 0; i < num_frames; ++i) {
-    const Clock::time_point frame_start = Clock::now();
-    RgbdFrame frame;
-    double extraction_seconds = 0.0;
-    RETURN_IF_ERROR(extractor.Take(i, &frame, &data[i].features, &extraction_seconds));
-    // The FLANN index is built here, in frame order: its randomised k-d trees draw from the C
-    // library's rand(), whose one global sequence would otherwise be shared between the threads
-    // in a timing-dependent order (and the results would change from run to run).
-    const Clock::time_point index_start = Clock::now();
-    BuildMatchIndex(&data[i].features, options.match);
-    result.seconds_features += extraction_seconds + Seconds(index_start);
-    FrameData& current = data[i];
-    const int n = current.features.size();
-    current.has_point.assign(n, 0);
-    current.point_in_camera.assign(n, Eigen::Vector3d::Zero());
-    color_times[i] = frame.color_timestamp;
-    depth_times[i] = frame.depth_timestamp;
-    pose_times[i] = options.pose_time == InitialPoseTime::kDepthTimestamp ? depth_times[i] : color_times[i];
-    distinct_times |= color_times[i] != depth_times[i];
-    // The depth image was taken while the camera was turned by depth_from_color_time against the
-    // colour image (from the poses so far: the last segment is extended when the other instant is
-    // still ahead); a key point's ray is turned by it to find its depth pixel.
-    Eigen::Matrix3d depth_from_color_time = Eigen::Matrix3d::Identity();
-    const bool retime_here =
-        options.retime_poses && color_times[i] != depth_times[i] && i > 0 && pose_times[i] > pose_times[i - 1];
-    if (retime_here) {
-      const Rigid3d at_color = PoseAtTime(pose_times, world_from_camera, i + 1, color_times[i]);
-      const Rigid3d at_depth = PoseAtTime(pose_times, world_from_camera, i + 1, depth_times[i]);
-      depth_from_color_time = at_depth.rotation().transpose() * at_color.rotation();
-    }
-    if (use_depth && !frame.depth.empty() && frame.depth.type() == CV_16UC1) {
-      for (int k = 0; k < n; ++k) {
-        Eigen::Vector2d raw = current.features.raw_pixels[k];
-        if (retime_here) {
-          const Eigen::Vector2d& ideal = current.features.undistorted_pixels[k];
-          const Eigen::Vector3d ray((ideal.x() - result.camera.cx) / result.camera.fx,
-                                    (ideal.y() - result.camera.cy) / result.camera.fy, 1.0);
-          const Eigen::Vector3d turned = depth_from_color_time * ray;
-          if (!(turned.z() > 0)) continue;
-          raw = calibration.color.Project(turned);
-        }
-        const int u = static_cast<int>(std::lround(raw.x())), v = static_cast<int>(std::lround(raw.y()));
-        if (u < 0 || v < 0 || u >= frame.depth.cols || v >= frame.depth.rows) continue;
-        const double z = frame.depth.at<uint16_t>(v, u) / calibration.depth_units_per_metre;
-        if (!(z > 0) || z > options.rejection.max_depth_m) continue;  // no depth / out of range
-        current.has_point[k] = 1;
-        // eq. 9, in the camera at the depth image's time (the same as the colour time without re-timing)
-        current.point_in_camera[k] = calibration.color.Unproject(raw, z);
-      }
-    }
-    frame = RgbdFrame();  // the images are not needed any more
+IncrementalRgbFrontEnd::IncrementalRgbFrontEnd(const RgbdCalibration& calibration, const RgbFrontEndOptions& options)
+    : state_(std::make_unique<State>()) {
+  State& s = *state_;
+  s.calibration = calibration;
+  s.options = options;
+  std::string why;
+  if (!options.Check(&why)) s.status = absl::InvalidArgumentError(why);
+  s.use_depth = calibration.depth_registered_to_color && calibration.depth_units_per_metre > 0;
+  s.result.camera = calibration.color.WithoutDistortion();
+}
 
-    RgbFrameStats& stats = result.frames[i];
-    stats.num_features = n;
-    int matches_with_previous_key = 0;
-    for (int d = 1; d <= options.match_window && i - d >= 0; ++d) {
-      const int verified_count = match_pair(i - d, i);
-      if (d == 1) stats.num_matches_previous = verified_count;
-      if (i - d == previous_key) matches_with_previous_key = verified_count;
-    }
-    if (previous_key >= 0 && i - previous_key > options.match_window) {
-      matches_with_previous_key = match_pair(previous_key, i);
-    }
-    // Eq. 8.
-    if (previous_key < 0) {
-      stats.is_key_frame = true;
-    } else {
-      const KeyFrameDecision decision = DecideKeyFrame(world_from_camera[previous_key], world_from_camera[i], n,
-                                                       matches_with_previous_key, options.key_frames);
-      stats.is_key_frame = decision.is_key_frame;
-      stats.baseline_m = decision.baseline_m;
-      stats.correspondence_ratio = decision.correspondence_ratio;
-    }
-    const int old_key = previous_key;
-    if (stats.is_key_frame) {
-      if (options.key_frame_match_count > 0 && previous_key >= 0) {
-        // Earlier key frames looking the same way (initial poses), closest direction first; the
-        // previous key frame and the sequential window are matched already.
-        const Eigen::Vector3d axis = world_from_camera[i].rotation() * Eigen::Vector3d::UnitZ();
-        std::vector<std::pair<double, int>> candidates;
-        for (int k : result.key_frames) {
-          if (k == previous_key || i - k <= options.match_window) continue;
-          const Eigen::Vector3d other = world_from_camera[k].rotation() * Eigen::Vector3d::UnitZ();
-          const double angle = std::acos(std::clamp(axis.dot(other), -1.0, 1.0)) * 180.0 / M_PI;
-          if (angle <= options.key_frame_match_max_angle_deg) candidates.push_back({angle, k});
-        }
-        std::sort(candidates.begin(), candidates.end());
-        if (static_cast<int>(candidates.size()) > options.key_frame_match_count) {
-          candidates.resize(options.key_frame_match_count);
-        }
-        for (const auto& [angle, k] : candidates) {
-          ++result.key_frame_pairs;
-          result.key_frame_pair_matches += match_pair(k, i);
-        }
+IncrementalRgbFrontEnd::~IncrementalRgbFrontEnd() = default;
+IncrementalRgbFrontEnd::IncrementalRgbFrontEnd(IncrementalRgbFrontEnd&&) noexcept = default;
+IncrementalRgbFrontEnd& IncrementalRgbFrontEnd::operator=(IncrementalRgbFrontEnd&&) noexcept = default;
+
+absl::Status IncrementalRgbFrontEnd::status() const { return state_->status; }
+int IncrementalRgbFrontEnd::num_frames() const { return static_cast<int>(state_->data.size()); }
+const std::vector<int>& IncrementalRgbFrontEnd::key_frames() const { return state_->result.key_frames; }
+
+absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatures features,
+                                              const Rigid3d& world_from_camera, double extraction_seconds) {
+  State& s = *state_;
+  RETURN_IF_ERROR(s.status);
+  const RgbFrontEndOptions& options = s.options;
+  const RgbdCalibration& calibration = s.calibration;
+  RgbFrontEndResult& result = s.result;
+  const Clock::time_point frame_start = Clock::now();
+  const int i = num_frames();
+  s.data.emplace_back();
+  s.data[i].features = std::move(features);
+  s.world_from_camera.push_back(world_from_camera);
+  result.frames.emplace_back();
+  // The FLANN index is built here, in frame order: its randomised k-d trees draw from the C
+  // library's rand(), whose one global sequence would otherwise be shared between the threads
+  // in a timing-dependent order (and the results would change from run to run).
+  const Clock::time_point index_start = Clock::now();
+  BuildMatchIndex(&s.data[i].features, options.match);
+  result.seconds_features += extraction_seconds + Seconds(index_start);
+  FrameData& current = s.data[i];
+  const int n = current.features.size();
+  current.has_point.assign(n, 0);
+  current.point_in_camera.assign(n, Eigen::Vector3d::Zero());
+  s.color_times.push_back(frame.color_timestamp);
+  s.depth_times.push_back(frame.depth_timestamp);
+  s.pose_times.push_back(options.pose_time == InitialPoseTime::kDepthTimestamp ? frame.depth_timestamp
+                                                                               : frame.color_timestamp);
+  const std::vector<double>& pose_times = s.pose_times;
+  s.distinct_times |= frame.color_timestamp != frame.depth_timestamp;
+  // The depth image was taken while the camera was turned by depth_from_color_time against the
+  // colour image (from the poses so far: the last segment is extended when the other instant is
+  // still ahead); a key point's ray is turned by it to find its depth pixel.
+  Eigen::Matrix3d depth_from_color_time = Eigen::Matrix3d::Identity();
+  const bool retime_here = options.retime_poses && frame.color_timestamp != frame.depth_timestamp && i > 0 &&
+                           pose_times[i] > pose_times[i - 1];
+  if (retime_here) {
+    const Rigid3d at_color = PoseAtTime(pose_times, s.world_from_camera, i + 1, frame.color_timestamp);
+    const Rigid3d at_depth = PoseAtTime(pose_times, s.world_from_camera, i + 1, frame.depth_timestamp);
+    depth_from_color_time = at_depth.rotation().transpose() * at_color.rotation();
+  }
+  if (s.use_depth && !frame.depth.empty() && frame.depth.type() == CV_16UC1) {
+    for (int k = 0; k < n; ++k) {
+      Eigen::Vector2d raw = current.features.raw_pixels[k];
+      if (retime_here) {
+        const Eigen::Vector2d& ideal = current.features.undistorted_pixels[k];
+        const Eigen::Vector3d ray((ideal.x() - result.camera.cx) / result.camera.fx,
+                                  (ideal.y() - result.camera.cy) / result.camera.fy, 1.0);
+        const Eigen::Vector3d turned = depth_from_color_time * ray;
+        if (!(turned.z() > 0)) continue;
+        raw = calibration.color.Project(turned);
       }
-      result.key_frames.push_back(i);
-      previous_key = i;
+      const int u = static_cast<int>(std::lround(raw.x())), v = static_cast<int>(std::lround(raw.y()));
+      if (u < 0 || v < 0 || u >= frame.depth.cols || v >= frame.depth.rows) continue;
+      const double z = frame.depth.at<uint16_t>(v, u) / calibration.depth_units_per_metre;
+      if (!(z > 0) || z > options.rejection.max_depth_m) continue;  // no depth / out of range
+      current.has_point[k] = 1;
+      // eq. 9, in the camera at the depth image's time (the same as the colour time without re-timing)
+      current.point_in_camera[k] = calibration.color.Unproject(raw, z);
     }
-    // Release descriptors no longer needed: the frame leaving the window (unless it is a key frame
-    // still to be matched) and the key frame that was just replaced (unless it is still in the
-    // window or key frames keep theirs).
-    const bool keep_key_descriptors = options.key_frame_match_count > 0 || options.keep_key_frame_features;
-    const int leaving = i - options.match_window;
-    if (leaving >= 0 && leaving != previous_key && !(keep_key_descriptors && result.frames[leaving].is_key_frame)) {
-      data[leaving].features.ReleaseDescriptors();
-    }
-    if (old_key >= 0 && old_key != previous_key && old_key <= leaving && !keep_key_descriptors) {
-      data[old_key].features.ReleaseDescriptors();
-    }
-    stats.seconds = Seconds(frame_start);
   }
 
-  if (options.keep_key_frame_features) {
+  RgbFrameStats& stats = result.frames[i];
+  stats.num_features = n;
+  int& previous_key = s.previous_key;
+  int matches_with_previous_key = 0;
+  for (int d = 1; d <= options.match_window && i - d >= 0; ++d) {
+    const int verified_count = s.MatchPair(i - d, i);
+    if (d == 1) stats.num_matches_previous = verified_count;
+    if (i - d == previous_key) matches_with_previous_key = verified_count;
+  }
+  if (previous_key >= 0 && i - previous_key > options.match_window) {
+    matches_with_previous_key = s.MatchPair(previous_key, i);
+  }
+  // Eq. 8.
+  if (previous_key < 0) {
+    stats.is_key_frame = true;
+  } else {
+    const KeyFrameDecision decision = DecideKeyFrame(s.world_from_camera[previous_key], s.world_from_camera[i], n,
+                                                     matches_with_previous_key, options.key_frames);
+    stats.is_key_frame = decision.is_key_frame;
+    stats.baseline_m = decision.baseline_m;
+    stats.correspondence_ratio = decision.correspondence_ratio;
+  }
+  const int old_key = previous_key;
+  if (stats.is_key_frame) {
+    if (options.key_frame_match_count > 0 && previous_key >= 0) {
+      // Earlier key frames looking the same way (initial poses), closest direction first; the
+      // previous key frame and the sequential window are matched already.
+      const Eigen::Vector3d axis = s.world_from_camera[i].rotation() * Eigen::Vector3d::UnitZ();
+      std::vector<std::pair<double, int>> candidates;
+      for (int k : result.key_frames) {
+        if (k == previous_key || i - k <= options.match_window) continue;
+        const Eigen::Vector3d other = s.world_from_camera[k].rotation() * Eigen::Vector3d::UnitZ();
+        const double angle = std::acos(std::clamp(axis.dot(other), -1.0, 1.0)) * 180.0 / M_PI;
+        if (angle <= options.key_frame_match_max_angle_deg) candidates.push_back({angle, k});
+      }
+      std::sort(candidates.begin(), candidates.end());
+      if (static_cast<int>(candidates.size()) > options.key_frame_match_count) {
+        candidates.resize(options.key_frame_match_count);
+      }
+      for (const auto& [angle, k] : candidates) {
+        ++result.key_frame_pairs;
+        result.key_frame_pair_matches += s.MatchPair(k, i);
+      }
+    }
+    result.key_frames.push_back(i);
+    previous_key = i;
+  }
+  // Release descriptors no longer needed: the frame leaving the window (unless it is a key frame
+  // still to be matched) and the key frame that was just replaced (unless it is still in the
+  // window or key frames keep theirs).
+  const bool keep_key_descriptors = options.key_frame_match_count > 0 || options.keep_key_frame_features;
+  const int leaving = i - options.match_window;
+  if (leaving >= 0 && leaving != previous_key && !(keep_key_descriptors && result.frames[leaving].is_key_frame)) {
+    s.data[leaving].features.ReleaseDescriptors();
+  }
+  if (old_key >= 0 && old_key != previous_key && old_key <= leaving && !keep_key_descriptors) {
+    s.data[old_key].features.ReleaseDescriptors();
+  }
+  stats.seconds = Seconds(frame_start);
+  s.seconds += stats.seconds;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<RgbFrontEndResult> IncrementalRgbFrontEnd::Snapshot(bool with_key_frame_features) const {
+  const State& s = *state_;
+  RETURN_IF_ERROR(s.status);
+  const Clock::time_point start = Clock::now();
+  const int num_frames = this->num_frames();
+  RgbFrontEndResult result = s.result;
+  if (s.options.keep_key_frame_features && with_key_frame_features) {
     for (int k : result.key_frames) {
       KeyFrameFeatures key_frame;
       key_frame.frame = k;
-      key_frame.features = data[k].features;  // copied: the tracks below still read the pixels
-      key_frame.points_in_camera = data[k].point_in_camera;
-      key_frame.has_point.assign(data[k].has_point.begin(), data[k].has_point.end());
+      key_frame.features = s.data[k].features;  // shares the descriptors
+      key_frame.points_in_camera = s.data[k].point_in_camera;
+      key_frame.has_point.assign(s.data[k].has_point.begin(), s.data[k].has_point.end());
       result.key_frame_features.push_back(std::move(key_frame));
     }
   }
 
   // The poses at the colour times (the tracks' pixels) and at the depth times (eq. 10).
   bool increasing = num_frames > 1;
-  for (int i = 1; i < num_frames; ++i) increasing &= pose_times[i] > pose_times[i - 1];
-  result.poses_retimed = options.retime_poses && distinct_times && increasing;
-  result.world_from_camera = world_from_camera;
-  std::vector<Rigid3d> world_from_depth_time = world_from_camera;
+  for (int i = 1; i < num_frames; ++i) increasing &= s.pose_times[i] > s.pose_times[i - 1];
+  result.poses_retimed = s.options.retime_poses && s.distinct_times && increasing;
+  result.world_from_camera = s.world_from_camera;
+  std::vector<Rigid3d> world_from_depth_time = s.world_from_camera;
   if (result.poses_retimed) {
     for (int i = 0; i < num_frames; ++i) {
-      result.world_from_camera[i] = PoseAtTime(pose_times, world_from_camera, num_frames, color_times[i]);
-      world_from_depth_time[i] = PoseAtTime(pose_times, world_from_camera, num_frames, depth_times[i]);
+      result.world_from_camera[i] = PoseAtTime(s.pose_times, s.world_from_camera, num_frames, s.color_times[i]);
+      world_from_depth_time[i] = PoseAtTime(s.pose_times, s.world_from_camera, num_frames, s.depth_times[i]);
     }
   }
 
   // Tracks with their depth points, then Algorithm 1.
   const Clock::time_point t = Clock::now();
-  const std::vector<std::vector<TrackElement>> elements = track_builder.Build(&result.track_stats);
+  const std::vector<std::vector<TrackElement>> elements = s.track_builder.Build(&result.track_stats);
   std::vector<Track> tracks(elements.size());
   for (size_t i = 0; i < elements.size(); ++i) {
     tracks[i].observations.reserve(elements[i].size());
@@ -434,16 +464,16 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
       TrackObservation o;
       o.frame = e.frame;
       o.keypoint = e.keypoint;
-      o.pixel = data[e.frame].features.undistorted_pixels[e.keypoint];
-      if (data[e.frame].has_point[e.keypoint]) {
+      o.pixel = s.data[e.frame].features.undistorted_pixels[e.keypoint];
+      if (s.data[e.frame].has_point[e.keypoint]) {
         o.has_point = true;
-        o.point_in_world = world_from_depth_time[e.frame] * data[e.frame].point_in_camera[e.keypoint];  // eq. 10
+        o.point_in_world = world_from_depth_time[e.frame] * s.data[e.frame].point_in_camera[e.keypoint];  // eq. 10
       }
       tracks[i].observations.push_back(o);
     }
   }
   ASSIGN_OR_RETURN(FalseMatchResult rejection,
-                   RejectFalseMatches(tracks, result.camera, result.world_from_camera, options.rejection));
+                   RejectFalseMatches(tracks, result.camera, result.world_from_camera, s.options.rejection));
   result.false_match_stats = rejection.stats;
   result.tracks = std::move(rejection.tracks);
 
@@ -454,7 +484,7 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
       kept_track_of[ObservationKey(o.frame, o.keypoint)] = static_cast<int>(i);
     }
   }
-  for (const PairMatch& m : verified) {
+  for (const PairMatch& m : s.verified) {
     const auto a = kept_track_of.find(ObservationKey(m.frame_a, m.keypoint_a));
     const auto b = kept_track_of.find(ObservationKey(m.frame_b, m.keypoint_b));
     if (a == kept_track_of.end() || b == kept_track_of.end() || a->second != b->second) {
@@ -462,6 +492,31 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
     }
   }
   result.seconds_rejection = Seconds(t);
+  result.seconds_total = s.seconds + Seconds(start);
+  return result;
+}
+
+absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
+                                                 const RgbdCalibration& calibration,
+                                                 const std::vector<Rigid3d>& world_from_camera,
+                                                 const RgbFrontEndOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  if (num_frames < 0 || static_cast<int>(world_from_camera.size()) != num_frames) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("RGB front end: ", num_frames, " frames but ", world_from_camera.size(), " poses"));
+  }
+  const Clock::time_point start = Clock::now();
+  IncrementalRgbFrontEnd front_end(calibration, options);
+  AheadExtractor extractor(num_frames, load_frame, calibration.color, options);
+  for (int i = 0; i < num_frames; ++i) {
+    RgbdFrame frame;
+    FrameFeatures features;
+    double extraction_seconds = 0.0;
+    RETURN_IF_ERROR(extractor.Take(i, &frame, &features, &extraction_seconds));
+    RETURN_IF_ERROR(front_end.AddFrame(frame, std::move(features), world_from_camera[i], extraction_seconds));
+  }
+  ASSIGN_OR_RETURN(RgbFrontEndResult result, front_end.Snapshot());
   result.seconds_total = Seconds(start);
   return result;
 }

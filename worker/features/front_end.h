@@ -23,6 +23,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -164,6 +165,44 @@ struct FramePoses {
 FramePoses PosesAtColorTimes(const Dataset& dataset, const std::vector<StampedPose>& poses, double max_dt_s = 0.02);
 
 using FrameLoader = std::function<absl::StatusOr<RgbdFrame>(int index)>;
+
+// The front end fed one frame at a time, as frames are tracked (the pipeline's frame loop, live
+// sessions): frame i comes with its SIFT features and its initial pose, which only frames 0..i's
+// poses may have decided. Snapshot() gives the result over the frames so far at any time, so a
+// sliding-window refinement can run while the scan goes on. RunRgbFrontEnd is this class fed by a
+// loader; fed the same frames and poses, the two give the same result.
+//
+// Cost: AddFrame is the per-frame matching (FLANN + F/H RANSAC against match_window frames, the
+// previous key frame and, for a key frame, key_frame_match_count earlier ones); Snapshot rebuilds
+// the tracks and runs Algorithm 1 over every match so far (0.1 s for 200 frames of fr1/rpy).
+// Not thread-safe: one thread feeds it and takes its snapshots.
+class IncrementalRgbFrontEnd {
+ public:
+  // Bad options make status() and every later call fail.
+  IncrementalRgbFrontEnd(const RgbdCalibration& calibration, const RgbFrontEndOptions& options);
+  ~IncrementalRgbFrontEnd();
+  IncrementalRgbFrontEnd(IncrementalRgbFrontEnd&&) noexcept;
+  IncrementalRgbFrontEnd& operator=(IncrementalRgbFrontEnd&&) noexcept;
+
+  absl::Status status() const;
+  // Frame num_frames(): its depth image is read (the colour is not used), `features` are its colour
+  // image's (ExtractSiftFeatures with options.sift and the calibration's colour camera; the match
+  // index is built here, in frame order, so results do not depend on threads), and
+  // `world_from_camera` its initial pose (colour camera, at the options.pose_time instant).
+  // `extraction_seconds` is added to seconds_features.
+  absl::Status AddFrame(const RgbdFrame& frame, FrameFeatures features, const Rigid3d& world_from_camera,
+                        double extraction_seconds = 0.0);
+  int num_frames() const;
+  const std::vector<int>& key_frames() const;  // so far, ascending
+  // The result over the frames so far. key_frame_features is filled only with
+  // options.keep_key_frame_features and with_key_frame_features (the descriptors are shared, not
+  // copied).
+  absl::StatusOr<RgbFrontEndResult> Snapshot(bool with_key_frame_features = true) const;
+
+ private:
+  struct State;
+  std::unique_ptr<State> state_;
+};
 
 // Runs the front end over frames 0 .. num_frames-1. `world_from_camera[i]` is frame i's initial
 // pose (colour camera). Fails on bad options, a pose count that differs from num_frames, or a frame

@@ -142,6 +142,11 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     return absl::InvalidArgumentError(absl::StrCat("refinement: ", front_end.world_from_camera.size(),
                                                    " front-end poses for ", num_frames, " odometry poses"));
   }
+  const bool has_initial = !options.initial_world_from_depth.empty();
+  if (has_initial && static_cast<int>(options.initial_world_from_depth.size()) != num_frames) {
+    return absl::InvalidArgumentError(absl::StrCat("refinement: ", options.initial_world_from_depth.size(),
+                                                   " initial poses for ", num_frames, " odometry poses"));
+  }
   const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
 
   // Fixed per frame: the colour camera at the colour instant relative to the depth camera at the
@@ -191,7 +196,25 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
       track_observations.push_back(observation);
     }
     if (!in_window || static_cast<int>(track_observations.size()) < options.min_track_views) continue;
-    landmarks.push_back(track.point_in_world);
+    if (has_initial) {
+      // Each depth point moved by its own frame's correction (initial * odometry^-1), then averaged
+      // as the front end averaged them; a track without depth points follows its last frame's.
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      int count = 0;
+      for (const TrackObservation& o : track.observations) {
+        if (!o.has_point) continue;
+        sum += options.initial_world_from_depth[o.frame] *
+               (odometry[o.frame].world_from_camera.inverse() * o.point_in_world);
+        ++count;
+      }
+      const int f = track_observations.back().frame;
+      landmarks.push_back(count > 0
+                              ? Eigen::Vector3d(sum / count)
+                              : Eigen::Vector3d(options.initial_world_from_depth[f] *
+                                                (odometry[f].world_from_camera.inverse() * track.point_in_world)));
+    } else {
+      landmarks.push_back(track.point_in_world);
+    }
     observations.insert(observations.end(), track_observations.begin(), track_observations.end());
   }
 
@@ -231,7 +254,9 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
   std::unique_ptr<ceres::LossFunction> loop_loss(new ceres::HuberLoss(options.loop_loss_scale));
 
   std::vector<PoseBlock> poses;
-  for (const StampedPose& pose : odometry) poses.push_back(ToBlock(pose.world_from_camera));
+  for (int i = 0; i < num_frames; ++i) {
+    poses.push_back(ToBlock(has_initial ? options.initial_world_from_depth[i] : odometry[i].world_from_camera));
+  }
   int summary_information_frames = 0;
   std::unique_ptr<ceres::LossFunction> loss;
   if (options.loss == FeatureLoss::kCauchy) {

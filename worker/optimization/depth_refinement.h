@@ -78,6 +78,12 @@ struct RefinementOptions {
   double outlier_sigmas = 4.0;   // whitened residual norm beyond which an observation is dropped
   int outlier_rounds = 1;        // re-solves after dropping outliers
   int window_first_frame = 0;    // frames before this are held at their input poses
+  // The poses the solve starts from (world_from_depth per odometry frame) and holds the frames
+  // before the window at; empty: the odometry's. The odometry stays the measurement (the ICP priors,
+  // the frame the front end placed the tracks' depth points in); a landmark starts at the mean of
+  // its track's depth points, each moved by its frame's correction initial * odometry^-1. Successive
+  // sliding windows pass the previous windows' result here, and the final solve the last one.
+  std::vector<Rigid3d> initial_world_from_depth;
   // Loop edges (the `loops` argument of RefineDepthTrajectory).
   double loop_loss_scale = 10.0;  // Huber, whitened units: a true loop seen through drift still pulls
   // The switch prior's weight per pair. A loop of N pairs whose data cost is C at s = 1 settles at

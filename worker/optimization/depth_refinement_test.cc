@@ -215,6 +215,78 @@ TEST(DepthRefinementTest, SlidingWindowHoldsEarlierFramesAndRefinesTheWindow) {
   EXPECT_LT(after, held_error + 0.5 * (before - held_error));
 }
 
+// The scene as it stood when frame n-1 had just arrived: frames, key frames and track observations
+// before n.
+Scene Truncated(const Scene& scene, int n) {
+  Scene out = scene;
+  out.truth.resize(n);
+  out.odometry.resize(n);
+  RgbFrontEndResult& front_end = out.front_end;
+  front_end.world_from_camera.resize(n);
+  std::erase_if(front_end.key_frames, [n](int k) { return k >= n; });
+  for (Track& track : front_end.tracks) {
+    std::erase_if(track.observations, [n](const TrackObservation& o) { return o.frame >= n; });
+  }
+  std::erase_if(front_end.tracks, [](const Track& track) { return track.observations.size() < 2; });
+  return out;
+}
+
+// Local then global, as the pipeline runs it while frames arrive (worker/pipeline/streaming_rgb.h):
+// each window starts from the previous windows' result and holds the frames before it there (not at
+// the odometry); frames not yet refined follow the last refined frame's correction. A final solve
+// started from the windows then reaches the trajectory a solve from the odometry reaches, from a
+// lower cost.
+TEST(DepthRefinementTest, SuccessiveWindowsThenAWarmStartedGlobalSolve) {
+  const Scene scene = MakeScene(120, 5);
+  const int n_all = static_cast<int>(scene.odometry.size());
+  std::vector<Rigid3d> estimate;
+  for (const StampedPose& p : scene.odometry) estimate.push_back(p.world_from_camera);
+  for (int n = 40; n <= n_all; n += 20) {  // after every second key frame (key frames every 10th)
+    const Scene partial = Truncated(scene, n);
+    RefinementOptions options;
+    options.max_iterations = 10;
+    options.outlier_rounds = 0;
+    options.initial_world_from_depth.assign(estimate.begin(), estimate.begin() + n);
+    absl::StatusOr<TrajectoryRefinement> window =
+        RefineSlidingWindow(partial.front_end, partial.odometry, scene.calibration, 4, options);
+    ASSERT_TRUE(window.ok()) << window.status();
+    const int first_free = n - window->summary.num_free_frames;
+    EXPECT_EQ(first_free, n == 40 ? 1 : n - 40);
+    for (int i = 0; i < first_free; ++i) {
+      EXPECT_TRUE(window->world_from_depth[i].world_from_camera.isApprox(estimate[i], 1e-12)) << n << " " << i;
+    }
+    for (int i = first_free; i < n; ++i) estimate[i] = window->world_from_depth[i].world_from_camera;
+    const Rigid3d correction = estimate[n - 1] * scene.odometry[n - 1].world_from_camera.inverse();
+    for (int i = n; i < n_all; ++i) estimate[i] = correction * scene.odometry[i].world_from_camera;
+  }
+  std::vector<StampedPose> windowed = scene.odometry;
+  for (int i = 0; i < n_all; ++i) windowed[i].world_from_camera = estimate[i];
+  const double odometry_error = Rms(scene.truth, scene.odometry);
+  const double windowed_error = Rms(scene.truth, windowed);
+  EXPECT_LT(windowed_error, 0.5 * odometry_error) << odometry_error;
+
+  absl::StatusOr<TrajectoryRefinement> cold = RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration);
+  RefinementOptions warm_options;
+  warm_options.initial_world_from_depth = estimate;
+  absl::StatusOr<TrajectoryRefinement> warm =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, warm_options);
+  ASSERT_TRUE(cold.ok()) << cold.status();
+  ASSERT_TRUE(warm.ok()) << warm.status();
+  EXPECT_LT(warm->summary.initial_cost, 0.5 * cold->summary.initial_cost);
+  for (int i = 0; i < n_all; ++i) {
+    EXPECT_LT((warm->world_from_depth[i].world_from_camera.translation() -
+               cold->world_from_depth[i].world_from_camera.translation())
+                  .norm(),
+              1e-3)
+        << i;
+  }
+  EXPECT_LT(Rms(scene.truth, warm->world_from_depth), windowed_error);
+  // Initial poses of the wrong count are refused.
+  warm_options.initial_world_from_depth.pop_back();
+  EXPECT_EQ(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, warm_options).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 // Splits every track into pieces of at most `length` consecutive frames: only the loop edges then
 // tie frames far apart.
 void ShortenTracks(Scene* scene, int length) {

@@ -46,6 +46,7 @@
 #include "worker/odometry/depth_odometry.h"
 #include "worker/optimization/depth_refinement.h"
 #include "worker/optimization/loop_closure.h"
+#include "worker/pipeline/streaming_rgb.h"
 #include "worker/sfm/sfm_registration.h"
 
 namespace rgbd {
@@ -540,6 +541,25 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   Rigid3d world_from_prediction = Rigid3d::Identity();
   MeshingOptions meshing_options;
   meshing_options.threads = options.threads;
+  const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
+  // The RGB side (§3.3) and the sliding-window refinement (§3.4.2, local) run behind the tracker on
+  // their own threads, reading each tracked frame a second time (streaming_rgb.h).
+  std::unique_ptr<StreamingRgbSide> rgb_side;
+  if (!options.no_rgb) {
+    StreamingRgbOptions rgb_options;
+    RgbFrontEndOptions& front_end_options = rgb_options.front_end;
+    // eq. 8 alone starves a rotation-dominant scan of key frames
+    // (docs/rgb_side.md): keep consecutive key frames sharing at least 5 % of
+    // their features.
+    front_end_options.key_frames.min_correspondence_ratio = 0.05;
+    front_end_options.rejection.random_seed = options.random_seed;
+    front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
+    rgb_options.refine_windows = options.optimize && options.sliding_window;
+    rgb_options.icp_information_priors = options.icp_information_priors;
+    rgb_options.window_key_frames = options.sliding_window_key_frames;
+    rgb_options.window_every_key_frames = options.sliding_window_every;
+    rgb_side = std::make_unique<StreamingRgbSide>(source, calibration, rgb_options);
+  }
   {
     ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
     stages.Add("setup", wall.Seconds());  // options, volume, undistortion maps
@@ -588,6 +608,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       const bool aligned = tracked.target != OdometryTargetKind::kNone && !tracked.fell_back;
       icp_hessians.push_back(aligned ? tracked.icp.hessian : Eigen::Matrix<double, 6, 6>::Zero());
       icp_target_from_source.push_back(aligned ? tracked.icp.target_from_source : Rigid3d::Identity());
+      if (rgb_side) rgb_side->Push(trajectory.back(), icp_hessians.back(), icp_target_from_source.back());
 
       FusionThread::Item item;
       item.depth_m = std::move(prepared->undistorted_depth);
@@ -603,7 +624,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
         fusion.Drain();
         MeshingOptions preview_meshing = meshing_options;
         preview_meshing.compute_normals = false;
-        previews.Offer(ExtractMesh(volume, preview_meshing), trajectory);
+        previews.Offer(ExtractMesh(volume, preview_meshing), rgb_side ? rgb_side->Corrected(trajectory) : trajectory);
         stages.Add("preview", watch.Seconds());
         since_preview.Restart();
       }
@@ -617,9 +638,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   if (frame_count == 0) return absl::InvalidArgumentError("the scan has no frames");
 
   // The RGB side (§3.3): SIFT, matching, F/H RANSAC, tracks, Algorithm 1 with
-  // the depth and the odometry poses, key frames by eq. 8. It reads the frames
-  // a second time (one at a time).
-  const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
+  // the depth and the odometry poses, key frames by eq. 8; it ran behind the tracker and is
+  // finished here.
   std::vector<size_t> keyframes;
   nlohmann::json rejection = {{"matches_in", 0}, {"rejected_ransac", 0}, {"rejected_depth_aided", 0}};
   nlohmann::json rgb_report;
@@ -630,37 +650,56 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   std::map<size_t, Rigid3d> registered_color_poses;                  // frame -> eq. 19 pose, when registered
   double checkpoint_rmse = std::numeric_limits<double>::infinity();  // 3D, metres
   nlohmann::json optimization_report = {{"applied", false}, {"message", "not run (--no-rgb or optimize off)"}};
+  std::vector<StampedPose> odometry_trajectory, window_trajectory;  // trajectory_odometry.txt, trajectory_window.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
     Stopwatch features_watch;
     std::vector<Rigid3d> world_from_color;
     for (const StampedPose& pose : trajectory) world_from_color.push_back(pose.world_from_camera * depth_from_color);
-    RgbFrontEndOptions front_end_options;
-    // eq. 8 alone starves a rotation-dominant scan of key frames
-    // (docs/rgb_side.md): keep consecutive key frames sharing at least 5 % of
-    // their features.
-    front_end_options.key_frames.min_correspondence_ratio = 0.05;
-    front_end_options.rejection.random_seed = options.random_seed;
-    front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
-    front_end_options.extraction_threads =
-        options.threads > 0 ? options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-    absl::Status progress_status;
-    auto load = [&](int index) -> absl::StatusOr<RgbdFrame> {
-      progress_status.Update(progress.Report("features", static_cast<double>(index) / frame_count, 0.55, 0.80));
-      if (!progress_status.ok()) return progress_status;
-      return source.LoadFrame(static_cast<size_t>(index));
-    };
-    auto front_end =
-        RunRgbFrontEnd(static_cast<int>(frame_count), load, calibration, world_from_color, front_end_options);
-    RETURN_IF_ERROR(progress_status);
-    RETURN_IF_ERROR(front_end.status());
+    absl::StatusOr<StreamingRgbResult> streamed = rgb_side->Finish([&](int done, int total) {
+      return progress.Report("features", static_cast<double>(done) / std::max(total, 1), 0.55, 0.80);
+    });
+    rgb_side.reset();
+    RETURN_IF_ERROR(streamed.status());
+    RgbFrontEndResult* front_end = &streamed->front_end;
     for (int k : front_end->key_frames) keyframes.push_back(static_cast<size_t>(k));
     rejection = {{"matches_in", front_end->rejection.matches_in},
                  {"rejected_ransac", front_end->rejection.rejected_ransac},
                  {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
+    // CPU seconds of the two background threads (they overlapped the tracking); the features stage's
+    // own time is what was left of them after the frame loop.
+    rgb_report["streaming_seconds"] = {{"extraction", streamed->extraction_seconds},
+                                       {"front_end", streamed->front_end_seconds},
+                                       {"sliding_window", streamed->window_seconds}};
     stages.Add("features", features_watch.Seconds());
+    nlohmann::json window_report = {{"enabled", options.optimize && options.sliding_window},
+                                    {"windows", streamed->windows.size()}};
+    {
+      int applied = 0, iterations = 0;
+      std::vector<double> free_frames;
+      for (const WindowSolve& w : streamed->windows) {
+        applied += w.applied ? 1 : 0;
+        iterations += w.iterations;
+        free_frames.push_back(w.free_frames);
+      }
+      std::sort(free_frames.begin(), free_frames.end());
+      window_report["applied"] = applied;
+      window_report["iterations"] = iterations;
+      window_report["median_free_frames"] = free_frames.empty() ? 0.0 : free_frames[free_frames.size() / 2];
+      window_report["seconds"] = streamed->window_seconds;
+      window_report["key_frames_per_window"] = options.sliding_window_key_frames;
+      window_report["every_key_frames"] = options.sliding_window_every;
+    }
+    const bool warm_start =
+        options.sliding_window && !streamed->windows.empty() && streamed->world_from_depth.size() == trajectory.size();
+    odometry_trajectory = trajectory;
+    if (warm_start) {
+      window_trajectory = trajectory;
+      for (size_t i = 0; i < trajectory.size(); ++i)
+        window_trajectory[i].world_from_camera = streamed->world_from_depth[i];
+    }
 
     // Joint optimization of the depth poses (§3.4.2, eq. 11-13; worker/optimization,
     // docs/optimization.md): the tracks' colour reprojections with the rolling shutter, their depth
@@ -676,6 +715,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
         refinement_options.odometry_information =
             IcpPriorInformation(trajectory, icp_hessians, icp_target_from_source, refinement_options);
       }
+      // Local then global: the final solve starts from the sliding windows' poses (the odometry stays
+      // its measurement).
+      if (warm_start) refinement_options.initial_world_from_depth = streamed->world_from_depth;
       std::vector<LoopEdge> loops;
       LoopClosureStats loop_stats;
       if (options.loop_closure) {
@@ -695,15 +737,20 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           RefineDepthTrajectory(*front_end, trajectory, calibration, refinement_options, loops);
       // Kept only when it fits the features better than the odometry did (a failed solve must not
       // replace a working trajectory).
-      const bool better =
-          refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
-          refined->summary.median_reprojection_px_after < refined->summary.median_reprojection_px_before;
+      // replace a working trajectory). Warm-started, "before" is at the windows' poses, each window
+      // kept only when it improved the fit, so an equal fit is kept too.
+      const double before = refined.ok() ? refined->summary.median_reprojection_px_before : 0.0;
+      const double after = refined.ok() ? refined->summary.median_reprojection_px_after : 0.0;
+      const bool better = refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
+                          (after < before || (warm_start && after <= before));
       if (refined.ok()) {
         optimization_report = refined->summary.ToJson();
       } else {
         optimization_report = {{"message", std::string(refined.status().message())}};
       }
       optimization_report["applied"] = better;
+      optimization_report["sliding_window"] = window_report;
+      optimization_report["warm_start"] = warm_start;
       optimization_report["loop_detection"] = {{"enabled", options.loop_closure},
                                                {"key_frame_pairs", loop_stats.pairs_considered},
                                                {"pose_candidates", loop_stats.pose_candidates},
@@ -900,6 +947,15 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh.glb").string(), glb_bytes));
   RETURN_IF_ERROR(internal::WriteFileAtomically((out / "mesh_depth_only.drc").string(), depth_draco_bytes));
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory.txt").string(), trajectory));
+  // The stages' trajectories beside the final one, to compare them on the same run: the depth
+  // odometry alone, and (when the sliding windows ran) their estimate when the last frame was
+  // matched, i.e. what the live previews showed before the final solve.
+  if (!options.no_rgb) {
+    RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_odometry.txt").string(), odometry_trajectory));
+    if (!window_trajectory.empty()) {
+      RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_window.txt").string(), window_trajectory));
+    }
+  }
 
   // Without a registered RGB model (--no-rgb, or the registration failed),
   // trajectory_rgb.txt holds the key frames' colour-camera poses from the depth

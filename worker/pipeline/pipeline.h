@@ -90,6 +90,13 @@ struct PipelineOptions {
   // The refinement's ICP priors with the shape of each alignment's Hessian (IcpPriorInformation,
   // docs/optimization.md "ICP priors with their information"); false: fixed sigmas.
   bool icp_information_priors = true;
+  // The sliding-window refinement while frames are tracked (worker/pipeline/streaming_rgb.h): after
+  // every sliding_window_every new key frames, the frames of the last sliding_window_key_frames key
+  // frames are refined (10 iterations, earlier frames held); the live previews show its poses and
+  // the final solve starts from them. With optimize only.
+  bool sliding_window = true;
+  int sliding_window_key_frames = 6;
+  int sliding_window_every = 3;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;

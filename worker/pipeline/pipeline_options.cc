@@ -31,6 +31,10 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "preview_interval_s must be >= 0";
   } else if (!(preview_cell_size > 0.0)) {
     *why = "preview_cell_size must be > 0";
+  } else if (sliding_window_key_frames < 2 || sliding_window_key_frames > 1000) {
+    *why = "sliding_window_key_frames must be in [2, 1000]";
+  } else if (sliding_window_every < 1 || sliding_window_every > 1000) {
+    *why = "sliding_window_every must be in [1, 1000]";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
@@ -60,6 +64,9 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"optimize", optimize},
           {"loop_closure", loop_closure},
           {"icp_information_priors", icp_information_priors},
+          {"sliding_window", sliding_window},
+          {"sliding_window_key_frames", sliding_window_key_frames},
+          {"sliding_window_every", sliding_window_every},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
@@ -103,6 +110,12 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.loop_closure = value.get<bool>();
       } else if (key == "icp_information_priors") {
         options.icp_information_priors = value.get<bool>();
+      } else if (key == "sliding_window") {
+        options.sliding_window = value.get<bool>();
+      } else if (key == "sliding_window_key_frames") {
+        options.sliding_window_key_frames = value.get<int>();
+      } else if (key == "sliding_window_every") {
+        options.sliding_window_every = value.get<int>();
       } else if (key == "dense") {
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {
