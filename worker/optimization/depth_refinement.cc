@@ -155,7 +155,8 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
   for (int i = 0; i < num_frames && !front_end.world_from_camera.empty(); ++i) {
     depth_from_color_time[i] = odometry[i].world_from_camera.inverse() * front_end.world_from_camera[i];
   }
-  const int first_free = std::max(1, options.window_first_frame);  // frame 0 holds the gauge
+  const int first_free = options.gauge == GaugeFixing::kFixFirstFrame ? std::max(1, options.window_first_frame)
+                                                                      : options.window_first_frame;
   // The colour camera's twist per frame (initial colour poses at the colour instants), for the
   // rolling shutter.
   std::vector<StampedPose> initial_color(num_frames);

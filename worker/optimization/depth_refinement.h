@@ -78,6 +78,10 @@ struct RefinementOptions {
   double outlier_sigmas = 4.0;   // whitened residual norm beyond which an observation is dropped
   int outlier_rounds = 1;        // re-solves after dropping outliers
   int window_first_frame = 0;    // frames before this are held at their input poses
+  // The gauge: kFixFirstFrame holds frame 0 at its initial pose (the trajectory's origin stays the
+  // odometry's); kNone leaves it free, so only the priors and the data fix the frame of reference
+  // (rank-deficient without a window: the Levenberg-Marquardt damping picks the solution).
+  GaugeFixing gauge = GaugeFixing::kFixFirstFrame;
   // The poses the solve starts from (world_from_depth per odometry frame) and holds the frames
   // before the window at; empty: the odometry's. The odometry stays the measurement (the ICP priors,
   // the frame the front end placed the tracks' depth points in); a landmark starts at the mean of

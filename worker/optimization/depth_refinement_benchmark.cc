@@ -6,13 +6,12 @@
 // drifted by 2 mm / 0.11 deg a frame. Reports the solve's wall time (the benchmark's time), residual
 // blocks, iterations, peak RSS and the ATE before and after.
 //   build/bench/depth_refinement_benchmark --benchmark_filter='/2000'   (one size per process for its RSS)
+#include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
 #include <cmath>
 #include <random>
 #include <vector>
-
-#include <benchmark/benchmark.h>
 
 #include "worker/optimization/depth_refinement.h"
 

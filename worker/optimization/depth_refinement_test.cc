@@ -281,6 +281,17 @@ TEST(DepthRefinementTest, SuccessiveWindowsThenAWarmStartedGlobalSolve) {
         << i;
   }
   EXPECT_LT(Rms(scene.truth, warm->world_from_depth), windowed_error);
+  // The gauge is a named option: frame 0 is held by default (above: its pose is the odometry's) and
+  // free with GaugeFixing::kNone.
+  EXPECT_TRUE(cold->world_from_depth[0].world_from_camera.isApprox(scene.odometry[0].world_from_camera, 1e-12));
+  EXPECT_EQ(cold->summary.num_free_frames, n_all - 1);
+  RefinementOptions free_gauge;
+  free_gauge.gauge = GaugeFixing::kNone;
+  free_gauge.max_iterations = 5;
+  absl::StatusOr<TrajectoryRefinement> unfixed =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, free_gauge);
+  ASSERT_TRUE(unfixed.ok()) << unfixed.status();
+  EXPECT_EQ(unfixed->summary.num_free_frames, n_all);
   // Initial poses of the wrong count are refused.
   warm_options.initial_world_from_depth.pop_back();
   EXPECT_EQ(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, warm_options).status().code(),

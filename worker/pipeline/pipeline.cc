@@ -415,6 +415,24 @@ absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& pose
   return absl::OkStatus();
 }
 
+// While alive (and `enable`), OpenCV's functions run sequentially on their calling threads
+// (cv::setNumThreads(0)); the previous thread count comes back at destruction. Process-wide: the
+// worker runs one job at a time.
+class SerialOpenCv {
+ public:
+  explicit SerialOpenCv(bool enable) : previous_(enable ? cv::getNumThreads() : -2) {
+    if (enable) cv::setNumThreads(0);
+  }
+  ~SerialOpenCv() {
+    if (previous_ != -2) cv::setNumThreads(previous_);
+  }
+  SerialOpenCv(const SerialOpenCv&) = delete;
+  SerialOpenCv& operator=(const SerialOpenCv&) = delete;
+
+ private:
+  const int previous_;
+};
+
 // Reports progress and turns a "stop" answer into a cancellation.
 class Progress {
  public:
@@ -568,6 +586,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     PreviewPublisher previews(hooks.preview, static_cast<float>(options.preview_cell_size));
     const bool with_previews = hooks.preview && options.preview_interval_s > 0.0;
     Stopwatch since_preview;
+    // A live session's tracker must keep up with the sensor, and nice does not reach OpenCV's own
+    // worker threads, on which SIFT (the RGB side's extraction thread) runs its parallel loops: so
+    // during a live frame loop with the RGB side, OpenCV runs serially on the calling threads.
+    const SerialOpenCv serial_opencv(source.live() && rgb_side != nullptr);
     // Declared after the pools and the publisher they use, so they stop first.
     FramePrefetcher prefetcher(source, std::move(preprocessor), 4, pyramids, depth_buffers);
     FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y, depth_buffers);
@@ -608,7 +630,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       const bool aligned = tracked.target != OdometryTargetKind::kNone && !tracked.fell_back;
       icp_hessians.push_back(aligned ? tracked.icp.hessian : Eigen::Matrix<double, 6, 6>::Zero());
       icp_target_from_source.push_back(aligned ? tracked.icp.target_from_source : Rigid3d::Identity());
-      if (rgb_side) rgb_side->Push(trajectory.back(), icp_hessians.back(), icp_target_from_source.back());
+      if (rgb_side) {
+        rgb_side->Push(trajectory.back(), icp_hessians.back(), icp_target_from_source.back());
+        if (source.live()) rgb_side->SetTrackerBacklog(source.size() - std::min(source.size(), trajectory.size()));
+      }
 
       FusionThread::Item item;
       item.depth_m = std::move(prepared->undistorted_depth);

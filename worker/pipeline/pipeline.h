@@ -25,7 +25,8 @@ class FrameSource {
   virtual const RgbdCalibration& calibration() const = 0;
   // The number of frames; for a live source, the number known so far. The pipeline reads frames
   // (WaitForFrame, LoadFrame) on its prefetch thread while it asks size() on its own for the
-  // progress, so a growing source must answer size() thread-safely.
+  // progress, so a growing source must answer size() thread-safely. With the RGB side, LoadFrame is
+  // also called from its extraction thread (streaming_rgb.h), concurrently with the prefetch thread.
   virtual size_t size() const = 0;
   virtual absl::StatusOr<RgbdFrame> LoadFrame(size_t index) = 0;
   // Blocks until frame `index` can be loaded (true) or the sequence is complete without it
@@ -33,6 +34,9 @@ class FrameSource {
   // that is still growing (a live session) is consumed as its frames arrive. A source that knows
   // all its frames answers at once.
   virtual absl::StatusOr<bool> WaitForFrame(size_t index) { return index < size(); }
+  // True while frames arrive in real time (a live session): the pipeline then keeps its background
+  // work (the RGB side) from taking the CPU while the tracker has frames waiting.
+  virtual bool live() const { return false; }
 };
 
 // A FrameSource over a Dataset on disk.

@@ -68,6 +68,7 @@ struct StreamingRgbSide::State {
   int next_to_extract = 0;
   int matched = 0;                        // frames fed to the front end
   std::vector<Rigid3d> world_from_depth;  // the estimate, per matched frame
+  size_t tracker_backlog = 0;             // frames waiting for the tracker (SetTrackerBacklog)
   bool no_more_frames = false;
   bool stop = false;
   bool matcher_done = false;
@@ -85,6 +86,13 @@ struct StreamingRgbSide::State {
         depth_from_color(c.color_from_depth.inverse()),
         front_end(c, options.front_end) {}
 
+  // Whether new work may start (the caller holds `mutex`): not while the tracker has frames waiting,
+  // unless the scan is over.
+  bool MayWork() const {
+    return no_more_frames || options.yield_backlog_frames <= 0 ||
+           tracker_backlog < static_cast<size_t>(options.yield_backlog_frames);
+  }
+
   void Fail(absl::Status error) {
     std::lock_guard<std::mutex> lock(mutex);
     if (status.ok()) status = std::move(error);
@@ -101,7 +109,8 @@ struct StreamingRgbSide::State {
         std::unique_lock<std::mutex> lock(mutex);
         changed.wait(lock, [&] {
           return stop ||
-                 (next_to_extract < static_cast<int>(odometry.size()) && next_to_extract < matched + lookahead) ||
+                 (next_to_extract < static_cast<int>(odometry.size()) && next_to_extract < matched + lookahead &&
+                  MayWork()) ||
                  (no_more_frames && next_to_extract >= static_cast<int>(odometry.size()));
         });
         if (stop || next_to_extract >= static_cast<int>(odometry.size())) return;
@@ -212,7 +221,8 @@ struct StreamingRgbSide::State {
       {
         std::unique_lock<std::mutex> lock(mutex);
         changed.wait(lock, [&] {
-          return stop || extracted.count(i) > 0 || (no_more_frames && i >= static_cast<int>(odometry.size()));
+          return stop || (extracted.count(i) > 0 && MayWork()) ||
+                 (no_more_frames && i >= static_cast<int>(odometry.size()));
         });
         if (stop) return;
         if (extracted.count(i) == 0) {  // every frame is matched
@@ -283,6 +293,19 @@ void StreamingRgbSide::Push(const StampedPose& pose, const Eigen::Matrix<double,
   s.hessians.push_back(icp_hessian);
   s.target_from_source.push_back(icp_target_from_source);
   s.changed.notify_all();
+}
+
+void StreamingRgbSide::SetTrackerBacklog(size_t frames) {
+  State& s = *state_;
+  std::lock_guard<std::mutex> lock(s.mutex);
+  s.tracker_backlog = frames;
+  s.changed.notify_all();
+}
+
+int StreamingRgbSide::frames_matched() const {
+  const State& s = *state_;
+  std::lock_guard<std::mutex> lock(s.mutex);
+  return s.matched;
 }
 
 std::vector<StampedPose> StreamingRgbSide::Corrected(const std::vector<StampedPose>& odometry) const {

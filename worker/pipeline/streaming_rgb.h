@@ -12,7 +12,8 @@
 //    frames before the window at the previous windows' result. The current estimate (the windows'
 //    poses; the frames after the last window moved by its last frame's correction) is what the live
 //    previews show, and what the final global solve starts from.
-// Both threads run at a lower scheduling priority (nice +`niceness`) than the tracker, so on a busy
+// Both threads run at a lower scheduling priority (nice +`niceness`) than the tracker and, while the
+// tracker has frames waiting (a live session: SetTrackerBacklog), start no new work, so on a busy
 // machine they fall behind rather than slow the tracking down. Results do not depend on timing: the
 // windows are triggered by key-frame counts, the frames are matched in order.
 #pragma once
@@ -39,6 +40,11 @@ struct StreamingRgbOptions {
   int window_every_key_frames = 3;     // a window after every this many new key frames
   bool icp_information_priors = true;  // the windows' ICP priors with the alignments' information
   int niceness = 10;
+  // The threads start no new frame (SIFT, matching) or window while the tracker reports at least
+  // this many frames waiting (SetTrackerBacklog); 0: never wait. Nice alone does not protect the
+  // tracker: OpenCV runs SIFT's parallel loops on its own worker threads, at their own priority
+  // (the pipeline also makes OpenCV serial during a live frame loop).
+  int yield_backlog_frames = 1;
   StreamingRgbOptions();
   bool Check(std::string* why) const;
 };
@@ -77,6 +83,9 @@ class StreamingRgbSide {
   // target_from_source (zero / identity without an alignment). Never blocks.
   void Push(const StampedPose& pose, const Eigen::Matrix<double, 6, 6>& icp_hessian,
             const Rigid3d& icp_target_from_source);
+  // Frames received but not yet tracked (a live source); see yield_backlog_frames. Never blocks.
+  void SetTrackerBacklog(size_t frames);
+  int frames_matched() const;  // frames fed to the front end so far. Thread-safe.
   // The trajectory `odometry` (the frames tracked so far) corrected by the windows so far: for
   // previews. Thread-safe.
   std::vector<StampedPose> Corrected(const std::vector<StampedPose>& odometry) const;

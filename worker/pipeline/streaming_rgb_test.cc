@@ -123,6 +123,28 @@ TEST(StreamingRgbSideTest, GivesTheBatchFrontEndAndRefinesWhileFramesArrive) {
   }
 }
 
+// While the tracker reports frames waiting, the side starts no new frame; once it has caught up (or
+// the scan is over) the work goes on.
+TEST(StreamingRgbSideTest, YieldsWhileTheTrackerHasFramesWaiting) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  const std::vector<Rigid3d> truth = testing::CircularTrajectory(6, 0.5, 0.06);
+  RenderedSource source(scene, truth);
+  StreamingRgbSide side(source, scene.calibration(), TestOptions());
+  const std::vector<StampedPose> odometry = Drifted(truth);
+  side.SetTrackerBacklog(5);
+  for (int i = 0; i < 3; ++i) side.Push(odometry[i], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  EXPECT_EQ(side.frames_matched(), 0);
+  side.SetTrackerBacklog(0);
+  for (int k = 0; k < 200 && side.frames_matched() < 3; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_EQ(side.frames_matched(), 3);
+  side.SetTrackerBacklog(5);  // Finish ends the waiting: the scan is over
+  for (int i = 3; i < 6; ++i) side.Push(odometry[i], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+  absl::StatusOr<StreamingRgbResult> result = side.Finish(nullptr);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->front_end.frames.size(), 6u);
+}
+
 TEST(StreamingRgbSideTest, AFrameThatDoesNotLoadFailsTheFinish) {
   const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
   const std::vector<Rigid3d> truth = testing::CircularTrajectory(8, 0.5, 0.06);

@@ -78,7 +78,7 @@ class SessionFrameSource : public FrameSource {
   // order). Fails with kDataLoss when a payload does not decode to the session's image sizes.
   absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override;
 
-  bool live() const { return live_; }
+  bool live() const override { return live_; }
   // Live bookkeeping: the pipeline has tracked frames [0, frames). Records each newly processed
   // frame's latency (arrival at this worker to processed).
   void MarkProcessed(size_t frames);
