@@ -81,6 +81,15 @@ std::string RgbFrontEndResult::BriefReport() const {
                       seconds_rejection, seconds_total));
 }
 
+absl::StatusOr<FrameFeatures> DescribeFrame(const cv::Mat& color, const PinholeCamera& camera,
+                                            const SiftOptions& options, int frame) {
+  try {
+    return ExtractSiftFeatures(color, camera, options);
+  } catch (const std::exception& e) {  // cv::Exception from OpenCV on an unusable image
+    return absl::InternalError(absl::StrCat("SIFT on frame ", frame, ": ", e.what()));
+  }
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -162,15 +171,11 @@ class AheadExtractor {
       }
       if (slot.status.ok()) {
         const Clock::time_point t = Clock::now();
-        try {
-          absl::StatusOr<FrameFeatures> features = ExtractSiftFeatures(slot.frame.color, camera_, options_.sift);
-          if (features.ok()) {
-            slot.features = *std::move(features);
-          } else {
-            slot.status = features.status();
-          }
-        } catch (const std::exception& e) {  // cv::Exception from OpenCV on an unusable image
-          slot.status = absl::InternalError(absl::StrCat("SIFT on frame ", i, ": ", e.what()));
+        absl::StatusOr<FrameFeatures> features = DescribeFrame(slot.frame.color, camera_, options_.sift, i);
+        if (features.ok()) {
+          slot.features = *std::move(features);
+        } else {
+          slot.status = features.status();
         }
         slot.seconds = Seconds(t);
       }

@@ -166,6 +166,11 @@ FramePoses PosesAtColorTimes(const Dataset& dataset, const std::vector<StampedPo
 
 using FrameLoader = std::function<absl::StatusOr<RgbdFrame>(int index)>;
 
+// ExtractSiftFeatures on frame `frame`'s colour image, with an OpenCV exception (an unusable image)
+// turned into an InternalError naming the frame.
+absl::StatusOr<FrameFeatures> DescribeFrame(const cv::Mat& color, const PinholeCamera& camera,
+                                            const SiftOptions& options, int frame);
+
 // The front end fed one frame at a time, as frames are tracked (the pipeline's frame loop, live
 // sessions): frame i comes with its SIFT features and its initial pose, which only frames 0..i's
 // poses may have decided. Snapshot() gives the result over the frames so far at any time, so a

@@ -693,8 +693,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                  {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
     rgb_report["tracks"] = front_end->tracks.size();
     rgb_report["front_end"] = front_end->BriefReport();
-    // CPU seconds of the two background threads (they overlapped the tracking); the features stage's
-    // own time is what was left of them after the frame loop.
+    // Seconds of work on each background thread (wall time, overlapping the tracking); the features
+    // stage's own time is what was left of it after the frame loop.
     rgb_report["streaming_seconds"] = {{"extraction", streamed->extraction_seconds},
                                        {"front_end", streamed->front_end_seconds},
                                        {"sliding_window", streamed->window_seconds}};
@@ -761,7 +761,6 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       absl::StatusOr<TrajectoryRefinement> refined =
           RefineDepthTrajectory(*front_end, trajectory, calibration, refinement_options, loops);
       // Kept only when it fits the features better than the odometry did (a failed solve must not
-      // replace a working trajectory).
       // replace a working trajectory). Warm-started, "before" is at the windows' poses, each window
       // kept only when it improved the fit, so an equal fit is kept too.
       const double before = refined.ok() ? refined->summary.median_reprojection_px_before : 0.0;

@@ -121,16 +121,12 @@ struct StreamingRgbSide::State {
       absl::StatusOr<RgbdFrame> frame = source.LoadFrame(static_cast<size_t>(i));
       if (frame.ok()) {
         item.frame = *std::move(frame);
-        try {
-          absl::StatusOr<FrameFeatures> features =
-              ExtractSiftFeatures(item.frame.color, calibration.color, options.front_end.sift);
-          if (features.ok()) {
-            item.features = *std::move(features);
-          } else {
-            item.status = features.status();
-          }
-        } catch (const std::exception& e) {  // cv::Exception from OpenCV on an unusable image
-          item.status = absl::InternalError(absl::StrCat("SIFT on frame ", i, ": ", e.what()));
+        absl::StatusOr<FrameFeatures> features =
+            DescribeFrame(item.frame.color, calibration.color, options.front_end.sift, i);
+        if (features.ok()) {
+          item.features = *std::move(features);
+        } else {
+          item.status = features.status();
         }
         item.frame.color.release();
       } else {
