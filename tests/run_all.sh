@@ -50,6 +50,10 @@ SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
 # The ones that run whole reconstructions in a worker (client_worker, e2e_*, live) stay in stage 1:
 # the pipeline in a Debug ASan build takes many minutes a job.
 SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test)$'
+# Single test cases left out of the sanitizer stage (a gtest negative filter), for the same reason:
+# the streaming RGB side's batch-equivalence case takes 289 s in the Debug ASan build (the rest of
+# streaming_rgb_test, its threading cases, runs there in ~40 s).
+SANITIZE_GTEST_EXCLUDE='StreamingRgbSideTest.GivesTheBatchFrontEndAndRefinesWhileFramesArrive'
 SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
 
 # The fuzzers of the CI stage: every target. (calibration_fuzzer was left out while the reader was
@@ -74,7 +78,8 @@ stage_sanitize() {
             sed -n 's/^ *Test *#[0-9]*: *//p' | xargs -n1 basename)
   # shellcheck disable=SC2086
   cmake --build "$ASAN_BUILD_DIR" -j "$JOBS" --target $targets
-  ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+  GTEST_FILTER="-$SANITIZE_GTEST_EXCLUDE" \
+    ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir "$ASAN_BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900 \
       -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE"
   ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \

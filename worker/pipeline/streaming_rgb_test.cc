@@ -4,6 +4,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <map>
+#include <mutex>
 #include <thread>
 
 #include "tests/testing/synthetic_scene.h"
@@ -23,10 +26,18 @@ class RenderedSource : public FrameSource {
         delay_ms_(delay_ms) {}
   const RgbdCalibration& calibration() const override { return calibration_; }
   size_t size() const override { return poses_.size(); }
+  // Called from the streaming side's extraction thread and from the test's batch run; each frame
+  // is rendered once (the rendering is most of this test's time under the sanitizers).
   absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override {
     if (delay_ms_ > 0) std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms_));
     if (static_cast<int>(index) == fail_at_) return absl::DataLossError("frame does not decode");
-    return scene_.Render(poses_[index], static_cast<int>(index), index / 30.0);
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto [it, inserted] = rendered_.try_emplace(index);
+    if (inserted) it->second = scene_.Render(poses_[index], static_cast<int>(index), index / 30.0);
+    RgbdFrame frame = it->second;
+    frame.color = it->second.color.clone();
+    frame.depth = it->second.depth.clone();
+    return frame;
   }
 
  private:
@@ -35,6 +46,8 @@ class RenderedSource : public FrameSource {
   RgbdCalibration calibration_;
   int fail_at_;
   int delay_ms_;
+  std::mutex mutex_;
+  std::map<size_t, RgbdFrame> rendered_;
 };
 
 // An odometry that drifts: 0.06 deg of yaw and 0.6 mm per frame on top of the true motion.
@@ -72,7 +85,7 @@ StreamingRgbOptions TestOptions() {
 // result, and its windows pull the drifting odometry towards the truth while frames arrive.
 TEST(StreamingRgbSideTest, GivesTheBatchFrontEndAndRefinesWhileFramesArrive) {
   const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
-  const std::vector<Rigid3d> truth = testing::CircularTrajectory(28, 0.5, 0.24);
+  const std::vector<Rigid3d> truth = testing::CircularTrajectory(20, 0.5, 0.24);
   const std::vector<StampedPose> odometry = Drifted(truth);
   RenderedSource source(scene, truth);
   const StreamingRgbOptions options = TestOptions();
@@ -115,6 +128,8 @@ TEST(StreamingRgbSideTest, GivesTheBatchFrontEndAndRefinesWhileFramesArrive) {
   std::vector<Rigid3d> odometry_poses;
   for (const StampedPose& pose : odometry) odometry_poses.push_back(pose.world_from_camera);
   const double before = Rms(truth, odometry_poses), after = Rms(truth, result->world_from_depth);
+  std::printf("%zu key frames, %zu windows (%d applied): odometry %.4f m, windows %.4f m\n", batch->key_frames.size(),
+              result->windows.size(), applied, before, after);
   EXPECT_LT(after, 0.6 * before) << before;
   // Corrected() hands out the same estimate.
   const std::vector<StampedPose> corrected = side.Corrected(odometry);
