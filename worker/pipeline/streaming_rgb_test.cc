@@ -151,7 +151,9 @@ TEST(StreamingRgbSideTest, YieldsWhileTheTrackerHasFramesWaiting) {
   std::this_thread::sleep_for(std::chrono::milliseconds(1500));
   EXPECT_EQ(side.frames_matched(), 0);
   side.SetTrackerBacklog(0);
-  for (int k = 0; k < 200 && side.frames_matched() < 3; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  // No deadline here (a sanitizer build on a loaded machine takes many seconds a frame): the test's
+  // own timeout catches a side that never resumes.
+  while (side.frames_matched() < 3) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   EXPECT_EQ(side.frames_matched(), 3);
   side.SetTrackerBacklog(5);  // Finish ends the waiting: the scan is over
   for (int i = 3; i < 6; ++i) side.Push(odometry[i], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
