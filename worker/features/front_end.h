@@ -83,13 +83,14 @@ struct RgbFrontEndOptions {
   // between the two instants applied to the ray; their < 2 mm translation is ignored).
   InitialPoseTime pose_time = InitialPoseTime::kDepthTimestamp;
   bool retime_poses = true;
-  // Threads that load frames and extract their SIFT features ahead of the (sequential) matching
-  // loop, at most extraction_lookahead frames ahead of it. The loader is called by one thread at a
-  // time (it need not be thread-safe), possibly slightly out of frame order. Results do not depend
-  // on the thread count.
   // Keep every key frame's features (descriptors, ~1 MB each) and depth points in
   // RgbFrontEndResult::key_frame_features, for loop closure.
   bool keep_key_frame_features = false;
+  // RunRgbFrontEnd: threads that load frames and extract their SIFT features ahead of the
+  // (sequential) matching loop, at most extraction_lookahead frames ahead of it (the streaming side,
+  // worker/pipeline/streaming_rgb.h, uses one extraction thread and the same lookahead). The loader
+  // is called by one thread at a time (it need not be thread-safe), possibly slightly out of frame
+  // order. Results do not depend on the thread count.
   int extraction_threads = 2;
   int extraction_lookahead = 6;
 
