@@ -11,6 +11,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "worker/features/rolling_shutter.h"
 #include "worker/optimization/cost_functions.h"
 
 namespace rgbd {
@@ -33,25 +34,6 @@ double Median(std::vector<double> values) {
   if (values.empty()) return 0.0;
   std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
   return values[values.size() / 2];
-}
-
-// The twist per second (angular velocity, velocity; in the camera's own frame) of the camera of
-// frame i, by central differences of its neighbours' poses (one-sided at the ends).
-void CameraTwist(const std::vector<StampedPose>& poses, int i, Eigen::Vector3d* angular_velocity,
-                 Eigen::Vector3d* velocity) {
-  const int n = static_cast<int>(poses.size());
-  const int a = std::max(i - 1, 0), b = std::min(i + 1, n - 1);
-  const double dt = poses[b].timestamp - poses[a].timestamp;
-  angular_velocity->setZero();
-  velocity->setZero();
-  if (a == b || !(dt > 0)) return;
-  const Rigid3d motion = poses[a].world_from_camera.inverse() * poses[b].world_from_camera;  // in frame a
-  const Eigen::AngleAxisd turn(motion.rotation());
-  // Expressed in frame i's axes (frames a and i differ by a fraction of a degree at most).
-  const Eigen::Matrix3d i_from_a =
-      poses[i].world_from_camera.rotation().transpose() * poses[a].world_from_camera.rotation();
-  *angular_velocity = i_from_a * (turn.angle() * turn.axis()) / dt;
-  *velocity = i_from_a * motion.translation() / dt;
 }
 
 // The whitened residual norm of one block at the current parameters.

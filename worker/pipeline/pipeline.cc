@@ -38,6 +38,7 @@
 #include "worker/export/gltf_io.h"
 #include "worker/export/ply_io.h"
 #include "worker/features/front_end.h"
+#include "worker/features/rolling_shutter.h"
 #include "worker/fusion/tsdf_volume.h"
 #include "worker/meshing/decimate.h"
 #include "worker/meshing/marching_cubes.h"
@@ -560,6 +561,15 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   MeshingOptions meshing_options;
   meshing_options.threads = options.threads;
   const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
+  // The colour camera's angular velocity at every frame (rad/s, its own axes) along the current
+  // trajectory, for the rolling-shutter corrections of the SfM and the dense stage.
+  auto color_angular_velocity = [&]() {
+    std::vector<StampedPose> color(trajectory.size());
+    for (size_t k = 0; k < trajectory.size(); ++k) {
+      color[k] = {trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color};
+    }
+    return AngularVelocities(color);
+  };
   // The RGB side (§3.3) and the sliding-window refinement (§3.4.2, local) run behind the tracker on
   // their own threads, reading each tracked frame a second time (streaming_rgb.h).
   std::unique_ptr<StreamingRgbSide> rgb_side;
@@ -674,6 +684,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   std::vector<StampedPose> color_trajectory;                         // trajectory_rgb.txt
   std::map<size_t, Rigid3d> registered_color_poses;                  // frame -> eq. 19 pose, when registered
   double checkpoint_rmse = std::numeric_limits<double>::infinity();  // 3D, metres
+  // The colour camera at each frame's COLOUR timestamp (the front end's re-timed poses, in the
+  // refined world when the optimization was applied); `trajectory` holds the depth camera at the
+  // depth instants, which on TUM are 7 ms (median; up to 14 ms) away: 0.4 deg at fr1/rpy's rate.
+  std::vector<Rigid3d> color_at_color_time;
   nlohmann::json optimization_report = {{"applied", false}, {"message", "not run (--no-rgb or optimize off)"}};
   std::vector<StampedPose> odometry_trajectory, window_trajectory;  // trajectory_odometry.txt, trajectory_window.txt
   if (!options.no_rgb) {
@@ -804,8 +818,22 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // depth model and eq. 19 gives the colour cameras' absolute poses (§3.4.3).
     RETURN_IF_ERROR(progress.Report("registration", 0.0, 0.80, 0.82));
     Stopwatch sfm_watch;
+    const RgbFrontEndResult& sfm_tracks = refined_front_end ? *refined_front_end : *front_end;
+    if (sfm_tracks.poses_retimed && sfm_tracks.world_from_camera.size() == trajectory.size()) {
+      color_at_color_time = sfm_tracks.world_from_camera;
+    }
+    // The SfM is a global-shutter model: its observations are first unrolled to each frame's
+    // timestamp with the readout the joint optimization estimated (worker/features/rolling_shutter.h).
+    const double sfm_readout_s = options.sfm_rolling_shutter && optimization_report.value("applied", false)
+                                     ? optimization_report.value("readout_s", 0.0)
+                                     : 0.0;
+    std::optional<RgbFrontEndResult> unrolled;
+    if (sfm_readout_s > 0.0) {
+      unrolled = sfm_tracks;
+      UnrollTracks(unrolled->camera, sfm_readout_s, color_angular_velocity(), &unrolled->tracks);
+    }
     ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
-                     RunSfmAndRegister(refined_front_end ? *refined_front_end : *front_end, world_from_color));
+                     RunSfmAndRegister(unrolled ? *unrolled : sfm_tracks, world_from_color));
     stages.Add("registration", sfm_watch.Seconds());
     rgb_report["sfm"] = sfm.BriefReport();
     rgb_report["sfm_path"] = ToString(sfm.sfm_path);
@@ -827,7 +855,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           {"precise_checkpoint_sigma_m", sfm.precise_check_sigma_m},
           // For the seeded SfM the model's true scale is known (the normaliser
           // of its seed poses): a check on Algorithm 2's estimate.
-          {"seed_scale", sfm.seed_mean_distance_m}};
+          {"seed_scale", sfm.seed_mean_distance_m},
+          // The rolling-shutter readout the SfM's observations were unrolled with (0: not unrolled).
+          {"rolling_shutter_readout_s", sfm_readout_s}};
       for (size_t k = 0; k < sfm.key_frames.size(); ++k) {
         color_trajectory.push_back({trajectory[sfm.key_frames[k]].timestamp, sfm.depthworld_from_camera[k]});
         registered_color_poses[static_cast<size_t>(sfm.key_frames[k])] = sfm.depthworld_from_camera[k];
@@ -888,8 +918,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // otherwise the depth odometry's poses of the key frames (report.json says which).
     const bool use_registered = !registered_color_poses.empty() && checkpoint_rmse <= options.dense_max_checkpoint_rmse;
     std::vector<KeyFrameView> views;
+    const std::vector<Eigen::Vector3d> angular_velocity = color_angular_velocity();
     for (const size_t k : keyframes) {
-      Rigid3d world_from_color = trajectory[k].world_from_camera * depth_from_color;
+      // The colour camera where the depth image was taken, and where the colour image was.
+      const Rigid3d color_at_depth_time = trajectory[k].world_from_camera * depth_from_color;
+      Rigid3d world_from_color = k < color_at_color_time.size() ? color_at_color_time[k] : color_at_depth_time;
       if (use_registered) {
         const auto registered = registered_color_poses.find(k);
         if (registered == registered_color_poses.end()) continue;  // not in the RGB model
@@ -897,15 +930,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       }
       ASSIGN_OR_RETURN(RgbdFrame frame, source.LoadFrame(k));
       views.push_back({trajectory[k].timestamp, std::move(frame.color), std::move(frame.depth), world_from_color});
-      // The colour camera's angular velocity in its own frame, from the neighbouring frames'
-      // poses (R(t + dt) = R(t) Exp(w dt)), for the dense stage's rolling-shutter correction.
-      if (k > 0 && k + 1 < trajectory.size()) {
-        const double dt = trajectory[k + 1].timestamp - trajectory[k - 1].timestamp;
-        const Eigen::Matrix3d before = (trajectory[k - 1].world_from_camera * depth_from_color).linear();
-        const Eigen::Matrix3d after = (trajectory[k + 1].world_from_camera * depth_from_color).linear();
-        const Eigen::AngleAxisd turn(before.transpose() * after);
-        if (dt > 0.0) views.back().angular_velocity = turn.axis() * (turn.angle() / dt);
-      }
+      // The sensor's motion from the depth capture to the colour capture (identity without re-timed
+      // poses), so that the depth image is read where it was taken.
+      views.back().color_from_depth_motion = Orthonormalized(world_from_color.inverse() * color_at_depth_time);
+      // The colour camera's angular velocity in its own frame, for the dense stage's
+      // rolling-shutter correction.
+      views.back().angular_velocity = angular_velocity[k];
     }
     DenseOptions dense_options;
     dense_options.sensor_depth_max = options.depth_max;

@@ -101,6 +101,11 @@ struct PipelineOptions {
   bool sliding_window = true;
   int sliding_window_key_frames = 6;
   int sliding_window_every = 3;
+  // The SfM's key-frame observations unrolled to each frame's timestamp (worker/features/
+  // rolling_shutter.h) with the readout the joint optimization estimated and the refined poses'
+  // angular velocities, before the RGB model is built and registered (§3.3.2, §3.4). Only when the
+  // optimization was applied; false: the global-shutter observations (docs/rgb_side.md).
+  bool sfm_rolling_shutter = true;
   // The enhanced model (§3.4.4, worker/dense): dense matching of the key frames fused where the
   // depth sensor has none. Runs with the RGB side only.
   bool dense = true;

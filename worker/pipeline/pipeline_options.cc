@@ -67,6 +67,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sliding_window", sliding_window},
           {"sliding_window_key_frames", sliding_window_key_frames},
           {"sliding_window_every", sliding_window_every},
+          {"sfm_rolling_shutter", sfm_rolling_shutter},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"decimation_error", decimation_error},
@@ -108,6 +109,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.optimize = value.get<bool>();
       } else if (key == "loop_closure") {
         options.loop_closure = value.get<bool>();
+      } else if (key == "sfm_rolling_shutter") {
+        options.sfm_rolling_shutter = value.get<bool>();
       } else if (key == "icp_information_priors") {
         options.icp_information_priors = value.get<bool>();
       } else if (key == "sliding_window") {

@@ -2,8 +2,11 @@
 //
 //   sfm_tool DATASET [--poses TUM_FILE | --poses-depth TUM_FILE] [--min-share S] [--no-seeded]
 //            [--seeded-min-angle DEG] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M]
-//            [--control track-mean|best-frame] [--out DIR]
+//            [--control track-mean|best-frame] [--readout S] [--out DIR]
 //
+// --readout S unrolls the observations to each frame's colour timestamp (rolling shutter of
+// readout S seconds, worker/features/rolling_shutter.h), as the pipeline does with the joint
+// optimization's estimate (report.json optimization.readout_s).
 // Runs RunRgbFrontEnd (initial poses from --poses, a TUM trajectory of the colour camera, from
 // --poses-depth, one of the depth camera turned into colour-camera poses by the calibration's
 // color_from_depth, or the dataset's ground truth), then RunSfmAndRegister. Writes into DIR (default "."):
@@ -30,6 +33,7 @@
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
 #include "worker/features/front_end.h"
+#include "worker/features/rolling_shutter.h"
 #include "worker/sfm/sfm_registration.h"
 
 namespace {
@@ -320,6 +324,7 @@ int main(int argc, char** argv) {
   bool sweep = false;
   bool splits = true;  // the check points under 5 other control / check splits
   bool poses_are_depth = false;
+  double readout_s = 0.0;
   std::string save_front_end, load_front_end, dump_points;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
@@ -375,6 +380,8 @@ int main(int argc, char** argv) {
       options.control_points.check_fraction = std::stod(next());
     else if (arg == "--no-seeded")
       options.seeded_fallback = false;
+    else if (arg == "--readout")
+      readout_s = std::stod(next());
     else if (arg == "--seeded-all-frames")
       options.seeded_all_frames = true;
     else if (arg == "--seeded-min-angle")
@@ -448,6 +455,15 @@ int main(int argc, char** argv) {
   if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
   if (!save_front_end.empty() && !SaveFrontEnd(save_front_end, *front_end))
     return Fail("cannot write " + save_front_end);
+  if (readout_s > 0.0) {  // after saving: a cache holds the observed pixels
+    std::vector<rgbd::StampedPose> color(frame_of.size());
+    const bool retimed = front_end->poses_retimed && front_end->world_from_camera.size() == frame_of.size();
+    for (size_t i = 0; i < frame_of.size(); ++i) {
+      color[i] = {dataset->records()[frame_of[i]].color_timestamp,
+                  retimed ? front_end->world_from_camera[i] : world_from_camera[i]};
+    }
+    rgbd::UnrollTracks(front_end->camera, readout_s, rgbd::AngularVelocities(color), &front_end->tracks);
+  }
   absl::StatusOr<rgbd::SfmRegistrationResult> result = rgbd::RunSfmAndRegister(*front_end, world_from_camera, options);
   if (!result.ok()) return Fail(std::string(result.status().message()));
 
