@@ -853,6 +853,16 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
           {"precise_checkpoint_rmse_m",
            {sfm.precise_check_points.rmse.x(), sfm.precise_check_points.rmse.y(), sfm.precise_check_points.rmse.z()}},
           {"precise_checkpoint_sigma_m", sfm.precise_check_sigma_m},
+          // Every eligible pair checked once, against the registration of the other folds (5-fold
+          // cross-validation, worker/sfm/sfm_registration.h): the paper's single held-out share
+          // above swings by ~2 cm between splits on fr1/rpy.
+          {"cross_validated_checkpoints", sfm.cross_validated_check_points.num_points},
+          {"cross_validated_checkpoint_rmse_m",
+           {sfm.cross_validated_check_points.rmse.x(), sfm.cross_validated_check_points.rmse.y(),
+            sfm.cross_validated_check_points.rmse.z()}},
+          {"cross_validated_checkpoint_mean_m",
+           {sfm.cross_validated_check_points.mean.x(), sfm.cross_validated_check_points.mean.y(),
+            sfm.cross_validated_check_points.mean.z()}},
           // For the seeded SfM the model's true scale is known (the normaliser
           // of its seed poses): a check on Algorithm 2's estimate.
           {"seed_scale", sfm.seed_mean_distance_m},

@@ -1,8 +1,8 @@
 #include "worker/sfm/incremental_sfm.h"
 
-#include <cmath>
-
 #include <gtest/gtest.h>
+
+#include <cmath>
 
 #include "worker/estimators/similarity_transform.h"
 #include "worker/sfm/sfm_test_scene.h"
@@ -64,7 +64,8 @@ TEST(IncrementalSfmTest, RecoversAllPosesUpToSimilarityAtOnePixelNoise) {
   EXPECT_NEAR(second->translation().norm(), 1.0, 1e-6);
   // The initial pair (five-point + LM, then the global BA): 0.1 deg / 0.5 deg at 1 px.
   {
-    const Rigid3d truth = world_from_camera[result->initial_frame_b].inverse() * world_from_camera[result->initial_frame_a];
+    const Rigid3d truth =
+        world_from_camera[result->initial_frame_b].inverse() * world_from_camera[result->initial_frame_a];
     const Rigid3d estimate = second->inverse() * *first;
     EXPECT_LT(RotationErrorDeg(estimate.rotation(), truth.rotation()), 0.1);
     EXPECT_LT(AngleBetweenDeg(estimate.translation(), truth.translation()), 0.5);

@@ -30,6 +30,10 @@ bool ControlPointOptions::Check(std::string* why) const {
     if (why) *why = "control_points.min_ray_angle_deg must be in [0, 180)";
     return false;
   }
+  if (num_folds == 1 || num_folds < 0 || (num_folds >= 2 && (fold < 0 || fold >= num_folds))) {
+    if (why) *why = "control_points.num_folds must be 0 or >= 2, with fold in [0, num_folds)";
+    return false;
+  }
   return true;
 }
 
@@ -40,6 +44,10 @@ bool SfmRegistrationOptions::Check(std::string* why) const {
   }
   if (!(seeded_centre_prior_m >= 0.0)) {
     if (why) *why = "seeded_centre_prior_m must be >= 0";
+    return false;
+  }
+  if (cross_validation_folds == 1 || cross_validation_folds < 0) {
+    if (why) *why = "cross_validation_folds must be 0 or >= 2";
     return false;
   }
   if (!(min_registered_share >= 0.0 && min_registered_share <= 1.0)) {
@@ -182,7 +190,10 @@ absl::StatusOr<ControlPoints> SelectControlPoints(const SfmResult& sfm, const st
   const size_t num_check = static_cast<size_t>(options.check_fraction * static_cast<double>(pairs.size()));
   for (size_t k = 0; k < order.size(); ++k) {
     const Pair& pair = pairs[order[k]];
-    if (k < num_check) {
+    const bool is_check = options.num_folds >= 2
+                              ? static_cast<int>(k % static_cast<size_t>(options.num_folds)) == options.fold
+                              : k < num_check;
+    if (is_check) {
       if (pair.depth_m > options.max_check_depth_m) {
         ++out.num_check_beyond_depth;
         continue;
@@ -213,6 +224,10 @@ std::string SfmRegistrationResult::BriefReport() const {
                           control_points.num_small_angle);
   if (success) {
     text += "; " + registration.BriefReport() + "; " + check_points.BriefReport();
+    if (cross_validated_check_points.num_points > 0) {
+      text += absl::StrFormat("; cross-validated (%d folds): ", cross_validation_folds_registered) +
+              cross_validated_check_points.BriefReport();
+    }
   } else {
     text += "; failed: " + message;
   }
@@ -252,6 +267,7 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     RegistrationReport registration;
     bool registered = false;
     std::string message;
+    const std::vector<Track>* tracks = nullptr;  // the tracks the model's points index
     double inlier_share() const {
       return registered && !control_points.control_sfm.empty()
                  ? static_cast<double>(registration.rigid.num_inliers) / control_points.control_sfm.size()
@@ -263,6 +279,7 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     Candidate c;
     c.path = path;
     c.sfm = std::move(sfm);
+    c.tracks = &model_tracks;
     if (!c.sfm.success) {
       c.message = std::string(ToString(path)) + " sfm: " + ToString(c.sfm.status);
       return c;
@@ -382,6 +399,37 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
     if (!precise_sfm.empty()) {
       absl::StatusOr<CheckPointReport> precise = EvaluateCheckPoints(sim, precise_sfm, precise_depth);
       if (precise.ok()) result.precise_check_points = *precise;
+    }
+  }
+  // Cross-validated check points: the same model, its pairs dealt into folds, each fold checked
+  // against Algorithms 2-3 on the other folds.
+  if (options.cross_validation_folds >= 2 && chosen.tracks != nullptr) {
+    const std::vector<Track>& chosen_tracks = *chosen.tracks;
+    std::vector<Eigen::Vector3d> pooled_sfm, pooled_depth;
+    std::vector<Sim3d> pooled_similarity;
+    for (int fold = 0; fold < options.cross_validation_folds; ++fold) {
+      ControlPointOptions fold_options = options.control_points;
+      fold_options.num_folds = options.cross_validation_folds;
+      fold_options.fold = fold;
+      ASSIGN_OR_RETURN(const ControlPoints points,
+                       SelectControlPoints(result.sfm, chosen_tracks, world_from_camera, fold_options));
+      if (points.check_sfm.empty()) continue;
+      absl::StatusOr<RegistrationReport> registration =
+          RegisterSfmToDepth(points.control_sfm, points.control_depth, options.registration);
+      if (!registration.ok() || !registration->success) continue;
+      ++result.cross_validation_folds_registered;
+      for (size_t k = 0; k < points.check_sfm.size(); ++k) {
+        // Each fold's points mapped by its own registration, then evaluated together.
+        pooled_sfm.push_back(points.check_sfm[k]);
+        pooled_depth.push_back(points.check_depth[k]);
+        pooled_similarity.push_back(registration->depthworld_from_sfm);
+      }
+    }
+    if (!pooled_sfm.empty()) {
+      std::vector<Eigen::Vector3d> mapped(pooled_sfm.size());
+      for (size_t k = 0; k < pooled_sfm.size(); ++k) mapped[k] = pooled_similarity[k] * pooled_sfm[k];
+      absl::StatusOr<CheckPointReport> pooled = EvaluateCheckPoints(Sim3d(), mapped, pooled_depth);
+      if (pooled.ok()) result.cross_validated_check_points = *pooled;
     }
   }
   result.success = true;

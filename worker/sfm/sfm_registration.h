@@ -39,6 +39,11 @@ struct ControlPointOptions {
   // points at 2-4 deg are 5-15 cm off their depth points, at >= 4 deg 2-4 cm: the registration and
   // its check should not be dominated by points the images cannot place.
   double min_ray_angle_deg = 4.0;
+  // K-fold cross-validation (num_folds >= 2; 0 = off): the pairs, in their seeded random order, are
+  // dealt into num_folds folds and fold `fold` is held out as the check points (check_fraction is
+  // then unused). Over all folds every pair is a check point exactly once.
+  int num_folds = 0;
+  int fold = 0;
 
   bool Check(std::string* why) const;
 };
@@ -121,6 +126,12 @@ struct SfmRegistrationOptions {
   bool seeded_all_frames = false;
   ControlPointOptions control_points;
   RegistrationOptions registration;
+  // Cross-validated check points (>= 2; 0 = off): the chosen model is registered once more per
+  // fold of a cross_validation_folds-fold split of its control / check pairs, each fold's pairs
+  // checked against the registration of the others, and the discrepancies pooled. The paper's one
+  // held-out share (control_points.check_fraction) gives 15-30 check points on fr1/rpy, whose RMSE
+  // moves by 2 cm between splits (docs/rgb_side.md); the pooled figure uses every eligible point.
+  int cross_validation_folds = 5;
 
   bool Check(std::string* why) const;
 };
@@ -149,6 +160,10 @@ struct SfmRegistrationResult {
   // bound to the image side, chosen before looking at any residual. Empty when none qualifies.
   CheckPointReport precise_check_points;
   double precise_check_sigma_m = 0.0;  // the bound used
+  // options.cross_validation_folds >= 2: the check points of all folds pooled (per-axis RMSE, mean,
+  // 3D RMSE and max over them), and how many folds registered (a fold that fails adds nothing).
+  CheckPointReport cross_validated_check_points;
+  int cross_validation_folds_registered = 0;
   double seconds = 0.0;
 
   std::string BriefReport() const;

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <random>
 
 #include "worker/sfm/sfm_test_scene.h"
@@ -83,6 +84,64 @@ TEST(SfmRegistrationTest, PointsWithoutDepthAreDiscarded) {
                 points->check_sfm.size() + points->num_check_beyond_depth,
             static_cast<size_t>(sfm->num_points));
   for (int track : points->control_tracks) EXPECT_TRUE(tracks[track].point_from_depth);
+}
+
+TEST(SfmRegistrationTest, CrossValidationFoldsCheckEveryPairOnce) {
+  const std::vector<Rigid3d> world_from_camera = Cameras();
+  const RgbFrontEndResult front_end = SyntheticFrontEnd(world_from_camera, 0.005);
+  const std::vector<Track> tracks = front_end.KeyFrameTracks(2);
+  const absl::StatusOr<SfmResult> sfm = RunIncrementalSfm(tracks, front_end.camera, front_end.key_frames, {});
+  ASSERT_TRUE(sfm.ok() && sfm->success);
+  // The folds partition the pairs: every track is held out in exactly one fold (a check point, or
+  // dropped there when its depth is beyond 3 m), a control point in the others.
+  std::map<int, int> times_checked;
+  size_t pairs = 0, held_out = 0;
+  for (int fold = 0; fold < 4; ++fold) {
+    ControlPointOptions options;
+    options.num_folds = 4;
+    options.fold = fold;
+    const absl::StatusOr<ControlPoints> points = SelectControlPoints(*sfm, tracks, world_from_camera, options);
+    ASSERT_TRUE(points.ok()) << points.status();
+    const size_t fold_held_out = points->check_sfm.size() + points->num_check_beyond_depth;
+    if (fold == 0) pairs = points->control_sfm.size() + fold_held_out;
+    EXPECT_EQ(points->control_sfm.size() + fold_held_out, pairs);
+    EXPECT_NEAR(static_cast<double>(fold_held_out), pairs / 4.0, 1.0);
+    held_out += fold_held_out;
+    for (int track : points->check_tracks) ++times_checked[track];
+  }
+  EXPECT_GT(pairs, 300u);
+  EXPECT_EQ(held_out, pairs);
+  EXPECT_GT(times_checked.size(), pairs * 9 / 10);
+  for (const auto& [track, n] : times_checked) EXPECT_EQ(n, 1) << track;
+  ControlPointOptions bad;
+  bad.num_folds = 3;
+  bad.fold = 3;
+  EXPECT_FALSE(SelectControlPoints(*sfm, tracks, world_from_camera, bad).ok());
+  bad.num_folds = 1;
+  bad.fold = 0;
+  EXPECT_FALSE(SelectControlPoints(*sfm, tracks, world_from_camera, bad).ok());
+
+  // Pooled over the folds, the check points are all the pairs, at the noise of the single split.
+  SfmRegistrationOptions options;
+  options.path_choice = SfmPathChoice::kIncrementalFirst;
+  const absl::StatusOr<SfmRegistrationResult> result = RunSfmAndRegister(front_end, world_from_camera, options);
+  ASSERT_TRUE(result.ok() && result->success);
+  EXPECT_EQ(result->cross_validation_folds_registered, 5);
+  const CheckPointReport& pooled = result->cross_validated_check_points;
+  EXPECT_LE(static_cast<size_t>(pooled.num_points), result->control_points.control_sfm.size() +
+                                                        result->control_points.check_sfm.size() +
+                                                        result->control_points.num_check_beyond_depth);
+  EXPECT_GT(pooled.num_points, 4 * result->check_points.num_points);
+  for (int axis = 0; axis < 3; ++axis) {
+    EXPECT_LT(pooled.rmse[axis], 0.03) << axis;
+    EXPECT_LT(pooled.rmse[axis], 1.5 * result->check_points.rmse[axis] + 0.002) << axis;
+  }
+  options.cross_validation_folds = 0;  // off
+  const absl::StatusOr<SfmRegistrationResult> off = RunSfmAndRegister(front_end, world_from_camera, options);
+  ASSERT_TRUE(off.ok() && off->success);
+  EXPECT_EQ(off->cross_validated_check_points.num_points, 0);
+  options.cross_validation_folds = 1;
+  EXPECT_FALSE(RunSfmAndRegister(front_end, world_from_camera, options).ok());
 }
 
 // A mostly rotating camera (as TUM fr1/rpy): 9 key frames turning -20..20 deg in yaw with some

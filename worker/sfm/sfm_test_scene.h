@@ -2,11 +2,10 @@
 // pixel noise into the ideal pinhole camera, as Algorithm 1's tracks (exact ground truth).
 #pragma once
 
-#include <random>
-#include <vector>
-
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <random>
+#include <vector>
 
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
@@ -29,8 +28,8 @@ inline Rigid3d LookingAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& t
 }
 
 // Points uniformly in the box centre +- half_extent.
-inline std::vector<Eigen::Vector3d> RandomPoints(int n, const Eigen::Vector3d& centre, const Eigen::Vector3d& half_extent,
-                                                 uint64_t seed) {
+inline std::vector<Eigen::Vector3d> RandomPoints(int n, const Eigen::Vector3d& centre,
+                                                 const Eigen::Vector3d& half_extent, uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<Eigen::Vector3d> points(n);

@@ -551,7 +551,10 @@ int main(int argc, char** argv) {
                            {"checkpoint_rmse_3d_m", result->check_points.rmse_3d},
                            {"precise_checkpoints", result->precise_check_points.num_points},
                            {"precise_checkpoint_rmse_m", Vec(result->precise_check_points.rmse)},
-                           {"precise_check_sigma_m", result->precise_check_sigma_m}};
+                           {"precise_check_sigma_m", result->precise_check_sigma_m},
+                           {"cross_validated_checkpoints", result->cross_validated_check_points.num_points},
+                           {"cross_validated_checkpoint_rmse_m", Vec(result->cross_validated_check_points.rmse)},
+                           {"cross_validated_checkpoint_mean_m", Vec(result->cross_validated_check_points.mean)}};
   }
   out["seconds_sfm_and_registration"] = result->seconds;
   out["poses_retimed"] = front_end->poses_retimed;

@@ -1,11 +1,10 @@
 #include "worker/sfm/two_view.h"
 
+#include <Eigen/Dense>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
-#include <Eigen/Dense>
-#include <Eigen/SVD>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
@@ -53,12 +52,18 @@ bool TriangulationOptions::Check(std::string* why) const {
 
 const char* ToString(TriangulationStatus status) {
   switch (status) {
-    case TriangulationStatus::kOk: return "ok";
-    case TriangulationStatus::kTooFewViews: return "too few views";
-    case TriangulationStatus::kDegenerate: return "degenerate";
-    case TriangulationStatus::kBehindCamera: return "behind a camera";
-    case TriangulationStatus::kLargeReprojectionError: return "large reprojection error";
-    case TriangulationStatus::kSmallAngle: return "small triangulation angle";
+    case TriangulationStatus::kOk:
+      return "ok";
+    case TriangulationStatus::kTooFewViews:
+      return "too few views";
+    case TriangulationStatus::kDegenerate:
+      return "degenerate";
+    case TriangulationStatus::kBehindCamera:
+      return "behind a camera";
+    case TriangulationStatus::kLargeReprojectionError:
+      return "large reprojection error";
+    case TriangulationStatus::kSmallAngle:
+      return "small triangulation angle";
   }
   return "unknown";
 }
@@ -124,10 +129,12 @@ bool RelativePoseOptions::Check(std::string* why) const {
   if (min_num_points < 5) return fail("relative_pose.min_num_points must be >= 5");
   if (min_num_inliers < 5) return fail("relative_pose.min_num_inliers must be >= 5");
   if (!(ransac_threshold_px > 0.0)) return fail("relative_pose.ransac_threshold_px must be > 0");
-  if (!(ransac_confidence > 0.0 && ransac_confidence < 1.0)) return fail("relative_pose.ransac_confidence must be in (0, 1)");
+  if (!(ransac_confidence > 0.0 && ransac_confidence < 1.0))
+    return fail("relative_pose.ransac_confidence must be in (0, 1)");
   if (ransac_max_iterations < 1) return fail("relative_pose.ransac_max_iterations must be >= 1");
   if (!(min_median_parallax_deg >= 0.0)) return fail("relative_pose.min_median_parallax_deg must be >= 0");
-  if (!(collinearity_tolerance >= 0.0 && collinearity_tolerance < 1.0)) return fail("relative_pose.collinearity_tolerance must be in [0, 1)");
+  if (!(collinearity_tolerance >= 0.0 && collinearity_tolerance < 1.0))
+    return fail("relative_pose.collinearity_tolerance must be in [0, 1)");
   if (!(huber_loss_px > 0.0)) return fail("relative_pose.huber_loss_px must be > 0");
   if (max_refinement_iterations < 0) return fail("relative_pose.max_refinement_iterations must be >= 0");
   return triangulation.Check(why);
@@ -135,12 +142,18 @@ bool RelativePoseOptions::Check(std::string* why) const {
 
 const char* ToString(RelativePoseStatus status) {
   switch (status) {
-    case RelativePoseStatus::kOk: return "ok";
-    case RelativePoseStatus::kTooFewPoints: return "too few points";
-    case RelativePoseStatus::kCollinearPoints: return "collinear points";
-    case RelativePoseStatus::kNoModel: return "no essential matrix";
-    case RelativePoseStatus::kTooFewInliers: return "too few inliers";
-    case RelativePoseStatus::kNoParallax: return "no parallax";
+    case RelativePoseStatus::kOk:
+      return "ok";
+    case RelativePoseStatus::kTooFewPoints:
+      return "too few points";
+    case RelativePoseStatus::kCollinearPoints:
+      return "collinear points";
+    case RelativePoseStatus::kNoModel:
+      return "no essential matrix";
+    case RelativePoseStatus::kTooFewInliers:
+      return "too few inliers";
+    case RelativePoseStatus::kNoParallax:
+      return "no parallax";
   }
   return "unknown";
 }
@@ -295,8 +308,8 @@ RelativePoseResult EstimateRelativePose(const std::vector<Eigen::Vector2d>& pixe
     result.refined = true;
     result.b_from_a = poses[1];
     result.inlier_mask.assign(n, true);
-    angles = TriangulateInliers(pixels_a, pixels_b, camera, result.b_from_a, options.triangulation,
-                                &result.inlier_mask, &result.points_in_a);
+    angles = TriangulateInliers(pixels_a, pixels_b, camera, result.b_from_a, options.triangulation, &result.inlier_mask,
+                                &result.points_in_a);
   }
   result.num_inliers = static_cast<int>(angles.size());
   double squared = 0.0;

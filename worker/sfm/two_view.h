@@ -15,11 +15,10 @@
 // infinity).
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "common/geometry/camera.h"
 #include "common/geometry/rigid3.h"
@@ -71,9 +70,9 @@ Eigen::Vector2d ProjectIdeal(const PinholeCamera& camera, const Eigen::Vector3d&
 // Relative pose of two views.
 
 struct RelativePoseOptions {
-  int min_num_points = 15;            // correspondences needed to try at all
-  int min_num_inliers = 15;           // inliers (RANSAC + cheirality + gates) needed for success
-  double ransac_threshold_px = 2.0;   // five-point RANSAC threshold (OpenCV's epipolar distance), px
+  int min_num_points = 15;           // correspondences needed to try at all
+  int min_num_inliers = 15;          // inliers (RANSAC + cheirality + gates) needed for success
+  double ransac_threshold_px = 2.0;  // five-point RANSAC threshold (OpenCV's epipolar distance), px
   double ransac_confidence = 0.999;
   int ransac_max_iterations = 2000;
   // Median parallax of the essential matrix's inliers (degrees) below which the pair is reported
@@ -110,12 +109,12 @@ struct RelativePoseResult {
   bool success = false;
   Rigid3d b_from_a = Rigid3d::Identity();  // |translation| = 1
   int num_points = 0;
-  int num_ransac_inliers = 0;              // of the essential matrix
-  int num_inliers = 0;                     // after cheirality + triangulation gates (+ refinement)
-  std::vector<bool> inlier_mask;           // per correspondence
+  int num_ransac_inliers = 0;                // of the essential matrix
+  int num_inliers = 0;                       // after cheirality + triangulation gates (+ refinement)
+  std::vector<bool> inlier_mask;             // per correspondence
   std::vector<Eigen::Vector3d> points_in_a;  // per correspondence; meaningful where inlier_mask
-  double median_parallax_deg = 0.0;        // rotation-compensated, of the RANSAC inliers
-  double rmse_px = 0.0;                    // reprojection RMSE of the inliers, both views
+  double median_parallax_deg = 0.0;          // rotation-compensated, of the RANSAC inliers
+  double rmse_px = 0.0;                      // reprojection RMSE of the inliers, both views
   bool refined = false;
 
   std::string BriefReport() const;

@@ -1,9 +1,9 @@
 #include "worker/sfm/two_view.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "worker/sfm/sfm_test_scene.h"
 
@@ -141,7 +141,8 @@ TEST(TriangulationTest, AccuracyMatchesTheNoiseLevel) {
   gates.max_reprojection_error_px = 10.0;
   for (const Eigen::Vector3d& point : RandomPoints(2000, {0.15, 0, 3}, {0.8, 0.6, 0.5}, 10)) {
     std::vector<Eigen::Vector2d> pixels;
-    for (const Rigid3d& c : camera_from_world) pixels.push_back(ProjectIdeal(camera, c * point) + Eigen::Vector2d(gauss(rng), gauss(rng)));
+    for (const Rigid3d& c : camera_from_world)
+      pixels.push_back(ProjectIdeal(camera, c * point) + Eigen::Vector2d(gauss(rng), gauss(rng)));
     const TriangulationResult result = TriangulateMultiView(camera_from_world, pixels, camera, gates);
     ASSERT_TRUE(result.ok()) << ToString(result.status);
     const double predicted = point.z() * point.z() / (camera.fx * baseline) * std::sqrt(2.0) * sigma;
@@ -167,15 +168,16 @@ TEST(TriangulationTest, GatesReportBadPoints) {
   Rigid3d shifted = Rigid3d::Identity();
   shifted.translation() = Eigen::Vector3d(-0.5, 0, 0);
   // A point behind both cameras: rays that diverge in front.
-  const TriangulationResult behind = TriangulateMultiView({Rigid3d::Identity(), shifted}, {{300, 240}, {340, 240}}, camera, {});
+  const TriangulationResult behind =
+      TriangulateMultiView({Rigid3d::Identity(), shifted}, {{300, 240}, {340, 240}}, camera, {});
   EXPECT_EQ(behind.status, TriangulationStatus::kBehindCamera);
   // Far point from a short baseline: angle below 1 degree.
   Rigid3d short_baseline = Rigid3d::Identity();
   short_baseline.translation() = Eigen::Vector3d(-0.01, 0, 0);
   const Eigen::Vector3d far(0, 0, 10);
-  const TriangulationResult small = TriangulateMultiView(
-      {Rigid3d::Identity(), short_baseline},
-      {ProjectIdeal(camera, far), ProjectIdeal(camera, short_baseline * far)}, camera, {});
+  const TriangulationResult small =
+      TriangulateMultiView({Rigid3d::Identity(), short_baseline},
+                           {ProjectIdeal(camera, far), ProjectIdeal(camera, short_baseline * far)}, camera, {});
   EXPECT_EQ(small.status, TriangulationStatus::kSmallAngle);
 }
 
