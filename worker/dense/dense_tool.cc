@@ -225,6 +225,10 @@ int main(int argc, char** argv) {
   double max_cost_ratio = defaults.max_cost_ratio, disparity_sigma_px = defaults.sweep.disparity_sigma_px;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
+  bool trajectory_at_depth = false;
+  app.add_flag("--trajectory-at-depth", trajectory_at_depth,
+               "the --trajectory is the pipeline's trajectory.txt: the depth camera at each frame's depth "
+               "instant, stamped with the frame's colour timestamp (re-stamped here with the depth timestamps)");
   app.add_option("--depth-cut", depth_cut, "ignore sensor depth beyond this (metres; 0 = no cut)");
   app.add_option("--keyframe-every", keyframe_every, "every N-th frame is a key frame");
   app.add_option("--max-frames", max_frames, "use at most this many frames (0 = all)");
@@ -269,6 +273,24 @@ int main(int argc, char** argv) {
     absl::StatusOr<std::vector<rgbd::StampedPose>> read = rgbd::ReadTumTrajectory(trajectory_path);
     if (!read.ok()) return Fail(std::string(read.status().message()));
     poses = *read;
+    if (trajectory_at_depth) {
+      // Each pose belongs to the record with its colour timestamp; it was taken at that record's
+      // depth timestamp, by the depth camera.
+      const rgbd::Rigid3d depth_from_color = dataset->calibration().color_from_depth.inverse();
+      std::vector<rgbd::StampedPose> restamped;
+      for (const rgbd::StampedPose& pose : poses) {
+        for (const rgbd::FrameRecord& r : dataset->records()) {
+          if (std::abs(r.color_timestamp - pose.timestamp) < 1e-4) {
+            restamped.push_back({r.depth_timestamp, pose.world_from_camera * depth_from_color});
+            break;
+          }
+        }
+      }
+      std::sort(restamped.begin(), restamped.end(),
+                [](const rgbd::StampedPose& a, const rgbd::StampedPose& b) { return a.timestamp < b.timestamp; });
+      if (restamped.size() != poses.size()) return Fail("--trajectory-at-depth: a pose matches no colour timestamp");
+      poses = std::move(restamped);
+    }
   }
   if (poses.empty())
     return Fail(

@@ -23,32 +23,45 @@ void CameraTwist(const std::vector<StampedPose>& poses, int i, Eigen::Vector3d* 
   *velocity = i_from_a * motion.translation() / dt;
 }
 
-std::vector<Eigen::Vector3d> AngularVelocities(const std::vector<StampedPose>& poses) {
-  std::vector<Eigen::Vector3d> angular_velocity(poses.size());
-  Eigen::Vector3d velocity;
-  for (size_t i = 0; i < poses.size(); ++i) CameraTwist(poses, static_cast<int>(i), &angular_velocity[i], &velocity);
-  return angular_velocity;
+CameraTwists TwistsOf(const std::vector<StampedPose>& poses) {
+  CameraTwists twists;
+  twists.angular_velocity.resize(poses.size());
+  twists.velocity.resize(poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    CameraTwist(poses, static_cast<int>(i), &twists.angular_velocity[i], &twists.velocity[i]);
+  }
+  return twists;
 }
 
 Eigen::Vector2d UnrollPixel(const Eigen::Vector2d& pixel, const PinholeCamera& camera, double readout_s,
-                            const Eigen::Vector3d& angular_velocity) {
+                            const Eigen::Vector3d& angular_velocity, const Eigen::Vector3d& velocity, double depth_m) {
   const double s = (pixel.y() - camera.cy) / std::max(camera.height, 1) * readout_s;
+  if (s == 0.0) return pixel;
   const Eigen::Vector3d turn = s * angular_velocity;
   const double angle = turn.norm();
-  if (!(angle > 0.0)) return pixel;
+  const bool translates = depth_m > 0.0 && velocity.squaredNorm() > 0.0;
+  if (!(angle > 0.0) && !translates) return pixel;
   const Eigen::Vector3d ray_row((pixel.x() - camera.cx) / camera.fx, (pixel.y() - camera.cy) / camera.fy, 1.0);
-  const Eigen::Vector3d ray = Eigen::AngleAxisd(angle, turn / angle) * ray_row;
-  if (!(ray.z() > 1e-9)) return pixel;  // cannot happen for the sub-degree turns of a readout
-  return {camera.fx * ray.x() / ray.z() + camera.cx, camera.fy * ray.y() / ray.z() + camera.cy};
+  Eigen::Vector3d p = angle > 0.0 ? Eigen::Vector3d(Eigen::AngleAxisd(angle, turn / angle) * ray_row) : ray_row;
+  if (translates && p.z() > 1e-9) p = p * (depth_m / p.z()) + s * velocity;
+  if (!(p.z() > 1e-9)) return pixel;  // cannot happen for the sub-degree turns of a readout
+  return {camera.fx * p.x() / p.z() + camera.cx, camera.fy * p.y() / p.z() + camera.cy};
 }
 
-void UnrollTracks(const PinholeCamera& camera, double readout_s, const std::vector<Eigen::Vector3d>& angular_velocity,
-                  std::vector<Track>* tracks) {
+void UnrollTracks(const PinholeCamera& camera, double readout_s, const CameraTwists& twists,
+                  const std::vector<Rigid3d>& world_from_camera, std::vector<Track>* tracks) {
   if (!(readout_s > 0.0)) return;
+  const int num_frames = static_cast<int>(std::min(twists.angular_velocity.size(), twists.velocity.size()));
   for (Track& track : *tracks) {
     for (TrackObservation& o : track.observations) {
-      if (o.frame < 0 || o.frame >= static_cast<int>(angular_velocity.size())) continue;
-      o.pixel = UnrollPixel(o.pixel, camera, readout_s, angular_velocity[o.frame]);
+      if (o.frame < 0 || o.frame >= num_frames) continue;
+      double depth = 0.0;
+      const bool has_pose = o.frame < static_cast<int>(world_from_camera.size());
+      if (has_pose && (o.has_point || track.has_point)) {
+        depth = (world_from_camera[o.frame].inverse() * (o.has_point ? o.point_in_world : track.point_in_world)).z();
+      }
+      o.pixel =
+          UnrollPixel(o.pixel, camera, readout_s, twists.angular_velocity[o.frame], twists.velocity[o.frame], depth);
     }
   }
 }

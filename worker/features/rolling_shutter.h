@@ -9,13 +9,16 @@
 // bundle adjustment is a global-shutter model, so its key-frame observations are "unrolled" to the
 // frame's timestamp first:
 //
-//   the ray seen at row v,  x_row = K^-1 (u, v, 1),  was taken by the camera rotated by Exp(s omega)
-//   from the camera at the timestamp (R(t + s) = R(t) Exp(s omega), omega in the camera's own axes),
-//   so in that camera it is  x_t = Exp(s omega) x_row,  and the unrolled pixel is  pi(x_t).
+//   the ray seen at row v,  x_row = K^-1 (u, v, 1),  was taken by the camera moved by Exp(s xi)
+//   from the camera at the timestamp (R(t + s) = R(t) Exp(s omega), c(t + s) = c(t) + s R(t) vel,
+//   omega and vel in the camera's own axes), so the point is  p = R(s omega) lambda x_row + s vel
+//   in the camera at the timestamp, and the unrolled pixel is  pi(p).
 //
-// Only the rotation is undone: the translation during s needs the point's depth, and at fr1/rpy's
-// 8 cm/s it moves a 1 m point by ~0.5 px across the whole readout, a tenth of the rotation's share.
-// With omega = 0 or readout = 0 the pixels are unchanged.
+// The rotation needs no depth: it is undone for every observation. The translation does (lambda):
+// it is undone where the observation has a depth point or its track a point, with that point's
+// depth; at fr1/rpy's 8 cm/s (median) it moves a 1 m point by up to ~0.5 px at the top and bottom
+// rows, a tenth of the rotation's share but a percent of a 4 deg ray's parallax.
+// With a zero twist or a zero readout the pixels are unchanged.
 #pragma once
 
 #include <Eigen/Core>
@@ -33,19 +36,29 @@ namespace rgbd {
 void CameraTwist(const std::vector<StampedPose>& poses, int i, Eigen::Vector3d* angular_velocity,
                  Eigen::Vector3d* velocity);
 
-// The angular velocity of every pose's camera (CameraTwist).
-std::vector<Eigen::Vector3d> AngularVelocities(const std::vector<StampedPose>& poses);
+// The twist of every pose's camera (CameraTwist): angular velocities and velocities, parallel to
+// `poses`.
+struct CameraTwists {
+  std::vector<Eigen::Vector3d> angular_velocity;  // rad/s, camera axes
+  std::vector<Eigen::Vector3d> velocity;          // m/s, camera axes
+};
+CameraTwists TwistsOf(const std::vector<StampedPose>& poses);
 
 // The pixel `pixel` (undistorted, ideal camera `camera`) observed by a rolling shutter of readout
-// `readout_s` while the camera turned at `angular_velocity` (rad/s, camera axes), moved to where a
-// global shutter at the frame's timestamp would have seen it.
+// `readout_s` while the camera turned at `angular_velocity` (rad/s) and moved at `velocity` (m/s,
+// both in camera axes), moved to where a global shutter at the frame's timestamp would have seen
+// it. `depth_m` is the point's depth in that camera; <= 0 (unknown) undoes the rotation only.
 Eigen::Vector2d UnrollPixel(const Eigen::Vector2d& pixel, const PinholeCamera& camera, double readout_s,
-                            const Eigen::Vector3d& angular_velocity);
+                            const Eigen::Vector3d& angular_velocity,
+                            const Eigen::Vector3d& velocity = Eigen::Vector3d::Zero(), double depth_m = 0.0);
 
-// UnrollPixel on every observation of `tracks`, with angular_velocity[observation.frame] (frames
-// without an entry are left as they are). Depth points and track points are not touched: they come
-// from the depth images, a global-shutter sensor here.
-void UnrollTracks(const PinholeCamera& camera, double readout_s, const std::vector<Eigen::Vector3d>& angular_velocity,
-                  std::vector<Track>* tracks);
+// UnrollPixel on every observation of `tracks` with frame f's twists.angular_velocity[f] and
+// velocity[f] (frames without an entry are left as they are). The depth for the translation: the
+// observation's depth point, else its track's point, seen from world_from_camera[f] (the camera
+// at the frame's timestamp; frames without a pose, or points without either, are unrolled for
+// the rotation only). Depth points and track points are not touched: they come from the depth
+// images, a global-shutter sensor here.
+void UnrollTracks(const PinholeCamera& camera, double readout_s, const CameraTwists& twists,
+                  const std::vector<Rigid3d>& world_from_camera, std::vector<Track>* tracks);
 
 }  // namespace rgbd

@@ -24,19 +24,24 @@ Eigen::Vector2d Project(const PinholeCamera& camera, const Eigen::Vector3d& p) {
 }
 
 // Where a rolling shutter sees the camera-frame point p (camera at the frame's timestamp turning at
-// omega, readout `readout` s): the row is read at s(v), when the camera has turned by Exp(s omega),
-// so the pixel solves u = pi(Exp(s(v) omega)^-1 p); fixed-point iteration on v.
+// omega and moving at velocity, readout `readout` s): the row is read at s(v), when the camera has
+// moved by Exp(s xi), so the pixel solves u = pi(Exp(s(v) omega)^-1 (p - s(v) velocity)) (the joint
+// refinement's ColorReprojectionError); fixed-point iteration on v.
 Eigen::Vector2d RollingShutterPixel(const PinholeCamera& camera, const Eigen::Vector3d& p, const Eigen::Vector3d& omega,
-                                    double readout) {
+                                    double readout, const Eigen::Vector3d& velocity = Eigen::Vector3d::Zero()) {
   Eigen::Vector2d u = Project(camera, p);
   for (int i = 0; i < 50; ++i) {
     const double s = (u.y() - camera.cy) / camera.height * readout;
     const Eigen::Vector3d turn = s * omega;
     const Eigen::Matrix3d r = turn.norm() > 0 ? Eigen::AngleAxisd(turn.norm(), turn.normalized()).toRotationMatrix()
                                               : Eigen::Matrix3d::Identity();
-    u = Project(camera, r.transpose() * p);
+    u = Project(camera, r.transpose() * (p - s * velocity));
   }
   return u;
+}
+
+CameraTwists Twists(const std::vector<Eigen::Vector3d>& omega, const Eigen::Vector3d& velocity) {
+  return {omega, std::vector<Eigen::Vector3d>(omega.size(), velocity)};
 }
 
 // The midpoint of the closest approach of two rays (centre, direction), world frame.
@@ -74,6 +79,25 @@ TEST(RollingShutterTest, UnrollingUndoesARotatingReadoutExactly) {
   EXPECT_LT((UnrollPixel(middle, camera, readout, omega) - middle).norm(), 1e-12);
 }
 
+TEST(RollingShutterTest, TheTranslationIsUndoneWithTheDepth) {
+  // Turning and moving at about fr1/rpy's p90 (0.13 m/s), a point at 0.8 m low in the image.
+  const PinholeCamera camera = Camera();
+  const Eigen::Vector3d omega(0.6, -0.7, 0.3), velocity(0.09, -0.05, 0.08);
+  const double readout = 0.022;
+  const Eigen::Vector3d p(0.3, 0.4, 0.8);
+  const Eigen::Vector2d global = Project(camera, p);
+  const Eigen::Vector2d rolling = RollingShutterPixel(camera, p, omega, readout, velocity);
+  const double rotation_only = (UnrollPixel(rolling, camera, readout, omega) - global).norm();
+  const double with_depth = (UnrollPixel(rolling, camera, readout, omega, velocity, p.z()) - global).norm();
+  EXPECT_GT(rotation_only, 0.3);  // what the rotation-only unrolling leaves here, pixels
+  // The ray's scale comes from the depth at the timestamp, not the row's instant: second order.
+  EXPECT_LT(with_depth, 0.02);
+  // Translation only: also undone.
+  const Eigen::Vector2d moved = RollingShutterPixel(camera, p, Eigen::Vector3d::Zero(), readout, velocity);
+  EXPECT_GT((moved - global).norm(), 0.3);
+  EXPECT_LT((UnrollPixel(moved, camera, readout, Eigen::Vector3d::Zero(), velocity, p.z()) - global).norm(), 0.02);
+}
+
 TEST(RollingShutterTest, CameraTwistRecoversAConstantTwist) {
   // world_from_camera(t) = world_from_camera(0) * Exp(t xi): constant twist in the camera's axes.
   const Eigen::Vector3d omega(0.5, -0.2, 0.9), velocity(0.08, 0.01, -0.03);
@@ -94,9 +118,11 @@ TEST(RollingShutterTest, CameraTwistRecoversAConstantTwist) {
     // Central differences of the chord: exact for the rotation, second order for the velocity.
     EXPECT_LT((v - velocity).norm(), 2e-3) << i;
   }
-  const std::vector<Eigen::Vector3d> all = AngularVelocities(poses);
-  ASSERT_EQ(all.size(), 5u);
-  EXPECT_LT((all[2] - omega).norm(), 1e-9);
+  const CameraTwists all = TwistsOf(poses);
+  ASSERT_EQ(all.angular_velocity.size(), 5u);
+  ASSERT_EQ(all.velocity.size(), 5u);
+  EXPECT_LT((all.angular_velocity[2] - omega).norm(), 1e-9);
+  EXPECT_LT((all.velocity[2] - velocity).norm(), 2e-3);
   // Degenerate inputs give zero, not NaN.
   Eigen::Vector3d w, v;
   CameraTwist({poses[0]}, 0, &w, &v);
@@ -137,17 +163,17 @@ TEST(RollingShutterTest, UnrolledTracksTriangulateWhereTheRollingOnesDoNot) {
   };
   const double rolling_error = (triangulate(tracks[0]) - point).norm();
   std::vector<Track> unrolled = tracks;
-  UnrollTracks(camera, readout, omega, &unrolled);
+  UnrollTracks(camera, readout, Twists(omega, Eigen::Vector3d::Zero()), {}, &unrolled);
   const double unrolled_error = (triangulate(unrolled[0]) - point).norm();
   EXPECT_GT(rolling_error, 0.1);
   EXPECT_LT(unrolled_error, 1e-6);
   // A frame without an angular velocity, or no readout: left as is.
   std::vector<Track> partial = tracks;
-  UnrollTracks(camera, readout, {omega[0]}, &partial);
+  UnrollTracks(camera, readout, Twists({omega[0]}, Eigen::Vector3d::Zero()), {}, &partial);
   EXPECT_EQ(partial[0].observations[1].pixel, tracks[0].observations[1].pixel);
   EXPECT_NE(partial[0].observations[0].pixel, tracks[0].observations[0].pixel);
   std::vector<Track> untouched = tracks;
-  UnrollTracks(camera, 0.0, omega, &untouched);
+  UnrollTracks(camera, 0.0, Twists(omega, Eigen::Vector3d::Zero()), {}, &untouched);
   EXPECT_EQ(untouched[0].observations[0].pixel, tracks[0].observations[0].pixel);
 }
 

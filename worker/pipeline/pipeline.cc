@@ -561,14 +561,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   MeshingOptions meshing_options;
   meshing_options.threads = options.threads;
   const Rigid3d depth_from_color = calibration.color_from_depth.inverse();
-  // The colour camera's angular velocity at every frame (rad/s, its own axes) along the current
+  // The colour camera's twist at every frame (per second, its own axes) along the current
   // trajectory, for the rolling-shutter corrections of the SfM and the dense stage.
-  auto color_angular_velocity = [&]() {
+  auto color_twists = [&]() {
     std::vector<StampedPose> color(trajectory.size());
     for (size_t k = 0; k < trajectory.size(); ++k) {
       color[k] = {trajectory[k].timestamp, trajectory[k].world_from_camera * depth_from_color};
     }
-    return AngularVelocities(color);
+    return TwistsOf(color);
   };
   // The RGB side (§3.3) and the sliding-window refinement (§3.4.2, local) run behind the tracker on
   // their own threads, reading each tracked frame a second time (streaming_rgb.h).
@@ -830,7 +830,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     std::optional<RgbFrontEndResult> unrolled;
     if (sfm_readout_s > 0.0) {
       unrolled = sfm_tracks;
-      UnrollTracks(unrolled->camera, sfm_readout_s, color_angular_velocity(), &unrolled->tracks);
+      UnrollTracks(unrolled->camera, sfm_readout_s, color_twists(), unrolled->world_from_camera, &unrolled->tracks);
     }
     ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
                      RunSfmAndRegister(unrolled ? *unrolled : sfm_tracks, world_from_color));
@@ -928,11 +928,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     // otherwise the depth odometry's poses of the key frames (report.json says which).
     const bool use_registered = !registered_color_poses.empty() && checkpoint_rmse <= options.dense_max_checkpoint_rmse;
     std::vector<KeyFrameView> views;
-    const std::vector<Eigen::Vector3d> angular_velocity = color_angular_velocity();
+    const std::vector<Eigen::Vector3d> angular_velocity = color_twists().angular_velocity;
     for (const size_t k : keyframes) {
       // The colour camera where the depth image was taken, and where the colour image was.
       const Rigid3d color_at_depth_time = trajectory[k].world_from_camera * depth_from_color;
-      Rigid3d world_from_color = k < color_at_color_time.size() ? color_at_color_time[k] : color_at_depth_time;
+      const Rigid3d color_at_capture = k < color_at_color_time.size() ? color_at_color_time[k] : color_at_depth_time;
+      Rigid3d world_from_color = color_at_capture;
       if (use_registered) {
         const auto registered = registered_color_poses.find(k);
         if (registered == registered_color_poses.end()) continue;  // not in the RGB model
@@ -941,8 +942,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
       ASSIGN_OR_RETURN(RgbdFrame frame, source.LoadFrame(k));
       views.push_back({trajectory[k].timestamp, std::move(frame.color), std::move(frame.depth), world_from_color});
       // The sensor's motion from the depth capture to the colour capture (identity without re-timed
-      // poses), so that the depth image is read where it was taken.
-      views.back().color_from_depth_motion = Orthonormalized(world_from_color.inverse() * color_at_depth_time);
+      // poses; from the trajectory, whichever pose the view uses), so that the depth image is read
+      // where it was taken.
+      views.back().color_from_depth_motion = Orthonormalized(color_at_capture.inverse() * color_at_depth_time);
       // The colour camera's angular velocity in its own frame, for the dense stage's
       // rolling-shutter correction.
       views.back().angular_velocity = angular_velocity[k];

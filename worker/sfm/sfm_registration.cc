@@ -405,8 +405,8 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   // against Algorithms 2-3 on the other folds.
   if (options.cross_validation_folds >= 2 && chosen.tracks != nullptr) {
     const std::vector<Track>& chosen_tracks = *chosen.tracks;
-    std::vector<Eigen::Vector3d> pooled_sfm, pooled_depth;
-    std::vector<Sim3d> pooled_similarity;
+    // Each fold's check points mapped by its own registration, then evaluated together.
+    std::vector<Eigen::Vector3d> mapped, depth;
     for (int fold = 0; fold < options.cross_validation_folds; ++fold) {
       ControlPointOptions fold_options = options.control_points;
       fold_options.num_folds = options.cross_validation_folds;
@@ -419,16 +419,12 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
       if (!registration.ok() || !registration->success) continue;
       ++result.cross_validation_folds_registered;
       for (size_t k = 0; k < points.check_sfm.size(); ++k) {
-        // Each fold's points mapped by its own registration, then evaluated together.
-        pooled_sfm.push_back(points.check_sfm[k]);
-        pooled_depth.push_back(points.check_depth[k]);
-        pooled_similarity.push_back(registration->depthworld_from_sfm);
+        mapped.push_back(registration->depthworld_from_sfm * points.check_sfm[k]);
+        depth.push_back(points.check_depth[k]);
       }
     }
-    if (!pooled_sfm.empty()) {
-      std::vector<Eigen::Vector3d> mapped(pooled_sfm.size());
-      for (size_t k = 0; k < pooled_sfm.size(); ++k) mapped[k] = pooled_similarity[k] * pooled_sfm[k];
-      absl::StatusOr<CheckPointReport> pooled = EvaluateCheckPoints(Sim3d(), mapped, pooled_depth);
+    if (!mapped.empty()) {
+      absl::StatusOr<CheckPointReport> pooled = EvaluateCheckPoints(Sim3d(), mapped, depth);
       if (pooled.ok()) result.cross_validated_check_points = *pooled;
     }
   }

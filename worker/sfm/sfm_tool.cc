@@ -325,6 +325,7 @@ int main(int argc, char** argv) {
   bool splits = true;  // the check points under 5 other control / check splits
   bool poses_are_depth = false;
   double readout_s = 0.0;
+  bool readout_translation = true;
   std::string save_front_end, load_front_end, dump_points;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
@@ -382,6 +383,8 @@ int main(int argc, char** argv) {
       options.seeded_fallback = false;
     else if (arg == "--readout")
       readout_s = std::stod(next());
+    else if (arg == "--readout-rotation-only")  // unroll the rotation only (no depth for the translation)
+      readout_translation = false;
     else if (arg == "--seeded-all-frames")
       options.seeded_all_frames = true;
     else if (arg == "--seeded-min-angle")
@@ -462,7 +465,10 @@ int main(int argc, char** argv) {
       color[i] = {dataset->records()[frame_of[i]].color_timestamp,
                   retimed ? front_end->world_from_camera[i] : world_from_camera[i]};
     }
-    rgbd::UnrollTracks(front_end->camera, readout_s, rgbd::AngularVelocities(color), &front_end->tracks);
+    std::vector<rgbd::Rigid3d> color_poses(color.size());
+    for (size_t i = 0; i < color.size() && readout_translation; ++i) color_poses[i] = color[i].world_from_camera;
+    if (!readout_translation) color_poses.clear();
+    rgbd::UnrollTracks(front_end->camera, readout_s, rgbd::TwistsOf(color), color_poses, &front_end->tracks);
   }
   absl::StatusOr<rgbd::SfmRegistrationResult> result = rgbd::RunSfmAndRegister(*front_end, world_from_camera, options);
   if (!result.ok()) return Fail(std::string(result.status().message()));
