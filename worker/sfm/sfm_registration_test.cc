@@ -265,6 +265,7 @@ TEST(SfmRegistrationTest, CentrePriorLetsTheImagesFixTheRotations) {
   };
   SfmRegistrationOptions options;
   options.path_choice = SfmPathChoice::kSeededOnly;
+  options.cross_validation_folds = 0;  // not what this test is about (CrossValidationFolds... is); ~3x faster
   ASSERT_GT(options.seeded_centre_prior_m, 0.0);
   const absl::StatusOr<SfmRegistrationResult> refined = RunSfmAndRegister(front_end, initial, options);
   ASSERT_TRUE(refined.ok()) << refined.status();
@@ -360,6 +361,7 @@ TEST(SfmRegistrationTest, AllFramesJoinTheKeyFrameModel) {
   }
   SfmRegistrationOptions options;
   options.path_choice = SfmPathChoice::kSeededOnly;
+  options.cross_validation_folds = 0;  // as above
   const absl::StatusOr<SfmRegistrationResult> key_only = RunSfmAndRegister(front_end, initial, options);
   options.seeded_all_frames = true;
   const absl::StatusOr<SfmRegistrationResult> all = RunSfmAndRegister(front_end, initial, options);
