@@ -2,7 +2,7 @@
 //
 //   sfm_tool DATASET [--poses TUM_FILE | --poses-depth TUM_FILE] [--min-share S] [--no-seeded]
 //            [--seeded-min-angle DEG] [--max-frames N] [--min-overlap R] [--uv PX] [--xyz M]
-//            [--control track-mean|best-frame] [--readout S] [--out DIR]
+//            [--control track-mean|best-frame] [--readout S [--readout-rotation-only]] [--out DIR]
 //
 // --readout S unrolls the observations to each frame's colour timestamp (rolling shutter of
 // readout S seconds, worker/features/rolling_shutter.h), as the pipeline does with the joint
@@ -465,9 +465,10 @@ int main(int argc, char** argv) {
       color[i] = {dataset->records()[frame_of[i]].color_timestamp,
                   retimed ? front_end->world_from_camera[i] : world_from_camera[i]};
     }
-    std::vector<rgbd::Rigid3d> color_poses(color.size());
-    for (size_t i = 0; i < color.size() && readout_translation; ++i) color_poses[i] = color[i].world_from_camera;
-    if (!readout_translation) color_poses.clear();
+    std::vector<rgbd::Rigid3d> color_poses;  // empty: the rotation only (no depth for the translation)
+    if (readout_translation) {
+      for (const rgbd::StampedPose& pose : color) color_poses.push_back(pose.world_from_camera);
+    }
     rgbd::UnrollTracks(front_end->camera, readout_s, rgbd::TwistsOf(color), color_poses, &front_end->tracks);
   }
   absl::StatusOr<rgbd::SfmRegistrationResult> result = rgbd::RunSfmAndRegister(*front_end, world_from_camera, options);
