@@ -1,14 +1,16 @@
 #include "server/api/worker_pool.h"
 
 #include <signal.h>
+#include <spdlog/spdlog.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <filesystem>
-
-#include <spdlog/spdlog.h>
+#include <string>
+#include <string_view>
+#include <vector>
 
 namespace rgbd::server {
 
@@ -16,8 +18,7 @@ WorkerPool::WorkerPool(std::string binary, std::string server_address, std::stri
     : binary_(std::move(binary)), address_(std::move(server_address)), token_(std::move(token)) {
   if (count <= 0) return;
   if (::access(binary_.c_str(), X_OK) != 0) {
-    spdlog::warn("worker binary {} not found or not executable: running without local workers",
-                 binary_);
+    spdlog::warn("worker binary {} not found or not executable: running without local workers", binary_);
     return;
   }
   pids_.assign(count, -1);
@@ -28,7 +29,17 @@ WorkerPool::WorkerPool(std::string binary, std::string server_address, std::stri
 WorkerPool::~WorkerPool() { Stop(); }
 
 pid_t WorkerPool::Spawn(int slot) {
-  std::string worker_id = "local-" + std::to_string(::getpid()) + "-" + std::to_string(slot);
+  // The child's environment is built before the fork: the server runs many threads, and after
+  // fork() only async-signal-safe calls are safe in the child (setenv() allocates; a malloc()
+  // lock held by another thread at the fork would deadlock the child before its exec).
+  const std::string id_entry = "RGBD_WORKER_ID=local-" + std::to_string(::getpid()) + "-" + std::to_string(slot);
+  std::vector<char*> env;
+  for (char** e = environ; *e != nullptr; ++e) {
+    if (std::string_view(*e).starts_with("RGBD_WORKER_ID=")) continue;
+    env.push_back(*e);
+  }
+  env.push_back(const_cast<char*>(id_entry.c_str()));
+  env.push_back(nullptr);
   const pid_t parent = ::getpid();
   pid_t pid = ::fork();
   if (pid == 0) {
@@ -40,9 +51,10 @@ pid_t WorkerPool::Spawn(int slot) {
     sigset_t all;
     sigemptyset(&all);
     ::sigprocmask(SIG_SETMASK, &all, nullptr);
-    ::setenv("RGBD_WORKER_ID", worker_id.c_str(), 1);
-    ::execl(binary_.c_str(), binary_.c_str(), "--server", address_.c_str(), "--token",
-            token_.c_str(), static_cast<char*>(nullptr));
+    char* const argv[] = {const_cast<char*>(binary_.c_str()),  const_cast<char*>("--server"),
+                          const_cast<char*>(address_.c_str()), const_cast<char*>("--token"),
+                          const_cast<char*>(token_.c_str()),   nullptr};
+    ::execve(binary_.c_str(), argv, env.data());
     ::_exit(127);
   }
   if (pid < 0) {
@@ -68,8 +80,7 @@ void WorkerPool::Supervise() {
                                          : "signal " + std::to_string(WTERMSIG(status)));
           pids_[i] = -1;
           failures[i] = std::min(failures[i] + 1, 6);
-          restart_at[i] =
-              std::chrono::steady_clock::now() + std::chrono::milliseconds(250 << failures[i]);
+          restart_at[i] = std::chrono::steady_clock::now() + std::chrono::milliseconds(250 << failures[i]);
         }
       } else if (std::chrono::steady_clock::now() >= restart_at[i]) {
         pids_[i] = Spawn(static_cast<int>(i));

@@ -29,6 +29,7 @@
 #include <thread>
 
 #include "tests/integration/server_test_util.h"
+#include "tests/integration/subprocess.h"
 
 namespace rgbd::server::testing {
 namespace {
@@ -77,32 +78,20 @@ void BM_Load(benchmark::State& state) {
     tokens.push_back(RunCapture(bin + " token create --data " + dir.string() + " --name load-" + std::to_string(c) +
                                 " --role client"));
   }
-  int fds[2];
-  if (::pipe(fds) != 0) return;
-  pid_t pid = ::fork();
-  if (pid == 0) {
-    ::dup2(fds[1], 1);
-    ::close(fds[0]);
-    ::close(fds[1]);
-    const std::string log = dir.string() + "/server.log";
-    FILE* err = std::fopen(log.c_str(), "a");
-    if (err) ::dup2(::fileno(err), 2);
-    ::execl(bin.c_str(), bin.c_str(), "--data", dir.c_str(), "--listen", "127.0.0.1:0", "--http", "", "--workers", "0",
-            static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  ::close(fds[1]);
-  FILE* out = ::fdopen(fds[0], "r");
-  char line[512] = {0};
+  subprocess::Process server;  // fork-safe start: see subprocess.h
   int port = 0;
-  if (std::fgets(line, sizeof(line), out)) std::sscanf(line, "listening grpc=127.0.0.1:%d", &port);
-  std::fclose(out);
+  if (server.Start({bin, "--data", dir.string(), "--listen", "127.0.0.1:0", "--http", "", "--workers", "0"},
+                   dir.string() + "/server.log")) {
+    std::string line;
+    if (server.ReadLine(&line, std::chrono::seconds(60)))
+      std::sscanf(line.c_str(), "listening grpc=127.0.0.1:%d", &port);
+  }
   if (port <= 0) {
-    ::kill(pid, SIGKILL);
-    ::waitpid(pid, nullptr, 0);
+    server.Kill(SIGKILL);
     state.SkipWithError("the server did not start");
     return;
   }
+  const pid_t pid = server.pid();
 
   std::atomic<bool> stop{false};
   std::atomic<int64_t> stored{0}, stored_bytes{0}, sessions{0}, injected{0}, injected_seen{0}, errors{0};
@@ -223,8 +212,8 @@ void BM_Load(benchmark::State& state) {
   state.counters["injected_answered"] = static_cast<double>(injected_seen.load());
   state.counters["errors"] = static_cast<double>(errors.load());
   if (!first_error.empty()) std::fprintf(stderr, "first error: %s\n", first_error.c_str());
-  ::kill(pid, SIGTERM);
-  ::waitpid(pid, nullptr, 0);
+  server.Kill(SIGTERM);
+  server.Wait();
   std::filesystem::remove_all(dir);
 }
 

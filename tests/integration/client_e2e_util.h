@@ -4,6 +4,7 @@
 #pragma once
 
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -19,7 +20,7 @@
 #include <thread>
 #include <vector>
 
-#include <gtest/gtest.h>
+#include "tests/integration/subprocess.h"
 
 namespace rgbd::e2e {
 
@@ -41,81 +42,7 @@ inline std::filesystem::path FreshDir(const std::string& name) {
   return dir;
 }
 
-// A child process with its stdout readable line by line (stderr goes to a log file).
-class Process {
- public:
-  Process() = default;
-  Process(const Process&) = delete;
-  Process& operator=(const Process&) = delete;
-  ~Process() { Kill(SIGKILL); }
-
-  bool Start(const std::vector<std::string>& argv, const std::string& stderr_path = "/dev/null") {
-    int out[2];
-    if (::pipe(out) != 0) return false;
-    pid_ = ::fork();
-    if (pid_ < 0) return false;
-    if (pid_ == 0) {
-      ::dup2(out[1], STDOUT_FILENO);
-      const int err = ::open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      if (err >= 0) ::dup2(err, STDERR_FILENO);
-      ::close(out[0]);
-      ::close(out[1]);
-      std::vector<char*> args;
-      for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-      args.push_back(nullptr);
-      ::execv(args[0], args.data());
-      ::_exit(127);
-    }
-    ::close(out[1]);
-    out_ = ::fdopen(out[0], "r");
-    return true;
-  }
-  // The next stdout line (without newline); false at EOF.
-  bool ReadLine(std::string* line) {
-    if (!out_) return false;
-    char* buffer = nullptr;
-    size_t size = 0;
-    const ssize_t n = ::getline(&buffer, &size, out_);
-    if (n < 0) {
-      std::free(buffer);
-      return false;
-    }
-    line->assign(buffer, static_cast<size_t>(n));
-    std::free(buffer);
-    while (!line->empty() && (line->back() == '\n' || line->back() == '\r')) line->pop_back();
-    return true;
-  }
-  std::string ReadAll() {
-    std::string all, line;
-    while (ReadLine(&line)) all += line + "\n";
-    return all;
-  }
-  void Kill(int signal) {
-    if (pid_ > 0) {
-      ::kill(pid_, signal);
-      if (signal == SIGKILL) Wait();
-    }
-  }
-  // Waits for the exit; returns the exit status (128 + signal when killed).
-  int Wait() {
-    if (pid_ <= 0) return exit_code_;
-    int status = 0;
-    ::waitpid(pid_, &status, 0);
-    pid_ = -1;
-    if (out_) {
-      std::fclose(out_);
-      out_ = nullptr;
-    }
-    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    return exit_code_;
-  }
-  pid_t pid() const { return pid_; }
-
- private:
-  pid_t pid_ = -1;
-  FILE* out_ = nullptr;
-  int exit_code_ = -1;
-};
+using subprocess::Process;
 
 // Runs a command to completion; returns its exit code and stdout.
 struct RunResult {
@@ -142,16 +69,18 @@ class ServerProcess {
   explicit ServerProcess(std::filesystem::path data) : data_(std::move(data)) {}
 
   std::string Token(const std::string& name, const std::string& role) {
-    RunResult r = RunProgram({Bin("rgbd-server"), "token", "create", "--data", data_.string(), "--name", name, "--role", role},
-                      (data_ / "token.log").string());
+    RunResult r =
+        RunProgram({Bin("rgbd-server"), "token", "create", "--data", data_.string(), "--name", name, "--role", role},
+                   (data_ / "token.log").string());
     EXPECT_EQ(r.code, 0) << "token create failed";
     return Trim(r.out);
   }
 
   // Starts the server; `grpc_port` 0 picks a free one. Extra flags, e.g. {"--workers", "0"}.
   bool Start(const std::vector<std::string>& extra, int grpc_port = 0) {
-    std::vector<std::string> argv = {Bin("rgbd-server"), "--data", data_.string(), "--listen",
-                                     "127.0.0.1:" + std::to_string(grpc_port), "--http", "127.0.0.1:0"};
+    std::vector<std::string> argv = {
+        Bin("rgbd-server"), "--data",     data_.string(), "--listen", "127.0.0.1:" + std::to_string(grpc_port),
+        "--http",           "127.0.0.1:0"};
     argv.insert(argv.end(), extra.begin(), extra.end());
     process_ = std::make_unique<Process>();
     if (!process_->Start(argv, (data_ / "server.log").string())) return false;

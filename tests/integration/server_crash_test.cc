@@ -8,7 +8,6 @@
 // left, and SQLite's `PRAGMA integrity_check` is `ok`. Bounded: 8 x 40 frames,
 // 4 kills, a 100 s deadline.
 #include <signal.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -18,6 +17,7 @@
 #include <set>
 
 #include "tests/integration/server_test_util.h"
+#include "tests/integration/subprocess.h"
 
 namespace rgbd::server::testing {
 namespace {
@@ -32,52 +32,38 @@ std::string ServerBinary() { return BinaryDir() + "/bin/rgbd-server"; }
 // destructor.
 class ServerChild {
  public:
-  ~ServerChild() { Kill(); }
   // Starts on `port` (0: a free one); returns the port it listens on, 0 on
-  // failure.
+  // failure (including no `listening` line within 60 s: a start that hangs
+  // fails the test instead of running into ctest's timeout).
   int Start(const std::string& data_dir, int port) {
-    int fds[2];
-    if (::pipe(fds) != 0) return 0;
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      ::dup2(fds[1], 1);
-      ::close(fds[0]);
-      ::close(fds[1]);
-      const std::string log = data_dir + "/../server.log";
-      FILE* err = std::fopen(log.c_str(), "a");
-      if (err) ::dup2(::fileno(err), 2);
-      const std::string bin = ServerBinary();
-      const std::string listen = "127.0.0.1:" + std::to_string(port);
-      ::execl(bin.c_str(), bin.c_str(), "--data", data_dir.c_str(), "--listen", listen.c_str(), "--http", "",
-              "--workers", "0", static_cast<char*>(nullptr));
-      ::_exit(127);
-    }
-    ::close(fds[1]);
-    FILE* out = ::fdopen(fds[0], "r");
-    char line[512] = {0};
+    process_ = std::make_unique<subprocess::Process>();
+    const std::vector<std::string> argv = {
+        ServerBinary(), "--data", data_dir,    "--listen", "127.0.0.1:" + std::to_string(port),
+        "--http",       "",       "--workers", "0"};
+    if (!process_->Start(argv, data_dir + "/../server.log")) return 0;
+    std::string line;
     int bound = 0;
-    if (std::fgets(line, sizeof(line), out)) std::sscanf(line, "listening grpc=127.0.0.1:%d", &bound);
-    std::fclose(out);
+    if (process_->ReadLine(&line, std::chrono::seconds(60))) {
+      std::sscanf(line.c_str(), "listening grpc=127.0.0.1:%d", &bound);
+    }
+    if (bound == 0) Kill();
     return bound;
   }
   void Kill() {
-    if (pid_ <= 0) return;
-    ::kill(pid_, SIGKILL);
-    ::waitpid(pid_, nullptr, 0);
-    pid_ = -1;
+    if (process_) process_->Kill(SIGKILL);
+    process_.reset();
   }
   // SIGTERM (drain) and the exit code.
   int Stop() {
-    if (pid_ <= 0) return -1;
-    ::kill(pid_, SIGTERM);
-    int status = 0;
-    ::waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    if (!process_) return -1;
+    process_->Kill(SIGTERM);
+    const int code = process_->Wait();
+    process_.reset();
+    return code;
   }
 
  private:
-  pid_t pid_ = -1;
+  std::unique_ptr<subprocess::Process> process_;
 };
 
 std::set<int> StoredIndices(v1::Capture::Stub& capture, const std::string& token, const std::string& session,

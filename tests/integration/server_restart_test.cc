@@ -3,51 +3,43 @@
 // resumes with only the missing frames, and the stored sequence is complete and identical.
 // Also: `token create` prints a usable token, SIGTERM drains and exits 0, SQLite stays intact.
 #include <signal.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
+#include <memory>
 #include <set>
 
 #include "tests/integration/server_test_util.h"
+#include "tests/integration/subprocess.h"
 
 namespace rgbd::server::testing {
 namespace {
 
 std::string ServerBinary() { return BinaryDir() + "/bin/rgbd-server"; }
 
+// The rgbd-server binary as a child (fork-safe start, see subprocess.h) and the port it
+// printed.
 struct ServerProcess {
-  pid_t pid = -1;
+  std::unique_ptr<subprocess::Process> process;
   int grpc_port = 0;
 };
 
 ServerProcess Spawn(const std::string& data_dir) {
-  int fds[2];
-  EXPECT_EQ(::pipe(fds), 0);
   ServerProcess p;
-  p.pid = ::fork();
-  if (p.pid == 0) {
-    ::dup2(fds[1], 1);
-    ::close(fds[0]);
-    ::close(fds[1]);
-    std::string bin = ServerBinary();
-    ::execl(bin.c_str(), bin.c_str(), "--data", data_dir.c_str(), "--listen", "127.0.0.1:0",
-            "--http", "127.0.0.1:0", "--workers", "0", static_cast<char*>(nullptr));
-    ::_exit(127);
+  p.process = std::make_unique<subprocess::Process>();
+  EXPECT_TRUE(p.process->Start(
+      {ServerBinary(), "--data", data_dir, "--listen", "127.0.0.1:0", "--http", "127.0.0.1:0", "--workers", "0"}));
+  std::string line;
+  // Bounded: a start that hangs fails here, not at ctest's timeout.
+  if (p.process->ReadLine(&line, std::chrono::seconds(60))) {
+    std::sscanf(line.c_str(), "listening grpc=127.0.0.1:%d", &p.grpc_port);
   }
-  ::close(fds[1]);
-  FILE* out = ::fdopen(fds[0], "r");
-  char line[512] = {0};
-  if (std::fgets(line, sizeof(line), out)) {
-    std::sscanf(line, "listening grpc=127.0.0.1:%d", &p.grpc_port);
-  }
-  std::fclose(out);
   EXPECT_GT(p.grpc_port, 0) << "no listening line: " << line;
   return p;
 }
 
-std::set<int> StoredIndices(v1::Capture::Stub& capture, const std::string& token,
-                            const std::string& session) {
+std::set<int> StoredIndices(v1::Capture::Stub& capture, const std::string& token, const std::string& session) {
   v1::GetSessionRequest get;
   get.set_session_id(session);
   v1::SessionStatus status;
@@ -64,15 +56,14 @@ TEST(ServerRestartTest, KillNineMidUploadKeepsAcknowledgedFramesAndResumes) {
   constexpr int kFrames = 200;
   const auto& tum = TumFrames(kFrames);
   auto dir = FreshDir("restart");
-  std::string client = RunCapture(ServerBinary() + " token create --data " + dir.string() +
-                                  " --name phone --role client");
-  std::string worker = RunCapture(ServerBinary() + " token create --data " + dir.string() +
-                                  " --name w --role worker");
+  std::string client =
+      RunCapture(ServerBinary() + " token create --data " + dir.string() + " --name phone --role client");
+  std::string worker = RunCapture(ServerBinary() + " token create --data " + dir.string() + " --name w --role worker");
   ASSERT_EQ(client.rfind("rgbd_", 0), 0u) << client;
 
   ServerProcess server = Spawn(dir.string());
-  auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(server.grpc_port),
-                                     grpc::InsecureChannelCredentials());
+  auto channel =
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(server.grpc_port), grpc::InsecureChannelCredentials());
   auto capture = v1::Capture::NewStub(channel);
   v1::Session session;
   ASSERT_TRUE(capture->CreateSession(Ctx(client).get(), TumSessionRequest(kFrames, "scan-1"), &session).ok());
@@ -92,21 +83,18 @@ TEST(ServerRestartTest, KillNineMidUploadKeepsAcknowledgedFramesAndResumes) {
     while (stream->Read(&ack)) {
       EXPECT_EQ(ack.result(), v1::FrameAck::RESULT_STORED);
       acked.insert(ack.index());
-      if (acked.size() == 60) ::kill(server.pid, SIGKILL);
+      if (acked.size() == 60) ::kill(server.process->pid(), SIGKILL);
     }
     writer.join();
     EXPECT_FALSE(stream->Finish().ok());
   }
-  int wstatus = 0;
-  ::waitpid(server.pid, &wstatus, 0);
-  ASSERT_TRUE(WIFSIGNALED(wstatus));
+  ASSERT_EQ(server.process->Wait(), 128 + SIGKILL);
   ASSERT_GE(acked.size(), 60u);
   ASSERT_LT(acked.size(), static_cast<size_t>(kFrames));
 
   // Restart on the same directory: every acknowledged frame is there.
   server = Spawn(dir.string());
-  channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(server.grpc_port),
-                                grpc::InsecureChannelCredentials());
+  channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(server.grpc_port), grpc::InsecureChannelCredentials());
   capture = v1::Capture::NewStub(channel);
   v1::Session resumed;
   ASSERT_TRUE(capture->CreateSession(Ctx(client).get(), TumSessionRequest(kFrames, "scan-1"), &resumed).ok());
@@ -122,8 +110,7 @@ TEST(ServerRestartTest, KillNineMidUploadKeepsAcknowledgedFramesAndResumes) {
   auto result = Stream(*capture, client, missing);
   ASSERT_TRUE(result.status.ok()) << result.status.error_message();
   for (const auto& ack : result.acks) EXPECT_EQ(ack.result(), v1::FrameAck::RESULT_STORED);
-  EXPECT_EQ(StoredIndices(*capture, client, session.session_id()).size(),
-            static_cast<size_t>(kFrames));
+  EXPECT_EQ(StoredIndices(*capture, client, session.session_id()).size(), static_cast<size_t>(kFrames));
 
   v1::CommitSessionRequest commit;
   commit.set_session_id(session.session_id());
@@ -150,10 +137,8 @@ TEST(ServerRestartTest, KillNineMidUploadKeepsAcknowledgedFramesAndResumes) {
   EXPECT_EQ(n, kFrames);
 
   // SIGTERM drains and exits 0; the database is intact and no temporary file is left.
-  ::kill(server.pid, SIGTERM);
-  ::waitpid(server.pid, &wstatus, 0);
-  ASSERT_TRUE(WIFEXITED(wstatus));
-  EXPECT_EQ(WEXITSTATUS(wstatus), 0);
+  server.process->Kill(SIGTERM);
+  EXPECT_EQ(server.process->Wait(), 0);
   auto db = SqliteDb::Open((dir / "rgbd.db").string());
   ASSERT_TRUE(db.ok());
   {
