@@ -34,6 +34,7 @@
 #include "common/util/process_stats.h"
 #include "worker/features/front_end.h"
 #include "worker/features/rolling_shutter.h"
+#include "worker/features/track_refinement.h"
 #include "worker/sfm/sfm_registration.h"
 
 namespace {
@@ -326,6 +327,8 @@ int main(int argc, char** argv) {
   bool poses_are_depth = false;
   double readout_s = 0.0;
   bool readout_translation = true;
+  bool refine_tracks = false;
+  rgbd::TrackRefinementOptions refine_options;
   std::string save_front_end, load_front_end, dump_points;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
@@ -383,6 +386,14 @@ int main(int argc, char** argv) {
       options.seeded_fallback = false;
     else if (arg == "--readout")
       readout_s = std::stod(next());
+    else if (arg == "--refine-tracks")  // align the key-frame observations (track_refinement.h)
+      refine_tracks = true;
+    else if (arg == "--refine-no-prewarp")
+      refine_options.rotation_prewarp = false;
+    else if (arg == "--refine-window")
+      refine_options.half_window = std::stoi(next());
+    else if (arg == "--refine-zncc")
+      refine_options.min_zncc = std::stod(next());
     else if (arg == "--readout-rotation-only")  // unroll the rotation only (no depth for the translation)
       readout_translation = false;
     else if (arg == "--seeded-all-frames")
@@ -458,6 +469,21 @@ int main(int argc, char** argv) {
   if (!front_end.ok()) return Fail(std::string(front_end.status().message()));
   if (!save_front_end.empty() && !SaveFrontEnd(save_front_end, *front_end))
     return Fail("cannot write " + save_front_end);
+  nlohmann::json refine_json;
+  if (refine_tracks) {  // after saving: a cache holds the detected pixels
+    std::map<int, cv::Mat> images;
+    for (int k : front_end->key_frames) {
+      absl::StatusOr<rgbd::RgbdFrame> frame = loader(k);
+      if (!frame.ok()) return Fail(std::string(frame.status().message()));
+      images[k] = rgbd::UndistortedGrey(frame->color, dataset->calibration().color);
+    }
+    const std::vector<rgbd::Rigid3d>& rotations =
+        front_end->world_from_camera.size() == frame_of.size() ? front_end->world_from_camera : world_from_camera;
+    const rgbd::TrackRefinementStats st =
+        rgbd::RefineTrackObservations(front_end->camera, images, rotations, refine_options, &front_end->tracks);
+    refine_json = {{"tracks", st.tracks},     {"observations", st.observations},       {"refined", st.refined},
+                   {"rejected", st.rejected}, {"median_shift_px", st.median_shift_px}, {"seconds", st.seconds}};
+  }
   if (readout_s > 0.0) {  // after saving: a cache holds the observed pixels
     std::vector<rgbd::StampedPose> color(frame_of.size());
     const bool retimed = front_end->poses_retimed && front_end->world_from_camera.size() == frame_of.size();
@@ -511,6 +537,7 @@ int main(int argc, char** argv) {
   out["poses_from"] = poses_path.empty() ? "ground truth" : poses_path;
   out["keyframes"] = front_end->key_frames.size();
   out["keyframe_tracks"] = front_end->KeyFrameTracks(2).size();
+  if (refine_tracks) out["track_refinement"] = refine_json;
   out["front_end_seconds"] = front_end->seconds_total;
   out["sfm_path"] = rgbd::ToString(result->sfm_path);
   out["incremental_registered_images"] = result->incremental_registered_images;
