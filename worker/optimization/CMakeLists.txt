@@ -5,6 +5,7 @@ rgbd_library(rgbd_optimization SOURCES joint_optimization.cc loop_closure.cc dep
 rgbd_test(joint_optimization_test SOURCES joint_optimization_test.cc DEPS rgbd_optimization)
 rgbd_test(loop_closure_test SOURCES loop_closure_test.cc DEPS rgbd_optimization)
 rgbd_test(depth_refinement_test SOURCES depth_refinement_test.cc DEPS rgbd_optimization)
+rgbd_test(cost_functions_test SOURCES cost_functions_test.cc DEPS rgbd_optimization)
 rgbd_benchmark(joint_optimization_benchmark SOURCES joint_optimization_benchmark.cc DEPS rgbd_optimization)
 rgbd_benchmark(depth_refinement_benchmark SOURCES depth_refinement_benchmark.cc DEPS rgbd_optimization)
 

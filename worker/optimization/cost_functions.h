@@ -9,6 +9,7 @@
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/cost_function.h>
 #include <ceres/rotation.h>
+#include <ceres/sized_cost_function.h>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -181,6 +182,7 @@ class ColorReprojectionError {
     return true;
   }
 
+  // The automatic-differentiation form (the reference the analytic one is tested against).
   static ceres::CostFunction* Create(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time,
                                      const PinholeCamera& camera, double sigma_px, double row_offset,
                                      const Eigen::Vector3d& angular_velocity, const Eigen::Vector3d& velocity) {
@@ -191,6 +193,99 @@ class ColorReprojectionError {
  private:
   const Eigen::Vector2d pixel_;
   const Eigen::Matrix3d offset_rotation_;
+  const Eigen::Vector3d offset_translation_;
+  const double fx_, fy_, cx_, cy_, inverse_sigma_;
+  const double row_offset_;
+  const Eigen::Vector3d angular_velocity_;  // rad/s, colour camera frame
+  const Eigen::Vector3d velocity_;          // m/s, colour camera frame
+};
+
+// ColorReprojectionError with hand-written Jacobians: the same residual, for the joint refinement's
+// hot loop. perf on depth_refinement_benchmark put 44 % of the solve in the automatic
+// differentiation of ColorReprojectionError (ceres::Jet<double, 11>) (docs/optimization.md). The
+// chain, with R = R(q), A = R(-s omega) and p_row = A (p - s velocity):
+//   p = R_o^T (R^T (l - t) - t_o)
+//   d p / d l = R_o^T R^T,   d p / d t = -R_o^T R^T,
+//   d p / d delta = 2 R_o^T R^T [l - t]_x   for Ceres's EigenQuaternionManifold, whose Plus(q, delta)
+//     is [sin|delta| delta/|delta|, cos|delta|] * q: a rotation by 2 delta on the LEFT of R;
+//     the ambient (4-column) Jacobian is J_delta P^T, where P is the manifold's PlusJacobian at q
+//     (P^T P = I for a unit q, so Ceres's J_ambient P gives back J_delta);
+//   d p_row / d p = A,   d p_row / d s = -[omega]_x p_row - A velocity,   s = row_offset * readout;
+//   d r / d p_row = (1 / sigma) [fx / z, 0, -fx x / z^2; 0, fy / z, -fy y / z^2].
+class ColorReprojectionCost final : public ceres::SizedCostFunction<2, 4, 3, 3, 1> {
+ public:
+  ColorReprojectionCost(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time, const PinholeCamera& camera,
+                        double sigma_px, double row_offset, const Eigen::Vector3d& angular_velocity,
+                        const Eigen::Vector3d& velocity)
+      : pixel_(pixel),
+        offset_rotation_t_(depth_from_color_time.rotation().transpose()),
+        offset_translation_(depth_from_color_time.translation()),
+        fx_(camera.fx),
+        fy_(camera.fy),
+        cx_(camera.cx),
+        cy_(camera.cy),
+        inverse_sigma_(1.0 / sigma_px),
+        row_offset_(row_offset),
+        angular_velocity_(angular_velocity),
+        velocity_(velocity) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    const Eigen::Map<const Eigen::Quaterniond> q(parameters[0]);
+    const Eigen::Map<const Eigen::Vector3d> t(parameters[1]);
+    const Eigen::Map<const Eigen::Vector3d> l(parameters[2]);
+    const double readout = parameters[3][0];
+    const Eigen::Matrix3d Rt = q.toRotationMatrix().transpose();
+    const Eigen::Vector3d l_minus_t = l - t;
+    const Eigen::Matrix3d camera_from_world = offset_rotation_t_ * Rt;  // R_o^T R^T
+    const Eigen::Vector3d p = camera_from_world * l_minus_t - offset_rotation_t_ * offset_translation_;
+    const double s = row_offset_ * readout;
+    const Eigen::Vector3d turn = -s * angular_velocity_;
+    const double angle = turn.norm();
+    const Eigen::Matrix3d A =
+        angle > 0 ? Eigen::AngleAxisd(angle, turn / angle).toRotationMatrix() : Eigen::Matrix3d::Identity();
+    const Eigen::Vector3d p_row = A * (p - s * velocity_);
+    if (!(p_row.z() > 1e-6)) return false;  // behind the camera: this evaluation is invalid
+    const double inv_z = 1.0 / p_row.z();
+    residuals[0] = (fx_ * p_row.x() * inv_z + cx_ - pixel_.x()) * inverse_sigma_;
+    residuals[1] = (fy_ * p_row.y() * inv_z + cy_ - pixel_.y()) * inverse_sigma_;
+    if (jacobians == nullptr) return true;
+
+    Eigen::Matrix<double, 2, 3> dr_dprow;
+    dr_dprow << fx_ * inv_z, 0.0, -fx_ * p_row.x() * inv_z * inv_z, 0.0, fy_ * inv_z, -fy_ * p_row.y() * inv_z * inv_z;
+    dr_dprow *= inverse_sigma_;
+    const Eigen::Matrix<double, 2, 3> dr_dp = dr_dprow * A;
+    const Eigen::Matrix<double, 2, 3> dr_dl = dr_dp * camera_from_world;
+    if (jacobians[0] != nullptr) {
+      Eigen::Matrix3d skew;
+      skew << 0.0, -l_minus_t.z(), l_minus_t.y(), l_minus_t.z(), 0.0, -l_minus_t.x(), -l_minus_t.y(), l_minus_t.x(),
+          0.0;
+      const Eigen::Matrix<double, 2, 3> dr_ddelta = 2.0 * dr_dl * skew;
+      // PlusJacobian of EigenQuaternionManifold at q (rows x, y, z, w; columns delta).
+      const double x = q.x(), y = q.y(), z = q.z(), w = q.w();
+      Eigen::Matrix<double, 4, 3> P;
+      P << w, z, -y, -z, w, x, y, -x, w, -x, -y, -z;
+      Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> j_rotation(jacobians[0]);
+      j_rotation = dr_ddelta * P.transpose();
+    }
+    if (jacobians[1] != nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> j_translation(jacobians[1]);
+      j_translation = -dr_dl;
+    }
+    if (jacobians[2] != nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> j_landmark(jacobians[2]);
+      j_landmark = dr_dl;
+    }
+    if (jacobians[3] != nullptr) {
+      const Eigen::Vector3d dprow_ds = -angular_velocity_.cross(p_row) - A * velocity_;
+      Eigen::Map<Eigen::Vector2d> j_readout(jacobians[3]);
+      j_readout = row_offset_ * (dr_dprow * dprow_ds);
+    }
+    return true;
+  }
+
+ private:
+  const Eigen::Vector2d pixel_;
+  const Eigen::Matrix3d offset_rotation_t_;  // R_o^T
   const Eigen::Vector3d offset_translation_;
   const double fx_, fy_, cx_, cy_, inverse_sigma_;
   const double row_offset_;

@@ -299,9 +299,9 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
       o.reprojection_block = o.depth_block = nullptr;
       if (o.reprojection_active) {
         o.reprojection_block = problem.AddResidualBlock(
-            ColorReprojectionError::Create(o.pixel, depth_from_color_time[o.frame], camera, options.pixel_sigma_px,
-                                           (o.pixel.y() - camera.cy) / std::max(camera.height, 1),
-                                           angular_velocity[o.frame], velocity[o.frame]),
+            new ColorReprojectionCost(o.pixel, depth_from_color_time[o.frame], camera, options.pixel_sigma_px,
+                                      (o.pixel.y() - camera.cy) / std::max(camera.height, 1), angular_velocity[o.frame],
+                                      velocity[o.frame]),
             loss.get(), pose.rotation, pose.translation, landmark, &readout);
         ++summary.num_reprojection_residuals;
       }
