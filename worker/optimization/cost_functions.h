@@ -149,36 +149,53 @@ Eigen::Matrix<T, 3, 1> LandmarkInAttachedCamera(const T* const rotation, const T
 // frame (fixed, from the initial poses), i.e. to first order the point is R(-s omega) (p - s velocity).
 //
 //   r = ( pi(p_row) - pixel ) / sigma_px,   pi the ideal pinhole
+// What a colour reprojection residual fixes per observation (shared by the automatic and the analytic
+// form below).
+struct ColorObservationModel {
+  ColorObservationModel(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time, const PinholeCamera& camera,
+                        double sigma_px, double row_offset, const Eigen::Vector3d& angular_velocity,
+                        const Eigen::Vector3d& velocity)
+      : pixel(pixel),
+        offset_rotation(depth_from_color_time.rotation()),
+        offset_translation(depth_from_color_time.translation()),
+        fx(camera.fx),
+        fy(camera.fy),
+        cx(camera.cx),
+        cy(camera.cy),
+        inverse_sigma(1.0 / sigma_px),
+        row_offset(row_offset),
+        angular_velocity(angular_velocity),
+        velocity(velocity) {}
+
+  const Eigen::Vector2d pixel;
+  const Eigen::Matrix3d offset_rotation;  // R_o of depth_from_color_time
+  const Eigen::Vector3d offset_translation;
+  const double fx, fy, cx, cy, inverse_sigma;
+  const double row_offset;                 // (v - cy) / height
+  const Eigen::Vector3d angular_velocity;  // rad/s, colour camera frame
+  const Eigen::Vector3d velocity;          // m/s, colour camera frame
+};
+
 class ColorReprojectionError {
  public:
   ColorReprojectionError(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time,
                          const PinholeCamera& camera, double sigma_px, double row_offset,
                          const Eigen::Vector3d& angular_velocity, const Eigen::Vector3d& velocity)
-      : pixel_(pixel),
-        offset_rotation_(depth_from_color_time.rotation()),
-        offset_translation_(depth_from_color_time.translation()),
-        fx_(camera.fx),
-        fy_(camera.fy),
-        cx_(camera.cx),
-        cy_(camera.cy),
-        inverse_sigma_(1.0 / sigma_px),
-        row_offset_(row_offset),
-        angular_velocity_(angular_velocity),
-        velocity_(velocity) {}
+      : m_(pixel, depth_from_color_time, camera, sigma_px, row_offset, angular_velocity, velocity) {}
 
   template <typename T>
   bool operator()(const T* const rotation, const T* const translation, const T* const landmark, const T* const readout,
                   T* residual) const {
     const Eigen::Matrix<T, 3, 1> p =
-        LandmarkInAttachedCamera(rotation, translation, landmark, offset_rotation_, offset_translation_);
-    const T s = T(row_offset_) * readout[0];
-    const Eigen::Matrix<T, 3, 1> moved = p - s * velocity_.cast<T>();
-    const Eigen::Matrix<T, 3, 1> turn = -s * angular_velocity_.cast<T>();
+        LandmarkInAttachedCamera(rotation, translation, landmark, m_.offset_rotation, m_.offset_translation);
+    const T s = T(m_.row_offset) * readout[0];
+    const Eigen::Matrix<T, 3, 1> moved = p - s * m_.velocity.cast<T>();
+    const Eigen::Matrix<T, 3, 1> turn = -s * m_.angular_velocity.cast<T>();
     T p_row[3];
     ceres::AngleAxisRotatePoint(turn.data(), moved.data(), p_row);
     if (!(p_row[2] > T(1e-6))) return false;  // behind the camera: this evaluation is invalid
-    residual[0] = (T(fx_) * p_row[0] / p_row[2] + T(cx_) - T(pixel_.x())) * T(inverse_sigma_);
-    residual[1] = (T(fy_) * p_row[1] / p_row[2] + T(cy_) - T(pixel_.y())) * T(inverse_sigma_);
+    residual[0] = (T(m_.fx) * p_row[0] / p_row[2] + T(m_.cx) - T(m_.pixel.x())) * T(m_.inverse_sigma);
+    residual[1] = (T(m_.fy) * p_row[1] / p_row[2] + T(m_.cy) - T(m_.pixel.y())) * T(m_.inverse_sigma);
     return true;
   }
 
@@ -191,13 +208,7 @@ class ColorReprojectionError {
   }
 
  private:
-  const Eigen::Vector2d pixel_;
-  const Eigen::Matrix3d offset_rotation_;
-  const Eigen::Vector3d offset_translation_;
-  const double fx_, fy_, cx_, cy_, inverse_sigma_;
-  const double row_offset_;
-  const Eigen::Vector3d angular_velocity_;  // rad/s, colour camera frame
-  const Eigen::Vector3d velocity_;          // m/s, colour camera frame
+  const ColorObservationModel m_;
 };
 
 // ColorReprojectionError with hand-written Jacobians: the same residual, for the joint refinement's
@@ -217,17 +228,8 @@ class ColorReprojectionCost final : public ceres::SizedCostFunction<2, 4, 3, 3, 
   ColorReprojectionCost(const Eigen::Vector2d& pixel, const Rigid3d& depth_from_color_time, const PinholeCamera& camera,
                         double sigma_px, double row_offset, const Eigen::Vector3d& angular_velocity,
                         const Eigen::Vector3d& velocity)
-      : pixel_(pixel),
-        offset_rotation_t_(depth_from_color_time.rotation().transpose()),
-        offset_translation_(depth_from_color_time.translation()),
-        fx_(camera.fx),
-        fy_(camera.fy),
-        cx_(camera.cx),
-        cy_(camera.cy),
-        inverse_sigma_(1.0 / sigma_px),
-        row_offset_(row_offset),
-        angular_velocity_(angular_velocity),
-        velocity_(velocity) {}
+      : m_(pixel, depth_from_color_time, camera, sigma_px, row_offset, angular_velocity, velocity),
+        offset_rotation_t_(m_.offset_rotation.transpose()) {}
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const Eigen::Map<const Eigen::Quaterniond> q(parameters[0]);
@@ -237,22 +239,23 @@ class ColorReprojectionCost final : public ceres::SizedCostFunction<2, 4, 3, 3, 
     const Eigen::Matrix3d Rt = q.toRotationMatrix().transpose();
     const Eigen::Vector3d l_minus_t = l - t;
     const Eigen::Matrix3d camera_from_world = offset_rotation_t_ * Rt;  // R_o^T R^T
-    const Eigen::Vector3d p = camera_from_world * l_minus_t - offset_rotation_t_ * offset_translation_;
-    const double s = row_offset_ * readout;
-    const Eigen::Vector3d turn = -s * angular_velocity_;
+    const Eigen::Vector3d p = camera_from_world * l_minus_t - offset_rotation_t_ * m_.offset_translation;
+    const double s = m_.row_offset * readout;
+    const Eigen::Vector3d turn = -s * m_.angular_velocity;
     const double angle = turn.norm();
     const Eigen::Matrix3d A =
         angle > 0 ? Eigen::AngleAxisd(angle, turn / angle).toRotationMatrix() : Eigen::Matrix3d::Identity();
-    const Eigen::Vector3d p_row = A * (p - s * velocity_);
+    const Eigen::Vector3d p_row = A * (p - s * m_.velocity);
     if (!(p_row.z() > 1e-6)) return false;  // behind the camera: this evaluation is invalid
     const double inv_z = 1.0 / p_row.z();
-    residuals[0] = (fx_ * p_row.x() * inv_z + cx_ - pixel_.x()) * inverse_sigma_;
-    residuals[1] = (fy_ * p_row.y() * inv_z + cy_ - pixel_.y()) * inverse_sigma_;
+    residuals[0] = (m_.fx * p_row.x() * inv_z + m_.cx - m_.pixel.x()) * m_.inverse_sigma;
+    residuals[1] = (m_.fy * p_row.y() * inv_z + m_.cy - m_.pixel.y()) * m_.inverse_sigma;
     if (jacobians == nullptr) return true;
 
     Eigen::Matrix<double, 2, 3> dr_dprow;
-    dr_dprow << fx_ * inv_z, 0.0, -fx_ * p_row.x() * inv_z * inv_z, 0.0, fy_ * inv_z, -fy_ * p_row.y() * inv_z * inv_z;
-    dr_dprow *= inverse_sigma_;
+    dr_dprow << m_.fx * inv_z, 0.0, -m_.fx * p_row.x() * inv_z * inv_z, 0.0, m_.fy * inv_z,
+        -m_.fy * p_row.y() * inv_z * inv_z;
+    dr_dprow *= m_.inverse_sigma;
     const Eigen::Matrix<double, 2, 3> dr_dp = dr_dprow * A;
     const Eigen::Matrix<double, 2, 3> dr_dl = dr_dp * camera_from_world;
     if (jacobians[0] != nullptr) {
@@ -276,21 +279,16 @@ class ColorReprojectionCost final : public ceres::SizedCostFunction<2, 4, 3, 3, 
       j_landmark = dr_dl;
     }
     if (jacobians[3] != nullptr) {
-      const Eigen::Vector3d dprow_ds = -angular_velocity_.cross(p_row) - A * velocity_;
+      const Eigen::Vector3d dprow_ds = -m_.angular_velocity.cross(p_row) - A * m_.velocity;
       Eigen::Map<Eigen::Vector2d> j_readout(jacobians[3]);
-      j_readout = row_offset_ * (dr_dprow * dprow_ds);
+      j_readout = m_.row_offset * (dr_dprow * dprow_ds);
     }
     return true;
   }
 
  private:
-  const Eigen::Vector2d pixel_;
+  const ColorObservationModel m_;
   const Eigen::Matrix3d offset_rotation_t_;  // R_o^T
-  const Eigen::Vector3d offset_translation_;
-  const double fx_, fy_, cx_, cy_, inverse_sigma_;
-  const double row_offset_;
-  const Eigen::Vector3d angular_velocity_;  // rad/s, colour camera frame
-  const Eigen::Vector3d velocity_;          // m/s, colour camera frame
 };
 
 // The depth half of the joint problem: the landmark's depth in the camera that took the depth image
