@@ -108,6 +108,7 @@ bool DenseOptions::Check(std::string* why) const {
   if (!(near_weight_max > 0.0f) || near_weight_max > 1.0f) return fail("near_weight_max must be in (0, 1]");
   if (!(far_voxel_size > 0.0) || far_truncation_voxels < 2.0) return fail("bad far TSDF voxel or truncation");
   if (threads < 1) return fail("threads must be >= 1");
+  if (min_region_pixels < 0 || !(region_max_relative_step > 0.0)) return fail("bad small-region filter");
   if (!(rolling_shutter_readout_s >= 0.0) || rolling_shutter_readout_s > 0.1) return fail("readout in [0, 0.1] s");
   return true;
 }
@@ -115,14 +116,14 @@ bool DenseOptions::Check(std::string* why) const {
 std::string DenseStats::BriefReport() const {
   return absl::StrFormat(
       "key frames %d (matched %d), pairs %d (poses refined %d, mean %.2f deg), plane-sweep depths %d, "
-      "consistent %d, fused near %d far %d, far mesh %d "
+      "consistent %d (small regions removed %d), fused near %d far %d, far mesh %d "
       "vertices, RGB range %.2f m; views %.2f s, matching "
       "%.2f s (%.2f s CPU per key frame, %.0f planes), "
       "consistency %.2f s, fusion %.2f s, %.1f s CPU in all",
       key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
-      consistent_pixels, near_pixels_fused, far_pixels_fused, far_vertices, rgb_max_range_m, seconds_views,
-      seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency, seconds_fusion,
-      cpu_seconds);
+      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_vertices, rgb_max_range_m,
+      seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency,
+      seconds_fusion, cpu_seconds);
 }
 
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
@@ -185,6 +186,47 @@ absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const 
     }
   }
   return view;
+}
+
+long RemoveSmallDepthRegions(cv::Mat* depth, const std::vector<cv::Mat*>& others, int min_pixels,
+                             double max_relative_step) {
+  if (min_pixels <= 1 || depth->empty()) return 0;
+  const int width = depth->cols, height = depth->rows;
+  // Region labels by flood fill (4-connected; an explicit stack, no recursion).
+  std::vector<int> label(static_cast<size_t>(width) * height, -1);
+  std::vector<int> region, stack;
+  long cleared = 0;
+  for (int start = 0; start < width * height; ++start) {
+    if (label[start] >= 0 || depth->at<float>(start / width, start % width) <= 0.0f) continue;
+    region.clear();
+    stack.assign(1, start);
+    label[start] = start;
+    while (!stack.empty()) {
+      const int p = stack.back();
+      stack.pop_back();
+      region.push_back(p);
+      const int u = p % width, v = p / width;
+      const float z = depth->at<float>(v, u);
+      const int neighbours[4][2] = {{u - 1, v}, {u + 1, v}, {u, v - 1}, {u, v + 1}};
+      for (const auto& [nu, nv] : neighbours) {
+        if (nu < 0 || nv < 0 || nu >= width || nv >= height) continue;
+        const int q = nv * width + nu;
+        if (label[q] >= 0) continue;
+        const float zq = depth->at<float>(nv, nu);
+        if (zq <= 0.0f || std::abs(zq - z) > max_relative_step * std::min(z, zq)) continue;
+        label[q] = start;
+        stack.push_back(q);
+      }
+    }
+    if (static_cast<int>(region.size()) >= min_pixels) continue;
+    for (const int p : region) {
+      const int u = p % width, v = p / width;
+      depth->at<float>(v, u) = 0.0f;
+      for (cv::Mat* other : others) std::fill_n(other->ptr(v) + u * other->elemSize(), other->elemSize(), 0);
+    }
+    cleared += static_cast<long>(region.size());
+  }
+  return cleared;
 }
 
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,
@@ -350,6 +392,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   // 4. Geometric consistency against the neighbours' depth maps.
   const auto consistency_start = std::chrono::steady_clock::now();
   std::vector<DenseDepthMap> maps(count);
+  std::vector<long> region_removed(count, 0);
   ParallelFor(count, options.threads, [&](int i, int) {
     if (raw_maps[i].depth.empty()) return;
     DenseDepthMap& out = maps[i];
@@ -407,8 +450,15 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
         ++out.matched_pixels;
       }
     }
+    const long removed = RemoveSmallDepthRegions(&out.depth, {&out.sigma, &out.views}, options.min_region_pixels,
+                                                 options.region_max_relative_step);
+    out.matched_pixels -= static_cast<int>(removed);
+    region_removed[i] = removed;
   });
-  for (int i = 0; i < count; ++i) result.stats.consistent_pixels += maps[i].matched_pixels;
+  for (int i = 0; i < count; ++i) {
+    result.stats.consistent_pixels += maps[i].matched_pixels;
+    result.stats.region_removed_pixels += region_removed[i];
+  }
   result.stats.seconds_consistency = Seconds(consistency_start);
 
   // 5. Fusion where the sensor has nothing and the depth model shows nothing.

@@ -23,7 +23,9 @@
 //       |z_n' - z_n| <= consistency_sigmas * sqrt(sigma_r^2 + sigma_n^2) + consistency_floor * z_n.
 //     The surviving depth is the inverse-variance mean of the agreeing depths (in the reference
 //     frame), its sigma 1 / sqrt(sum of the inverse variances). It is kept only when its match is
-//     unique (cost_ratio <= max_cost_ratio) and sigma_z / z <= max_relative_sigma (the gates).
+//     unique (cost_ratio <= max_cost_ratio) and sigma_z / z <= max_relative_sigma (the gates),
+//     and only in a connected region of at least min_region_pixels kept depths (the small-region
+//     filter, RemoveSmallDepthRegions).
 //  5. Fusion, never over good depth. A pixel's RGB depth is used only where the sensor has no
 //     measurement at that pixel (a hole, or beyond sensor_depth_max) AND the depth model, ray-cast
 //     from the key frame, shows no surface there, AND no sensor-measured pixel lies within a ZNCC
@@ -98,6 +100,15 @@ struct DenseOptions {
   int min_consistent_views = 3;         // views agreeing on a depth, the reference included
   double consistency_sigmas = 2.0;      // agreement bound in combined sigmas ...
   double consistency_floor = 0.005;     // ... plus this share of the depth
+  // Small-region (speckle) filter after the consistency step: a kept depth survives only in a
+  // 4-connected region of at least min_region_pixels kept depths whose neighbours differ by at most
+  // region_max_relative_step of the depth (2 %: a surface up to 79 deg from the view ray at level 1,
+  // where a pixel spans z / 262). Consistent depths that stand alone are coincidences of views that
+  // agree on a wrong surface (on fr1/rpy: single pixels 1-4 m off, docs/dense.md "Isolated
+  // survivors"); the same post-processing as OpenCV's filterSpeckles for SGM disparities. 0 or 1 =
+  // off.
+  int min_region_pixels = 12;
+  double region_max_relative_step = 0.02;
   // Confidence gates of a kept (consistent) RGB depth, the same for every sequence (docs/dense.md,
   // "Confidence"): the uniqueness ratio of its match (PlaneSweepOptions, cost_ratio) and its
   // predicted sigma after the consistency merge.
@@ -125,7 +136,8 @@ struct DenseStats {
   int refined_pairs = 0;                  // ... whose relative pose the photometric refinement changed
   double mean_rotation_change_deg = 0.0;  // mean rotation correction of the refined pairs
   long matched_pixels = 0;                // plane-sweep depths (before consistency)
-  long consistent_pixels = 0;             // after the >= min_consistent_views check
+  long consistent_pixels = 0;             // after the >= min_consistent_views check and the region filter
+  long region_removed_pixels = 0;         // consistent depths the small-region filter removed
   long near_pixels_fused = 0;             // into the depth model's TSDF
   long far_pixels_fused = 0;              // into the coarse TSDF
   size_t far_vertices = 0;
@@ -164,6 +176,13 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
                                            int pyramid_level, double sensor_depth_max,
                                            double rolling_shutter_readout_s = 0.0);
+
+// The small-region filter of step 4 (DenseOptions::min_region_pixels): clears, in place, the
+// depths (and the same pixels of `others`, e.g. sigma and views maps of the same size) of every
+// 4-connected region of positive depths smaller than min_pixels, two pixels being connected when
+// their depths differ by at most max_relative_step times the smaller. Returns the pixels cleared.
+long RemoveSmallDepthRegions(cv::Mat* depth, const std::vector<cv::Mat*>& others, int min_pixels,
+                             double max_relative_step);
 
 // Indices of the neighbours of key frame `reference` (step 2), best first.
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,

@@ -245,5 +245,46 @@ TEST(DenseEnhancementTest, RejectsBadInput) {
   EXPECT_TRUE(empty->far_mesh.empty());
 }
 
+// The small-region filter of step 4: a surface (a slanted plane, 2 % depth step per pixel at most
+// allowed) survives whole, isolated depths and small islands go, a depth edge splits regions, and
+// the companion maps are cleared at the same pixels.
+TEST(DenseEnhancementTest, SmallRegionFilterRemovesIsolatedDepthsOnly) {
+  cv::Mat depth(40, 60, CV_32FC1, cv::Scalar(0)), sigma(40, 60, CV_32FC1, cv::Scalar(0));
+  cv::Mat views(40, 60, CV_8UC1, cv::Scalar(0));
+  auto set = [&](int u, int v, float z) {
+    depth.at<float>(v, u) = z;
+    sigma.at<float>(v, u) = 0.01f * z;
+    views.at<uint8_t>(v, u) = 5;
+  };
+  // A slanted plane, 20 x 10 pixels, depth rising 1.5 % per column: one region of 200.
+  for (int v = 0; v < 10; ++v) {
+    for (int u = 0; u < 20; ++u) set(u, v, 1.0f * std::pow(1.015f, static_cast<float>(u)));
+  }
+  // Single isolated depths, and a 3 x 3 island (9 < 12).
+  set(40, 5, 0.45f);
+  set(50, 30, 2.0f);
+  for (int v = 30; v < 33; ++v) {
+    for (int u = 5; u < 8; ++u) set(u, v, 0.6f);
+  }
+  // A 4 x 4 block split by a depth edge into two halves of 8: both go, although connected in the grid.
+  for (int v = 20; v < 24; ++v) {
+    for (int u = 30; u < 34; ++u) set(u, v, u < 32 ? 1.0f : 1.5f);
+  }
+  const long removed = RemoveSmallDepthRegions(&depth, {&sigma, &views}, 12, 0.02);
+  EXPECT_EQ(removed, 1 + 1 + 9 + 16);
+  EXPECT_EQ(cv::countNonZero(depth), 200);
+  EXPECT_EQ(cv::countNonZero(sigma), 200);
+  EXPECT_EQ(cv::countNonZero(views), 200);
+  EXPECT_GT(depth.at<float>(9, 19), 1.3f);  // the far end of the slanted plane is kept
+  EXPECT_EQ(depth.at<float>(5, 40), 0.0f);
+  EXPECT_EQ(views.at<uint8_t>(31, 6), 0);
+  // Off: nothing changes.
+  set(40, 5, 0.45f);
+  EXPECT_EQ(RemoveSmallDepthRegions(&depth, {}, 0, 0.02), 0);
+  EXPECT_EQ(cv::countNonZero(depth), 201);
+  // A step of 1.5 % per pixel breaks the plane into single columns under a 1 % bound.
+  EXPECT_EQ(RemoveSmallDepthRegions(&depth, {}, 12, 0.01), 1 + 200);
+}
+
 }  // namespace
 }  // namespace rgbd

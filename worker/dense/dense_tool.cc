@@ -249,6 +249,9 @@ int main(int argc, char** argv) {
   app.add_flag("--no-depth-sync", no_sync,
                "treat depth and colour as simultaneous (default: the depth is moved to the colour time by the poses)");
   app.add_option("--min-views", min_views, "views that must agree on a depth, the reference included");
+  int min_region_pixels = defaults.min_region_pixels;
+  app.add_option("--min-region", min_region_pixels,
+                 "small-region filter: smallest connected region of kept RGB depths (pixels; 0 = off)");
   app.add_option("--max-cost", max_cost, "largest accepted aggregated 1 - ZNCC");
   app.add_flag("--no-edge-guard", no_guard, "fuse RGB pixels next to sensor-measured ones too");
   app.add_option("--slant-deg", slant_deg, "add plane families tilted by this (degrees; 0 = fronto-parallel only)");
@@ -358,6 +361,7 @@ int main(int argc, char** argv) {
   options.require_refined_pose = require_refined;
   options.sensor_edge_guard = !no_guard;
   options.min_consistent_views = min_views;
+  options.min_region_pixels = min_region_pixels;
   options.sweep.max_cost = max_cost;
   options.sweep.slant_deg = slant_deg;
   options.max_relative_sigma = max_relative_sigma;
@@ -599,6 +603,7 @@ int main(int argc, char** argv) {
         {"refined_pairs", s.refined_pairs},
         {"mean_rotation_change_deg", s.mean_rotation_change_deg},
         {"consistent_pixels", s.consistent_pixels},
+        {"region_removed_pixels", s.region_removed_pixels},
         {"near_pixels_fused", s.near_pixels_fused},
         {"far_pixels_fused", s.far_pixels_fused},
         {"rgb_max_range_m", s.rgb_max_range_m},

@@ -921,15 +921,25 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   // geometry into a coarse TSDF of its own (worker/dense, docs/dense.md).
   TriangleMesh enhanced_mesh;
   nlohmann::json dense_report = {{"run", false}};
-  if (!options.no_rgb && options.dense && keyframes.size() >= 3) {
+  // The frames the dense stage matches: the key frames, or every dense_frame_stride-th posed frame.
+  std::vector<size_t> dense_frames = keyframes;
+  if (options.dense_frame_stride > 0) {
+    dense_frames.clear();
+    for (size_t k = 0; k < trajectory.size(); k += static_cast<size_t>(options.dense_frame_stride)) {
+      dense_frames.push_back(k);
+    }
+  }
+  if (!options.no_rgb && options.dense && dense_frames.size() >= 3) {
     RETURN_IF_ERROR(progress.Report("dense", 0.0, 0.86, 0.95));
     watch.Restart();
-    // The registered colour poses (eq. 19) when the registration is good enough to match with;
-    // otherwise the depth odometry's poses of the key frames (report.json says which).
-    const bool use_registered = !registered_color_poses.empty() && checkpoint_rmse <= options.dense_max_checkpoint_rmse;
+    // The registered colour poses (eq. 19) when the registration is good enough to match with and
+    // the dense frames are the key frames it posed; otherwise the depth odometry's poses (report.json
+    // says which).
+    const bool use_registered = options.dense_frame_stride == 0 && !registered_color_poses.empty() &&
+                                checkpoint_rmse <= options.dense_max_checkpoint_rmse;
     std::vector<KeyFrameView> views;
     const std::vector<Eigen::Vector3d> angular_velocity = color_twists().angular_velocity;
-    for (const size_t k : keyframes) {
+    for (const size_t k : dense_frames) {
       // The colour camera where the depth image was taken, and where the colour image was.
       const Rigid3d color_at_depth_time = trajectory[k].world_from_camera * depth_from_color;
       const Rigid3d color_at_capture = k < color_at_color_time.size() ? color_at_color_time[k] : color_at_depth_time;
@@ -951,6 +961,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     }
     DenseOptions dense_options;
     dense_options.sensor_depth_max = options.depth_max;
+    dense_options.min_consistent_views = options.dense_min_views;
+    dense_options.neighbours = std::max(dense_options.neighbours, options.dense_min_views - 1);
+    dense_options.max_relative_sigma = options.dense_max_relative_sigma;
     // The colour camera's rolling-shutter readout as the joint optimization estimated it
     // (self-calibrated, docs/optimization.md); a global shutter without it.
     if (optimization_report.value("applied", false)) {
@@ -967,6 +980,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
     dense_report = {{"run", true},
                     {"poses", use_registered ? "registered" : "depth_odometry"},
                     {"key_frames", views.size()},
+                    {"frame_stride", options.dense_frame_stride},
+                    {"min_views", options.dense_min_views},
                     {"near_pixels_fused", dense.stats.near_pixels_fused},
                     {"far_pixels_fused", dense.stats.far_pixels_fused},
                     {"far_vertices", dense.stats.far_vertices},

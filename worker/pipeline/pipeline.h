@@ -112,6 +112,17 @@ struct PipelineOptions {
   // The dense matching uses the registered colour poses (eq. 19) when the registration's 3D
   // check-point RMSE is at most this (metres), the depth odometry's otherwise.
   double dense_max_checkpoint_rmse = 0.03;
+  // Which frames the dense stage matches. 0: the SfM key frames, with their registered poses (eq.
+  // 19) under the rule above. N >= 1: every Nth posed frame, with the refined odometry's colour
+  // poses (the registration gives poses to the key frames only). Denser views give each reference
+  // longer-baseline partners and, with dense_min_views = 5, views enough to agree on (docs/dense.md,
+  // "The pipeline's dense frames").
+  int dense_frame_stride = 2;
+  // DenseOptions::min_consistent_views (the reference included; the neighbours matched are at least
+  // this minus one, 4 otherwise) and DenseOptions::max_relative_sigma, the kept RGB depths'
+  // predicted sigma_z / z.
+  int dense_min_views = 5;
+  double dense_max_relative_sigma = 0.01;
   int draco_position_bits = 11;  // Draco position quantization
   int draco_normal_bits = 6;     // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   // Draco encoder speed/ratio, 0 (fast) .. 10 (small). 4 (Draco's standard edgebreaker): mesh.drc

@@ -27,6 +27,12 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "icp_iterations must list 1 to 6 levels of 0 to 100 iterations";
   } else if (!(dense_max_checkpoint_rmse >= 0.0)) {
     *why = "dense_max_checkpoint_rmse must be >= 0";
+  } else if (dense_frame_stride < 0 || dense_frame_stride > 1000) {
+    *why = "dense_frame_stride must be in [0, 1000]";
+  } else if (dense_min_views < 2 || dense_min_views > 8) {
+    *why = "dense_min_views must be in [2, 8]";
+  } else if (!(dense_max_relative_sigma > 0.0)) {
+    *why = "dense_max_relative_sigma must be > 0";
   } else if (!(preview_interval_s >= 0.0)) {
     *why = "preview_interval_s must be >= 0";
   } else if (!(preview_cell_size > 0.0)) {
@@ -70,6 +76,9 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sfm_rolling_shutter", sfm_rolling_shutter},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
+          {"dense_frame_stride", dense_frame_stride},
+          {"dense_min_views", dense_min_views},
+          {"dense_max_relative_sigma", dense_max_relative_sigma},
           {"decimation_error", decimation_error},
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
@@ -123,6 +132,12 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {
         options.dense_max_checkpoint_rmse = value.get<double>();
+      } else if (key == "dense_frame_stride") {
+        options.dense_frame_stride = value.get<int>();
+      } else if (key == "dense_min_views") {
+        options.dense_min_views = value.get<int>();
+      } else if (key == "dense_max_relative_sigma") {
+        options.dense_max_relative_sigma = value.get<double>();
       } else if (key == "odometry_target") {
         options.odometry_target = value.get<std::string>();
       } else if (key == "threads") {
