@@ -481,6 +481,19 @@ std::vector<size_t> SelectKeyframes(const std::vector<StampedPose>& poses) {
 
 }  // namespace
 
+std::vector<size_t> SelectDenseFrames(size_t posed, const std::vector<size_t>& keyframes, int stride, int max_frames,
+                                      int* stride_used) {
+  const bool over_frames = stride > 0;
+  const size_t count = over_frames ? posed : keyframes.size();
+  size_t step = over_frames ? static_cast<size_t>(stride) : 1;
+  const size_t cap = static_cast<size_t>(std::max(1, max_frames));
+  step = std::max(step, (count + cap - 1) / cap);  // ceil(count / cap) keeps at most cap
+  std::vector<size_t> frames;
+  for (size_t i = 0; i < count; i += step) frames.push_back(over_frames ? i : keyframes[i]);
+  *stride_used = over_frames || step > 1 ? static_cast<int>(step) : 0;
+  return frames;
+}
+
 absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
                                            const std::string& output_dir, const ProgressCallback& progress) {
   PipelineHooks hooks;
@@ -921,14 +934,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   // geometry into a coarse TSDF of its own (worker/dense, docs/dense.md).
   TriangleMesh enhanced_mesh;
   nlohmann::json dense_report = {{"run", false}};
-  // The frames the dense stage matches: the key frames, or every dense_frame_stride-th posed frame.
-  std::vector<size_t> dense_frames = keyframes;
-  if (options.dense_frame_stride > 0) {
-    dense_frames.clear();
-    for (size_t k = 0; k < trajectory.size(); k += static_cast<size_t>(options.dense_frame_stride)) {
-      dense_frames.push_back(k);
-    }
-  }
+  int dense_stride = 0;
+  const std::vector<size_t> dense_frames = SelectDenseFrames(trajectory.size(), keyframes, options.dense_frame_stride,
+                                                             options.dense_max_frames, &dense_stride);
   if (!options.no_rgb && options.dense && dense_frames.size() >= 3) {
     RETURN_IF_ERROR(progress.Report("dense", 0.0, 0.86, 0.95));
     watch.Restart();
@@ -981,6 +989,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
                     {"poses", use_registered ? "registered" : "depth_odometry"},
                     {"key_frames", views.size()},
                     {"frame_stride", options.dense_frame_stride},
+                    {"stride_used", dense_stride},
                     {"min_views", options.dense_min_views},
                     {"near_pixels_fused", dense.stats.near_pixels_fused},
                     {"far_pixels_fused", dense.stats.far_pixels_fused},

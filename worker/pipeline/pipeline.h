@@ -118,6 +118,9 @@ struct PipelineOptions {
   // longer-baseline partners and, with dense_min_views = 5, views enough to agree on (docs/dense.md,
   // "The pipeline's dense frames").
   int dense_frame_stride = 2;
+  // At most this many frames are matched: a longer scan gets a larger stride (the stage's time and
+  // memory grow with its frames: ~0.4 s CPU and ~1.5 MB of images each at 640x480).
+  int dense_max_frames = 300;
   // DenseOptions::min_consistent_views (the reference included; the neighbours matched are at least
   // this minus one, 4 otherwise) and DenseOptions::max_relative_sigma, the kept RGB depths'
   // predicted sigma_z / z.
@@ -173,6 +176,13 @@ struct PipelineResult {
   nlohmann::json report;   // what report.json holds (docs/CONTRACT.md)
   std::string output_dir;  // where the artifacts were written
 };
+
+// The frames the dense stage matches (PipelineOptions::dense_frame_stride, dense_max_frames): with
+// stride 0 the key frames, otherwise every stride-th of the `posed` frames from the first; the
+// stride is raised (for the key frames: every k-th of them is kept) until at most max_frames
+// remain. *stride_used is the stride over the frames or the key frames that was applied.
+std::vector<size_t> SelectDenseFrames(size_t posed, const std::vector<size_t>& keyframes, int stride, int max_frames,
+                                      int* stride_used);
 
 // Runs the whole pipeline over `source` and writes the artifacts of
 // docs/CONTRACT.md into `output_dir` (created if needed): mesh.drc, mesh.ply,

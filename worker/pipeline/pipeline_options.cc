@@ -29,6 +29,8 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "dense_max_checkpoint_rmse must be >= 0";
   } else if (dense_frame_stride < 0 || dense_frame_stride > 1000) {
     *why = "dense_frame_stride must be in [0, 1000]";
+  } else if (dense_max_frames < 3) {
+    *why = "dense_max_frames must be >= 3";
   } else if (dense_min_views < 2 || dense_min_views > 8) {
     *why = "dense_min_views must be in [2, 8]";
   } else if (!(dense_max_relative_sigma > 0.0)) {
@@ -77,6 +79,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
           {"dense_frame_stride", dense_frame_stride},
+          {"dense_max_frames", dense_max_frames},
           {"dense_min_views", dense_min_views},
           {"dense_max_relative_sigma", dense_max_relative_sigma},
           {"decimation_error", decimation_error},
@@ -134,6 +137,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.dense_max_checkpoint_rmse = value.get<double>();
       } else if (key == "dense_frame_stride") {
         options.dense_frame_stride = value.get<int>();
+      } else if (key == "dense_max_frames") {
+        options.dense_max_frames = value.get<int>();
       } else if (key == "dense_min_views") {
         options.dense_min_views = value.get<int>();
       } else if (key == "dense_max_relative_sigma") {

@@ -250,6 +250,28 @@ TEST(PipelineTest, BadInputFailsWithStatus) {
   EXPECT_EQ(RunPipeline(one, bad, TempOutput("bad").string()).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+// The dense stage's frames: every stride-th posed frame, the stride raised for a long scan so that
+// at most dense_max_frames are matched; stride 0: the key frames, thinned the same way.
+TEST(PipelineOptionsTest, DenseFramesFollowTheStrideAndTheCap) {
+  int stride = -1;
+  EXPECT_EQ(SelectDenseFrames(9, {0, 4, 8}, 2, 300, &stride), (std::vector<size_t>{0, 2, 4, 6, 8}));
+  EXPECT_EQ(stride, 2);
+  // 9000 frames (5 minutes at 30 Hz) under a cap of 300: every 30th.
+  const std::vector<size_t> long_scan = SelectDenseFrames(9000, {}, 2, 300, &stride);
+  EXPECT_EQ(long_scan.size(), 300u);
+  EXPECT_EQ(stride, 30);
+  EXPECT_EQ(long_scan[1], 30u);
+  EXPECT_EQ(SelectDenseFrames(9001, {}, 2, 300, &stride).size(), 291u);  // stride 31
+  EXPECT_EQ(stride, 31);
+  // The key frames, as they are, or every 2nd of them past the cap.
+  const std::vector<size_t> keyframes = {0, 7, 15, 30, 44, 60, 71};
+  EXPECT_EQ(SelectDenseFrames(80, keyframes, 0, 300, &stride), keyframes);
+  EXPECT_EQ(stride, 0);
+  EXPECT_EQ(SelectDenseFrames(80, keyframes, 0, 4, &stride), (std::vector<size_t>{0, 15, 44, 71}));
+  EXPECT_EQ(stride, 2);
+  EXPECT_TRUE(SelectDenseFrames(0, {}, 2, 300, &stride).empty());
+}
+
 TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   PipelineOptions options;
   options.depth_max = 1.5;
@@ -258,6 +280,7 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   options.icp_iterations = {2, 3};
   options.dense_frame_stride = 3;
   options.dense_min_views = 4;
+  options.dense_max_frames = 50;
   options.dense_max_relative_sigma = 0.015;
   const auto parsed = PipelineOptions::FromJson(options.ToJson());
   ASSERT_TRUE(parsed.ok());
@@ -267,6 +290,8 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   EXPECT_EQ(parsed->icp_iterations, (std::vector<int>{2, 3}));
   EXPECT_EQ(parsed->dense_frame_stride, 3);
   EXPECT_EQ(parsed->dense_min_views, 4);
+  EXPECT_EQ(parsed->dense_max_frames, 50);
+  EXPECT_FALSE(PipelineOptions::FromJson({{"dense_max_frames", 2}}).ok());
   EXPECT_DOUBLE_EQ(parsed->dense_max_relative_sigma, 0.015);
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_frame_stride", -1}}).ok());
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_min_views", 9}}).ok());
