@@ -116,7 +116,7 @@ struct PipelineOptions {
   // 19) under the rule above. N >= 1: every Nth posed frame, with the refined odometry's colour
   // poses (the registration gives poses to the key frames only). Denser views give each reference
   // longer-baseline partners and, with dense_min_views = 5, views enough to agree on (docs/dense.md,
-  // "The pipeline's dense frames").
+  // "Isolated survivors and the pipeline's dense frames").
   int dense_frame_stride = 2;
   // At most this many frames are matched: a longer scan gets a larger stride (the stage's time and
   // memory grow with its frames: ~0.4 s CPU and ~1.5 MB of images each at 640x480).
