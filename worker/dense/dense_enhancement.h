@@ -105,8 +105,9 @@ struct DenseOptions {
   // region_max_relative_step of the depth (2 %: a surface up to 79 deg from the view ray at level 1,
   // where a pixel spans z / 262). Consistent depths that stand alone are coincidences of views that
   // agree on a wrong surface (on fr1/rpy: single pixels 1-4 m off, docs/dense.md "Isolated
-  // survivors"); the same post-processing as OpenCV's filterSpeckles for SGM disparities. 0 or 1 =
-  // off.
+  // survivors"); the same post-processing as OpenCV's filterSpeckles for SGM disparities, which
+  // takes only 8- or 16-bit disparities with an absolute step, hence our own on float depths with a
+  // relative one (RemoveSmallDepthRegions). 0 or 1 = off.
   int min_region_pixels = 12;
   double region_max_relative_step = 0.02;
   // Confidence gates of a kept (consistent) RGB depth, the same for every sequence (docs/dense.md,
