@@ -1,6 +1,6 @@
 # The pipeline modules, bottom to top (docs/architecture.md). Each folder is one library with its
 # tests beside it; a folder is added once it has a CMakeLists.txt.
-foreach(module IN ITEMS depth estimators odometry fusion meshing export calibration features sfm optimization
+foreach(module IN ITEMS depth estimators odometry fusion meshing export evaluation calibration features sfm optimization
                         registration dense pipeline runner)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})

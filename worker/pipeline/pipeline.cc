@@ -47,6 +47,8 @@
 #include "worker/odometry/depth_odometry.h"
 #include "worker/optimization/depth_refinement.h"
 #include "worker/optimization/loop_closure.h"
+#include "worker/evaluation/range_evaluation.h"
+#include "worker/pipeline/depth_cut_source.h"
 #include "worker/pipeline/streaming_rgb.h"
 #include "worker/sfm/sfm_registration.h"
 
@@ -501,11 +503,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   return RunPipeline(source, options, output_dir, hooks);
 }
 
-absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOptions& options,
+absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOptions& options,
                                            const std::string& output_dir, const PipelineHooks& hooks) {
   Stopwatch wall;
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
+  // Every stage below reads its frames from `source`, which has no depth outside [depth_min,
+  // depth_max] (depth_cut_source.h); the withheld depth is read again by the evaluation only.
+  DepthCutSource source(input, options.depth_min, options.depth_max);
   std::error_code error;
   fs::create_directories(output_dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
@@ -1059,6 +1064,35 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   RETURN_IF_ERROR(WriteTumTrajectory((out / "trajectory_rgb.txt").string(), color_trajectory));
   stages.Add("export", watch.Seconds());
 
+  // The enhanced model against the depth this job withheld (issue 23): where the cut removed depth
+  // beyond depth_max, the sensor's own far depth is a reference no stage has seen.
+  nlohmann::json range_report = {{"depth_min", options.depth_min},
+                                 {"depth_max", options.depth_max},
+                                 {"pixels_cut_below", source.pixels_cut_below()},
+                                 {"pixels_cut_beyond", source.pixels_cut_beyond()},
+                                 {"frames_with_depth_beyond", source.frames_with_depth_beyond()}};
+  if (options.range_eval && source.frames_with_depth_beyond() > 0) {
+    RETURN_IF_ERROR(progress.Report("evaluation", 0.0, 0.99, 1.0));
+    watch.Restart();
+    RangeEvalOptions eval_options;
+    eval_options.beyond_m = options.depth_max;
+    eval_options.sensor_depth_max_m = std::max(10.0, options.depth_max + 1.0);
+    eval_options.threads = options.threads;
+    std::vector<double> stamps;
+    for (const StampedPose& pose : trajectory) stamps.push_back(pose.timestamp);
+    const std::vector<RangeEvalFrame> eval_frames =
+        SelectRangeEvalFrames(stamps, trajectory, eval_options.max_frames, eval_options.max_association_dt);
+    const absl::StatusOr<RangeEvalResult> evaluation =
+        EvaluateRangeExtension(enhanced_mesh, depth_mesh, calibration, eval_frames,
+                               [&source](size_t i) { return source.LoadUncut(i); }, eval_options);
+    if (evaluation.ok()) {
+      range_report["evaluation"] = evaluation->ToJson();
+    } else {
+      range_report["evaluation_error"] = std::string(evaluation.status().message());
+    }
+    stages.Add("evaluation", watch.Seconds());
+  }
+
   nlohmann::json report;
   report["frames"] = frame_count;
   report["keyframes"] = keyframes.size();
@@ -1087,6 +1121,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& source, const PipelineOp
   report["odometry"] = {{"fallbacks", fallbacks},
                         {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
                         {"target", options.odometry_target}};
+  report["range_eval"] = range_report;
   report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();

@@ -136,6 +136,10 @@ struct PipelineOptions {
   // far is meshed, simplified and published; 0 = never.
   double preview_interval_s = 0.0;
   double preview_cell_size = 0.03;  // metres: the preview mesh's vertex-clustering cell
+  // When the frames have depth beyond depth_max (which no stage reads: depth_cut_source.h), the
+  // enhanced mesh is held against that withheld depth after the export (worker/evaluation/
+  // range_evaluation.h) and report.json "range_eval" gets the numbers `rgbd eval --mesh` prints.
+  bool range_eval = true;
 
   bool Check(std::string* why) const;
   // JSON with the keys above (as sent with a job); unknown keys are an error.

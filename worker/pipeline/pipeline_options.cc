@@ -88,7 +88,8 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"draco_normal_bits", draco_normal_bits},
           {"random_seed", random_seed},
           {"preview_interval_s", preview_interval_s},
-          {"preview_cell_size", preview_cell_size}};
+          {"preview_cell_size", preview_cell_size},
+          {"range_eval", range_eval}};
 }
 
 absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& json) {
@@ -159,6 +160,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.preview_interval_s = value.get<double>();
       } else if (key == "preview_cell_size") {
         options.preview_cell_size = value.get<double>();
+      } else if (key == "range_eval") {
+        options.range_eval = value.get<bool>();
       } else {
         return absl::InvalidArgumentError(absl::StrCat("unknown pipeline option '", key, "'"));
       }

@@ -110,16 +110,35 @@ TEST(PipelineTest, SyntheticSequenceGivesAccurateTrajectoryAndAllArtifacts) {
   fs::remove_all(out);
 }
 
-// The enhanced model end to end (§3.4.4): a corridor whose end wall (6 m) lies beyond the sensor's
-// 3 m. The depth-only mesh stops near 3 m; the dense RGB stage adds the far wall to mesh.drc.
-TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthRange) {
+// The corridor's frames with the depth beyond `cut` replaced by a wrong surface at `poison`
+// metres: a job cut at `cut` must give what it gives on the true frames.
+class PoisonedFrameSource : public SyntheticFrameSource {
+ public:
+  PoisonedFrameSource(testing::SyntheticScene scene, std::vector<Rigid3d> poses, double cut, double poison)
+      : SyntheticFrameSource(std::move(scene), std::move(poses)), cut_(cut), poison_(poison) {}
+  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override {
+    absl::StatusOr<RgbdFrame> frame = SyntheticFrameSource::LoadFrame(index);
+    if (!frame.ok()) return frame;
+    const double units = calibration().depth_units_per_metre;
+    frame->depth.setTo(static_cast<uint16_t>(poison_ * units), frame->depth > cut_ * units);
+    return frame;
+  }
+
+ private:
+  double cut_, poison_;
+};
+
+// The enhanced model end to end (§3.4.4): a corridor whose end wall (6 m) lies beyond the job's
+// depth cut at 3 m. The depth-only mesh stops near 3 m; the dense RGB stage adds the far wall to
+// mesh.drc; report.json "range_eval" holds it against the depth the job withheld. The same job on
+// frames whose depth beyond the cut is wrong gives the same result: no stage reads past the cut.
+TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthCutWhichNoStageReads) {
   testing::SyntheticSceneOptions scene;
   scene.room_min = Eigen::Vector3d(-1.0, -1.5, 0.0);
   scene.room_max = Eigen::Vector3d(6.0, 1.5, 2.5);
   scene.boxes.push_back({Eigen::Vector3d(2.5, -0.8, 0.5), Eigen::Vector3d(2.9, -0.05, 1.7)});
   scene.texture_scale = 0.3;
   scene.texture_octaves = 4;  // texture at every range, for the photometric matching
-  scene.max_depth = 3.0;
   std::vector<Rigid3d> poses;
   for (int i = 0; i < 16; ++i) {  // sideways along y, looking down the corridor (+x)
     Rigid3d pose = Rigid3d::Identity();
@@ -130,23 +149,57 @@ TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthRange) {
     pose.translation() = Eigen::Vector3d(0.0, -0.3 + 0.04 * i, 1.25);
     poses.push_back(pose);
   }
-  SyntheticFrameSource source(testing::SyntheticScene(scene), poses);
-  const fs::path out = TempOutput("enhanced");
   PipelineOptions options;
   options.voxel_size = 0.02;
   options.truncation = 0.08;
   options.depth_max = 3.0;
+
+  SyntheticFrameSource source(testing::SyntheticScene(scene), poses);
+  const fs::path out = TempOutput("enhanced");
   auto result = RunPipeline(source, options, out.string());
   ASSERT_TRUE(result.ok()) << result.status();
   const nlohmann::json& report = result->report;
-  std::printf("mesh %s\ndense %s\n", report["mesh"].dump().c_str(), report["rgb"]["dense"].dump().c_str());
+  std::printf("mesh %s\ndense %s\nrange_eval %s\n", report["mesh"].dump().c_str(),
+              report["rgb"]["dense"].dump().c_str(), report["range_eval"].dump().c_str());
   ASSERT_TRUE(report["rgb"]["dense"]["run"].get<bool>()) << report["rgb"].dump(2);
   EXPECT_GT(report["rgb"]["dense"]["far_pixels_fused"].get<long>(), 1000) << report["rgb"].dump(2);
   EXPECT_LT(report["mesh"]["max_range_depth_only_m"].get<double>(), 3.8);                 // measured 3.48
   EXPECT_GT(report["mesh"]["max_range_m"].get<double>(), 5.0) << report["mesh"].dump(2);  // measured 6.25
   EXPECT_GT(report["mesh"]["vertices"].get<size_t>(), report["mesh"]["vertices_depth_only"].get<size_t>());
   EXPECT_NE(fs::file_size(out / "mesh.drc"), fs::file_size(out / "mesh_depth_only.drc"));
+  // The evaluation against the withheld depth (its own unit test: range_evaluation_test.cc).
+  const nlohmann::json& range = report["range_eval"];
+  EXPECT_GT(range["pixels_cut_beyond"].get<size_t>(), 16u * 10000u);
+  if (range.contains("evaluation")) {
+    const nlohmann::json& evaluation = range["evaluation"];
+    EXPECT_GT(evaluation["seen_beyond_cut"].get<size_t>(), 1000u);
+    EXPECT_GT(evaluation["completeness_5cm"].get<double>(), evaluation["completeness_depth_only_5cm"].get<double>());
+    EXPECT_GT(evaluation["max_range_m"].get<double>(), 5.0);
+  } else {
+    ADD_FAILURE() << "no evaluation: " << range.dump(2);
+  }
+
+  PoisonedFrameSource poisoned(testing::SyntheticScene(scene), poses, options.depth_max, 3.2);
+  const fs::path out_poisoned = TempOutput("enhanced_poisoned");
+  auto same = RunPipeline(poisoned, options, out_poisoned.string());
+  ASSERT_TRUE(same.ok()) << same.status();
+  const nlohmann::json& again = same->report;
+  EXPECT_EQ(again["rejection"], report["rejection"]);
+  EXPECT_EQ(again["keyframes"], report["keyframes"]);
+  EXPECT_EQ(again["mesh"]["vertices_depth_only"], report["mesh"]["vertices_depth_only"]);
+  EXPECT_NEAR(again["mesh"]["vertices"].get<double>(), report["mesh"]["vertices"].get<double>(),
+              0.002 * report["mesh"]["vertices"].get<double>());
+  const auto first = ReadTumTrajectory((out / "trajectory.txt").string());
+  const auto second = ReadTumTrajectory((out_poisoned / "trajectory.txt").string());
+  ASSERT_TRUE(first.ok() && second.ok());
+  ASSERT_EQ(first->size(), second->size());
+  for (size_t i = 0; i < first->size(); ++i) {
+    EXPECT_LT(((*first)[i].world_from_camera.translation() - (*second)[i].world_from_camera.translation()).norm(),
+              1e-4)
+        << "frame " << i;
+  }
   fs::remove_all(out);
+  fs::remove_all(out_poisoned);
 }
 
 // A live session's frames (FrameSource::WaitForFrame): the source reveals one frame every few

@@ -1,0 +1,54 @@
+// The job's depth range applied once, where the frames enter the pipeline (issue 23, "depth_max
+// reaches every consumer of depth").
+//
+// Every stage reads depth: the odometry and the fusion, and on the RGB side Algorithm 1's depth
+// test, the loop edges, the refinement's range residuals and the dense stage's priors, each with a
+// range of its own (8 m, 4 m, ...). A range-extension experiment (`--depth-max 1.5`) is only honest
+// when none of them sees the depth beyond the cut, so RunPipeline wraps its source in a
+// DepthCutSource and every stage loads its frames from the wrapper: raw depth outside
+// [depth_min, depth_max] is 0 (no measurement) in every frame any stage gets. The withheld depth
+// stays available to the evaluation alone (LoadUncut, worker/evaluation/range_evaluation.h).
+#pragma once
+
+#include <atomic>
+#include <mutex>
+#include <vector>
+
+#include "worker/pipeline/pipeline.h"
+
+namespace rgbd {
+
+class DepthCutSource : public FrameSource {
+ public:
+  // depth_min < depth_max, metres; the raw units come from the inner source's calibration.
+  DepthCutSource(FrameSource& inner, double depth_min, double depth_max);
+
+  const RgbdCalibration& calibration() const override { return inner_.calibration(); }
+  size_t size() const override { return inner_.size(); }
+  absl::StatusOr<bool> WaitForFrame(size_t index) override { return inner_.WaitForFrame(index); }
+  bool live() const override { return inner_.live(); }
+  // The inner frame with depth outside the range set to 0. Thread-safe as the inner source is.
+  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override;
+
+  // The frame as the inner source gives it, the withheld depth included: for the evaluation only.
+  absl::StatusOr<RgbdFrame> LoadUncut(size_t index) { return inner_.LoadFrame(index); }
+
+  // Over the distinct frames loaded so far: the depth pixels removed beyond depth_max (the
+  // reference an evaluation of the range extension has) and below depth_min.
+  size_t pixels_cut_beyond() const { return beyond_.load(); }
+  size_t pixels_cut_below() const { return below_.load(); }
+  size_t frames_with_depth_beyond() const { return frames_beyond_.load(); }
+
+ private:
+  FrameSource& inner_;
+  double min_raw_;  // raw depth below this is cut
+  double max_raw_;  // raw depth above this is cut
+  std::mutex mutex_;
+  std::vector<bool> counted_;  // frames whose cut pixels are in the counters (guarded by mutex_)
+  std::atomic<size_t> beyond_{0}, below_{0}, frames_beyond_{0};
+};
+
+// Sets raw depth outside [min_raw, max_raw] to 0 in place; returns the pixels cut (below, beyond).
+std::pair<size_t, size_t> CutRawDepth(cv::Mat* raw_depth, double min_raw, double max_raw);
+
+}  // namespace rgbd
