@@ -1,4 +1,4 @@
-// `rgbd upload | status | watch | list | cancel | fetch` (docs/CONTRACT.md, "Client"): thin
+// `rgbd upload | status | watch | list | cancel | delete | fetch` (docs/CONTRACT.md, "Client"): thin
 // commands over rgbd_client_sdk. Each takes --server (env RGBD_SERVER), --token (env RGBD_TOKEN),
 // --tls-ca and --json; progress goes to stderr (a bar on a terminal, a plain line every few
 // seconds otherwise), the result to stdout (one JSON object with --json).
@@ -480,6 +480,42 @@ void RegisterJobs(CLI::App& app) {
           std::printf("%s\n", JobJson(*job).dump().c_str());
         } else {
           std::printf("%s\n", JobLine(*job).c_str());
+        }
+        return 0;
+      }();
+    });
+  }
+
+  // delete JOB|SESSION
+  {
+    auto flags = std::make_shared<CommonFlags>();
+    auto id = std::make_shared<std::string>();
+    CLI::App* cmd = app.add_subcommand("delete", "delete a job or a session with its frames and artifacts (a queued "
+                                                 "or running job is canceled first) and free its quota");
+    cmd->add_option("ID", *id, "job id (j-...) or session id (s-...)")->required();
+    AddCommonFlags(cmd, flags.get());
+    cmd->callback([flags, id] {
+      ExitCode() = [&] {
+        auto connection = Connect(*flags);
+        if (!connection.ok()) return Fail("delete", connection.status());
+        client::JobsClient jobs(*connection);
+        // Session ids start with "s-" (the server's ids); anything else is taken for a job.
+        const bool session = id->rfind("s-", 0) == 0;
+        auto deleted = session ? jobs.DeleteSession(*id) : jobs.DeleteJob(*id);
+        if (!deleted.ok()) return Fail("delete", deleted.status());
+        if (flags->json) {
+          nlohmann::json out = {{"session", deleted->session_id()},       {"job", deleted->job_id()},
+                                {"frames", deleted->frames()},            {"bytes", deleted->bytes()},
+                                {"artifacts", deleted->artifacts()},      {"canceled", deleted->canceled()},
+                                {"blobs_pending", deleted->blobs_pending()}};
+          std::printf("%s\n", out.dump().c_str());
+        } else {
+          std::string what;
+          if (!deleted->session_id().empty()) what = "session " + deleted->session_id();
+          if (!deleted->job_id().empty()) what += (what.empty() ? "job " : " and job ") + deleted->job_id();
+          std::printf("deleted %s: %d frames (%.1f MB), %d artifacts%s\n", what.c_str(),
+                      deleted->frames(), deleted->bytes() / 1e6, deleted->artifacts(),
+                      deleted->canceled() ? " (job canceled first)" : "");
         }
         return 0;
       }();

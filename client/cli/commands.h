@@ -16,6 +16,6 @@ int& ExitCode();
 void RegisterEval(CLI::App& app);         // eval
 void RegisterReconstruct(CLI::App& app);  // reconstruct
 void RegisterCalibrate(CLI::App& app);    // calibrate
-void RegisterJobs(CLI::App& app);         // upload, status, watch, list, cancel, fetch
+void RegisterJobs(CLI::App& app);         // upload, status, watch, list, cancel, delete, fetch
 
 }  // namespace rgbd::cli

@@ -37,7 +37,10 @@ absl::StatusOr<uint64_t> FileXxh64(const std::string& path) {
 }
 
 JobsClient::JobsClient(const Connection& connection, std::chrono::milliseconds call_timeout)
-    : connection_(connection), call_timeout_(call_timeout), stub_(v1::Jobs::NewStub(connection.channel())) {}
+    : connection_(connection),
+      call_timeout_(call_timeout),
+      stub_(v1::Jobs::NewStub(connection.channel())),
+      capture_(v1::Capture::NewStub(connection.channel())) {}
 
 absl::StatusOr<v1::Job> JobsClient::GetJob(const std::string& job_id) const {
   v1::GetJobRequest request;
@@ -65,6 +68,24 @@ absl::StatusOr<v1::Job> JobsClient::CancelJob(const std::string& job_id) const {
   auto context = connection_.NewContext(call_timeout_);
   RETURN_IF_ERROR(FromGrpc(stub_->CancelJob(context.get(), request, &job)));
   return job;
+}
+
+absl::StatusOr<v1::DeleteResponse> JobsClient::DeleteJob(const std::string& job_id) const {
+  v1::DeleteJobRequest request;
+  request.set_job_id(job_id);
+  v1::DeleteResponse response;
+  auto context = connection_.NewContext(call_timeout_);
+  RETURN_IF_ERROR(FromGrpc(stub_->DeleteJob(context.get(), request, &response)));
+  return response;
+}
+
+absl::StatusOr<v1::DeleteResponse> JobsClient::DeleteSession(const std::string& session_id) const {
+  v1::DeleteSessionRequest request;
+  request.set_session_id(session_id);
+  v1::DeleteResponse response;
+  auto context = connection_.NewContext(call_timeout_);
+  RETURN_IF_ERROR(FromGrpc(capture_->DeleteSession(context.get(), request, &response)));
+  return response;
 }
 
 absl::StatusOr<std::vector<v1::Artifact>> JobsClient::ListArtifacts(const std::string& job_id) const {

@@ -47,6 +47,10 @@ class JobsClient {
   absl::StatusOr<std::vector<v1::Job>> ListJobs(int limit = 100, v1::JobState state = v1::JOB_STATE_UNSPECIFIED) const;
   absl::StatusOr<v1::Job> CancelJob(const std::string& job_id) const;
   absl::StatusOr<std::vector<v1::Artifact>> ListArtifacts(const std::string& job_id) const;
+  // `rgbd delete`: removes the job (canceled first when active) or the session, each with the
+  // other, the frames and the artifacts, and frees the token's quota (docs/api.md, "Deleting").
+  absl::StatusOr<v1::DeleteResponse> DeleteJob(const std::string& job_id) const;
+  absl::StatusOr<v1::DeleteResponse> DeleteSession(const std::string& session_id) const;
 
   // Follows the job until it ends, calling `on_update` with every version the server sends
   // (returning false stops watching early). Returns the last version seen. A dropped stream is
@@ -65,6 +69,7 @@ class JobsClient {
   const Connection& connection_;
   std::chrono::milliseconds call_timeout_;
   std::unique_ptr<v1::Jobs::Stub> stub_;
+  std::unique_ptr<v1::Capture::Stub> capture_;  // DeleteSession
 };
 
 // XXH64 of a file's content (streamed), or an error when it cannot be read.

@@ -17,7 +17,7 @@ endif()
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
   viewer/embed_assets.py viewer/viewer.html viewer/viewer.js)
 rgbd_library(rgbd_server_app
-  SOURCES convert.cc ingest.cc services.cc http_gateway.cc worker_pool.cc server_app.cc
+  SOURCES convert.cc ingest.cc services.cc lifecycle.cc http_gateway.cc worker_pool.cc server_app.cc
           metrics.cc viewer.cc call_policy.cc ${RGBD_VIEWER_ASSETS_CC}
   DEPS rgbd_server_store rgbd_server_queue rgbd_server_auth rgbd_codec rgbd_proto
        PkgConfig::HTTPLIB OpenSSL::SSL OpenSSL::Crypto PkgConfig::XXHASH

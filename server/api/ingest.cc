@@ -1,5 +1,6 @@
 #include "server/api/ingest.h"
 
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -82,15 +83,11 @@ std::optional<IngestResult> FrameIngestor::Prepare(const SessionRecord& session,
     }
   }
   if (limits_.max_bytes_per_token > 0) {
-    auto used = BytesOf(session.owner);
-    if (!used.ok()) return Rejected(used.status());
+    // Held until Store() is done with the frame (or `prepared` is dropped on a refusal below), so
+    // the next frame of the stream, prepared while this one is stored, counts it.
     const int64_t size = static_cast<int64_t>(frame.color.size() + frame.depth.size());
-    if (*used + size > limits_.max_bytes_per_token) {
-      return Rejected(absl::ResourceExhaustedError(
-          absl::StrCat("frame ", frame.index, ": the token has stored ", *used,
-                       " bytes; this frame's ", size, " would exceed max_bytes_per_token ",
-                       limits_.max_bytes_per_token)));
-    }
+    absl::Status held = Hold(session.owner, size, frame.index, &prepared->hold);
+    if (!held.ok()) return Rejected(std::move(held));
   }
   if (codec::Xxh64(frame.color) != frame.color_xxh64) {
     return Rejected(absl::DataLossError(
@@ -186,7 +183,7 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
                           absl::StrCat("session ", session.id, " is committed")),
                       true);
   }
-  AddBytes(session.owner, record.color_size + record.depth_size);
+  prepared.hold.Commit();
   ServerCounters& counters = GlobalServerCounters();  // GET /metrics
   counters.upload_frames.fetch_add(1, std::memory_order_relaxed);
   counters.upload_bytes.fetch_add(record.color_size + record.depth_size, std::memory_order_relaxed);
@@ -203,24 +200,72 @@ IngestResult FrameIngestor::Store(const SessionRecord& session, PreparedFrame pr
   return Outcome(IngestOutcome::kStored);
 }
 
-absl::StatusOr<int64_t> FrameIngestor::BytesOf(int64_t owner) {
-  {
-    std::lock_guard lock(usage_mutex_);
-    auto it = bytes_by_owner_.find(owner);
-    if (it != bytes_by_owner_.end()) return it->second;
+FrameIngestor::QuotaHold& FrameIngestor::QuotaHold::operator=(QuotaHold&& other) noexcept {
+  if (this != &other) {
+    Release(false);
+    ingestor_ = std::exchange(other.ingestor_, nullptr);
+    owner_ = other.owner_;
+    bytes_ = other.bytes_;
   }
-  ASSIGN_OR_RETURN(OwnerUsage usage, store_.UsageOf(owner));
-  std::lock_guard lock(usage_mutex_);
-  // A concurrent Store() may have counted a frame meanwhile: keep the larger figure.
-  int64_t& bytes = bytes_by_owner_[owner];
-  bytes = std::max(bytes, usage.bytes);
-  return bytes;
+  return *this;
 }
 
-void FrameIngestor::AddBytes(int64_t owner, int64_t bytes) {
+void FrameIngestor::QuotaHold::Release(bool stored) {
+  if (ingestor_ != nullptr) ingestor_->ReleaseHold(owner_, bytes_, stored);
+  ingestor_ = nullptr;
+}
+
+absl::Status FrameIngestor::Hold(int64_t owner, int64_t bytes, int32_t index, QuotaHold* hold) {
+  uint64_t generation = 0;
+  bool known = false;
+  {
+    std::lock_guard lock(usage_mutex_);
+    OwnerBytes& usage = bytes_by_owner_[owner];
+    known = usage.known;
+    generation = usage.generation;
+  }
+  int64_t from_store = 0;
+  if (!known) {
+    ASSIGN_OR_RETURN(OwnerUsage usage, store_.UsageOf(owner));
+    from_store = usage.bytes;
+  }
+  {
+    std::lock_guard lock(usage_mutex_);
+    OwnerBytes& usage = bytes_by_owner_[owner];
+    if (!usage.known && usage.generation == generation) {
+      // Frames stored meanwhile by this process are in the store's figure already.
+      usage.known = true;
+      usage.stored = from_store;
+    } else if (!usage.known) {
+      usage.stored = from_store;  // forgotten again meanwhile: use this read, re-read next time
+    }
+    if (usage.stored + usage.held + bytes > limits_.max_bytes_per_token) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "frame ", index, ": the token has stored ", usage.stored, " bytes and ", usage.held,
+          " in flight; this frame's ", bytes, " would exceed max_bytes_per_token ",
+          limits_.max_bytes_per_token));
+    }
+    usage.held += bytes;
+  }
+  // Outside the lock: replacing a hold releases the previous one, which takes the lock.
+  *hold = QuotaHold(this, owner, bytes);
+  return absl::OkStatus();
+}
+
+void FrameIngestor::ReleaseHold(int64_t owner, int64_t bytes, bool stored) {
   std::lock_guard lock(usage_mutex_);
-  auto it = bytes_by_owner_.find(owner);
-  if (it != bytes_by_owner_.end()) it->second += bytes;  // else: read from the store when needed
+  OwnerBytes& usage = bytes_by_owner_[owner];
+  usage.held -= bytes;
+  // Not known: the next read from the store includes the frame.
+  if (stored && usage.known) usage.stored += bytes;
+}
+
+void FrameIngestor::ForgetUsage(int64_t owner) {
+  std::lock_guard lock(usage_mutex_);
+  OwnerBytes& usage = bytes_by_owner_[owner];
+  usage.known = false;
+  usage.stored = 0;
+  ++usage.generation;
 }
 
 absl::StatusOr<InsertFrameResult> FrameIngestor::CommitFrame(const StoredFrame& record) {

@@ -12,8 +12,9 @@
 //   colour does not decode to the session's colour size      INVALID_ARGUMENT
 //   the token's stored bytes would pass max_bytes_per_token  RESOURCE_EXHAUSTED
 //   session unknown / committed                              NOT_FOUND / FAILED_PRECONDITION
-// (max_bytes_per_token is checked before each frame against the token's stored bytes, so
-// concurrent streams of one token may pass it by the frames they have in flight.)
+// (max_bytes_per_token counts the token's stored bytes plus the frames it has in flight, each
+// held from Prepare() until Store() stored or refused it: a frame that would take the sum past
+// the limit is refused, on one stream as across concurrent ones.)
 //
 // Thread safety: Ingest() may be called concurrently.
 //
@@ -90,14 +91,37 @@ class FrameIngestor {
   // It returns the final result for a refused or duplicate frame, nullopt when Store() must
   // follow. Store() writes the blob and commits the row (it re-checks the row, so a frame stored
   // meanwhile by another stream is still a duplicate or a conflict).
+  // A frame's bytes counted against its token's max_bytes_per_token while it is in flight; given
+  // back when destroyed unless Store() turned them into stored bytes. Move-only.
+  class QuotaHold {
+   public:
+    QuotaHold() = default;
+    QuotaHold(FrameIngestor* ingestor, int64_t owner, int64_t bytes)
+        : ingestor_(ingestor), owner_(owner), bytes_(bytes) {}
+    QuotaHold(QuotaHold&& other) noexcept { *this = std::move(other); }
+    QuotaHold& operator=(QuotaHold&& other) noexcept;
+    ~QuotaHold() { Release(false); }
+    // The frame was stored: its bytes now count as the token's stored bytes.
+    void Commit() { Release(true); }
+
+   private:
+    void Release(bool stored);
+    FrameIngestor* ingestor_ = nullptr;
+    int64_t owner_ = 0;
+    int64_t bytes_ = 0;
+  };
   struct PreparedFrame {
     StoredFrame record;
     std::string content;  // colour bytes then depth bytes
+    QuotaHold hold;       // the frame's bytes against max_bytes_per_token until stored
   };
   std::optional<IngestResult> Prepare(const SessionRecord& session, const FrameView& frame,
                                       PreparedFrame* prepared);
   IngestResult Store(const SessionRecord& session, PreparedFrame prepared);
   const IngestLimits& limits() const { return limits_; }
+  // Forgets the stored bytes remembered for `owner`, after a deletion freed some: the next frame
+  // of that token reads them from the store again.
+  void ForgetUsage(int64_t owner);
   // Live sessions: frame notifications for the follow streams and the workers' live progress.
   LiveJobs& live() { return live_; }
 
@@ -108,11 +132,20 @@ class FrameIngestor {
     bool done = false;
   };
   static constexpr size_t kMaxGroup = 64;
-  // The stored payload bytes of a token, read from the store once and then kept up to date here.
-  absl::StatusOr<int64_t> BytesOf(int64_t owner);
-  void AddBytes(int64_t owner, int64_t bytes);
+  // A token's payload bytes: stored (read from the store once, then kept up to date here) and
+  // held by frames in flight.
+  struct OwnerBytes {
+    bool known = false;      // `stored` was read from the store (and not forgotten since)
+    int64_t stored = 0;
+    int64_t held = 0;
+    uint64_t generation = 0; // bumped by ForgetUsage, so a read from before it is not kept
+  };
+  // Holds `bytes` more for `owner` when stored + held + bytes stays within max_bytes_per_token;
+  // RESOURCE_EXHAUSTED naming the limit otherwise.
+  absl::Status Hold(int64_t owner, int64_t bytes, int32_t index, QuotaHold* hold);
+  void ReleaseHold(int64_t owner, int64_t bytes, bool stored);
   std::mutex usage_mutex_;
-  std::unordered_map<int64_t, int64_t> bytes_by_owner_;  // guarded by usage_mutex_
+  std::unordered_map<int64_t, OwnerBytes> bytes_by_owner_;  // guarded by usage_mutex_
   // Commits the row, batched with concurrent callers (the blob is already durable).
   absl::StatusOr<InsertFrameResult> CommitFrame(const StoredFrame& record);
 

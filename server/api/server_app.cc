@@ -85,7 +85,7 @@ bool ServerOptions::Check(std::string* why) const {
     *why = "max_data_bytes and min_free_bytes must be >= 0 (0 = none)";
     return false;
   }
-  return queue.Check(why) && ingest.Check(why) && calls.Check(why);
+  return queue.Check(why) && ingest.Check(why) && calls.Check(why) && lifecycle.Check(why);
 }
 
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
@@ -111,6 +111,9 @@ absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
       else if (key == "max_stream_call_ms") options->calls.max_stream_call_ms = value.get<int64_t>();
       else if (key == "max_data_bytes") options->blob_store.max_data_bytes = value.get<int64_t>();
       else if (key == "min_free_bytes") options->blob_store.min_free_bytes = value.get<int64_t>();
+      else if (key == "session_expiry_ms") options->lifecycle.session_expiry_ms = value.get<int64_t>();
+      else if (key == "frame_retention_ms") options->lifecycle.frame_retention_ms = value.get<int64_t>();
+      else if (key == "sweep_interval_ms") options->lifecycle.sweep_interval_ms = value.get<int64_t>();
       else return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key '", key, "'"));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -121,7 +124,8 @@ absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
 
 struct ServerApp::Impl {
   ServerOptions options;
-  SystemClock clock;
+  SystemClock system_clock;
+  const Clock* clock = &system_clock;  // options.clock when given
   std::unique_ptr<SqliteDb> db;
   std::unique_ptr<MetadataStore> store;
   std::unique_ptr<BlobStore> blobs;
@@ -136,6 +140,7 @@ struct ServerApp::Impl {
   std::unique_ptr<grpc::Server> grpc_server;
   std::unique_ptr<HttpGateway> http;
   std::unique_ptr<WorkerPool> pool;
+  std::unique_ptr<LifecycleSweeper> sweeper;
   HostPort grpc_address;
   int grpc_port = 0;
   int http_port = 0;
@@ -143,12 +148,14 @@ struct ServerApp::Impl {
   std::condition_variable shutdown_cv;
   bool shut_down = false;
 
-  absl::Status Recover();
+  absl::Status Recover(const ServiceDeps& deps);
 };
 
-// Startup repair after a crash: temporaries and unreferenced blobs go, committed sessions whose
-// job was not yet created get it.
-absl::Status ServerApp::Impl::Recover() {
+// Startup repair after a crash: deletions whose rows went but whose blobs may not all have are
+// finished, temporaries and unreferenced blobs go, committed sessions whose job was not yet
+// created get it.
+absl::Status ServerApp::Impl::Recover(const ServiceDeps& deps) {
+  ASSIGN_OR_RETURN(int deletions, FinishPendingDeletions(deps));
   int temps = blobs->RemoveTemporaries();
   int orphans = 0;
   for (const char* prefix : {"frames/", "artifacts/"}) {
@@ -173,9 +180,11 @@ absl::Status ServerApp::Impl::Recover() {
     RETURN_IF_ERROR(queue->Enqueue({s.job_id, s.id, s.owner, s.name, counts.frames}).status());
     ++repaired;
   }
-  if (temps || orphans || repaired) {
-    spdlog::info("recovery: removed {} temporary and {} unreferenced blobs, created {} jobs", temps,
-                 orphans, repaired);
+  if (deletions || temps || orphans || repaired) {
+    spdlog::info(
+        "recovery: finished {} deletions, removed {} temporary and {} unreferenced blobs, "
+        "created {} jobs",
+        deletions, temps, orphans, repaired);
   }
   return absl::OkStatus();
 }
@@ -196,15 +205,15 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   std::error_code ec;
   fs::create_directories(options.data_dir, ec);
   if (ec) return absl::UnavailableError(absl::StrCat("cannot create ", options.data_dir, ": ", ec.message()));
+  if (options.clock != nullptr) s.clock = options.clock;
   ASSIGN_OR_RETURN(s.db, SqliteDb::Open((fs::path(options.data_dir) / "rgbd.db").string()));
   RETURN_IF_ERROR(s.db->Migrate(ServerMigrations()));
-  s.store = NewSqliteMetadataStore(s.db.get(), &s.clock);
+  s.store = NewSqliteMetadataStore(s.db.get(), s.clock);
   ASSIGN_OR_RETURN(s.blobs, NewFileBlobStore((fs::path(options.data_dir) / "blobs").string(),
                                              options.blob_store));
-  s.queue = NewSqliteJobQueue(s.db.get(), &s.clock, options.queue);
+  s.queue = NewSqliteJobQueue(s.db.get(), s.clock, options.queue);
   s.auth = std::make_unique<Authenticator>(s.store.get(), std::chrono::milliseconds(options.token_cache_ms));
   s.ingestor = std::make_unique<FrameIngestor>(s.store.get(), s.blobs.get(), s.queue.get(), options.ingest);
-  RETURN_IF_ERROR(s.Recover());
 
   ServiceDeps deps;
   deps.store = s.store.get();
@@ -220,6 +229,7 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
     deps.max_lease_wait_ms = static_cast<int32_t>(
         std::min<int64_t>(deps.max_lease_wait_ms, options.calls.max_unary_call_ms / 2));
   }
+  RETURN_IF_ERROR(s.Recover(deps));
   s.capture = std::make_unique<CaptureService>(deps);
   s.jobs = std::make_unique<JobsService>(deps);
   s.worker = std::make_unique<WorkerService>(deps);
@@ -266,6 +276,7 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
     s.http = std::make_unique<HttpGateway>(deps);
     ASSIGN_OR_RETURN(s.http_port, s.http->Start(http.host, http.port, options.tls_cert, options.tls_key));
   }
+  s.sweeper = std::make_unique<LifecycleSweeper>(deps, options.lifecycle, s.clock);
   if (options.workers > 0) {
     std::string binary = options.worker_binary.empty() ? DefaultWorkerBinary() : options.worker_binary;
     (void)s.store->RevokeTokens("local-workers");
@@ -295,6 +306,7 @@ void ServerApp::Shutdown() {
   s.grpc_server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(s.options.drain_seconds));
   s.grpc_server->Wait();
   if (s.http) s.http->Stop();
+  s.sweeper.reset();  // a sweep in progress finishes its current step first
   spdlog::info("stopped");
   s.shutdown_cv.notify_all();
 }

@@ -11,6 +11,7 @@
 #include "absl/status/statusor.h"
 #include "server/api/call_policy.h"
 #include "server/api/ingest.h"
+#include "server/api/lifecycle.h"
 #include "server/queue/job_queue.h"
 #include "server/store/blob_store.h"
 
@@ -32,6 +33,10 @@ struct ServerOptions {
                                              // a revocation takes effect within it
   CallLimits calls;                          // server-side deadlines (call_policy.h)
   BlobStoreOptions blob_store;               // max_data_bytes, min_free_bytes (and a test hook)
+  LifecycleOptions lifecycle;                // session expiry, frame retention, sweep period
+  // Time of the records, leases and sweeps; null: the system clock. Tests pass a FakeClock to
+  // move time forward (expiry, retention). Not owned; must outlive the server.
+  const Clock* clock = nullptr;
   bool Check(std::string* why) const;
 };
 
@@ -39,7 +44,7 @@ struct ServerOptions {
 // "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary",
 // "token_cache_ms", "max_sessions_per_token", "max_bytes_per_token", "max_streams_per_token",
 // "idle_stream_timeout_ms", "max_unary_call_ms", "max_stream_call_ms", "max_data_bytes",
-// "min_free_bytes"};
+// "min_free_bytes", "session_expiry_ms", "frame_retention_ms", "sweep_interval_ms"};
 // unknown keys are an error (typos should not pass silently).
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options);
 

@@ -15,6 +15,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "server/api/convert.h"
+#include "server/api/lifecycle.h"
 
 namespace rgbd::server {
 namespace {
@@ -62,6 +63,18 @@ absl::StatusOr<JobRecord> VisibleJob(const ServiceDeps& deps, const Principal& w
 }
 
 bool Draining(const ServiceDeps& deps) { return deps.draining && deps.draining->load(); }
+
+v1::DeleteResponse DeleteProto(const Deletion& deletion) {
+  v1::DeleteResponse out;
+  out.set_session_id(deletion.data.session_id);
+  out.set_job_id(deletion.data.job_id);
+  out.set_frames(deletion.data.frames);
+  out.set_bytes(deletion.data.bytes);
+  out.set_artifacts(deletion.data.artifacts);
+  out.set_canceled(deletion.canceled);
+  out.set_blobs_pending(deletion.blobs_pending);
+  return out;
+}
 
 absl::StatusOr<SessionCounts> Counts(const ServiceDeps& deps, const std::string& id) {
   return deps.store->CountFrames(id);
@@ -264,6 +277,12 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
     return send(storing_index, stored);
   };
   while (read(&frame)) {
+    // A token revoked while its stream is open stops it too, within token_cache_ms (the valid
+    // token's cached lookup): the frame in flight is finished, nothing after it is stored.
+    if (absl::StatusOr<Principal> still = Caller(deps_, context); !still.ok()) {
+      if (!finish_storing()) return end;
+      return ToGrpc(still.status());
+    }
     if (!session || (!frame.session_id().empty() && frame.session_id() != session->id)) {
       if (session) {
         if (!finish_storing()) return end;
@@ -368,6 +387,16 @@ grpc::Status CaptureService::ListSessions(grpc::ServerContext* context,
   return grpc::Status::OK;
 }
 
+grpc::Status CaptureService::DeleteSession(grpc::ServerContext* context,
+                                           const v1::DeleteSessionRequest* request,
+                                           v1::DeleteResponse* response) {
+  RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
+  RGBD_GRPC_ASSIGN_OR_RETURN(Deletion deleted,
+                             server::DeleteSession(deps_, who, request->session_id()));
+  *response = DeleteProto(deleted);
+  return grpc::Status::OK;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Jobs
 
@@ -465,6 +494,15 @@ grpc::Status JobsService::FetchArtifact(grpc::ServerContext* context,
     if (!writer->Write(chunk)) return grpc::Status::OK;
     offset += n;
   } while (offset < artifact->size);
+  return grpc::Status::OK;
+}
+
+grpc::Status JobsService::DeleteJob(grpc::ServerContext* context,
+                                    const v1::DeleteJobRequest* request,
+                                    v1::DeleteResponse* response) {
+  RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
+  RGBD_GRPC_ASSIGN_OR_RETURN(Deletion deleted, server::DeleteJob(deps_, who, request->job_id()));
+  *response = DeleteProto(deleted);
   return grpc::Status::OK;
 }
 
@@ -573,6 +611,7 @@ grpc::Status WorkerService::FetchFrames(grpc::ServerContext* context,
     while (begin < end && sent.count(begin)) ++begin;
     // Live: keep going until the session is committed and everything stored was sent.
     RGBD_GRPC_ASSIGN_OR_RETURN(session, deps_.store->GetSession(session->id));
+    if (!session) return NotFound("session", job->session_id);  // deleted meanwhile
     if (session->committed && !sent_any) {
       RGBD_GRPC_ASSIGN_OR_RETURN(auto counts, Counts(deps_, session->id));
       if (counts.frames <= static_cast<int32_t>(sent.size())) return grpc::Status::OK;

@@ -129,6 +129,9 @@ class JobQueue {
   // Cancels a queued or running job; a finished job is returned unchanged.
   virtual absl::StatusOr<JobRecord> Cancel(const std::string& id) = 0;
   virtual absl::Status SetFrames(const std::string& id, int32_t frames) = 0;
+  // Drops the cached status of job `id` and wakes the waiters, after its row was removed outside
+  // the queue (MetadataStore::DeleteSessionData, in the same database): Get() then finds nothing.
+  virtual void ForgetJob(const std::string& id) = 0;
   // Re-queues (or fails) running jobs whose lease expired; returns how many changed.
   virtual absl::StatusOr<int> ExpireLeases() = 0;
   // A counter bumped by every change; WaitForChange blocks until it differs from `seen` or

@@ -372,6 +372,16 @@ class SqliteJobQueue : public JobQueue {
     return absl::OkStatus();
   }
 
+  void ForgetJob(const std::string& id) override {
+    {
+      // Under the database mutex like every other invalidation, so no fill in progress puts the
+      // removed record back.
+      std::lock_guard lock(db_.mutex());
+      Forget(id);
+    }
+    Bump();
+  }
+
   absl::StatusOr<int> ExpireLeases() override {
     int changed = 0;
     {

@@ -5,6 +5,7 @@
 #include <sys/statvfs.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cctype>
 #include <cerrno>
@@ -218,6 +219,7 @@ class FileBlobStore : public BlobStore {
   absl::Status Delete(const std::string& key) override {
     if (!ValidKey(key)) return absl::InvalidArgumentError(absl::StrCat("bad blob key ", key));
     std::string path = Path(key);
+    if (int e = Fault("unlink", path)) return ErrnoStatus(e, "unlink", path);
     struct stat st;
     const bool existed = ::stat(path.c_str(), &st) == 0;
     if (::unlink(path.c_str()) != 0) {
@@ -240,6 +242,31 @@ class FileBlobStore : public BlobStore {
       if (!absl::EndsWith(rel, kTempSuffix)) keys.push_back(rel);
     }
     return keys;
+  }
+
+  absl::StatusOr<int> DeleteAll(const std::string& prefix) override {
+    if (!ValidKey(prefix)) return absl::InvalidArgumentError(absl::StrCat("bad blob folder ", prefix));
+    ASSIGN_OR_RETURN(std::vector<std::string> keys, List(prefix));
+    int removed = 0;
+    for (const std::string& key : keys) {
+      RETURN_IF_ERROR(Delete(key));
+      ++removed;
+    }
+    // Empty folders, deepest first (fs::remove refuses a folder that is not empty, e.g. one a
+    // write in progress still uses).
+    std::error_code ec;
+    const fs::path base = fs::path(root_) / prefix;
+    std::vector<fs::path> dirs;
+    for (auto it = fs::recursive_directory_iterator(base, ec);
+         !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+      if (it->is_directory()) dirs.push_back(it->path());
+    }
+    std::sort(dirs.begin(), dirs.end(), [](const fs::path& a, const fs::path& b) {
+      return a.string().size() > b.string().size();
+    });
+    for (const fs::path& dir : dirs) fs::remove(dir, ec);
+    fs::remove(base, ec);
+    return removed;
   }
 
   int RemoveTemporaries() override {

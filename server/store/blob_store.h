@@ -42,6 +42,10 @@ class BlobStore {
                                            int64_t length = -1) = 0;
   virtual absl::StatusOr<int64_t> Size(const std::string& key) = 0;
   virtual absl::Status Delete(const std::string& key) = 0;
+  // Deletes every committed blob under the folder `prefix` (e.g. "frames/<session>/") and then
+  // the folders left empty; a temporary file of a write in progress stays (its writer or the
+  // next start removes it). Returns how many blobs went. Stops at the first failure.
+  virtual absl::StatusOr<int> DeleteAll(const std::string& prefix) = 0;
   // Every committed key under `prefix` (a folder such as "frames/"), for garbage collection.
   virtual absl::StatusOr<std::vector<std::string>> List(const std::string& prefix) = 0;
   // Deletes temporary files left by a crash. Returns how many were removed.
@@ -62,9 +66,10 @@ class BlobStore {
 struct BlobStoreOptions {
   int64_t max_data_bytes = 0;         // quota on the committed blobs' bytes (0 = none)
   int64_t min_free_bytes = 64 << 20;  // refuse writes that would leave less free (statvfs; 0 = off)
-  // Fault injection for tests: called before each create, write and fsync of a blob file with
-  // the operation ("create", "write", "fsync") and the file; a non-zero errno makes that call
-  // fail as if the kernel had returned it (ENOSPC: disk full, EACCES: unwritable directory).
+  // Fault injection for tests: called before each create, write, fsync and unlink of a blob
+  // file with the operation ("create", "write", "fsync", "unlink") and the file; a non-zero
+  // errno makes that call fail as if the kernel had returned it (ENOSPC: disk full, EACCES:
+  // unwritable directory; an unlink failing mid-deletion stands for a crash between the steps).
   std::function<int(std::string_view op, const std::string& path)> fault;
 };
 

@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <cerrno>
+
 #include <filesystem>
 #include <fstream>
 
@@ -71,6 +73,36 @@ TEST_F(BlobStoreTest, RemovesTemporariesLeftByACrash) {
   ASSERT_TRUE(store_->Put("frames/s1/000002.bin", "ok").ok());
   EXPECT_EQ(store_->RemoveTemporaries(), 1);
   EXPECT_EQ(*store_->List("frames/"), std::vector<std::string>{"frames/s1/000002.bin"});
+}
+
+TEST_F(BlobStoreTest, DeleteAllEmptiesAFolderAndGivesItsBytesBack) {
+  ASSERT_TRUE(store_->Put("frames/s1/000000.bin", std::string(100, 'a')).ok());
+  ASSERT_TRUE(store_->Put("frames/s1/000001.bin", std::string(200, 'b')).ok());
+  ASSERT_TRUE(store_->Put("frames/s10/000000.bin", std::string(50, 'c')).ok());
+  EXPECT_EQ(store_->used_bytes(), 350);
+  auto removed = store_->DeleteAll("frames/s1/");
+  ASSERT_TRUE(removed.ok()) << removed.status();
+  EXPECT_EQ(*removed, 2);
+  EXPECT_EQ(store_->used_bytes(), 50);
+  EXPECT_FALSE(std::filesystem::exists(root_ / "frames/s1"));
+  EXPECT_EQ(*store_->Read("frames/s10/000000.bin"), std::string(50, 'c'));  // a longer name stays
+  EXPECT_EQ(*store_->DeleteAll("frames/s1/"), 0);  // again: nothing to do
+  EXPECT_EQ(store_->DeleteAll("").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(store_->DeleteAll("../x/").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST_F(BlobStoreTest, AFailedUnlinkStopsDeleteAllAndKeepsTheRest) {
+  BlobStoreOptions options;
+  options.fault = [](std::string_view op, const std::string& path) {
+    return op == "unlink" && path.find("000001") != std::string::npos ? EIO : 0;
+  };
+  auto store = NewFileBlobStore(root_.string(), options);
+  ASSERT_TRUE(store.ok());
+  ASSERT_TRUE((*store)->Put("frames/s1/000000.bin", "a").ok());
+  ASSERT_TRUE((*store)->Put("frames/s1/000001.bin", "b").ok());
+  auto removed = (*store)->DeleteAll("frames/s1/");
+  EXPECT_EQ(removed.status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_TRUE(std::filesystem::exists(root_ / "frames/s1/000001.bin"));
 }
 
 }  // namespace

@@ -83,6 +83,18 @@ struct ArtifactRecord {
   int64_t created_ms = 0;
 };
 
+// What one deletion removed (DeleteSessionData, DeleteFrameData). Every row is gone when it
+// returns; the blob folders are recorded in pending_deletions until FinishDeletion().
+struct DeletedData {
+  std::string session_id;            // the session whose rows went ("" when it had none left)
+  std::string job_id;                // the job whose row went ("" when there was none)
+  int64_t owner = 0;                 // token id of the session's (or job's) owner
+  int32_t frames = 0;                // frame rows removed
+  int64_t bytes = 0;                 // their colour + depth payload bytes
+  int32_t artifacts = 0;             // artifact rows removed
+  std::vector<std::string> blob_prefixes;  // blob folders to empty ("frames/<id>/", "artifacts/<id>/")
+};
+
 enum class InsertFrameResult {
   kStored,          // recorded now
   kDuplicate,       // the index was stored with the same checksums; nothing changed
@@ -139,7 +151,32 @@ class MetadataStore {
   // Every blob key some frame row refers to under that session (for garbage collection).
   virtual absl::StatusOr<std::vector<std::string>> AllFrameBlobs() = 0;
 
-  // Artifacts (an upload of an existing name replaces it; the old blob key is returned).
+  // Deletion (docs/operations.md, "Deleting, expiry and retention"), each one transaction:
+  // DeleteSessionData removes the session's row and frame rows, the job `job_id` (and any other
+  // job of the session) with its artifact rows, and records their blob folders in
+  // pending_deletions; either id may name nothing (a job whose session is gone, a session
+  // without a job). NOT_FOUND when neither exists. This is the one write to the jobs table
+  // outside the job queue: the caller then tells the queue (JobQueue::Forget).
+  virtual absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id,
+                                                        const std::string& job_id) = 0;
+  // Retention: removes the frame rows of a committed session (the session, its job and its
+  // artifacts stay) and records the frames' folder. FAILED_PRECONDITION when not committed.
+  virtual absl::StatusOr<DeletedData> DeleteFrameData(const std::string& session_id) = 0;
+  // The blob folders recorded by deletions whose blobs may still be on disk, oldest first.
+  virtual absl::StatusOr<std::vector<std::string>> PendingDeletions() = 0;
+  // Drops the record of a folder once its blobs are gone.
+  virtual absl::Status FinishDeletion(const std::string& prefix) = 0;
+  // Uncommitted sessions whose last activity (creation or newest frame) is before `before_ms`,
+  // oldest first (the expiry of abandoned uploads).
+  virtual absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms,
+                                                                             int limit) = 0;
+  // Committed sessions that still have frames and whose job finished (succeeded, failed or
+  // canceled) before `before_ms` (the frame retention).
+  virtual absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(
+      int64_t before_ms, int limit) = 0;
+
+  // Artifacts (an upload of an existing name replaces it; the old blob key is returned). A job
+  // that no longer exists (deleted during the upload) takes none: FAILED_PRECONDITION.
   virtual absl::StatusOr<std::optional<std::string>> PutArtifact(const ArtifactRecord& artifact) = 0;
   virtual absl::StatusOr<std::vector<ArtifactRecord>> ListArtifacts(const std::string& job_id) = 0;
   virtual absl::StatusOr<std::optional<ArtifactRecord>> GetArtifact(const std::string& job_id,

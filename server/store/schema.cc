@@ -76,6 +76,16 @@ CREATE TABLE artifacts(
   created_ms INTEGER NOT NULL,
   PRIMARY KEY(job_id, name)) WITHOUT ROWID;
 )sql",
+      // 2: deletions (DeleteSession/DeleteJob, expiry, retention). A deletion removes its rows in
+      // one transaction that also records the blob folders to empty here; the folders are emptied
+      // after the commit and the record dropped, so a crash in between leaves a record that the
+      // next start (or the periodic sweep) finishes, never a row without its blob.
+      R"sql(
+CREATE TABLE pending_deletions(
+  prefix TEXT PRIMARY KEY,            -- a blob folder: "frames/<session>/" or "artifacts/<job>/"
+  requested_ms INTEGER NOT NULL) WITHOUT ROWID;
+CREATE INDEX jobs_by_session ON jobs(session_id);
+)sql",
   };
   return kMigrations;
 }

@@ -1,3 +1,5 @@
+#include <algorithm>
+
 #include "absl/strings/str_cat.h"
 #include "common/util/status_macros.h"
 #include "server/store/metadata_store.h"
@@ -199,6 +201,10 @@ class SqliteMetadataStore : public MetadataStore {
 
   absl::StatusOr<SessionCounts> CountFrames(const std::string& session_id) override {
     std::lock_guard lock(db_.mutex());
+    return CountFramesLocked(session_id);
+  }
+
+  absl::StatusOr<SessionCounts> CountFramesLocked(const std::string& session_id) {
     Statement st(db_,
                  "SELECT COUNT(*), COALESCE(SUM(color_size + depth_size), 0) FROM frames "
                  "WHERE session_id = ?");
@@ -303,10 +309,152 @@ class SqliteMetadataStore : public MetadataStore {
     return Column("SELECT blob FROM frames");
   }
 
+  absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id,
+                                                const std::string& job_id) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    DeletedData out;
+    std::vector<std::string> jobs;
+    bool found = false;
+    if (!session_id.empty()) {
+      ASSIGN_OR_RETURN(auto session, GetSessionLocked(session_id));
+      if (session) {
+        found = true;
+        out.session_id = session->id;
+        out.owner = session->owner;
+        ASSIGN_OR_RETURN(SessionCounts counts, CountFramesLocked(session->id));
+        out.frames = counts.frames;
+        out.bytes = counts.bytes;
+        // Frames first: their rows refer to the session (foreign key).
+        RETURN_IF_ERROR(RunWithId("DELETE FROM frames WHERE session_id = ?", session->id));
+        RETURN_IF_ERROR(RunWithId("DELETE FROM sessions WHERE id = ?", session->id));
+        out.blob_prefixes.push_back(absl::StrCat("frames/", session->id, "/"));
+        Statement of_session(db_, "SELECT id FROM jobs WHERE session_id = ?");
+        of_session.Bind(1, session->id);
+        while (true) {
+          ASSIGN_OR_RETURN(bool row, of_session.Step());
+          if (!row) break;
+          jobs.push_back(of_session.Text(0));
+        }
+      }
+    }
+    if (!job_id.empty() && std::find(jobs.begin(), jobs.end(), job_id) == jobs.end()) {
+      Statement job(db_, "SELECT owner FROM jobs WHERE id = ?");
+      job.Bind(1, job_id);
+      ASSIGN_OR_RETURN(bool row, job.Step());
+      if (row) {
+        if (!found) out.owner = job.Int(0);
+        found = true;
+        jobs.push_back(job_id);
+      }
+    }
+    if (!found) {
+      return absl::NotFoundError(absl::StrCat("no session ", session_id, " or job ", job_id));
+    }
+    for (const std::string& id : jobs) {
+      Statement count(db_, "SELECT COUNT(*) FROM artifacts WHERE job_id = ?");
+      count.Bind(1, id);
+      ASSIGN_OR_RETURN(bool row, count.Step());
+      if (row) out.artifacts += static_cast<int32_t>(count.Int(0));
+      RETURN_IF_ERROR(RunWithId("DELETE FROM artifacts WHERE job_id = ?", id));
+      RETURN_IF_ERROR(RunWithId("DELETE FROM jobs WHERE id = ?", id));
+      out.blob_prefixes.push_back(absl::StrCat("artifacts/", id, "/"));
+    }
+    if (!jobs.empty()) {
+      const bool named = std::find(jobs.begin(), jobs.end(), job_id) != jobs.end();
+      out.job_id = named ? job_id : jobs.front();
+    }
+    RETURN_IF_ERROR(RecordPendingLocked(out.blob_prefixes));
+    RETURN_IF_ERROR(txn.Commit());
+    return out;
+  }
+
+  absl::StatusOr<DeletedData> DeleteFrameData(const std::string& session_id) override {
+    std::lock_guard lock(db_.mutex());
+    Transaction txn(db_);
+    RETURN_IF_ERROR(txn.begin_status());
+    ASSIGN_OR_RETURN(auto session, GetSessionLocked(session_id));
+    if (!session) return absl::NotFoundError(absl::StrCat("no session ", session_id));
+    // An uncommitted session may still be taking frames, which the folder's removal would race.
+    if (!session->committed) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("session ", session_id, " is not committed"));
+    }
+    DeletedData out;
+    out.session_id = session->id;
+    out.job_id = session->job_id;
+    out.owner = session->owner;
+    ASSIGN_OR_RETURN(SessionCounts counts, CountFramesLocked(session->id));
+    out.frames = counts.frames;
+    out.bytes = counts.bytes;
+    RETURN_IF_ERROR(RunWithId("DELETE FROM frames WHERE session_id = ?", session->id));
+    out.blob_prefixes.push_back(absl::StrCat("frames/", session->id, "/"));
+    RETURN_IF_ERROR(RecordPendingLocked(out.blob_prefixes));
+    RETURN_IF_ERROR(txn.Commit());
+    return out;
+  }
+
+  absl::StatusOr<std::vector<std::string>> PendingDeletions() override {
+    return Column("SELECT prefix FROM pending_deletions ORDER BY requested_ms, prefix");
+  }
+
+  absl::Status FinishDeletion(const std::string& prefix) override {
+    std::lock_guard lock(db_.mutex());
+    return RunWithId("DELETE FROM pending_deletions WHERE prefix = ?", prefix);
+  }
+
+  absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms,
+                                                                     int limit) override {
+    std::lock_guard lock(db_.mutex());
+    Statement st(db_, absl::StrCat("SELECT ", kSessionColumns,
+                                   " FROM sessions s WHERE s.committed = 0 AND s.created_ms < ?1 "
+                                   "AND COALESCE((SELECT MAX(f.created_ms) FROM frames f "
+                                   "WHERE f.session_id = s.id), 0) < ?1 "
+                                   "ORDER BY s.created_ms, s.id LIMIT ?2"));
+    st.Bind(1, before_ms).Bind(2, limit);
+    std::vector<SessionRecord> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(ReadSession(st));
+    }
+    return out;
+  }
+
+  absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(
+      int64_t before_ms, int limit) override {
+    std::lock_guard lock(db_.mutex());
+    // State values are rgbd.v1.JobState: 3 succeeded, 4 failed, 5 canceled.
+    Statement st(db_,
+                 "SELECT s.id FROM jobs j JOIN sessions s ON s.id = j.session_id "
+                 "WHERE j.state IN (3, 4, 5) AND j.finished_ms > 0 AND j.finished_ms < ? "
+                 "AND s.committed = 1 AND EXISTS (SELECT 1 FROM frames f WHERE f.session_id = s.id) "
+                 "ORDER BY j.finished_ms, s.id LIMIT ?");
+    st.Bind(1, before_ms).Bind(2, limit);
+    std::vector<std::string> out;
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      out.push_back(st.Text(0));
+    }
+    return out;
+  }
+
   absl::StatusOr<std::optional<std::string>> PutArtifact(const ArtifactRecord& a) override {
     std::lock_guard lock(db_.mutex());
     Transaction txn(db_);
     RETURN_IF_ERROR(txn.begin_status());
+    {
+      // Checked in the transaction: a deletion that removed the job between the upload's lease
+      // check and here must not leave an artifact row behind.
+      Statement job(db_, "SELECT 1 FROM jobs WHERE id = ?");
+      job.Bind(1, a.job_id);
+      ASSIGN_OR_RETURN(bool row, job.Step());
+      if (!row) {
+        return absl::FailedPreconditionError(absl::StrCat("no job ", a.job_id, " (deleted)"));
+      }
+    }
     // A plain string and a flag, not std::optional<std::string>: GCC 12 reports a false
     // -Wmaybe-uninitialized on moving the optional out at -O3.
     std::string old_blob;
@@ -363,6 +511,24 @@ class SqliteMetadataStore : public MetadataStore {
   }
 
  private:
+  // Runs a statement with one text parameter. Caller holds the db mutex.
+  absl::Status RunWithId(const char* sql, const std::string& id) {
+    Statement st(db_, sql);
+    st.Bind(1, id);
+    return st.Run();
+  }
+
+  absl::Status RecordPendingLocked(const std::vector<std::string>& prefixes) {
+    const int64_t now = clock_.NowMs();
+    for (const std::string& prefix : prefixes) {
+      Statement st(db_,
+                   "INSERT OR REPLACE INTO pending_deletions(prefix, requested_ms) VALUES(?, ?)");
+      st.Bind(1, prefix).Bind(2, now);
+      RETURN_IF_ERROR(st.Run());
+    }
+    return absl::OkStatus();
+  }
+
   absl::StatusOr<std::optional<SessionRecord>> GetSessionLocked(const std::string& id) {
     Statement st(db_, absl::StrCat("SELECT ", kSessionColumns, " FROM sessions WHERE id = ?"));
     st.Bind(1, id);

@@ -56,6 +56,34 @@ class MetadataStoreTest : public ::testing::Test {
     return f;
   }
 
+  // A job row as the job queue writes it (this test does not link the queue).
+  void InsertJob(const std::string& id, const std::string& session, int64_t owner, int state,
+                 int64_t finished_ms = 0) {
+    std::lock_guard lock(db_->mutex());
+    Statement st(*db_,
+                 "INSERT INTO jobs(id, session_id, owner, state, finished_ms, created_ms, updated_ms) "
+                 "VALUES(?,?,?,?,?,0,0)");
+    st.Bind(1, id).Bind(2, session).Bind(3, owner).Bind(4, state).Bind(5, finished_ms);
+    ASSERT_TRUE(st.Run().ok());
+  }
+  int64_t Count(const std::string& sql) {
+    std::lock_guard lock(db_->mutex());
+    Statement st(*db_, sql);
+    auto row = st.Step();
+    EXPECT_TRUE(row.ok() && *row);
+    return st.Int(0);
+  }
+  ArtifactRecord MakeArtifact(const std::string& job, const std::string& name) {
+    ArtifactRecord a;
+    a.job_id = job;
+    a.name = name;
+    a.size = 10;
+    a.xxh64 = 42;
+    a.content_type = "application/octet-stream";
+    a.blob = "artifacts/" + job + "/" + name + ".1";
+    return a;
+  }
+
   std::filesystem::path dir_;
   FakeClock clock_;
   std::unique_ptr<SqliteDb> db_;
@@ -184,6 +212,7 @@ TEST_F(MetadataStoreTest, RecordsSurviveReopen) {
 }
 
 TEST_F(MetadataStoreTest, ArtifactsReplaceByName) {
+  InsertJob("j", "s", 1, 2);
   ArtifactRecord a;
   a.job_id = "j";
   a.name = "mesh.ply";
@@ -201,6 +230,94 @@ TEST_F(MetadataStoreTest, ArtifactsReplaceByName) {
   ASSERT_EQ(list->size(), 1u);
   EXPECT_EQ((*list)[0].size, 11);
   EXPECT_FALSE(store_->GetArtifact("j", "other")->has_value());
+}
+
+TEST_F(MetadataStoreTest, ArtifactOfAJobThatIsGoneIsRefused) {
+  // The job was deleted while its worker uploaded: no artifact row may outlive it.
+  auto put = store_->PutArtifact(MakeArtifact("j-gone", "mesh.ply"));
+  EXPECT_EQ(put.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(store_->ListArtifacts("j-gone")->empty());
+}
+
+TEST_F(MetadataStoreTest, DeleteSessionDataRemovesEveryRowInOneTransactionAndFreesTheQuota) {
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s1", 1, "key"), 2).ok());
+  ASSERT_TRUE(store_->CreateSession(MakeSession("s2", 1, ""), 2).ok());
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 0, 1)), InsertFrameResult::kStored);
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s1", 1, 2)), InsertFrameResult::kStored);
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("s2", 0, 1)), InsertFrameResult::kStored);
+  ASSERT_TRUE(store_->CommitSession("s1", "j1").ok());
+  InsertJob("j1", "s1", 1, 3);
+  ASSERT_TRUE(store_->PutArtifact(MakeArtifact("j1", "mesh.ply")).ok());
+  ASSERT_TRUE(store_->PutArtifact(MakeArtifact("j1", "report.json")).ok());
+  // At the session limit before.
+  EXPECT_EQ(store_->CreateSession(MakeSession("s3", 1, ""), 2).status().code(),
+            absl::StatusCode::kResourceExhausted);
+
+  auto deleted = store_->DeleteSessionData("s1", "j1");
+  ASSERT_TRUE(deleted.ok()) << deleted.status();
+  EXPECT_EQ(deleted->session_id, "s1");
+  EXPECT_EQ(deleted->job_id, "j1");
+  EXPECT_EQ(deleted->owner, 1);
+  EXPECT_EQ(deleted->frames, 2);
+  EXPECT_EQ(deleted->bytes, 300);
+  EXPECT_EQ(deleted->artifacts, 2);
+  EXPECT_EQ(deleted->blob_prefixes, (std::vector<std::string>{"frames/s1/", "artifacts/j1/"}));
+  EXPECT_FALSE(store_->GetSession("s1")->has_value());
+  EXPECT_TRUE(store_->ListFrames("s1", 0, 10)->empty());
+  EXPECT_TRUE(store_->ListArtifacts("j1")->empty());
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE id = 'j1'"), 0);
+  // The other session is untouched; the quota is back; the folders wait in the journal.
+  EXPECT_EQ(store_->CountFrames("s2")->frames, 1);
+  EXPECT_EQ(store_->UsageOf(1)->sessions, 1);
+  EXPECT_EQ(store_->UsageOf(1)->bytes, 150);
+  EXPECT_TRUE(store_->CreateSession(MakeSession("s3", 1, "key"), 2)->created);  // the key is free
+  EXPECT_EQ(*store_->PendingDeletions(), (std::vector<std::string>{"artifacts/j1/", "frames/s1/"}));
+  ASSERT_TRUE(store_->FinishDeletion("frames/s1/").ok());
+  EXPECT_EQ(*store_->PendingDeletions(), (std::vector<std::string>{"artifacts/j1/"}));
+  // A frame arriving for the deleted session finds no session.
+  EXPECT_EQ(*store_->InsertFrame(MakeFrame("s1", 2, 1)), InsertFrameResult::kUnknownSession);
+  // Gone is NOT_FOUND; a job whose session is already gone is deleted by its id alone.
+  EXPECT_EQ(store_->DeleteSessionData("s1", "j1").status().code(), absl::StatusCode::kNotFound);
+  InsertJob("j9", "s-missing", 1, 4);
+  auto orphan = store_->DeleteSessionData("s-missing", "j9");
+  ASSERT_TRUE(orphan.ok()) << orphan.status();
+  EXPECT_EQ(orphan->session_id, "");
+  EXPECT_EQ(orphan->job_id, "j9");
+  EXPECT_EQ(orphan->owner, 1);
+}
+
+TEST_F(MetadataStoreTest, IdleUncommittedSessionsAndFramesOfFinishedJobs) {
+  const int64_t t0 = clock_.NowMs();
+  ASSERT_TRUE(store_->CreateSession(MakeSession("idle", 1, "")).ok());
+  ASSERT_TRUE(store_->CreateSession(MakeSession("busy", 1, "")).ok());
+  ASSERT_TRUE(store_->CreateSession(MakeSession("done", 1, "")).ok());
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("done", 0, 1)), InsertFrameResult::kStored);
+  ASSERT_TRUE(store_->CommitSession("done", "jd").ok());
+  clock_.AdvanceMs(1000);
+  ASSERT_EQ(*store_->InsertFrame(MakeFrame("busy", 0, 1)), InsertFrameResult::kStored);
+  // Idle since t0: "idle" (no frame) but not "busy" (a frame at t0 + 1 s), nor the committed one.
+  auto idle = store_->IdleUncommittedSessions(t0 + 500, 10);
+  ASSERT_TRUE(idle.ok()) << idle.status();
+  ASSERT_EQ(idle->size(), 1u);
+  EXPECT_EQ((*idle)[0].id, "idle");
+  EXPECT_EQ(store_->IdleUncommittedSessions(t0 + 2000, 10)->size(), 2u);
+  EXPECT_TRUE(store_->IdleUncommittedSessions(t0, 10)->empty());
+
+  // Retention: only the committed session of a job finished before the cut, while it has frames.
+  InsertJob("jd", "done", 1, 3, t0 + 100);
+  EXPECT_TRUE(store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 100, 10)->empty());
+  EXPECT_EQ(*store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 101, 10),
+            std::vector<std::string>{"done"});
+  EXPECT_EQ(store_->DeleteFrameData("busy").status().code(), absl::StatusCode::kFailedPrecondition);
+  auto frames = store_->DeleteFrameData("done");
+  ASSERT_TRUE(frames.ok()) << frames.status();
+  EXPECT_EQ(frames->frames, 1);
+  EXPECT_EQ(frames->blob_prefixes, std::vector<std::string>{"frames/done/"});
+  EXPECT_TRUE(store_->GetSession("done")->has_value());  // the session and its job stay
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE id = 'jd'"), 1);
+  EXPECT_EQ(store_->CountFrames("done")->frames, 0);
+  EXPECT_TRUE(store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 101, 10)->empty());
+  EXPECT_EQ(*store_->PendingDeletions(), std::vector<std::string>{"frames/done/"});
 }
 
 }  // namespace

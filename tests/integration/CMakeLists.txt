@@ -59,6 +59,10 @@ rgbd_test(server_trust_test SOURCES server_trust_test.cc DEPS ${RGBD_SERVER_IT_D
   LABELS integration)
 rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
   LABELS integration TIMEOUT 300)
+# Issue 26: deletion, expiry, retention, crash-safe deletion, the byte limit on one stream and
+# revocation of open streams (in-process server).
+rgbd_test(server_lifecycle_test SOURCES server_lifecycle_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()
