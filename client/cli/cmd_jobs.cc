@@ -490,8 +490,9 @@ void RegisterJobs(CLI::App& app) {
   {
     auto flags = std::make_shared<CommonFlags>();
     auto id = std::make_shared<std::string>();
-    CLI::App* cmd = app.add_subcommand("delete", "delete a job or a session with its frames and artifacts (a queued "
-                                                 "or running job is canceled first) and free its quota");
+    CLI::App* cmd = app.add_subcommand("delete",
+                                       "delete a job or a session with its frames and artifacts (a queued "
+                                       "or running job is canceled first) and free its quota");
     cmd->add_option("ID", *id, "job id (j-...) or session id (s-...)")->required();
     AddCommonFlags(cmd, flags.get());
     cmd->callback([flags, id] {
@@ -504,18 +505,20 @@ void RegisterJobs(CLI::App& app) {
         auto deleted = session ? jobs.DeleteSession(*id) : jobs.DeleteJob(*id);
         if (!deleted.ok()) return Fail("delete", deleted.status());
         if (flags->json) {
-          nlohmann::json out = {{"session", deleted->session_id()},       {"job", deleted->job_id()},
-                                {"frames", deleted->frames()},            {"bytes", deleted->bytes()},
-                                {"artifacts", deleted->artifacts()},      {"canceled", deleted->canceled()},
+          nlohmann::json out = {{"session", deleted->session_id()},
+                                {"job", deleted->job_id()},
+                                {"frames", deleted->frames()},
+                                {"bytes", deleted->bytes()},
+                                {"artifacts", deleted->artifacts()},
+                                {"canceled", deleted->canceled()},
                                 {"blobs_pending", deleted->blobs_pending()}};
           std::printf("%s\n", out.dump().c_str());
         } else {
           std::string what;
           if (!deleted->session_id().empty()) what = "session " + deleted->session_id();
           if (!deleted->job_id().empty()) what += (what.empty() ? "job " : " and job ") + deleted->job_id();
-          std::printf("deleted %s: %d frames (%.1f MB), %d artifacts%s\n", what.c_str(),
-                      deleted->frames(), deleted->bytes() / 1e6, deleted->artifacts(),
-                      deleted->canceled() ? " (job canceled first)" : "");
+          std::printf("deleted %s: %d frames (%.1f MB), %d artifacts%s\n", what.c_str(), deleted->frames(),
+                      deleted->bytes() / 1e6, deleted->artifacts(), deleted->canceled() ? " (job canceled first)" : "");
         }
         return 0;
       }();

@@ -242,8 +242,7 @@ absl::Status FrameIngestor::Hold(int64_t owner, int64_t bytes, int32_t index, Qu
     if (usage.stored + usage.held + bytes > limits_.max_bytes_per_token) {
       return absl::ResourceExhaustedError(absl::StrCat(
           "frame ", index, ": the token has stored ", usage.stored, " bytes and ", usage.held,
-          " in flight; this frame's ", bytes, " would exceed max_bytes_per_token ",
-          limits_.max_bytes_per_token));
+          " in flight; this frame's ", bytes, " would exceed max_bytes_per_token ", limits_.max_bytes_per_token));
     }
     usage.held += bytes;
   }

@@ -33,6 +33,7 @@
 #include <string>
 #include <string_view>
 #include <unordered_map>
+#include <utility>
 
 #include "absl/status/status.h"
 #include "server/api/live_jobs.h"
@@ -135,10 +136,10 @@ class FrameIngestor {
   // A token's payload bytes: stored (read from the store once, then kept up to date here) and
   // held by frames in flight.
   struct OwnerBytes {
-    bool known = false;      // `stored` was read from the store (and not forgotten since)
+    bool known = false;  // `stored` was read from the store (and not forgotten since)
     int64_t stored = 0;
     int64_t held = 0;
-    uint64_t generation = 0; // bumped by ForgetUsage, so a read from before it is not kept
+    uint64_t generation = 0;  // bumped by ForgetUsage, so a read from before it is not kept
   };
   // Holds `bytes` more for `owner` when stored + held + bytes stays within max_bytes_per_token;
   // RESOURCE_EXHAUSTED naming the limit otherwise.

@@ -47,8 +47,7 @@ bool LifecycleOptions::Check(std::string* why) const {
   return true;
 }
 
-absl::StatusOr<Deletion> DeleteSessionAndJob(const ServiceDeps& deps,
-                                             const std::string& session_id,
+absl::StatusOr<Deletion> DeleteSessionAndJob(const ServiceDeps& deps, const std::string& session_id,
                                              const std::string& job_id) {
   Deletion out;
   // The job goes first to canceled (a terminal state nothing leaves), so no worker leases it
@@ -69,14 +68,12 @@ absl::StatusOr<Deletion> DeleteSessionAndJob(const ServiceDeps& deps,
   deps.ingestor->live().Changed();  // a worker following the session's frames stops waiting
   out.blobs_pending = !RemoveBlobs(deps, out.data.blob_prefixes);
   spdlog::info("deleted session {} / job {}: {} frames ({} bytes), {} artifacts{}",
-               out.data.session_id.empty() ? "-" : out.data.session_id,
-               out.data.job_id.empty() ? "-" : out.data.job_id, out.data.frames, out.data.bytes,
-               out.data.artifacts, out.canceled ? ", job canceled first" : "");
+               out.data.session_id.empty() ? "-" : out.data.session_id, out.data.job_id.empty() ? "-" : out.data.job_id,
+               out.data.frames, out.data.bytes, out.data.artifacts, out.canceled ? ", job canceled first" : "");
   return out;
 }
 
-absl::StatusOr<Deletion> DeleteSession(const ServiceDeps& deps, const Principal& who,
-                                       const std::string& session_id) {
+absl::StatusOr<Deletion> DeleteSession(const ServiceDeps& deps, const Principal& who, const std::string& session_id) {
   RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
   ASSIGN_OR_RETURN(auto session, deps.store->GetSession(session_id));
   if (!session || !who.CanSee(session->owner)) {
@@ -85,8 +82,7 @@ absl::StatusOr<Deletion> DeleteSession(const ServiceDeps& deps, const Principal&
   return DeleteSessionAndJob(deps, session->id, session->job_id);
 }
 
-absl::StatusOr<Deletion> DeleteJob(const ServiceDeps& deps, const Principal& who,
-                                   const std::string& job_id) {
+absl::StatusOr<Deletion> DeleteJob(const ServiceDeps& deps, const Principal& who, const std::string& job_id) {
   RETURN_IF_ERROR(RequireRole(who, {Role::kClient, Role::kAdmin}));
   ASSIGN_OR_RETURN(auto job, deps.queue->Get(job_id));
   if (!job || !who.CanSee(job->owner)) return absl::NotFoundError(absl::StrCat("no job ", job_id));
@@ -110,13 +106,11 @@ absl::StatusOr<int> FinishPendingDeletions(const ServiceDeps& deps) {
   return finished;
 }
 
-absl::StatusOr<SweepReport> SweepOnce(const ServiceDeps& deps, const LifecycleOptions& options,
-                                      int64_t now_ms) {
+absl::StatusOr<SweepReport> SweepOnce(const ServiceDeps& deps, const LifecycleOptions& options, int64_t now_ms) {
   SweepReport report;
   ASSIGN_OR_RETURN(report.finished_deletions, FinishPendingDeletions(deps));
   if (options.session_expiry_ms > 0) {
-    ASSIGN_OR_RETURN(auto idle, deps.store->IdleUncommittedSessions(
-                                    now_ms - options.session_expiry_ms, kSweepBatch));
+    ASSIGN_OR_RETURN(auto idle, deps.store->IdleUncommittedSessions(now_ms - options.session_expiry_ms, kSweepBatch));
     for (const SessionRecord& session : idle) {
       absl::StatusOr<Deletion> deleted = DeleteSessionAndJob(deps, session.id, session.job_id);
       if (deleted.ok()) {
@@ -141,9 +135,10 @@ absl::StatusOr<SweepReport> SweepOnce(const ServiceDeps& deps, const LifecycleOp
     }
   }
   if (report.expired_sessions || report.retained_sessions || report.finished_deletions) {
-    spdlog::info("lifecycle sweep: {} expired sessions deleted, frames of {} finished jobs "
-                 "deleted, {} pending deletions finished",
-                 report.expired_sessions, report.retained_sessions, report.finished_deletions);
+    spdlog::info(
+        "lifecycle sweep: {} expired sessions deleted, frames of {} finished jobs "
+        "deleted, {} pending deletions finished",
+        report.expired_sessions, report.retained_sessions, report.finished_deletions);
   }
   return report;
 }
@@ -165,8 +160,7 @@ LifecycleSweeper::~LifecycleSweeper() {
 void LifecycleSweeper::Loop() {
   std::unique_lock lock(mutex_);
   while (!stop_) {
-    cv_.wait_for(lock, std::chrono::milliseconds(options_.sweep_interval_ms),
-                 [&] { return stop_; });
+    cv_.wait_for(lock, std::chrono::milliseconds(options_.sweep_interval_ms), [&] { return stop_; });
     if (stop_) break;
     lock.unlock();
     absl::StatusOr<SweepReport> report = SweepOnce(deps_, options_, clock_.NowMs());

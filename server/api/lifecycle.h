@@ -54,17 +54,14 @@ struct Deletion {
 // `rgbd delete SESSION`: the session, its frames, its job (canceled first when queued or
 // running) and the job's artifacts. The caller must be the owner or an admin: NOT_FOUND
 // otherwise (exactly like an id that does not exist), PERMISSION_DENIED for a worker token.
-absl::StatusOr<Deletion> DeleteSession(const ServiceDeps& deps, const Principal& who,
-                                       const std::string& session_id);
+absl::StatusOr<Deletion> DeleteSession(const ServiceDeps& deps, const Principal& who, const std::string& session_id);
 // `rgbd delete JOB`: the job and its artifacts, its session and the session's frames; the same
 // rules as DeleteSession.
-absl::StatusOr<Deletion> DeleteJob(const ServiceDeps& deps, const Principal& who,
-                                   const std::string& job_id);
+absl::StatusOr<Deletion> DeleteJob(const ServiceDeps& deps, const Principal& who, const std::string& job_id);
 
 // The deletion itself, without the caller's checks (expiry): either id may be empty or name
 // nothing; NOT_FOUND when neither exists.
-absl::StatusOr<Deletion> DeleteSessionAndJob(const ServiceDeps& deps,
-                                             const std::string& session_id,
+absl::StatusOr<Deletion> DeleteSessionAndJob(const ServiceDeps& deps, const std::string& session_id,
                                              const std::string& job_id);
 
 // Empties the blob folders recorded in pending_deletions and drops their records. Returns how
@@ -79,8 +76,7 @@ struct SweepReport {
 
 // One sweep at `now_ms`: expired sessions, retention, unfinished deletions (at most a few hundred
 // of each, so a sweep stays short; the next one goes on).
-absl::StatusOr<SweepReport> SweepOnce(const ServiceDeps& deps, const LifecycleOptions& options,
-                                      int64_t now_ms);
+absl::StatusOr<SweepReport> SweepOnce(const ServiceDeps& deps, const LifecycleOptions& options, int64_t now_ms);
 
 // Runs SweepOnce every sweep_interval_ms (time from `clock`) on its own thread until destroyed.
 class LifecycleSweeper {

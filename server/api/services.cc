@@ -387,12 +387,10 @@ grpc::Status CaptureService::ListSessions(grpc::ServerContext* context,
   return grpc::Status::OK;
 }
 
-grpc::Status CaptureService::DeleteSession(grpc::ServerContext* context,
-                                           const v1::DeleteSessionRequest* request,
+grpc::Status CaptureService::DeleteSession(grpc::ServerContext* context, const v1::DeleteSessionRequest* request,
                                            v1::DeleteResponse* response) {
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
-  RGBD_GRPC_ASSIGN_OR_RETURN(Deletion deleted,
-                             server::DeleteSession(deps_, who, request->session_id()));
+  RGBD_GRPC_ASSIGN_OR_RETURN(Deletion deleted, server::DeleteSession(deps_, who, request->session_id()));
   *response = DeleteProto(deleted);
   return grpc::Status::OK;
 }
@@ -497,8 +495,7 @@ grpc::Status JobsService::FetchArtifact(grpc::ServerContext* context,
   return grpc::Status::OK;
 }
 
-grpc::Status JobsService::DeleteJob(grpc::ServerContext* context,
-                                    const v1::DeleteJobRequest* request,
+grpc::Status JobsService::DeleteJob(grpc::ServerContext* context, const v1::DeleteJobRequest* request,
                                     v1::DeleteResponse* response) {
   RGBD_GRPC_ASSIGN_OR_RETURN(Principal who, Caller(deps_, context));
   RGBD_GRPC_ASSIGN_OR_RETURN(Deletion deleted, server::DeleteJob(deps_, who, request->job_id()));

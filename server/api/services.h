@@ -47,8 +47,7 @@ class CaptureService final : public v1::Capture::Service {
                              v1::CommitSessionResponse*) override;
   grpc::Status ListSessions(grpc::ServerContext*, const v1::ListSessionsRequest*,
                             v1::ListSessionsResponse*) override;
-  grpc::Status DeleteSession(grpc::ServerContext*, const v1::DeleteSessionRequest*,
-                             v1::DeleteResponse*) override;
+  grpc::Status DeleteSession(grpc::ServerContext*, const v1::DeleteSessionRequest*, v1::DeleteResponse*) override;
 
  private:
   ServiceDeps deps_;
@@ -68,8 +67,7 @@ class JobsService final : public v1::Jobs::Service {
                              v1::ListArtifactsResponse*) override;
   grpc::Status FetchArtifact(grpc::ServerContext*, const v1::FetchArtifactRequest*,
                              grpc::ServerWriter<v1::ArtifactChunk>*) override;
-  grpc::Status DeleteJob(grpc::ServerContext*, const v1::DeleteJobRequest*,
-                         v1::DeleteResponse*) override;
+  grpc::Status DeleteJob(grpc::ServerContext*, const v1::DeleteJobRequest*, v1::DeleteResponse*) override;
 
  private:
   ServiceDeps deps_;

@@ -257,13 +257,13 @@ class FileBlobStore : public BlobStore {
     std::error_code ec;
     const fs::path base = fs::path(root_) / prefix;
     std::vector<fs::path> dirs;
-    for (auto it = fs::recursive_directory_iterator(base, ec);
-         !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-      if (it->is_directory()) dirs.push_back(it->path());
+    for (auto it = fs::recursive_directory_iterator(base, ec); !ec && it != fs::recursive_directory_iterator();
+         it.increment(ec)) {
+      std::error_code type_ec;
+      if (it->is_directory(type_ec)) dirs.push_back(it->path());
     }
-    std::sort(dirs.begin(), dirs.end(), [](const fs::path& a, const fs::path& b) {
-      return a.string().size() > b.string().size();
-    });
+    std::sort(dirs.begin(), dirs.end(),
+              [](const fs::path& a, const fs::path& b) { return a.string().size() > b.string().size(); });
     for (const fs::path& dir : dirs) fs::remove(dir, ec);
     fs::remove(base, ec);
     return removed;

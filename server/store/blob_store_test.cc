@@ -3,7 +3,6 @@
 #include <unistd.h>
 
 #include <cerrno>
-
 #include <filesystem>
 #include <fstream>
 
@@ -86,7 +85,7 @@ TEST_F(BlobStoreTest, DeleteAllEmptiesAFolderAndGivesItsBytesBack) {
   EXPECT_EQ(store_->used_bytes(), 50);
   EXPECT_FALSE(std::filesystem::exists(root_ / "frames/s1"));
   EXPECT_EQ(*store_->Read("frames/s10/000000.bin"), std::string(50, 'c'));  // a longer name stays
-  EXPECT_EQ(*store_->DeleteAll("frames/s1/"), 0);  // again: nothing to do
+  EXPECT_EQ(*store_->DeleteAll("frames/s1/"), 0);                           // again: nothing to do
   EXPECT_EQ(store_->DeleteAll("").status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(store_->DeleteAll("../x/").status().code(), absl::StatusCode::kInvalidArgument);
 }

@@ -86,12 +86,12 @@ struct ArtifactRecord {
 // What one deletion removed (DeleteSessionData, DeleteFrameData). Every row is gone when it
 // returns; the blob folders are recorded in pending_deletions until FinishDeletion().
 struct DeletedData {
-  std::string session_id;            // the session whose rows went ("" when it had none left)
-  std::string job_id;                // the job whose row went ("" when there was none)
-  int64_t owner = 0;                 // token id of the session's (or job's) owner
-  int32_t frames = 0;                // frame rows removed
-  int64_t bytes = 0;                 // their colour + depth payload bytes
-  int32_t artifacts = 0;             // artifact rows removed
+  std::string session_id;                  // the session whose rows went ("" when it had none left)
+  std::string job_id;                      // the job whose row went ("" when there was none)
+  int64_t owner = 0;                       // token id of the session's (or job's) owner
+  int32_t frames = 0;                      // frame rows removed
+  int64_t bytes = 0;                       // their colour + depth payload bytes
+  int32_t artifacts = 0;                   // artifact rows removed
   std::vector<std::string> blob_prefixes;  // blob folders to empty ("frames/<id>/", "artifacts/<id>/")
 };
 
@@ -157,8 +157,7 @@ class MetadataStore {
   // pending_deletions; either id may name nothing (a job whose session is gone, a session
   // without a job). NOT_FOUND when neither exists. This is the one write to the jobs table
   // outside the job queue: the caller then tells the queue (JobQueue::Forget).
-  virtual absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id,
-                                                        const std::string& job_id) = 0;
+  virtual absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id, const std::string& job_id) = 0;
   // Retention: removes the frame rows of a committed session (the session, its job and its
   // artifacts stay) and records the frames' folder. FAILED_PRECONDITION when not committed.
   virtual absl::StatusOr<DeletedData> DeleteFrameData(const std::string& session_id) = 0;
@@ -168,12 +167,11 @@ class MetadataStore {
   virtual absl::Status FinishDeletion(const std::string& prefix) = 0;
   // Uncommitted sessions whose last activity (creation or newest frame) is before `before_ms`,
   // oldest first (the expiry of abandoned uploads).
-  virtual absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms,
-                                                                             int limit) = 0;
+  virtual absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms, int limit) = 0;
   // Committed sessions that still have frames and whose job finished (succeeded, failed or
   // canceled) before `before_ms` (the frame retention).
-  virtual absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(
-      int64_t before_ms, int limit) = 0;
+  virtual absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(int64_t before_ms,
+                                                                                          int limit) = 0;
 
   // Artifacts (an upload of an existing name replaces it; the old blob key is returned). A job
   // that no longer exists (deleted during the upload) takes none: FAILED_PRECONDITION.

@@ -309,8 +309,7 @@ class SqliteMetadataStore : public MetadataStore {
     return Column("SELECT blob FROM frames");
   }
 
-  absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id,
-                                                const std::string& job_id) override {
+  absl::StatusOr<DeletedData> DeleteSessionData(const std::string& session_id, const std::string& job_id) override {
     std::lock_guard lock(db_.mutex());
     Transaction txn(db_);
     RETURN_IF_ERROR(txn.begin_status());
@@ -378,8 +377,7 @@ class SqliteMetadataStore : public MetadataStore {
     if (!session) return absl::NotFoundError(absl::StrCat("no session ", session_id));
     // An uncommitted session may still be taking frames, which the folder's removal would race.
     if (!session->committed) {
-      return absl::FailedPreconditionError(
-          absl::StrCat("session ", session_id, " is not committed"));
+      return absl::FailedPreconditionError(absl::StrCat("session ", session_id, " is not committed"));
     }
     DeletedData out;
     out.session_id = session->id;
@@ -404,8 +402,7 @@ class SqliteMetadataStore : public MetadataStore {
     return RunWithId("DELETE FROM pending_deletions WHERE prefix = ?", prefix);
   }
 
-  absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms,
-                                                                     int limit) override {
+  absl::StatusOr<std::vector<SessionRecord>> IdleUncommittedSessions(int64_t before_ms, int limit) override {
     std::lock_guard lock(db_.mutex());
     Statement st(db_, absl::StrCat("SELECT ", kSessionColumns,
                                    " FROM sessions s WHERE s.committed = 0 AND s.created_ms < ?1 "
@@ -422,8 +419,8 @@ class SqliteMetadataStore : public MetadataStore {
     return out;
   }
 
-  absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(
-      int64_t before_ms, int limit) override {
+  absl::StatusOr<std::vector<std::string>> SessionsWithFramesOfJobsFinishedBefore(int64_t before_ms,
+                                                                                  int limit) override {
     std::lock_guard lock(db_.mutex());
     // State values are rgbd.v1.JobState: 3 succeeded, 4 failed, 5 canceled.
     Statement st(db_,
@@ -521,8 +518,7 @@ class SqliteMetadataStore : public MetadataStore {
   absl::Status RecordPendingLocked(const std::vector<std::string>& prefixes) {
     const int64_t now = clock_.NowMs();
     for (const std::string& prefix : prefixes) {
-      Statement st(db_,
-                   "INSERT OR REPLACE INTO pending_deletions(prefix, requested_ms) VALUES(?, ?)");
+      Statement st(db_, "INSERT OR REPLACE INTO pending_deletions(prefix, requested_ms) VALUES(?, ?)");
       st.Bind(1, prefix).Bind(2, now);
       RETURN_IF_ERROR(st.Run());
     }

@@ -57,8 +57,7 @@ class MetadataStoreTest : public ::testing::Test {
   }
 
   // A job row as the job queue writes it (this test does not link the queue).
-  void InsertJob(const std::string& id, const std::string& session, int64_t owner, int state,
-                 int64_t finished_ms = 0) {
+  void InsertJob(const std::string& id, const std::string& session, int64_t owner, int state, int64_t finished_ms = 0) {
     std::lock_guard lock(db_->mutex());
     Statement st(*db_,
                  "INSERT INTO jobs(id, session_id, owner, state, finished_ms, created_ms, updated_ms) "
@@ -250,8 +249,7 @@ TEST_F(MetadataStoreTest, DeleteSessionDataRemovesEveryRowInOneTransactionAndFre
   ASSERT_TRUE(store_->PutArtifact(MakeArtifact("j1", "mesh.ply")).ok());
   ASSERT_TRUE(store_->PutArtifact(MakeArtifact("j1", "report.json")).ok());
   // At the session limit before.
-  EXPECT_EQ(store_->CreateSession(MakeSession("s3", 1, ""), 2).status().code(),
-            absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(store_->CreateSession(MakeSession("s3", 1, ""), 2).status().code(), absl::StatusCode::kResourceExhausted);
 
   auto deleted = store_->DeleteSessionData("s1", "j1");
   ASSERT_TRUE(deleted.ok()) << deleted.status();
@@ -306,8 +304,7 @@ TEST_F(MetadataStoreTest, IdleUncommittedSessionsAndFramesOfFinishedJobs) {
   // Retention: only the committed session of a job finished before the cut, while it has frames.
   InsertJob("jd", "done", 1, 3, t0 + 100);
   EXPECT_TRUE(store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 100, 10)->empty());
-  EXPECT_EQ(*store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 101, 10),
-            std::vector<std::string>{"done"});
+  EXPECT_EQ(*store_->SessionsWithFramesOfJobsFinishedBefore(t0 + 101, 10), std::vector<std::string>{"done"});
   EXPECT_EQ(store_->DeleteFrameData("busy").status().code(), absl::StatusCode::kFailedPrecondition);
   auto frames = store_->DeleteFrameData("done");
   ASSERT_TRUE(frames.ok()) << frames.status();

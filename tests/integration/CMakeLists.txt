@@ -44,6 +44,16 @@ if(TARGET rgbd_client_sdk)
     endif()
   endforeach()
 endif()
+# Issue 26: `rgbd delete` against the real rgbd-server (no worker).
+if(TARGET rgbd_client_sdk)
+  rgbd_test(client_delete_test SOURCES client_delete_test.cc DEPS rgbd_util nlohmann_json::nlohmann_json
+    LABELS integration TIMEOUT 120)
+  foreach(program IN ITEMS rgbd rgbd-server)
+    if(TARGET client_delete_test AND TARGET ${program})
+      add_dependencies(client_delete_test ${program})
+    endif()
+  endforeach()
+endif()
 # Service (issue 4): kill -9 the server mid-job with real workers, restart, the job still succeeds.
 if(TARGET rgbd_client_sdk)
   rgbd_test(e2e_server_crash_test SOURCES e2e_server_crash_test.cc DEPS rgbd_util nlohmann_json::nlohmann_json

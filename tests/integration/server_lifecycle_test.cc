@@ -11,6 +11,7 @@
 //   - a token revoked while its stream is open stops the stream within token_cache_ms (defect 12).
 #include <atomic>
 #include <cerrno>
+#include <fstream>
 #include <thread>
 
 #include "tests/integration/server_test_util.h"
@@ -259,9 +260,8 @@ TEST_F(LifecycleTest, UncommittedSessionsExpireAndFinishedJobsLoseTheirFramesAsT
   // 3 h later: the finished job's frames are gone; its artifacts, the job and the session stay.
   clock.AdvanceMs(3 * kHourMs);
   v1::SessionStatus status;
-  ASSERT_TRUE(Eventually([&] {
-    return GetSession(client_token_, done.session, &status).ok() && status.session().stored_frames() == 0;
-  }));
+  ASSERT_TRUE(Eventually(
+      [&] { return GetSession(client_token_, done.session, &status).ok() && status.session().stored_frames() == 0; }));
   EXPECT_EQ(GetJobCode(client_token_, done.job), grpc::StatusCode::OK);
   v1::ListArtifactsRequest list;
   list.set_job_id(done.job);
@@ -275,9 +275,8 @@ TEST_F(LifecycleTest, UncommittedSessionsExpireAndFinishedJobsLoseTheirFramesAsT
 
   // 25 h after its last frame the abandoned session expires, and the token may create again.
   clock.AdvanceMs(22 * kHourMs);
-  ASSERT_TRUE(Eventually([&] {
-    return GetSession(client_token_, abandoned, &status).error_code() == grpc::StatusCode::NOT_FOUND;
-  }));
+  ASSERT_TRUE(Eventually(
+      [&] { return GetSession(client_token_, abandoned, &status).error_code() == grpc::StatusCode::NOT_FOUND; }));
   EXPECT_EQ(CountFiles("frames"), 0);
   EXPECT_TRUE(capture_->CreateSession(Ctx(client_token_).get(), TumSessionRequest(3, "third"), &s).ok());
 }
@@ -305,7 +304,7 @@ TEST_F(LifecycleTest, ADeletionCutBetweenItsRowsAndItsBlobsIsFinishedAtTheNextSt
   ASSERT_TRUE(ok.ok()) << ok.error_message();
   EXPECT_TRUE(deleted.blobs_pending());
   EXPECT_EQ(GetJobCode(client_token_, u.job), grpc::StatusCode::NOT_FOUND);  // the rows are gone
-  EXPECT_EQ(CountFiles("frames"), 5);                                         // the blobs are not
+  EXPECT_EQ(CountFiles("frames"), 5);                                        // the blobs are not
   EXPECT_EQ(CountFiles("artifacts"), 1);
 
   // The other session as a kill -9 right after the deletion's transaction leaves it: the store's
