@@ -86,12 +86,6 @@ class FrameIngestor {
 
   IngestResult Ingest(const SessionRecord& session, const FrameView& frame);
 
-  // Ingest() in two steps, so a stream can validate its next frame while the previous one is
-  // being stored: Prepare() runs every check (CPU: checksums, decodes) and, when the frame is to
-  // be stored, copies it into `prepared` (which then owns the bytes; the view may go away).
-  // It returns the final result for a refused or duplicate frame, nullopt when Store() must
-  // follow. Store() writes the blob and commits the row (it re-checks the row, so a frame stored
-  // meanwhile by another stream is still a duplicate or a conflict).
   // A frame's bytes counted against its token's max_bytes_per_token while it is in flight; given
   // back when destroyed unless Store() turned them into stored bytes. Move-only.
   class QuotaHold {
@@ -111,6 +105,13 @@ class FrameIngestor {
     int64_t owner_ = 0;
     int64_t bytes_ = 0;
   };
+
+  // Ingest() in two steps, so a stream can validate its next frame while the previous one is
+  // being stored: Prepare() runs every check (CPU: checksums, decodes) and, when the frame is to
+  // be stored, copies it into `prepared` (which then owns the bytes; the view may go away).
+  // It returns the final result for a refused or duplicate frame, nullopt when Store() must
+  // follow. Store() writes the blob and commits the row (it re-checks the row, so a frame stored
+  // meanwhile by another stream is still a duplicate or a conflict).
   struct PreparedFrame {
     StoredFrame record;
     std::string content;  // colour bytes then depth bytes
