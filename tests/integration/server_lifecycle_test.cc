@@ -157,6 +157,8 @@ class LifecycleTest : public ServerFixture {
     auto row = check.Step();
     return row.ok() && *row ? check.Text(0) : "no answer";
   }
+
+  FakeClock clock_;  // a member: the server (stopped in TearDown) reads it until then
 };
 
 TEST_F(LifecycleTest, DeleteJobRemovesItsRowsFramesAndArtifactsAndFreesTheQuota) {
@@ -241,9 +243,8 @@ TEST_F(LifecycleTest, DeletingARunningJobCancelsItFirstAndUncommittedSessionsCan
 }
 
 TEST_F(LifecycleTest, UncommittedSessionsExpireAndFinishedJobsLoseTheirFramesAsTheClockMoves) {
-  FakeClock clock;
   ServerOptions options;
-  options.clock = &clock;
+  options.clock = &clock_;
   options.lifecycle.sweep_interval_ms = 20;
   options.lifecycle.frame_retention_ms = 2 * kHourMs;  // session_expiry_ms: the default, 24 h
   options.ingest.max_sessions_per_token = 2;
@@ -258,10 +259,13 @@ TEST_F(LifecycleTest, UncommittedSessionsExpireAndFinishedJobsLoseTheirFramesAsT
             grpc::StatusCode::RESOURCE_EXHAUSTED);
 
   // 3 h later: the finished job's frames are gone; its artifacts, the job and the session stay.
-  clock.AdvanceMs(3 * kHourMs);
+  clock_.AdvanceMs(3 * kHourMs);
   v1::SessionStatus status;
-  ASSERT_TRUE(Eventually(
-      [&] { return GetSession(client_token_, done.session, &status).ok() && status.session().stored_frames() == 0; }));
+  // (The rows go first, then the files: wait for both.)
+  ASSERT_TRUE(Eventually([&] {
+    return GetSession(client_token_, done.session, &status).ok() && status.session().stored_frames() == 0 &&
+           CountFiles("frames") == 1;
+  }));
   EXPECT_EQ(GetJobCode(client_token_, done.job), grpc::StatusCode::OK);
   v1::ListArtifactsRequest list;
   list.set_job_id(done.job);
@@ -274,10 +278,11 @@ TEST_F(LifecycleTest, UncommittedSessionsExpireAndFinishedJobsLoseTheirFramesAsT
   EXPECT_EQ(status.session().stored_frames(), 1);
 
   // 25 h after its last frame the abandoned session expires, and the token may create again.
-  clock.AdvanceMs(22 * kHourMs);
-  ASSERT_TRUE(Eventually(
-      [&] { return GetSession(client_token_, abandoned, &status).error_code() == grpc::StatusCode::NOT_FOUND; }));
-  EXPECT_EQ(CountFiles("frames"), 0);
+  clock_.AdvanceMs(22 * kHourMs);
+  ASSERT_TRUE(Eventually([&] {
+    return GetSession(client_token_, abandoned, &status).error_code() == grpc::StatusCode::NOT_FOUND &&
+           CountFiles("frames") == 0;
+  }));
   EXPECT_TRUE(capture_->CreateSession(Ctx(client_token_).get(), TumSessionRequest(3, "third"), &s).ok());
 }
 
