@@ -73,6 +73,9 @@ rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_D
 # revocation of open streams (in-process server).
 rgbd_test(server_lifecycle_test SOURCES server_lifecycle_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
   LABELS integration)
+if(TARGET server_lifecycle_test AND TARGET rgbd-server)
+  add_dependencies(server_lifecycle_test rgbd-server)
+endif()
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()

@@ -8,13 +8,22 @@
 //     the store's transaction run alone on a stopped server, as a kill -9 would leave it) is
 //     finished by the next start: no orphan blob, PRAGMA integrity_check ok, the quota back;
 //   - max_bytes_per_token on one stream refuses the frame that crosses it (defect 9);
-//   - a token revoked while its stream is open stops the stream within token_cache_ms (defect 12).
+//   - a token revoked while its stream is open stops the stream within token_cache_ms (defect 12);
+//   - the rgbd-server binary kill -9'd while it deletes sessions one after another: after the
+//     restart each session is either whole or gone, no blob is left without its row, the journal
+//     is empty, the quota is back and PRAGMA integrity_check is ok.
+#include <signal.h>
+
 #include <atomic>
 #include <cerrno>
+#include <cstdio>
 #include <fstream>
+#include <random>
+#include <set>
 #include <thread>
 
 #include "tests/integration/server_test_util.h"
+#include "tests/integration/subprocess.h"
 
 namespace rgbd::server::testing {
 namespace {
@@ -407,6 +416,139 @@ TEST_F(LifecycleTest, ARevokedTokenStopsItsOpenStreamWithinTheTokenCachePeriod) 
   ASSERT_TRUE(GetSession(admin_token_, session, &status).ok());
   EXPECT_EQ(status.session().stored_frames(), 2);  // frame 2 was not stored
   EXPECT_EQ(CountFiles("frames"), 2);
+}
+
+std::string ServerBinary() { return BinaryDir() + "/bin/rgbd-server"; }
+
+// Starts the rgbd-server binary on `data`; returns its gRPC port, 0 when it did not print its
+// `listening` line within 60 s (a start that hangs fails here, not at ctest's timeout).
+int StartServerBinary(subprocess::Process* process, const std::string& data, const std::string& config) {
+  const std::vector<std::string> argv = {ServerBinary(), "--data", data,      "--listen", "127.0.0.1:0",
+                                         "--http",       "",       "--workers", "0",      "--config",
+                                         config};
+  if (!process->Start(argv, data + "/../server.log")) return 0;
+  std::string line;
+  int port = 0;
+  if (process->ReadLine(&line, std::chrono::seconds(60))) std::sscanf(line.c_str(), "listening grpc=127.0.0.1:%d", &port);
+  return port;
+}
+
+int FilesUnder(const std::filesystem::path& root) {
+  int n = 0;
+  std::error_code ec;
+  if (!std::filesystem::exists(root)) return 0;
+  for (auto& e : std::filesystem::recursive_directory_iterator(root, ec)) n += e.is_regular_file() ? 1 : 0;
+  return n;
+}
+
+TEST(LifecycleCrashTest, KillNineWhileDeletingLeavesEachSessionWholeOrGoneAndNoOrphans) {
+  ASSERT_EQ(::access(ServerBinary().c_str(), X_OK), 0) << ServerBinary();
+  constexpr int kSessions = 8;
+  constexpr int kFrames = 20;
+  const auto root = FreshDir("lifecycle_crash");
+  const std::string data = (root / "data").string();
+  std::filesystem::create_directories(data);
+  const std::string config = (root / "server.json").string();
+  std::ofstream(config) << "{\"max_sessions_per_token\": " << kSessions << ", \"sweep_interval_ms\": 0}";
+  const std::string token = RunCapture(ServerBinary() + " token create --data " + data + " --name phone --role client");
+  ASSERT_EQ(token.rfind("rgbd_", 0), 0u) << token;
+  const auto& tum = TumFrames(1);
+
+  auto server = std::make_unique<subprocess::Process>();
+  int port = StartServerBinary(server.get(), data, config);
+  ASSERT_GT(port, 0);
+  auto capture = v1::Capture::NewStub(
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials()));
+  std::vector<std::string> sessions;
+  for (int i = 0; i < kSessions; ++i) {
+    v1::Session session;
+    ASSERT_TRUE(capture->CreateSession(Ctx(token).get(), TumSessionRequest(kFrames), &session).ok());
+    std::vector<v1::Frame> frames;
+    for (int f = 0; f < kFrames; ++f) frames.push_back(ToFrame(session.session_id(), f, tum[0]));
+    ASSERT_TRUE(Stream(*capture, token, frames).status.ok());
+    sessions.push_back(session.session_id());
+  }
+  ASSERT_EQ(FilesUnder(std::filesystem::path(data) / "blobs/frames"), kSessions * kFrames);
+
+  // Delete them one after another and kill -9 the server a few milliseconds in.
+  std::mutex mutex;
+  std::set<std::string> acknowledged;  // deletions the server answered OK
+  std::thread deleter([&] {
+    for (const std::string& id : sessions) {
+      v1::DeleteSessionRequest request;
+      request.set_session_id(id);
+      v1::DeleteResponse response;
+      if (!capture->DeleteSession(Ctx(token, 5).get(), request, &response).ok()) return;
+      std::lock_guard lock(mutex);
+      acknowledged.insert(id);
+    }
+  });
+  std::mt19937 rng(std::random_device{}());
+  std::this_thread::sleep_for(std::chrono::milliseconds(2 + rng() % 25));
+  server->Kill(SIGKILL);
+  deleter.join();
+  // What the kill cut: deletions whose rows went but whose records (and maybe blobs) remain.
+  int64_t cut = 0;
+  {
+    auto db = SqliteDb::Open(data + "/rgbd.db");
+    ASSERT_TRUE(db.ok());
+    std::lock_guard lock((*db)->mutex());
+    Statement pending(**db, "SELECT COUNT(*) FROM pending_deletions");
+    ASSERT_TRUE(*pending.Step());
+    cut = pending.Int(0);
+  }
+  const int files_at_kill = FilesUnder(std::filesystem::path(data) / "blobs/frames");
+
+  port = StartServerBinary(server.get(), data, config);
+  ASSERT_GT(port, 0);
+  capture = v1::Capture::NewStub(
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials()));
+  int remaining = 0;
+  for (const std::string& id : sessions) {
+    v1::GetSessionRequest get;
+    get.set_session_id(id);
+    v1::SessionStatus status;
+    const grpc::Status got = capture->GetSession(Ctx(token).get(), get, &status);
+    const int files = FilesUnder(std::filesystem::path(data) / "blobs/frames" / id);
+    if (got.ok()) {
+      ++remaining;
+      EXPECT_FALSE(acknowledged.count(id)) << id << ": deleted, then back";
+      EXPECT_EQ(status.session().stored_frames(), kFrames) << id;
+      EXPECT_EQ(files, kFrames) << id;
+    } else {
+      EXPECT_EQ(got.error_code(), grpc::StatusCode::NOT_FOUND) << got.error_message();
+      EXPECT_EQ(files, 0) << id << ": deleted, but blobs are left";
+    }
+  }
+  std::printf(
+      "lifecycle crash test: %zu deletions acknowledged before the kill, %lld blob folders pending and %d "
+      "frame files at the kill, %d of %d sessions left after the restart\n",
+      acknowledged.size(), static_cast<long long>(cut), files_at_kill, remaining, kSessions);
+  EXPECT_EQ(FilesUnder(std::filesystem::path(data) / "blobs/frames"), remaining * kFrames);
+  // The quota is back: exactly the deleted sessions can be created again.
+  for (int i = remaining; i < kSessions; ++i) {
+    v1::Session session;
+    EXPECT_TRUE(capture->CreateSession(Ctx(token).get(), TumSessionRequest(1), &session).ok()) << i;
+  }
+  v1::Session extra;
+  EXPECT_EQ(capture->CreateSession(Ctx(token).get(), TumSessionRequest(1), &extra).error_code(),
+            grpc::StatusCode::RESOURCE_EXHAUSTED);
+  server->Kill(SIGTERM);
+  EXPECT_EQ(server->Wait(), 0);
+
+  auto db = SqliteDb::Open(data + "/rgbd.db");
+  ASSERT_TRUE(db.ok());
+  {
+    std::lock_guard lock((*db)->mutex());
+    Statement check(**db, "PRAGMA integrity_check");
+    ASSERT_TRUE(*check.Step());
+    EXPECT_EQ(check.Text(0), "ok");
+    Statement pending(**db, "SELECT COUNT(*) FROM pending_deletions");
+    ASSERT_TRUE(*pending.Step());
+    EXPECT_EQ(pending.Int(0), 0);
+  }
+  db->reset();
+  std::filesystem::remove_all(root);
 }
 
 }  // namespace
