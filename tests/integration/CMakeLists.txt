@@ -44,6 +44,16 @@ if(TARGET rgbd_client_sdk)
     endif()
   endforeach()
 endif()
+# Issue 26: `rgbd delete` against the real rgbd-server (no worker).
+if(TARGET rgbd_client_sdk)
+  rgbd_test(client_delete_test SOURCES client_delete_test.cc DEPS rgbd_util nlohmann_json::nlohmann_json
+    LABELS integration TIMEOUT 120)
+  foreach(program IN ITEMS rgbd rgbd-server)
+    if(TARGET client_delete_test AND TARGET ${program})
+      add_dependencies(client_delete_test ${program})
+    endif()
+  endforeach()
+endif()
 # Service (issue 4): kill -9 the server mid-job with real workers, restart, the job still succeeds.
 if(TARGET rgbd_client_sdk)
   rgbd_test(e2e_server_crash_test SOURCES e2e_server_crash_test.cc DEPS rgbd_util nlohmann_json::nlohmann_json
@@ -59,6 +69,13 @@ rgbd_test(server_trust_test SOURCES server_trust_test.cc DEPS ${RGBD_SERVER_IT_D
   LABELS integration)
 rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
   LABELS integration TIMEOUT 300)
+# Issue 26: deletion, expiry, retention, crash-safe deletion, the byte limit on one stream and
+# revocation of open streams (in-process server).
+rgbd_test(server_lifecycle_test SOURCES server_lifecycle_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+if(TARGET server_lifecycle_test AND TARGET rgbd-server)
+  add_dependencies(server_lifecycle_test rgbd-server)
+endif()
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()
