@@ -30,7 +30,9 @@ find_package(draco REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(spdlog REQUIRED)
-# cpp-httplib ships only a pkg-config file on Debian 12: server/api finds it with pkg_check_modules.
+# The HTTP gateway's server (server/http): Boost.Beast and Asio, header-only.
+find_package(Boost 1.74 REQUIRED)
+# cpp-httplib (the tests' HTTP client) ships only a pkg-config file on Debian 12: pkg_check_modules.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)

@@ -10,7 +10,10 @@ PKGS=(
   libsqlite3-dev libdraco-dev libzstd-dev libxxhash-dev libabsl-dev libpng-dev libjpeg62-turbo-dev
   libdeflate-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libcpp-httplib-dev libssl-dev
+  libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libssl-dev
+  # The HTTP gateway's server (server/http: Boost.Beast + Asio, header-only); cpp-httplib is
+  # only the tests' HTTP client now.
+  libboost1.74-dev libcpp-httplib-dev
   # The Python example client and its test (client/python), the viewer's browser test
   # (server/api/viewer/browser_test.py: headless Chromium driven by playwright-core from npm).
   python3-grpcio python3-protobuf python3-xxhash chromium

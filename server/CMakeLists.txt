@@ -1,4 +1,4 @@
-foreach(module IN ITEMS store queue auth api)
+foreach(module IN ITEMS store queue auth http api)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

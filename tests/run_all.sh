@@ -46,10 +46,11 @@ reuse_three() {
 #     frames (both pass in stage 1).
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
 # The integration tests that also run under the sanitizers: the real rgbd-server (ASan build) on
-# loopback with the hostile-input, auth, limit, crash and restart tests, and the CLI against it.
+# loopback with the hostile-input, auth, limit, crash and restart tests, the HTTP gateway's
+# hostile-client test (server_http_test), and the CLI against it.
 # The ones that run whole reconstructions in a worker (client_worker, e2e_*, live) stay in stage 1:
 # the pipeline in a Debug ASan build takes many minutes a job.
-SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test)$'
+SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test|server_http_test)$'
 # Single test cases left out of the sanitizer stage (a gtest negative filter), for the same reason:
 # the streaming RGB side's batch-equivalence case takes 289 s in the Debug ASan build (the rest of
 # streaming_rgb_test, its threading cases, runs there in ~40 s).
@@ -59,7 +60,7 @@ SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/rendered_bo
 # The fuzzers of the CI stage: every target. (calibration_fuzzer was left out while the reader was
 # cv::FileStorage, whose YAML parser never returned on two inputs it found, kept in
 # server/fuzz/findings/calibration; the reader is now common/dataset/document.h.)
-FUZZ_NAMES=${FUZZ_NAMES:-proto_request http_request calibration dataset_lists dataset_layouts color_decode codec}
+FUZZ_NAMES=${FUZZ_NAMES:-proto_request http_request byte_ranges calibration dataset_lists dataset_layouts color_decode codec}
 
 stage_release() {
   cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-}
@@ -92,7 +93,7 @@ stage_fuzz() {
     -DCMAKE_BUILD_TYPE=RelWithDebInfo -DRGBD_BUILD_FUZZERS=ON -DRGBD_BUILD_TESTS=OFF \
     -DRGBD_BUILD_BENCHMARKS=OFF -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined"
   cmake --build "$FUZZ_BUILD_DIR" -j "$JOBS" --target proto_request_fuzzer http_request_fuzzer \
-    calibration_fuzzer dataset_lists_fuzzer dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
+    byte_ranges_fuzzer calibration_fuzzer dataset_lists_fuzzer dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
   sh server/fuzz/run_fuzzers.sh "$FUZZ_BUILD_DIR" "$FUZZ_SECONDS" $FUZZ_NAMES
 }
 

@@ -1,13 +1,12 @@
 #include "server/api/metrics.h"
 
-#include <httplib.h>
-
 #include <algorithm>
 #include <cmath>
 #include <map>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "server/http/http_server.h"
 
 namespace rgbd::server {
 namespace {
@@ -164,40 +163,40 @@ absl::StatusOr<std::string> RenderMetrics(JobQueue& queue, const ServerCounters&
   return out.text();
 }
 
-void RegisterMetricsRoute(httplib::Server& server, JobQueue* queue) {
-  server.Get("/metrics", [queue](const httplib::Request&, httplib::Response& res) {
+void RegisterMetricsRoute(http::HttpRouter& router, JobQueue* queue) {
+  router.Get("/metrics", [queue](const http::HttpRequest&, http::HttpResponse& res) {
     auto text = RenderMetrics(*queue, GlobalServerCounters());
     if (!text.ok()) {
       res.status = 503;
-      res.set_content(absl::StrCat("metrics unavailable: ", text.status().message(), "\n"), "text/plain");
+      res.SetContent(absl::StrCat("metrics unavailable: ", text.status().message(), "\n"), "text/plain");
       return;
     }
-    res.set_content(*text, "text/plain; version=0.0.4; charset=utf-8");
+    res.SetContent(*text, "text/plain; version=0.0.4; charset=utf-8");
   });
 }
 
-void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining,
+void RegisterReadyRoute(http::HttpRouter& router, JobQueue* queue, const std::atomic<bool>* draining,
                         BlobStore* blobs) {
-  server.Get("/readyz", [queue, draining, blobs](const httplib::Request&, httplib::Response& res) {
+  router.Get("/readyz", [queue, draining, blobs](const http::HttpRequest&, http::HttpResponse& res) {
     if (draining != nullptr && draining->load()) {
       res.status = 503;
-      res.set_content("draining\n", "text/plain");
+      res.SetContent("draining\n", "text/plain");
       return;
     }
     auto probe = queue->List(-1, JobState::kQueued, 1);
     if (!probe.ok()) {
       res.status = 503;
-      res.set_content(absl::StrCat("job queue unavailable: ", probe.status().message(), "\n"), "text/plain");
+      res.SetContent(absl::StrCat("job queue unavailable: ", probe.status().message(), "\n"), "text/plain");
       return;
     }
     if (blobs != nullptr) {
       if (absl::Status writable = blobs->CheckWritable(0); !writable.ok()) {
         res.status = 503;
-        res.set_content(absl::StrCat("blob store not writable: ", writable.message(), "\n"), "text/plain");
+        res.SetContent(absl::StrCat("blob store not writable: ", writable.message(), "\n"), "text/plain");
         return;
       }
     }
-    res.set_content("ready\n", "text/plain");
+    res.SetContent("ready\n", "text/plain");
   });
 }
 

@@ -38,8 +38,8 @@
 #include "server/queue/job_queue.h"
 #include "server/store/blob_store.h"
 
-namespace httplib {
-class Server;
+namespace rgbd::server::http {
+class HttpRouter;
 }
 
 namespace rgbd::server {
@@ -95,11 +95,11 @@ absl::StatusOr<std::string> RenderMetrics(JobQueue& queue, const ServerCounters&
 // (BlobStore::CheckWritable(0): under its quota and free-space floor, a file can be created;
 // `blobs` may be null), else 503 with the reason: the readiness probe of a load balancer or
 // Kubernetes (GET /healthz, which only says the process serves HTTP, is the liveness probe).
-void RegisterReadyRoute(httplib::Server& server, JobQueue* queue, const std::atomic<bool>* draining,
+void RegisterReadyRoute(http::HttpRouter& router, JobQueue* queue, const std::atomic<bool>* draining,
                         BlobStore* blobs = nullptr);
 
-// Registers GET /metrics on an httplib server (text/plain; version=0.0.4).
+// Registers GET /metrics on the gateway's route table (text/plain; version=0.0.4).
 // The counters are GlobalServerCounters().
-void RegisterMetricsRoute(httplib::Server& server, JobQueue* queue);
+void RegisterMetricsRoute(http::HttpRouter& router, JobQueue* queue);
 
 }  // namespace rgbd::server

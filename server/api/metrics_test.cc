@@ -15,6 +15,7 @@
 #include <sstream>
 #include <thread>
 
+#include "server/http/http_server.h"
 #include "server/store/clock.h"
 #include "server/store/schema.h"
 
@@ -187,14 +188,14 @@ TEST_F(MetricsTest, CountsJobsByStateAndTheirStageDurations) {
 }
 
 TEST_F(MetricsTest, ReadyzFollowsTheQueueAndDraining) {
-  httplib::Server server;
+  http::HttpRouter router;
   std::atomic<bool> draining{false};
-  RegisterReadyRoute(server, queue_.get(), &draining);
-  RegisterMetricsRoute(server, queue_.get());
-  const int port = server.bind_to_any_port("127.0.0.1");
-  ASSERT_GT(port, 0);
-  std::thread thread([&] { server.listen_after_bind(); });
-  httplib::Client client("127.0.0.1", port);
+  RegisterReadyRoute(router, queue_.get(), &draining);
+  RegisterMetricsRoute(router, queue_.get());
+  http::HttpServer server(&router, http::HttpLimits{});
+  const auto port = server.Start("127.0.0.1", 0);
+  ASSERT_TRUE(port.ok()) << port.status();
+  httplib::Client client("127.0.0.1", *port);
   auto ready = client.Get("/readyz");
   ASSERT_TRUE(ready);
   EXPECT_EQ(ready->status, 200);
@@ -208,8 +209,7 @@ TEST_F(MetricsTest, ReadyzFollowsTheQueueAndDraining) {
   auto drained = client.Get("/readyz");
   ASSERT_TRUE(drained);
   EXPECT_EQ(drained->status, 503);
-  server.stop();
-  thread.join();
+  server.Stop();
 }
 
 }  // namespace

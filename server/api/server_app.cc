@@ -85,13 +85,14 @@ bool ServerOptions::Check(std::string* why) const {
     *why = "max_data_bytes and min_free_bytes must be >= 0 (0 = none)";
     return false;
   }
-  return queue.Check(why) && ingest.Check(why) && calls.Check(why);
+  return queue.Check(why) && ingest.Check(why) && calls.Check(why) && http_gateway.Check(why);
 }
 
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
   ASSIGN_OR_RETURN(std::string text, ReadFile(path));
   auto j = nlohmann::json::parse(text, nullptr, false);
   if (!j.is_object()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a JSON object"));
+  http::HttpLimits& http = options->http_gateway.limits;
   try {
     for (auto& [key, value] : j.items()) {
       if (key == "lease_ms") options->queue.lease_ms = value.get<int64_t>();
@@ -111,6 +112,15 @@ absl::Status LoadConfigFile(const std::string& path, ServerOptions* options) {
       else if (key == "max_stream_call_ms") options->calls.max_stream_call_ms = value.get<int64_t>();
       else if (key == "max_data_bytes") options->blob_store.max_data_bytes = value.get<int64_t>();
       else if (key == "min_free_bytes") options->blob_store.min_free_bytes = value.get<int64_t>();
+      else if (key == "http_header_timeout_ms") http.header_timeout_ms = value.get<int64_t>();
+      else if (key == "http_keep_alive_timeout_ms") http.keep_alive_timeout_ms = value.get<int64_t>();
+      else if (key == "http_body_timeout_ms") http.body_timeout_ms = value.get<int64_t>();
+      else if (key == "http_send_timeout_ms") http.send_timeout_ms = value.get<int64_t>();
+      else if (key == "http_max_requests_per_connection") http.max_requests_per_connection = value.get<int>();
+      else if (key == "http_max_connections") http.max_connections = value.get<int>();
+      else if (key == "http_max_connections_per_address") http.max_connections_per_address = value.get<int>();
+      else if (key == "http_threads") http.threads = value.get<int>();
+      else if (key == "http_max_ranges") options->http_gateway.ranges.max_ranges = value.get<int>();
       else return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key '", key, "'"));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -263,7 +273,7 @@ absl::StatusOr<std::unique_ptr<ServerApp>> ServerApp::Start(const ServerOptions&
   }
   if (!options.http.empty()) {
     ASSIGN_OR_RETURN(HostPort http, ParseHostPort(options.http));
-    s.http = std::make_unique<HttpGateway>(deps);
+    s.http = std::make_unique<HttpGateway>(deps, options.http_gateway);
     ASSIGN_OR_RETURN(s.http_port, s.http->Start(http.host, http.port, options.tls_cert, options.tls_key));
   }
   if (options.workers > 0) {

@@ -10,6 +10,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "server/api/call_policy.h"
+#include "server/api/http_gateway.h"
 #include "server/api/ingest.h"
 #include "server/queue/job_queue.h"
 #include "server/store/blob_store.h"
@@ -32,6 +33,7 @@ struct ServerOptions {
                                              // a revocation takes effect within it
   CallLimits calls;                          // server-side deadlines (call_policy.h)
   BlobStoreOptions blob_store;               // max_data_bytes, min_free_bytes (and a test hook)
+  HttpGatewayOptions http_gateway;           // the gateway's timeouts, connection caps, Range cap
   bool Check(std::string* why) const;
 };
 
@@ -39,7 +41,9 @@ struct ServerOptions {
 // "max_frames_per_session", "max_artifact_bytes", "drain_seconds", "workers", "worker_binary",
 // "token_cache_ms", "max_sessions_per_token", "max_bytes_per_token", "max_streams_per_token",
 // "idle_stream_timeout_ms", "max_unary_call_ms", "max_stream_call_ms", "max_data_bytes",
-// "min_free_bytes"};
+// "min_free_bytes", and the HTTP gateway's "http_header_timeout_ms", "http_keep_alive_timeout_ms",
+// "http_body_timeout_ms", "http_send_timeout_ms", "http_max_requests_per_connection",
+// "http_max_connections", "http_max_connections_per_address", "http_threads", "http_max_ranges"};
 // unknown keys are an error (typos should not pass silently).
 absl::Status LoadConfigFile(const std::string& path, ServerOptions* options);
 

@@ -1,11 +1,10 @@
 #include "server/api/viewer.h"
 
-#include <httplib.h>
-
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
 #include "server/api/viewer_assets.h"
+#include "server/http/http_server.h"
 
 namespace rgbd::server {
 namespace {
@@ -47,33 +46,34 @@ bool FindViewerAsset(const std::string& path, std::string* content_type, std::st
   return true;
 }
 
-void RegisterViewerRoutes(httplib::Server& server) {
-  server.Get(R"(/viewer/([A-Za-z0-9_-]+))", [](const httplib::Request&, httplib::Response& res) {
-    res.set_header("Content-Security-Policy", kContentSecurityPolicy);
-    res.set_header("Cache-Control", "no-cache");
+void RegisterViewerRoutes(http::HttpRouter& router) {
+  router.Get(R"(/viewer/([A-Za-z0-9_-]+))", [](const http::HttpRequest&, http::HttpResponse& res) {
+    res.SetHeader("Content-Security-Policy", kContentSecurityPolicy);
+    res.SetHeader("Cache-Control", "no-cache");
     const viewer_assets::Asset* page = Find("viewer.html");
     if (!viewer_assets::kThreeVendored || page == nullptr) {
       res.status = 503;
-      res.set_content(kNotVendoredPage, "text/html; charset=utf-8");
+      res.SetContent(kNotVendoredPage, "text/html; charset=utf-8");
       return;
     }
-    res.set_content(page->data, page->size, page->content_type);
+    res.SetContent(std::string(page->data, page->size), page->content_type);
   });
-  server.Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/viewer)", [](const httplib::Request& req, httplib::Response& res) {
-    res.set_redirect(absl::StrCat("/viewer/", std::string(req.matches[1])), 302);
+  router.Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/viewer)", [](const http::HttpRequest& req, http::HttpResponse& res) {
+    res.status = 302;
+    res.SetHeader("Location", absl::StrCat("/viewer/", req.matches[1]));
   });
   // Paths are looked up in the embedded table only (no file system), so ".."
   // leads nowhere.
-  server.Get(R"(/viewer/assets/([A-Za-z0-9_./-]+))", [](const httplib::Request& req, httplib::Response& res) {
+  router.Get(R"(/viewer/assets/([A-Za-z0-9_./-]+))", [](const http::HttpRequest& req, http::HttpResponse& res) {
     const viewer_assets::Asset* asset = Find(req.matches[1]);
     if (asset == nullptr || std::strcmp(asset->path, "viewer.html") == 0) {
       res.status = 404;
-      res.set_content("no such viewer asset\n", "text/plain");
+      res.SetContent("no such viewer asset\n", "text/plain");
       return;
     }
-    res.set_header("Cache-Control", "public, max-age=3600");
-    res.set_header("X-Content-Type-Options", "nosniff");
-    res.set_content(asset->data, asset->size, asset->content_type);
+    res.SetHeader("Cache-Control", "public, max-age=3600");
+    res.SetHeader("X-Content-Type-Options", "nosniff");
+    res.SetContent(std::string(asset->data, asset->size), asset->content_type);
   });
 }
 

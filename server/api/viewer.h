@@ -14,8 +14,8 @@
 
 #include <string>
 
-namespace httplib {
-class Server;
+namespace rgbd::server::http {
+class HttpRouter;
 }
 
 namespace rgbd::server {
@@ -24,6 +24,6 @@ namespace rgbd::server {
 // that path.
 bool FindViewerAsset(const std::string& path, std::string* content_type, std::string* bytes);
 
-void RegisterViewerRoutes(httplib::Server& server);
+void RegisterViewerRoutes(http::HttpRouter& router);
 
 }  // namespace rgbd::server

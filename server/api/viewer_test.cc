@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "server/api/viewer_assets.h"
+#include "server/http/http_server.h"
 
 namespace rgbd::server {
 namespace {
@@ -19,19 +20,17 @@ namespace {
 class ViewerTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    RegisterViewerRoutes(server_);
-    port_ = server_.bind_to_any_port("127.0.0.1");
-    ASSERT_GT(port_, 0);
-    thread_ = std::thread([this] { server_.listen_after_bind(); });
+    RegisterViewerRoutes(router_);
+    server_ = std::make_unique<http::HttpServer>(&router_, http::HttpLimits{});
+    auto port = server_->Start("127.0.0.1", 0);
+    ASSERT_TRUE(port.ok()) << port.status();
+    port_ = *port;
     client_ = std::make_unique<httplib::Client>("127.0.0.1", port_);
   }
-  void TearDown() override {
-    server_.stop();
-    thread_.join();
-  }
-  httplib::Server server_;
+  void TearDown() override { server_->Stop(); }
+  http::HttpRouter router_;
+  std::unique_ptr<http::HttpServer> server_;
   int port_ = 0;
-  std::thread thread_;
   std::unique_ptr<httplib::Client> client_;
 };
 

@@ -3,7 +3,7 @@
 #     -DCMAKE_BUILD_TYPE=RelWithDebInfo -DRGBD_BUILD_FUZZERS=ON \
 #     -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined" -DRGBD_TOLERATE_MISSING=ON
 #   ninja -C build-fuzz proto_request_fuzzer http_request_fuzzer calibration_fuzzer dataset_lists_fuzzer \
-#     dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer
+#     dataset_layouts_fuzzer color_decode_fuzzer codec_fuzzer byte_ranges_fuzzer
 #   server/fuzz/run_fuzzers.sh build-fuzz 60      # each fuzzer 60 s on its committed corpus
 # The libraries get coverage instrumentation from CMAKE_CXX_FLAGS; the targets add the driver.
 function(rgbd_fuzzer name)
@@ -16,6 +16,8 @@ function(rgbd_fuzzer name)
 endfunction()
 rgbd_fuzzer(proto_request_fuzzer SOURCES proto_request_fuzzer.cc DEPS rgbd_server_app rgbd_codec_cv)
 rgbd_fuzzer(http_request_fuzzer SOURCES http_request_fuzzer.cc DEPS rgbd_server_app rgbd_codec_cv)
+# The gateway's Range parser alone (server/http/byte_ranges.h), with its invariants.
+rgbd_fuzzer(byte_ranges_fuzzer SOURCES byte_ranges_fuzzer.cc DEPS rgbd_http_ranges)
 if(TARGET rgbd_dataset)
   rgbd_fuzzer(calibration_fuzzer SOURCES calibration_fuzzer.cc DEPS rgbd_dataset)
   rgbd_fuzzer(dataset_lists_fuzzer SOURCES dataset_lists_fuzzer.cc DEPS rgbd_dataset)

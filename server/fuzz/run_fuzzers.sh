@@ -21,7 +21,7 @@ corpus_of() {
     *) echo "$root/server/fuzz/corpus/$1" ;;
   esac
 }
-names=${*:-proto_request http_request calibration dataset_lists dataset_layouts color_decode codec}
+names=${*:-proto_request http_request byte_ranges calibration dataset_lists dataset_layouts color_decode codec}
 status=0
 for name in $names; do
   bin="$build/fuzz/${name}_fuzzer"

@@ -62,6 +62,10 @@ rgbd_test(server_crash_test SOURCES server_crash_test.cc DEPS ${RGBD_SERVER_IT_D
 if(TARGET server_crash_test AND TARGET rgbd-server)
   add_dependencies(server_crash_test rgbd-server)
 endif()
+# Service (issue 26): the HTTP gateway against hostile clients: slow headers, connection caps,
+# keep-alive limits, RFC 9110 ranges on real artifacts, JSON 404s and raw-path routing.
+rgbd_test(server_http_test SOURCES server_http_test.cc DEPS ${RGBD_SERVER_IT_DEPS} nlohmann_json::nlohmann_json
+  LABELS integration TIMEOUT 120)
 # Live mode (issue 13): live uploads at 30 Hz with previews, a worker killed mid-scan, a client
 # that disconnects and resumes; the real rgbd-server, rgbd-worker and rgbd binaries.
 if(TARGET rgbd_client_sdk AND TARGET rgbd_eval)
