@@ -1,6 +1,6 @@
-// libFuzzer target: the HTTP gateway's request handling (cpp-httplib's request
-// parser and our routes: path ids, ?state= and ?limit=, Authorization, Range,
-// If-None-Match) on raw bytes. An in-process server (gRPC + HTTP on 127.0.0.1,
+// libFuzzer target: the HTTP gateway's request handling (Boost.Beast's request
+// parser in server/http and our routes: path ids, ?state= and ?limit=,
+// Authorization, Range, If-Range, If-None-Match) on raw bytes. An in-process server (gRPC + HTTP on 127.0.0.1,
 // port 0, temporary data directory) holds one succeeded job with an artifact;
 // each input is sent as-is on a fresh TCP connection to the gateway and the
 // answer read until the server closes. Every "TOKEN" in the input is replaced

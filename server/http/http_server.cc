@@ -27,6 +27,8 @@ using std::chrono::milliseconds;
 
 // A streamed body goes out in pieces of at most this size, each under send_timeout_ms.
 constexpr int64_t kChunkBytes = 1 << 20;
+// Longer paths are not matched against the routes (404).
+constexpr size_t kMaxRoutedPathBytes = 2048;
 // Pending connects the kernel queues (Linux caps it at net.core.somaxconn).
 constexpr int kListenBacklog = 512;
 
@@ -199,15 +201,19 @@ void HttpRouter::Dispatch(HttpRequest& request, HttpResponse& response) const {
   const std::string method = request.method == "HEAD" ? "GET" : request.method;
   std::vector<std::string> allowed;
   std::smatch match;
-  for (const Route& route : routes_) {
-    if (!std::regex_match(request.path, match, route.pattern)) continue;
-    if (route.method != method) {
-      allowed.push_back(route.method);
-      continue;
+  // libstdc++'s std::regex matches recursively, one stack frame or more per character: a path
+  // near the 16 KiB header limit could exhaust a thread's stack. No route's path is this long.
+  if (request.path.size() <= kMaxRoutedPathBytes) {
+    for (const Route& route : routes_) {
+      if (!std::regex_match(request.path, match, route.pattern)) continue;
+      if (route.method != method) {
+        allowed.push_back(route.method);
+        continue;
+      }
+      request.matches.assign(match.begin(), match.end());
+      route.handler(request, response);
+      return;
     }
-    request.matches.assign(match.begin(), match.end());
-    route.handler(request, response);
-    return;
   }
   if (fallback_) return fallback_(request, allowed, response);
   if (allowed.empty()) {
@@ -267,7 +273,7 @@ struct HttpServer::Impl {
   }
   void CountTimeout() {
     std::lock_guard lock(mutex);
-    ++counts.header_timeouts;
+    ++counts.read_timeouts;
   }
   void CountError(int status) {
     if (on_error) on_error(CodeOf(status));

@@ -122,7 +122,7 @@ struct HttpServerStats {
   int64_t accepted = 0;
   int64_t refused_total_cap = 0;    // 503: max_connections
   int64_t refused_address_cap = 0;  // 429: max_connections_per_address
-  int64_t header_timeouts = 0;      // closed by header_timeout_ms or keep_alive_timeout_ms
+  int64_t read_timeouts = 0;        // closed by the header, keep-alive or body deadline
   int64_t open = 0;                 // open now
 };
 

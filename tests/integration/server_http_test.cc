@@ -62,6 +62,10 @@ struct RawResponse {
   std::map<std::string, std::string> headers;  // names lower-cased
   std::string body;                            // at most max_body bytes of it
   std::string content_length;                  // as sent ("" when absent)
+  std::string Header(const std::string& lower_name) const {
+    auto it = headers.find(lower_name);
+    return it == headers.end() ? "" : it->second;
+  }
 };
 
 // Reads one response from `fd`: the head, then min(Content-Length, max_body) body bytes (or
@@ -95,7 +99,7 @@ RawResponse ReadResponse(int fd, size_t max_body = 8 << 20, bool head_only = fal
   }
   if (head_only) return r;
   const bool has_length = r.headers.count("content-length") > 0;
-  r.content_length = has_length ? r.headers["content-length"] : "";
+  r.content_length = has_length ? r.Header("content-length") : "";
   const uint64_t declared = has_length ? std::strtoull(r.content_length.c_str(), nullptr, 10) : UINT64_MAX;
   const uint64_t want = std::min<uint64_t>(declared, max_body);
   r.body = data.substr(0, std::min<uint64_t>(data.size(), want));
@@ -253,7 +257,7 @@ TEST_F(HttpTest, ConnectionsPastTheCapsAreRefused) {
   ASSERT_GE(fifth, 0);
   const RawResponse refused = ReadResponse(fifth);
   EXPECT_EQ(refused.status, 429);
-  EXPECT_EQ(refused.headers["connection"], "close");
+  EXPECT_EQ(refused.Header("connection"), "close");
   EXPECT_EQ(nlohmann::json::parse(refused.body)["code"], "RESOURCE_EXHAUSTED");
   ::close(fifth);
   // Once one of the four goes, a new connection is served again.
@@ -278,7 +282,7 @@ TEST_F(HttpTest, ConnectionsPastTheTotalCapGet503) {
   int fourth = Connect(port());
   const RawResponse refused = ReadResponse(fourth);
   EXPECT_EQ(refused.status, 503);
-  EXPECT_EQ(refused.headers["retry-after"], "1");
+  EXPECT_EQ(refused.Header("retry-after"), "1");
   ::close(fourth);
   for (int fd : idle) ::close(fd);
 }
@@ -295,8 +299,11 @@ TEST_F(HttpTest, KeepAliveConnectionsEndAfterTheirRequestCountAndIdleTimeout) {
     const RawResponse r = ReadResponse(fd);
     EXPECT_EQ(r.status, 200) << i;
     // HTTP/1.1 is persistent unless a side says "close" (RFC 9112 §9.3).
-    if (i < 3) EXPECT_NE(r.headers["connection"], "close") << i;
-    if (i == 3) EXPECT_EQ(r.headers["connection"], "close");
+    if (i < 3) {
+      EXPECT_NE(r.Header("connection"), "close") << i;
+    } else {
+      EXPECT_EQ(r.Header("connection"), "close");
+    }
   }
   EXPECT_TRUE(ClosedByPeer(fd, 1000));
   ::close(fd);
@@ -337,32 +344,32 @@ TEST_F(HttpTest, RangeRequestsFollowRfc9110) {
   for (const char* unsatisfiable : {"bytes=999999999-", "bytes=1021-", "bytes=-0", "bytes=1021-2000,5000-"}) {
     const RawResponse r = ranged(small_path, unsatisfiable);
     EXPECT_EQ(r.status, 416) << unsatisfiable;
-    EXPECT_EQ(r.headers["content-range"], "bytes */1021") << unsatisfiable;
+    EXPECT_EQ(r.Header("content-range"), "bytes */1021") << unsatisfiable;
   }
   RawResponse r = ranged(small_path, "bytes=0-99999999");
   EXPECT_EQ(r.status, 206);
-  EXPECT_EQ(r.headers["content-range"], "bytes 0-1020/1021");
+  EXPECT_EQ(r.Header("content-range"), "bytes 0-1020/1021");
   EXPECT_EQ(r.content_length, "1021");
   EXPECT_EQ(r.body, small);
   r = ranged(small_path, "bytes=-100");
   EXPECT_EQ(r.status, 206);
-  EXPECT_EQ(r.headers["content-range"], "bytes 921-1020/1021");
+  EXPECT_EQ(r.Header("content-range"), "bytes 921-1020/1021");
   EXPECT_EQ(r.body, small.substr(921));
   r = ranged(small_path, "bytes=-5000");
-  EXPECT_EQ(r.headers["content-range"], "bytes 0-1020/1021");
+  EXPECT_EQ(r.Header("content-range"), "bytes 0-1020/1021");
   r = ranged(small_path, "bytes=1000-");
-  EXPECT_EQ(r.headers["content-range"], "bytes 1000-1020/1021");
+  EXPECT_EQ(r.Header("content-range"), "bytes 1000-1020/1021");
   EXPECT_EQ(r.body, small.substr(1000));
   // Open-ended multi-ranges coalesce into one.
   r = ranged(small_path, "bytes=0-,0-,10-");
   EXPECT_EQ(r.status, 206);
-  EXPECT_EQ(r.headers["content-range"], "bytes 0-1020/1021");
+  EXPECT_EQ(r.Header("content-range"), "bytes 0-1020/1021");
   EXPECT_EQ(r.body, small);
 
   // Two separate ranges: multipart/byteranges with exactly the declared length.
   r = ranged(small_path, "bytes=0-9, 100-109");
   ASSERT_EQ(r.status, 206);
-  const std::string type = r.headers["content-type"];
+  const std::string type = r.Header("content-type");
   ASSERT_EQ(type.rfind("multipart/byteranges; boundary=", 0), 0u) << type;
   const std::string boundary = type.substr(type.find('=') + 1);
   EXPECT_EQ(std::to_string(r.body.size()), r.content_length);
@@ -379,7 +386,7 @@ TEST_F(HttpTest, RangeRequestsFollowRfc9110) {
   const auto start = Clock::now();
   r = ranged(big_path, overlapping);
   EXPECT_EQ(r.status, 206);
-  EXPECT_EQ(r.headers["content-range"], absl::StrCat("bytes 0-", big.size() - 1, "/", big.size()));
+  EXPECT_EQ(r.Header("content-range"), absl::StrCat("bytes 0-", big.size() - 1, "/", big.size()));
   EXPECT_EQ(r.content_length, std::to_string(big.size()));
   EXPECT_EQ(r.body, big);
   EXPECT_LT(MillisSince(start), 2000);
@@ -403,7 +410,7 @@ TEST_F(HttpTest, RangeRequestsFollowRfc9110) {
   }
   // If-Range: another validator means the whole artifact; its own ETag keeps the range.
   r = Exchange(port(), Get(small_path, client_token_));
-  const std::string etag = r.headers["etag"];
+  const std::string etag = r.Header("etag");
   ASSERT_FALSE(etag.empty());
   r = Exchange(port(), Get(small_path, client_token_, "Range: bytes=0-9\r\nIf-Range: \"0000000000000000\"\r\n"));
   EXPECT_EQ(r.status, 200);
@@ -418,7 +425,7 @@ TEST_F(HttpTest, RangeRequestsFollowRfc9110) {
                             client_token_, "\r\nRange: bytes=0-9\r\n\r\n"),
                0, true);
   EXPECT_EQ(r.status, 200);
-  EXPECT_EQ(r.headers["content-length"], "1021");
+  EXPECT_EQ(r.Header("content-length"), "1021");
 }
 
 // Unmatched routes answer the gateway's JSON error; routes match the raw path, so "%2f" in a
@@ -428,11 +435,11 @@ TEST_F(HttpTest, UnmatchedRoutesAreJson404AndEncodedSlashesDoNotRoute) {
   const std::string job = JobWithArtifacts({{"small.txt", Pattern(100, 3)}});
   RawResponse r = Exchange(port(), Get("/no/such/route"));
   EXPECT_EQ(r.status, 404);
-  EXPECT_EQ(r.headers["content-type"], "application/json");
+  EXPECT_EQ(r.Header("content-type"), "application/json");
   EXPECT_EQ(nlohmann::json::parse(r.body)["code"], "NOT_FOUND");
   r = Exchange(port(), "DELETE /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
   EXPECT_EQ(r.status, 405);
-  EXPECT_EQ(r.headers["allow"], "GET, HEAD");
+  EXPECT_EQ(r.Header("allow"), "GET, HEAD");
   EXPECT_EQ(nlohmann::json::parse(r.body)["code"], "UNIMPLEMENTED");
   // The artifact list and the artifact exist...
   EXPECT_EQ(Exchange(port(), Get("/v1/jobs/" + job + "/artifacts", client_token_)).status, 200);
