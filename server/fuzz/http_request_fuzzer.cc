@@ -146,8 +146,8 @@ void ReplaceAll(std::string* s, const std::string& from, const std::string& to) 
 
 // Sends `request` on a new connection and reads until the server closes (or 2 s pass). With
 // `half_close` the write side is shut first, so an incomplete request ends at once instead of
-// holding a gateway thread for its read timeout; httplib then often drops the answer (it sees
-// the closed peer), so the health check below does not half-close.
+// waiting for the gateway's header deadline; a server may drop the answer to a peer that has
+// closed, so the health check below does not half-close.
 std::string Exchange(int port, const std::string& request, bool half_close) {
   int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) std::abort();
