@@ -1,6 +1,6 @@
-// libFuzzer target: the HTTP gateway's request handling (cpp-httplib's request
-// parser and our routes: path ids, ?state= and ?limit=, Authorization, Range,
-// If-None-Match) on raw bytes. An in-process server (gRPC + HTTP on 127.0.0.1,
+// libFuzzer target: the HTTP gateway's request handling (Boost.Beast's request
+// parser in server/http and our routes: path ids, ?state= and ?limit=,
+// Authorization, Range, If-Range, If-None-Match) on raw bytes. An in-process server (gRPC + HTTP on 127.0.0.1,
 // port 0, temporary data directory) holds one succeeded job with an artifact;
 // each input is sent as-is on a fresh TCP connection to the gateway and the
 // answer read until the server closes. Every "TOKEN" in the input is replaced
@@ -146,8 +146,8 @@ void ReplaceAll(std::string* s, const std::string& from, const std::string& to) 
 
 // Sends `request` on a new connection and reads until the server closes (or 2 s pass). With
 // `half_close` the write side is shut first, so an incomplete request ends at once instead of
-// holding a gateway thread for its read timeout; httplib then often drops the answer (it sees
-// the closed peer), so the health check below does not half-close.
+// waiting for the gateway's header deadline; a server may drop the answer to a peer that has
+// closed, so the health check below does not half-close.
 std::string Exchange(int port, const std::string& request, bool half_close) {
   int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) std::abort();
