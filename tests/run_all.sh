@@ -49,7 +49,7 @@ SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
 # loopback with the hostile-input, auth, limit, crash and restart tests, and the CLI against it.
 # The ones that run whole reconstructions in a worker (client_worker, e2e_*, live) stay in stage 1:
 # the pipeline in a Debug ASan build takes many minutes a job.
-SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test)$'
+SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test|server_inputs_test|client_inputs_test)$'
 # Single test cases left out of the sanitizer stage (a gtest negative filter), for the same reason:
 # the streaming RGB side's batch-equivalence case takes 289 s in the Debug ASan build (the rest of
 # streaming_rgb_test, its threading cases, runs there in ~40 s).

@@ -1,7 +1,10 @@
 # `rgbd`: a thin main over one command library per group of subcommands. A group is linked when its
 # source exists (cmd_<group>.cc registers its subcommands, see commands.h).
+# What the CLI prints from the server, made safe for a terminal (terminal_text.h).
+rgbd_library(rgbd_cli_text SOURCES terminal_text.cc DEPS nlohmann_json::nlohmann_json fmt::fmt)
+rgbd_test(terminal_text_test SOURCES terminal_text_test.cc DEPS rgbd_cli_text)
 set(RGBD_CLI_SOURCES main.cc cmd_eval.cc)
-set(RGBD_CLI_DEPS rgbd_eval CLI11::CLI11 nlohmann_json::nlohmann_json)
+set(RGBD_CLI_DEPS rgbd_cli_text rgbd_eval CLI11::CLI11 nlohmann_json::nlohmann_json)
 if(TARGET rgbd_pipeline AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_reconstruct.cc)
   set(RGBD_CLI_HAVE_pipeline ON)
   list(APPEND RGBD_CLI_SOURCES cmd_reconstruct.cc)

@@ -1,7 +1,9 @@
 // `rgbd upload | status | watch | list | cancel | fetch` (docs/CONTRACT.md, "Client"): thin
 // commands over rgbd_client_sdk. Each takes --server (env RGBD_SERVER), --token (env RGBD_TOKEN),
 // --tls-ca and --json; progress goes to stderr (a bar on a terminal, a plain line every few
-// seconds otherwise), the result to stdout (one JSON object with --json).
+// seconds otherwise), the result to stdout (one JSON object with --json). Every text that comes
+// from the server (names, stages, errors, ids) is printed through TerminalSafe / OneLine /
+// JsonForTerminal (terminal_text.h): a client names its sessions, an admin lists them.
 #include <unistd.h>
 
 #include <chrono>
@@ -15,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "client/cli/commands.h"
+#include "client/cli/terminal_text.h"
 #include "client/sdk/channel.h"
 #include "client/sdk/convert.h"
 #include "client/sdk/jobs.h"
@@ -40,13 +43,11 @@ void AddCommonFlags(CLI::App* command, CommonFlags* flags) {
 }
 
 int Fail(const std::string& command, const std::string& reason) {
-  std::string line = reason;
-  for (char& c : line) {
-    if (c == '\n') c = ' ';
-  }
-  std::fprintf(stderr, "rgbd %s: %s\n", command.c_str(), line.c_str());
+  std::fprintf(stderr, "rgbd %s: %s\n", command.c_str(), OneLine(reason).c_str());
   return 1;
 }
+
+void PrintJson(const nlohmann::json& json) { std::printf("%s\n", JsonForTerminal(json).c_str()); }
 int Fail(const std::string& command, const absl::Status& status) {
   return Fail(command, std::string(absl::StatusCodeToString(status.code())) + ": " + std::string(status.message()));
 }
@@ -137,11 +138,13 @@ nlohmann::json JobJson(const v1::Job& job) {
 }
 
 std::string JobLine(const v1::Job& job) {
-  std::string line = fmt::format("job {}: {} {:3.0f}%", job.job_id(), client::JobStateName(job.state()),
+  std::string line = fmt::format("job {}: {} {:3.0f}%", TerminalSafe(job.job_id()), client::JobStateName(job.state()),
                                  100.0 * job.progress());
-  if (!job.stage().empty()) line += fmt::format("  stage {} {:3.0f}%", job.stage(), 100.0 * job.stage_progress());
+  if (!job.stage().empty()) {
+    line += fmt::format("  stage {} {:3.0f}%", TerminalSafe(job.stage()), 100.0 * job.stage_progress());
+  }
   if (job.has_live() && job.state() == v1::JOB_STATE_RUNNING) line += "  " + LiveLine(job.live());
-  if (!job.error().empty()) line += "  error: " + job.error();
+  if (!job.error().empty()) line += "  error: " + OneLine(job.error());
   return line;
 }
 
@@ -167,12 +170,12 @@ class JobPrinter {
     if (lines_ > 0) out += fmt::format("\033[{}A", lines_);
     int lines = 0;
     for (const v1::StageProgress& stage : job.stages()) {
-      out += fmt::format("\r\033[K  {:<14} {} {:3.0f}%  {}\n", stage.name(), Bar(stage.fraction(), 30),
+      out += fmt::format("\r\033[K  {:<14} {} {:3.0f}%  {}\n", TerminalSafe(stage.name()), Bar(stage.fraction(), 30),
                          100.0 * stage.fraction(), FormatSeconds(stage.seconds()));
       ++lines;
     }
     out += fmt::format("\r\033[K{} {} {:3.0f}%  {}\n", fmt::format("{:<16}", client::JobStateName(job.state())),
-                       Bar(job.progress(), 30), 100.0 * job.progress(), job.error());
+                       Bar(job.progress(), 30), 100.0 * job.progress(), OneLine(job.error()));
     ++lines;
     if (job.has_live()) {
       out += "\r\033[K  " + LiveLine(job.live()) + "\n";
@@ -225,7 +228,7 @@ int WatchToEnd(const std::string& command, const client::Connection& connection,
   *out = JobJson(*last);
   if (!json) std::printf("%s\n", JobLine(*last).c_str());
   if (last->state() == v1::JOB_STATE_SUCCEEDED) return 0;
-  if (json) std::printf("%s\n", out->dump().c_str());
+  if (json) PrintJson(*out);
   return Fail(command, fmt::format("job {} {}{}", job_id, client::JobStateName(last->state()),
                                    last->error().empty() ? "" : ": " + last->error()));
 }
@@ -317,7 +320,7 @@ int RunUpload(const UploadFlags& flags) {
   if (!flags.common.json) {
     std::fprintf(stderr, "uploaded %d frames (%d already stored, %d sent, %.1f MB) in %.1f s\n", result->total_frames,
                  result->frames_already_stored, result->frames_sent, result->bytes_sent / 1e6, result->seconds);
-    std::printf("%s\n", result->job_id.c_str());
+    std::printf("%s\n", TerminalSafe(result->job_id).c_str());
     std::fflush(stdout);
   }
   int code = 0;
@@ -328,7 +331,7 @@ int RunUpload(const UploadFlags& flags) {
     out["error"] = job.value("error", "");
     if (code != 0) return code;  // WatchToEnd printed the JSON and the reason
   }
-  if (flags.common.json) std::printf("%s\n", out.dump().c_str());
+  if (flags.common.json) PrintJson(out);
   return code;
 }
 
@@ -391,11 +394,11 @@ void RegisterJobs(CLI::App& app) {
         auto job = client::JobsClient(*connection).GetJob(*job_id);
         if (!job.ok()) return Fail("status", job.status());
         if (flags->json) {
-          std::printf("%s\n", JobJson(*job).dump().c_str());
+          PrintJson(JobJson(*job));
         } else {
           std::printf("%s\n", JobLine(*job).c_str());
           for (const v1::StageProgress& stage : job->stages()) {
-            std::printf("  %-14s %3.0f%%  %s\n", stage.name().c_str(), 100.0 * stage.fraction(),
+            std::printf("  %-14s %3.0f%%  %s\n", TerminalSafe(stage.name()).c_str(), 100.0 * stage.fraction(),
                         FormatSeconds(stage.seconds()).c_str());
           }
         }
@@ -422,7 +425,7 @@ void RegisterJobs(CLI::App& app) {
         if (!connection.ok()) return Fail("watch", connection.status());
         nlohmann::json job;
         const int code = WatchToEnd("watch", *connection, *job_id, flags->json, !*quiet, *preview, &job);
-        if (code == 0 && flags->json) std::printf("%s\n", job.dump().c_str());
+        if (code == 0 && flags->json) PrintJson(job);
         return code;
       }();
     });
@@ -448,13 +451,13 @@ void RegisterJobs(CLI::App& app) {
         if (flags->json) {
           nlohmann::json out = {{"jobs", nlohmann::json::array()}};
           for (const v1::Job& job : *jobs) out["jobs"].push_back(JobJson(job));
-          std::printf("%s\n", out.dump().c_str());
+          PrintJson(out);
         } else {
           std::printf("%-24s %-10s %8s  %-12s %s\n", "JOB", "STATE", "PROGRESS", "STAGE", "NAME");
           for (const v1::Job& job : *jobs) {
-            std::printf("%-24s %-10s %7.0f%%  %-12s %s\n", job.job_id().c_str(),
-                        client::JobStateName(job.state()).c_str(), 100.0 * job.progress(), job.stage().c_str(),
-                        job.name().c_str());
+            std::printf("%-24s %-10s %7.0f%%  %-12s %s\n", TerminalSafe(job.job_id()).c_str(),
+                        client::JobStateName(job.state()).c_str(), 100.0 * job.progress(),
+                        TerminalSafe(job.stage()).c_str(), TerminalSafe(job.name()).c_str());
           }
         }
         return 0;
@@ -477,7 +480,7 @@ void RegisterJobs(CLI::App& app) {
         auto job = client::JobsClient(*connection).CancelJob(*job_id);
         if (!job.ok()) return Fail("cancel", job.status());
         if (flags->json) {
-          std::printf("%s\n", JobJson(*job).dump().c_str());
+          PrintJson(JobJson(*job));
         } else {
           std::printf("%s\n", JobLine(*job).c_str());
         }
@@ -520,7 +523,7 @@ void RegisterJobs(CLI::App& app) {
                             bytes += done - current_done;
                             current_done = done;
                             const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
-                            printer.Show(fmt::format("fetch {} {} {:.1f}/{:.1f} MB  {:.1f} MB/s", name,
+                            printer.Show(fmt::format("fetch {} {} {:.1f}/{:.1f} MB  {:.1f} MB/s", TerminalSafe(name),
                                                      Bar(total > 0 ? double(done) / total : 1.0, 30), done / 1e6,
                                                      total / 1e6, seconds > 0 ? bytes / 1e6 / seconds : 0.0));
                           });
@@ -533,9 +536,11 @@ void RegisterJobs(CLI::App& app) {
                                       {"size", artifact.size},
                                       {"xxh64", fmt::format("{:016x}", artifact.xxh64)},
                                       {"downloaded", artifact.bytes_downloaded}});
-          if (!flags->json) std::printf("%s  %lld bytes\n", artifact.path.c_str(), static_cast<long long>(artifact.size));
+          if (!flags->json) {
+            std::printf("%s  %lld bytes\n", TerminalSafe(artifact.path).c_str(), static_cast<long long>(artifact.size));
+          }
         }
-        if (flags->json) std::printf("%s\n", out.dump().c_str());
+        if (flags->json) PrintJson(out);
         return 0;
       }();
     });

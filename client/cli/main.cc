@@ -4,6 +4,7 @@
 #include <CLI/CLI.hpp>
 
 #include "client/cli/commands.h"
+#include "client/cli/terminal_text.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"rgbd: RGB-D reconstruction client (upload, status, watch, list, cancel, fetch) and offline "
@@ -24,6 +25,11 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
+  } catch (const std::exception& e) {
+    // The last guard (the commands report their errors themselves): an exception from a library
+    // on a bad file is a one-line failure, never an abort with a core dump.
+    std::fprintf(stderr, "rgbd: %s\n", rgbd::cli::OneLine(e.what()).c_str());
+    return 1;
   }
   return rgbd::cli::ExitCode();
 }

@@ -16,6 +16,7 @@
 
 #include "client/sdk/convert.h"
 #include "common/codec/frame_codec_cv.h"
+#include "common/dataset/image_file.h"
 #include "common/util/status_macros.h"
 #include "rgbd/v1/rgbd.grpc.pb.h"
 
@@ -78,8 +79,14 @@ class FramePrefetcher {
     }
   }
   absl::StatusOr<v1::Frame> Encode(int index) {
-    ASSIGN_OR_RETURN(RgbdFrame frame, dataset_.LoadFrame(index));
-    return EncodeFrame(frame, index, options_);
+    // This runs on the prefetch threads, where an exception would terminate `rgbd upload`
+    // (SIGABRT): a file OpenCV throws on is a bad frame, reported as such.
+    try {
+      ASSIGN_OR_RETURN(RgbdFrame frame, dataset_.LoadFrame(index));
+      return EncodeFrame(frame, index, options_);
+    } catch (const std::exception& e) {
+      return absl::InvalidArgumentError(fmt::format("frame {}: {}", index, e.what()));
+    }
   }
 
   const Dataset& dataset_;
@@ -199,6 +206,9 @@ absl::StatusOr<UploadResult> Upload(const Connection& connection, const std::str
     opened = absl::InvalidArgumentError(std::string("cannot read the dataset or its calibration: ") + e.what());
   }
   ASSIGN_OR_RETURN(Dataset dataset, std::move(opened));
+  // Every image's header against the calibration before the session exists: a dataset with a
+  // bad image (wrong size, or a header claiming 100000x100000 pixels) leaves no partial session.
+  RETURN_IF_ERROR(CheckImageHeaders(dataset));
   const int total = static_cast<int>(dataset.size());
   auto stub = v1::Capture::NewStub(connection.channel());
   Backoff backoff(options.initial_backoff, options.max_backoff);

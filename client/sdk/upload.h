@@ -1,6 +1,8 @@
 // Uploading a dataset as a capture session (docs/CONTRACT.md `rgbd upload`, issue 3).
 //
-// Upload() opens the dataset, creates (or, with the same arguments, re-opens) the session, asks
+// Upload() opens the dataset, checks every image's header against the calibration (so a bad
+// file fails the upload before any session exists), creates (or, with the same arguments,
+// re-opens) the session, asks
 // the server which frame indices it already stores and streams only the others over
 // Capture.StreamFrames, keeping at most `window` frames unacknowledged. Colour is JPEG (or PNG),
 // depth lossless (codec::kDefaultDepthCodec, docs/benchmarks.md), every payload with its XXH64. A dropped

@@ -10,12 +10,13 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/ascii.h"
-#include "common/dataset/png_reader.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "common/dataset/associate.h"
 #include "common/dataset/calibration_io.h"
+#include "common/dataset/image_file.h"
 #include "common/dataset/trajectory_io.h"
+#include "common/geometry/calibration_check.h"
 #include "common/util/status_macros.h"
 
 namespace rgbd {
@@ -97,16 +98,13 @@ RgbdCalibration CalibrationFromIntrinsics(double fx, double fy, double cx, doubl
   return calibration;
 }
 
-// Intrinsics a pipeline can use: image sizes the server accepts (1..16384 pixels), finite positive
-// focal lengths and a finite principal point. A dataset file with other values is treated like a
+// Intrinsics a pipeline can use, by the server's own rule (CheckCalibration: image sizes it
+// accepts, finite positive focal lengths, the principal point inside the image, ...). A dataset
+// file with other values is treated like a
 // malformed one (the layout's defaults apply), never passed on: fx = 0 would divide by zero in
 // every back-projection (found by common/dataset/fuzz/dataset_layouts_fuzzer).
 std::optional<RgbdCalibration> UsableOrNothing(const RgbdCalibration& calibration) {
-  const PinholeCamera& c = calibration.color;
-  const bool usable = c.width >= 1 && c.width <= 16384 && c.height >= 1 && c.height <= 16384 &&
-                      std::isfinite(c.fx) && std::isfinite(c.fy) && c.fx > 0 && c.fy > 0 &&
-                      std::isfinite(c.cx) && std::isfinite(c.cy);
-  if (!usable) return std::nullopt;
+  if (!CheckCalibration(calibration).ok()) return std::nullopt;
   return calibration;
 }
 
@@ -334,24 +332,16 @@ absl::StatusOr<RgbdFrame> Dataset::LoadFrame(size_t i) const {
   for (const std::string* file : {&record.color_path, &record.depth_path}) {
     if (!fs::exists(*file)) return absl::NotFoundError(absl::StrCat("image not found: ", *file));
   }
-  frame.color = ReadPng(record.color_path, cv::IMREAD_COLOR);
-  if (frame.color.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.color_path));
-  frame.depth = ReadPng(record.depth_path, cv::IMREAD_ANYDEPTH);
-  if (frame.depth.empty()) return absl::InvalidArgumentError(absl::StrCat("cannot decode image: ", record.depth_path));
-  if (frame.depth.type() != CV_16UC1) {
-    return absl::InvalidArgumentError(absl::StrCat("depth image is not 16-bit single-channel: ", record.depth_path));
-  }
+  // Each image's header is held against the calibration's size before it is decoded
+  // (image_file.h): a header claiming 100000x100000 pixels aborted `rgbd upload` before.
   const PinholeCamera& color = calibration_.color;
   const PinholeCamera& depth = calibration_.depth;
-  if (frame.color.cols != color.width || frame.color.rows != color.height) {
-    return absl::InvalidArgumentError(absl::StrCat("colour image is ", frame.color.cols, "x", frame.color.rows,
-                                                   ", calibration expects ", color.width, "x", color.height,
-                                                   ": ", record.color_path));
-  }
-  if (frame.depth.cols != depth.width || frame.depth.rows != depth.height) {
-    return absl::InvalidArgumentError(absl::StrCat("depth image is ", frame.depth.cols, "x", frame.depth.rows,
-                                                   ", calibration expects ", depth.width, "x", depth.height,
-                                                   ": ", record.depth_path));
+  ASSIGN_OR_RETURN(frame.color, ReadImageFile(record.color_path, cv::IMREAD_COLOR, cv::Size(color.width, color.height),
+                                              "colour image"));
+  ASSIGN_OR_RETURN(frame.depth, ReadImageFile(record.depth_path, cv::IMREAD_ANYDEPTH,
+                                              cv::Size(depth.width, depth.height), "depth image"));
+  if (frame.depth.type() != CV_16UC1) {
+    return absl::InvalidArgumentError(absl::StrCat("depth image is not 16-bit single-channel: ", record.depth_path));
   }
   // 7-Scenes marks invalid depth with 65535.
   if (format_ == DatasetFormat::kSevenScenes) frame.depth.setTo(0, frame.depth == 65535);

@@ -176,7 +176,13 @@ cv::Mat ReadPng(const std::string& path, int flags) {
       if (image && (image->channels() == 3) == wants_colour) return *std::move(image);
     }
   }
-  return cv::imread(path, flags);
+  // OpenCV throws on some files (a header past its pixel limit); this reader reports failure
+  // like imread does, with an empty Mat.
+  try {
+    return cv::imread(path, flags);
+  } catch (const cv::Exception&) {
+    return cv::Mat();
+  }
 }
 
 }  // namespace rgbd

@@ -19,7 +19,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
 rgbd_library(rgbd_server_app
   SOURCES convert.cc ingest.cc services.cc http_gateway.cc worker_pool.cc server_app.cc
           metrics.cc viewer.cc call_policy.cc ${RGBD_VIEWER_ASSETS_CC}
-  DEPS rgbd_server_store rgbd_server_queue rgbd_server_auth rgbd_codec rgbd_proto
+  DEPS rgbd_server_store rgbd_server_queue rgbd_server_auth rgbd_codec rgbd_proto rgbd_calibration_check
        PkgConfig::HTTPLIB OpenSSL::SSL OpenSSL::Crypto PkgConfig::XXHASH
        nlohmann_json::nlohmann_json spdlog::spdlog gRPC::grpc++ gRPC::grpc++_reflection
        absl::strings absl::str_format)
@@ -28,6 +28,8 @@ if(RGBD_BUILD_BENCHMARKS AND RGBD_BUILD_TESTS)
     DEPS rgbd_server_app rgbd_codec_cv rgbd_dataset GTest::gtest benchmark::benchmark_main)
 endif()
 rgbd_test(metrics_test SOURCES metrics_test.cc DEPS rgbd_server_app GTest::gmock)
+rgbd_test(convert_test SOURCES convert_test.cc DEPS rgbd_server_app)
+rgbd_test(ingest_test SOURCES ingest_test.cc DEPS rgbd_server_app)
 rgbd_test(viewer_test SOURCES viewer_test.cc DEPS rgbd_server_app PkgConfig::HTTPLIB)
 # The viewer in headless Chromium (viewer/browser_test.py: a real job, then playwright-core from
 # npm drives /usr/bin/chromium; deploy/install-deps.sh installs chromium).

@@ -1,26 +1,108 @@
 #include "server/api/convert.h"
 
+#include <algorithm>
+#include <cmath>
+#include <iterator>
+#include <tuple>
+
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "common/geometry/calibration_check.h"
+#include "common/util/status_macros.h"
 #include "server/auth/auth.h"
 
 namespace rgbd::server {
+
+namespace {
+
+// Distortion vector lengths OpenCV accepts (cv::undistort, calibrateCamera): none, k1 k2 p1 p2,
+// + k3, + k4 k5 k6 (rational), + s1..s4 (thin prism), + tau_x tau_y (tilted sensor).
+constexpr int kDistortionCounts[] = {0, 4, 5, 8, 12, 14};
+// The pipeline's model (eq. 2, common/geometry/camera.h) has the first five.
+constexpr int kModelDistortionCount = 5;
+constexpr size_t kMaxTextBytes = 1024;  // name, device, calibration_ref
+constexpr size_t kMaxClientKeyBytes = 256;
+constexpr size_t kMaxPipelineOptionsBytes = 64 << 10;
+
+absl::Status CheckDistortionCount(const v1::CameraIntrinsics& camera, const std::string& field) {
+  const int n = camera.distortion_size();
+  if (std::find(std::begin(kDistortionCounts), std::end(kDistortionCounts), n) == std::end(kDistortionCounts)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".distortion must have 0, 4, 5, 8, 12 or 14 values (OpenCV's models): got ", n));
+  }
+  // Further coefficients would be silently ignored by the pipeline: refused unless they are 0.
+  for (int i = kModelDistortionCount; i < n; ++i) {
+    if (camera.distortion(i) != 0.0) {
+      return absl::InvalidArgumentError(absl::StrCat(field, ".distortion[", i, "] must be 0 (got ",
+                                                     camera.distortion(i),
+                                                     "): the pipeline models k1, k2, p1, p2, k3 only"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+PinholeCamera CameraFromProto(const v1::CameraIntrinsics& camera) {
+  PinholeCamera out;
+  out.width = camera.width();
+  out.height = camera.height();
+  out.fx = camera.fx();
+  out.fy = camera.fy();
+  out.cx = camera.cx();
+  out.cy = camera.cy();
+  out.distortion = {0, 0, 0, 0, 0};
+  for (int i = 0; i < camera.distortion_size() && i < kModelDistortionCount; ++i) {
+    out.distortion[i] = camera.distortion(i);
+  }
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<RgbdCalibration> CalibrationFromProto(const v1::SensorCalibration& calib) {
+  const bool has_depth = calib.has_depth() && calib.depth().width() > 0;
+  RETURN_IF_ERROR(CheckDistortionCount(calib.color(), "calibration.color"));
+  if (has_depth) RETURN_IF_ERROR(CheckDistortionCount(calib.depth(), "calibration.depth"));
+  if (calib.depth_to_color_affine_size() != 0 && calib.depth_to_color_affine_size() != 6) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("calibration.depth_to_color_affine must have 0 or 6 values (2x3, row-major): got ",
+                     calib.depth_to_color_affine_size()));
+  }
+  RgbdCalibration out;
+  out.color = CameraFromProto(calib.color());
+  out.depth = has_depth ? CameraFromProto(calib.depth()) : out.color;
+  if (calib.has_color_from_depth()) {
+    const v1::Rigid3& pose = calib.color_from_depth();
+    // A unit quaternion (to 1e-3, what a few printed decimals give; the worker normalises it).
+    // Checked here: Eigen's toRotationMatrix() assumes a unit one (qw = 2 alone gives identity).
+    const Eigen::Quaterniond rotation(pose.qw(), pose.qx(), pose.qy(), pose.qz());
+    constexpr double kUnitTolerance = 1e-3;
+    if (!(std::abs(rotation.norm() - 1.0) <= kUnitTolerance)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "calibration.color_from_depth must hold a unit quaternion (qw, qx, qy, qz): its norm is ",
+          rotation.norm()));
+    }
+    out.color_from_depth = Rigid3d::Identity();
+    out.color_from_depth.linear() = rotation.toRotationMatrix();
+    out.color_from_depth.translation() = Eigen::Vector3d(pose.tx(), pose.ty(), pose.tz());
+  }
+  out.depth_units_per_metre = calib.depth_units_per_metre();
+  out.depth_registered_to_color = calib.depth_registered_to_color();
+  if (calib.depth_to_color_affine_size() == 6) {
+    for (int i = 0; i < 6; ++i) out.depth_to_color_affine[i] = calib.depth_to_color_affine(i);
+  }
+  RETURN_IF_ERROR(CheckCalibration(out, "calibration."));
+  return out;
+}
 
 absl::StatusOr<SessionRecord> SessionFromProto(const v1::CreateSessionRequest& request,
                                                int32_t max_frames_per_session, int64_t owner) {
   const auto& calib = request.calibration();
   const auto& color = calib.color();
-  const auto& depth = calib.has_depth() && calib.depth().width() > 0 ? calib.depth() : color;
-  auto in_range = [](int v) { return v >= 1 && v <= 16384; };
-  if (!in_range(color.width()) || !in_range(color.height())) {
-    return absl::InvalidArgumentError("calibration.color width and height must be in 1..16384");
-  }
   // A depth camera given with a width needs a valid height too (before, a depth height of 0 or
   // below passed, and every frame of such a session was then undecodable).
-  if (!in_range(depth.width()) || !in_range(depth.height())) {
-    return absl::InvalidArgumentError("calibration.depth width and height must be in 1..16384");
-  }
+  const auto& depth = calib.has_depth() && calib.depth().width() > 0 ? calib.depth() : color;
+  RETURN_IF_ERROR(CalibrationFromProto(calib).status());
   if (request.expected_frames() <= 0) return absl::InvalidArgumentError("expected_frames must be > 0");
   if (request.expected_frames() > max_frames_per_session) {
     return absl::ResourceExhaustedError(absl::StrCat("expected_frames ", request.expected_frames(),
@@ -33,9 +115,26 @@ absl::StatusOr<SessionRecord> SessionFromProto(const v1::CreateSessionRequest& r
   if (request.depth_codec() < v1::DEPTH_CODEC_RVL || request.depth_codec() > v1::DEPTH_CODEC_PNG16) {
     return absl::InvalidArgumentError("depth_codec must be RVL, ZSTD_DELTA or PNG16");
   }
-  if (request.client_key().size() > 256 || request.name().size() > 1024 ||
-      request.device().size() > 1024 || request.pipeline_options_json().size() > 65536) {
-    return absl::InvalidArgumentError("client_key, name, device or pipeline_options_json too long");
+  for (const auto& [field, value, max] :
+       {std::tuple<const char*, const std::string&, size_t>{"name", request.name(), kMaxTextBytes},
+        {"device", request.device(), kMaxTextBytes},
+        {"calibration.calibration_ref", calib.calibration_ref(), kMaxTextBytes},
+        {"client_key", request.client_key(), kMaxClientKeyBytes},
+        {"pipeline_options_json", request.pipeline_options_json(), kMaxPipelineOptionsBytes}}) {
+    if (value.size() > max) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " is ", value.size(), " bytes long: at most ", max, " allowed"));
+    }
+  }
+  // Handed to the worker as the job's options: a JSON object, or empty for none. Anything else
+  // failed the job only once a worker had leased it, after the whole upload.
+  if (!request.pipeline_options_json().empty()) {
+    const nlohmann::json options = nlohmann::json::parse(request.pipeline_options_json(), nullptr, false);
+    if (options.is_discarded()) return absl::InvalidArgumentError("pipeline_options_json is not valid JSON");
+    if (!options.is_object()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("pipeline_options_json must be a JSON object, not ", options.type_name()));
+    }
   }
   SessionRecord s;
   s.id = NewId("s");

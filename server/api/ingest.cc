@@ -27,6 +27,11 @@ bool IngestLimits::Check(std::string* why) const {
   return true;
 }
 
+bool ValidFrameTimestamp(double seconds) {
+  // Written so that NaN fails too (every comparison with NaN is false).
+  return seconds >= 0.0 && seconds <= kMaxFrameTimestampSeconds;
+}
+
 std::string JobIdForSession(const std::string& session_id) {
   return absl::StrCat("j", session_id.size() > 1 ? session_id.substr(1) : session_id);
 }
@@ -67,6 +72,14 @@ std::optional<IngestResult> FrameIngestor::Prepare(const SessionRecord& session,
   if (frame.index < 0 || frame.index >= session.expected_frames) {
     return Rejected(absl::OutOfRangeError(absl::StrCat(
         "frame index ", frame.index, " outside [0, ", session.expected_frames, ")")));
+  }
+  for (const auto& [name, seconds] : {std::pair<const char*, double>{"color_timestamp", frame.color_timestamp},
+                                      {"depth_timestamp", frame.depth_timestamp}}) {
+    if (!ValidFrameTimestamp(seconds)) {
+      return Rejected(
+          absl::InvalidArgumentError(absl::StrCat("frame ", frame.index, ": ", name, " ", seconds,
+                                                  " is not a time in [0, ", kMaxFrameTimestampSeconds, "] seconds")));
+    }
   }
   if (frame.color.empty() || frame.depth.empty()) {
     return Rejected(absl::InvalidArgumentError(

@@ -4,6 +4,7 @@
 //
 // Checks, in order, each with its status code (docs/api.md lists them):
 //   index outside [0, expected_frames)                       OUT_OF_RANGE
+//   a timestamp not finite or outside [0, 1e10] seconds      INVALID_ARGUMENT
 //   empty payload                                            INVALID_ARGUMENT
 //   payload over IngestLimits::max_payload_bytes             RESOURCE_EXHAUSTED
 //   XXH64 of a payload differs from the frame's checksum     DATA_LOSS
@@ -73,6 +74,15 @@ struct IngestResult {
   absl::Status status;       // why, when rejected
   bool end_stream = false;   // the session no longer takes frames (unknown, committed)
 };
+
+// The largest frame timestamp, seconds: Unix time until the year 2286, or any clock that counts
+// from the capture's start. Frames carry seconds on the sensor's clock (TUM: Unix time; layouts
+// without timestamps: index / 30); the trajectories are written with them.
+inline constexpr double kMaxFrameTimestampSeconds = 1e10;
+// A frame timestamp the server stores: finite and in [0, kMaxFrameTimestampSeconds]. NaN reached
+// SQLite as NULL before (refused there, as ALREADY_EXISTS with SQLite's own text, and with it
+// every frame of the same group commit); Inf and -1e300 were stored and broke the trajectories.
+bool ValidFrameTimestamp(double seconds);
 
 // The job id of a session: deterministic, so commit and live start are idempotent.
 std::string JobIdForSession(const std::string& session_id);

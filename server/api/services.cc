@@ -236,8 +236,8 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
   // being stored in the background, so decoding overlaps the fsyncs of the previous frame.
   // Acks still go out in order, each after its frame is durable.
   v1::Frame frame;
-  std::future<IngestResult> storing;  // the previous frame's Store(), when one is running
-  int32_t storing_index = 0;
+  // The previous frame's Store() and its ack, when one is running; false: stop reading.
+  std::future<bool> storing;
   // Sends the ack of `result`; false: stop reading (an error ends the stream, or the client left).
   grpc::Status end;
   auto send = [&](int32_t index, const IngestResult& result) {
@@ -258,11 +258,9 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
     }
     return stream->Write(ack);
   };
-  auto finish_storing = [&] {
-    if (!storing.valid()) return true;
-    IngestResult stored = storing.get();
-    return send(storing_index, stored);
-  };
+  // Waits for the background store (which has sent its ack) before this thread writes again:
+  // acks stay in order and only one thread writes at a time.
+  auto finish_storing = [&] { return !storing.valid() || storing.get(); };
   while (read(&frame)) {
     if (!session || (!frame.session_id().empty() && frame.session_id() != session->id)) {
       if (session) {
@@ -299,10 +297,13 @@ grpc::Status CaptureService::StreamFrames(grpc::ServerContext* context,
       if (!send(frame.index(), *done)) return end;
       continue;
     }
-    storing_index = frame.index();
+    // The stored frame is acknowledged by the storing thread as soon as it is durable, not when
+    // the next frame or the half-close arrives: this thread may wait in Read() for as long as
+    // the client pauses, and a client with a window of one sends nothing before that ack.
+    // (gRPC allows one Write() concurrent with this thread's Read().)
     storing = std::async(std::launch::async,
-                         [this, &session, p = std::move(prepared)]() mutable {
-                           return deps_.ingestor->Store(*session, std::move(p));
+                         [this, &session, &send, index = frame.index(), p = std::move(prepared)]() mutable {
+                           return send(index, deps_.ingestor->Store(*session, std::move(p)));
                          });
   }
   if (!finish_storing()) return end;

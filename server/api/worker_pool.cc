@@ -33,12 +33,17 @@ pid_t WorkerPool::Spawn(int slot) {
   // fork() only async-signal-safe calls are safe in the child (setenv() allocates; a malloc()
   // lock held by another thread at the fork would deadlock the child before its exec).
   const std::string id_entry = "RGBD_WORKER_ID=local-" + std::to_string(::getpid()) + "-" + std::to_string(slot);
+  // The token goes in the environment, never in argv: any local user reads /proc/PID/cmdline,
+  // while /proc/PID/environ is readable only by the worker's own user (and root).
+  const std::string token_entry = "RGBD_TOKEN=" + token_;
   std::vector<char*> env;
   for (char** e = environ; *e != nullptr; ++e) {
-    if (std::string_view(*e).starts_with("RGBD_WORKER_ID=")) continue;
+    const std::string_view entry(*e);
+    if (entry.starts_with("RGBD_WORKER_ID=") || entry.starts_with("RGBD_TOKEN=")) continue;
     env.push_back(*e);
   }
   env.push_back(const_cast<char*>(id_entry.c_str()));
+  env.push_back(const_cast<char*>(token_entry.c_str()));
   env.push_back(nullptr);
   const pid_t parent = ::getpid();
   pid_t pid = ::fork();
@@ -51,9 +56,8 @@ pid_t WorkerPool::Spawn(int slot) {
     sigset_t all;
     sigemptyset(&all);
     ::sigprocmask(SIG_SETMASK, &all, nullptr);
-    char* const argv[] = {const_cast<char*>(binary_.c_str()),  const_cast<char*>("--server"),
-                          const_cast<char*>(address_.c_str()), const_cast<char*>("--token"),
-                          const_cast<char*>(token_.c_str()),   nullptr};
+    char* const argv[] = {const_cast<char*>(binary_.c_str()), const_cast<char*>("--server"),
+                          const_cast<char*>(address_.c_str()), nullptr};
     ::execve(binary_.c_str(), argv, env.data());
     ::_exit(127);
   }

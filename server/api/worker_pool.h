@@ -1,5 +1,7 @@
-// Local worker processes: `rgbd-worker --server ADDR --token T` children, restarted with a
-// back-off when they die, SIGTERM'ed (then SIGKILL'ed after a grace period) on Stop().
+// Local worker processes: `rgbd-worker --server ADDR` children with the token in their
+// environment (RGBD_TOKEN, never on the command line, where every local user can read it),
+// restarted with a back-off when they die, SIGTERM'ed (then SIGKILL'ed after a grace period) on
+// Stop().
 #pragma once
 
 #include <sys/types.h>

@@ -81,6 +81,9 @@ struct Env {
     color->set_height(6);
     color->set_fx(10);
     color->set_fy(10);
+    color->set_cx(4);
+    color->set_cy(3);
+    create.mutable_calibration()->set_depth_units_per_metre(1000);  // CreateSession requires it
     create.set_expected_frames(1);
     create.set_color_codec(v1::COLOR_CODEC_PNG);
     create.set_depth_codec(v1::DEPTH_CODEC_RVL);

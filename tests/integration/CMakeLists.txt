@@ -92,3 +92,18 @@ if(RGBD_BUILD_TESTS)
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(deploy/deploy_test PROPERTIES TIMEOUT 60 LABELS "deploy")
 endif()
+# Hardening of the inputs (issue 26): acks without waiting for the next frame, frame timestamps,
+# CreateSession's checks, the local workers' token kept out of argv (server_inputs_test); the CLI
+# against a window of one, a PNG header of 100000x100000 and control characters in names
+# (client_inputs_test, the real rgbd and rgbd-server binaries).
+rgbd_test(server_inputs_test SOURCES server_inputs_test.cc DEPS ${RGBD_SERVER_IT_DEPS}
+  LABELS integration)
+if(TARGET rgbd_client_sdk)
+  rgbd_test(client_inputs_test SOURCES client_inputs_test.cc DEPS rgbd_client_sdk nlohmann_json::nlohmann_json
+    LABELS integration TIMEOUT 300)
+  foreach(program IN ITEMS rgbd rgbd-server)
+    if(TARGET client_inputs_test AND TARGET ${program})
+      add_dependencies(client_inputs_test ${program})
+    endif()
+  endforeach()
+endif()

@@ -154,6 +154,8 @@ TEST_F(CaptureTest, EveryBadInputGetsItsStatusAndLeavesNothing) {
   v1::CreateSessionRequest small = TumSessionRequest(5);
   small.mutable_calibration()->mutable_color()->set_width(320);
   small.mutable_calibration()->mutable_color()->set_height(240);
+  small.mutable_calibration()->mutable_color()->set_cx(160);  // inside the smaller image
+  small.mutable_calibration()->mutable_color()->set_cy(120);
   v1::Session small_session;
   ASSERT_TRUE(capture_->CreateSession(Ctx(client_token_).get(), small, &small_session).ok());
   auto wrong_size = Stream(*capture_, client_token_, {ToFrame(small_session.session_id(), 0, tum[0])});

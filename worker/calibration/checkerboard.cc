@@ -94,7 +94,13 @@ absl::StatusOr<ImageSetCorners> DetectCornersInImages(const std::vector<std::str
                                                       const CornerDetectionOptions& options) {
   ImageSetCorners set;
   for (const std::string& path : paths) {
-    const cv::Mat image = cv::imread(path, cv::IMREAD_GRAYSCALE);
+    cv::Mat image;
+    try {
+      image = cv::imread(path, cv::IMREAD_GRAYSCALE);
+    } catch (const cv::Exception& e) {
+      // OpenCV throws on some files (a header past its pixel limit): a bad image, not a crash.
+      return absl::InvalidArgumentError(absl::StrCat("cannot read image ", path, ": ", e.err));
+    }
     if (image.empty()) return absl::NotFoundError(absl::StrCat("cannot read image ", path));
     if (set.paths.empty()) {
       set.width = image.cols;
