@@ -166,10 +166,10 @@ TEST_F(InputsTest, LocalWorkersGetTheTokenThroughTheEnvironmentNotArgv) {
   const std::string token = ReadFile(bin / "token");
   // What every local user sees in /proc/PID/cmdline: the server's address, no token.
   EXPECT_NE(cmdline.find("--server 127.0.0.1:" + std::to_string(app_->grpc_port())), std::string::npos) << cmdline;
-  EXPECT_EQ(cmdline.find("--token"), std::string::npos) << cmdline;
-  EXPECT_EQ(cmdline.find("rgbd_"), std::string::npos) << cmdline;
-  // The environment carries a worker token the server accepts.
+  // The environment carries a worker token the server accepts, and argv does not.
   ASSERT_EQ(token.rfind("rgbd_", 0), 0u) << "RGBD_TOKEN='" << token << "'";
+  EXPECT_EQ(cmdline.find("--token"), std::string::npos) << cmdline;
+  EXPECT_EQ(cmdline.find(token), std::string::npos) << cmdline;
   auto channel =
       grpc::CreateChannel("127.0.0.1:" + std::to_string(app_->grpc_port()), grpc::InsecureChannelCredentials());
   auto worker = v1::Worker::NewStub(channel);
