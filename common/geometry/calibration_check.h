@@ -8,7 +8,7 @@
 //   fx, fy                   finite, in (0, kMaxFocalLengthPixels]
 //   cx, cy                   finite, inside the image: 0 <= cx <= width, 0 <= cy <= height
 //   distortion               finite, |k| <= kMaxDistortionMagnitude
-//   color_from_depth         finite; rotation orthonormal with determinant +1 (to 1e-6);
+//   color_from_depth         finite; rotation orthonormal with determinant +1 (to 1e-3);
 //                            |translation| <= kMaxBaselineMetres
 //   depth_units_per_metre    finite, in (0, kMaxDepthUnitsPerMetre]
 //   depth_to_color_affine    finite, its 2x2 part invertible (|det| >= 1e-6)
