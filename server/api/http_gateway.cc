@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "server/api/convert.h"
+#include "server/api/lifecycle.h"
 #include "server/api/metrics.h"
 #include "server/api/viewer.h"
 
@@ -34,6 +35,8 @@ int HttpStatus(absl::StatusCode code) {
       return 416;
     case absl::StatusCode::kResourceExhausted:
       return 429;
+    case absl::StatusCode::kFailedPrecondition:
+      return 409;
     case absl::StatusCode::kUnavailable:
       return 503;
     default:
@@ -220,6 +223,31 @@ void HttpGateway::Routes() {
     const auto live = deps_.ingestor->live().Progress(job->id);
     res.SetContent(JobJson(*job, live ? &*live : nullptr), "application/json");
   });
+
+  // DELETE /v1/jobs/{id} and /v1/sessions/{id}: the same deletion as the gRPC DeleteJob /
+  // DeleteSession (server/api/lifecycle.h), with the same ownership rules and codes.
+  auto deleted_json = [](const Deletion& deletion) {
+    return nlohmann::json{{"session", deletion.data.session_id}, {"job", deletion.data.job_id},
+                          {"frames", deletion.data.frames},      {"bytes", deletion.data.bytes},
+                          {"artifacts", deletion.data.artifacts}, {"canceled", deletion.canceled},
+                          {"blobs_pending", deletion.blobs_pending}}
+        .dump();
+  };
+  router_.Add("DELETE", R"(/v1/jobs/([A-Za-z0-9_-]+))", [this, deleted_json](const HttpRequest& req, HttpResponse& res) {
+    auto who = deps_.auth->Authenticate(req.Header("Authorization"));
+    if (!who.ok()) return Error(res, who.status());
+    auto deleted = DeleteJob(deps_, *who, req.matches[1]);
+    if (!deleted.ok()) return Error(res, deleted.status());
+    res.SetContent(deleted_json(*deleted), "application/json");
+  });
+  router_.Add("DELETE", R"(/v1/sessions/([A-Za-z0-9_-]+))",
+              [this, deleted_json](const HttpRequest& req, HttpResponse& res) {
+                auto who = deps_.auth->Authenticate(req.Header("Authorization"));
+                if (!who.ok()) return Error(res, who.status());
+                auto deleted = DeleteSession(deps_, *who, req.matches[1]);
+                if (!deleted.ok()) return Error(res, deleted.status());
+                res.SetContent(deleted_json(*deleted), "application/json");
+              });
 
   router_.Get(R"(/v1/jobs/([A-Za-z0-9_-]+)/artifacts)", [this](const HttpRequest& req, HttpResponse& res) {
     auto who = HttpCaller(deps_, req);

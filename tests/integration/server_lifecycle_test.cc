@@ -22,8 +22,13 @@
 #include <set>
 #include <thread>
 
+// server_test_util.h (Eigen) must come before httplib.h, whose system headers break Eigen's templates.
 #include "tests/integration/server_test_util.h"
 #include "tests/integration/subprocess.h"
+
+#include <httplib.h>
+
+#include <nlohmann/json.hpp>
 
 namespace rgbd::server::testing {
 namespace {
@@ -215,6 +220,45 @@ TEST_F(LifecycleTest, DeleteJobRemovesItsRowsFramesAndArtifactsAndFreesTheQuota)
   auto r = Stream(*capture_, client_token_, SameFrames(next, 3));
   ASSERT_TRUE(r.status.ok()) << r.status.error_message();
   EXPECT_EQ(StoredCount(r), 3);
+}
+
+// The HTTP gateway's DELETE routes run the same deletion with the same rules and codes.
+TEST_F(LifecycleTest, HttpDeleteRoutesFollowTheRpcRules) {
+  StartServer();
+  const Upload u = Committed(client_token_, 2);
+  RunJobWithArtifact(u.job);
+  httplib::Client http("127.0.0.1", app_->http_port());
+  auto as = [](const std::string& token) { return httplib::Headers{{"Authorization", "Bearer " + token}}; };
+  auto no_token = http.Delete(("/v1/jobs/" + u.job).c_str());
+  ASSERT_TRUE(no_token);
+  EXPECT_EQ(no_token->status, 401);
+  EXPECT_EQ(http.Delete(("/v1/jobs/" + u.job).c_str(), as(other_token_))->status, 404);
+  EXPECT_EQ(http.Delete(("/v1/sessions/" + u.session).c_str(), as(other_token_))->status, 404);
+  EXPECT_EQ(http.Delete(("/v1/jobs/" + u.job).c_str(), as(worker_token_))->status, 403);
+  EXPECT_EQ(CountFiles("frames"), 2);
+
+  auto deleted = http.Delete(("/v1/jobs/" + u.job).c_str(), as(client_token_));
+  ASSERT_TRUE(deleted);
+  ASSERT_EQ(deleted->status, 200) << deleted->body;
+  const auto body = nlohmann::json::parse(deleted->body);
+  EXPECT_EQ(body["job"], u.job);
+  EXPECT_EQ(body["session"], u.session);
+  EXPECT_EQ(body["frames"], 2);
+  EXPECT_EQ(body["artifacts"], 1);
+  EXPECT_EQ(http.Get(("/v1/jobs/" + u.job).c_str(), as(client_token_))->status, 404);
+  EXPECT_EQ(http.Delete(("/v1/jobs/" + u.job).c_str(), as(client_token_))->status, 404);
+  EXPECT_EQ(CountFiles("frames"), 0);
+  EXPECT_EQ(CountFiles("artifacts"), 0);
+
+  // An uncommitted session, by its own route; an admin may delete anyone's.
+  const std::string open = CreateSession(3, client_token_);
+  auto r = Stream(*capture_, client_token_, SameFrames(open, 1));
+  ASSERT_TRUE(r.status.ok()) << r.status.error_message();
+  auto by_admin = http.Delete(("/v1/sessions/" + open).c_str(), as(admin_token_));
+  ASSERT_TRUE(by_admin);
+  ASSERT_EQ(by_admin->status, 200) << by_admin->body;
+  EXPECT_EQ(nlohmann::json::parse(by_admin->body)["frames"], 1);
+  EXPECT_EQ(CountFiles("frames"), 0);
 }
 
 TEST_F(LifecycleTest, DeletingARunningJobCancelsItFirstAndUncommittedSessionsCanBeDeleted) {
