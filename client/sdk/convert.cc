@@ -48,6 +48,8 @@ v1::SensorCalibration ToProto(const RgbdCalibration& calibration) {
   out.set_depth_units_per_metre(calibration.depth_units_per_metre);
   out.set_depth_registered_to_color(calibration.depth_registered_to_color);
   for (double a : calibration.depth_to_color_affine) out.add_depth_to_color_affine(a);
+  out.set_source(calibration.source);
+  out.set_source_detail(calibration.source_detail);
   return out;
 }
 
@@ -70,6 +72,8 @@ absl::StatusOr<RgbdCalibration> FromProto(const v1::SensorCalibration& calibrati
     out.color_from_depth = MakeRigid3d(q.normalized(), Eigen::Vector3d(pose.tx(), pose.ty(), pose.tz()));
   }
   out.depth_units_per_metre = calibration.depth_units_per_metre();
+  out.source = calibration.source();
+  out.source_detail = calibration.source_detail();
   if (out.depth_units_per_metre <= 0) {
     return absl::InvalidArgumentError("the session's depth_units_per_metre is not positive");
   }

@@ -163,6 +163,8 @@ TEST(ConvertTest, CalibrationRoundTrips) {
   calibration.depth_registered_to_color = false;
   calibration.color_from_depth = MakeRigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitY())),
                                              Eigen::Vector3d(0.025, 0, 0));
+  calibration.source = "published";
+  calibration.source_detail = "TUM RGB-D Freiburg 2";
   auto back = FromProto(ToProto(calibration));
   ASSERT_TRUE(back.ok()) << back.status();
   EXPECT_EQ(back->color.fx, 517.3);
@@ -171,6 +173,8 @@ TEST(ConvertTest, CalibrationRoundTrips) {
   EXPECT_EQ(back->depth_units_per_metre, 1000);
   EXPECT_FALSE(back->depth_registered_to_color);
   EXPECT_TRUE(back->color_from_depth.isApprox(calibration.color_from_depth, 1e-12));
+  EXPECT_EQ(back->source, "published");  // the job's report.json says where the numbers came from
+  EXPECT_EQ(back->source_detail, "TUM RGB-D Freiburg 2");
   v1::SensorCalibration empty;
   EXPECT_FALSE(FromProto(empty).ok());
   EXPECT_EQ(JobStateFromName("canceled"), v1::JOB_STATE_CANCELED);

@@ -64,7 +64,8 @@ class Dataset {
   DatasetFormat format() const { return format_; }
   const std::string& path() const { return path_; }
   const RgbdCalibration& calibration() const { return calibration_; }
-  // Where the calibration came from: "file", "dataset" or "default".
+  // Where the calibration came from: "file", "dataset", "published" or "fallback"
+  // (RgbdCalibration::source; the detail is calibration().source_detail).
   const std::string& calibration_source() const { return calibration_source_; }
   size_t size() const { return records_.size(); }
   const std::vector<FrameRecord>& records() const { return records_; }

@@ -51,7 +51,9 @@ TEST(DatasetTest, OpensTheTumSampleWithFreiburg1Defaults) {
   EXPECT_EQ(dataset->format(), DatasetFormat::kTum);
   EXPECT_GE(dataset->size(), 195u);
   EXPECT_LE(dataset->size(), 200u);
-  EXPECT_EQ(dataset->calibration_source(), "default");
+  EXPECT_EQ(dataset->calibration_source(), "published");
+  EXPECT_EQ(dataset->calibration().source, "published");
+  EXPECT_NE(dataset->calibration().source_detail.find("Freiburg 1"), std::string::npos);
   EXPECT_DOUBLE_EQ(dataset->calibration().color.fx, 517.3);
   EXPECT_DOUBLE_EQ(dataset->calibration().color.distortion[0], 0.2624);
   EXPECT_DOUBLE_EQ(dataset->calibration().depth_units_per_metre, 5000.0);
@@ -147,6 +149,10 @@ TEST(DatasetTest, RedwoodLayoutWithFpsTimestampsAndMillimetres) {
   ASSERT_EQ(dataset->size(), 4u);
   EXPECT_DOUBLE_EQ(dataset->records()[3].color_timestamp, 0.3);
   EXPECT_DOUBLE_EQ(dataset->calibration().depth_units_per_metre, 1000.0);
+  // No intrinsics anywhere: generic defaults, said so, with the frame rate assumed.
+  EXPECT_EQ(dataset->calibration_source(), "fallback");
+  EXPECT_NE(dataset->calibration().source_detail.find("--calibration"), std::string::npos);
+  EXPECT_NE(dataset->calibration().source_detail.find("i / 10 s"), std::string::npos);
   EXPECT_TRUE(dataset->LoadFrame(3).ok());
 }
 
@@ -179,6 +185,10 @@ TEST(DatasetTest, FormatNames) {
   EXPECT_EQ(DatasetFormatName(DatasetFormat::kRedwood), "redwood");
   EXPECT_FALSE(ParseDatasetFormat("colmap").ok());
   EXPECT_TRUE(TumDefaultCalibration("rgbd_dataset_freiburg3_long_office").has_value());
+  // Freiburg 2's depth is read with ORB-SLAM2's published factor, the others with the benchmark's.
+  EXPECT_DOUBLE_EQ(TumDefaultCalibration("rgbd_dataset_freiburg2_desk")->depth_units_per_metre, 5208.0);
+  EXPECT_DOUBLE_EQ(TumDefaultCalibration("rgbd_dataset_freiburg1_rpy")->depth_units_per_metre, 5000.0);
+  EXPECT_EQ(TumDefaultCalibration("rgbd_dataset_freiburg2_desk")->source, "published");
   EXPECT_FALSE(TumDefaultCalibration("my_scan").has_value());
 }
 

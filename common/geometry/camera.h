@@ -60,6 +60,12 @@ struct RgbdCalibration {
   // Affine depth-to-colour pixel correction of §3.3.1 (u_c, v_c) = A (u_d, v_d, 1), row-major 2x3;
   // identity when the depth is registered.
   std::array<double, 6> depth_to_color_affine = {1, 0, 0, 0, 1, 0};
+  // Where these numbers came from (report.json "calibration", issue 25): "file" (a calibration
+  // file given by the user), "dataset" (a file in the dataset), "published" (values published for
+  // that camera or dataset, e.g. the TUM benchmark's per-sensor intrinsics), "fallback" (generic
+  // defaults that may be wrong for this sensor); empty when the caller did not say.
+  std::string source;
+  std::string source_detail;  // one line for a person: which file, which published values
 };
 
 }  // namespace rgbd

@@ -68,7 +68,17 @@ absl::StatusOr<RgbdCalibration> CalibrationFromProto(const v1::SensorCalibration
         absl::StrCat("calibration.depth_to_color_affine must have 0 or 6 values (2x3, row-major): got ",
                      calib.depth_to_color_affine_size()));
   }
+  const std::string& source = calib.source();
+  if (!source.empty() && source != "file" && source != "dataset" && source != "published" && source != "fallback") {
+    return absl::InvalidArgumentError(
+        "calibration.source must be empty, \"file\", \"dataset\", \"published\" or \"fallback\"");
+  }
+  if (calib.source_detail().size() > 1024) {
+    return absl::InvalidArgumentError("calibration.source_detail is longer than 1024 bytes");
+  }
   RgbdCalibration out;
+  out.source = source;
+  out.source_detail = calib.source_detail();
   out.color = CameraFromProto(calib.color());
   out.depth = has_depth ? CameraFromProto(calib.depth()) : out.color;
   if (calib.has_color_from_depth()) {

@@ -104,6 +104,15 @@ TEST(SessionFromProtoTest, PipelineOptionsMustBeAJsonObject) {
                 "pipeline_options_json");
 }
 
+TEST(SessionFromProtoTest, CalibrationSourceIsOneOfTheNamedOnes) {
+  ExpectRefused([](auto& r) { r.mutable_calibration()->set_source("guessed"); }, "calibration.source");
+  ExpectRefused([](auto& r) { r.mutable_calibration()->set_source_detail(std::string(2000, 'x')); },
+                "calibration.source_detail");
+  v1::CreateSessionRequest request = TumRequest();
+  request.mutable_calibration()->set_source("published");
+  EXPECT_TRUE(Check(request).ok());
+}
+
 TEST(SessionFromProtoTest, DistortionAndAffineLengths) {
   ExpectRefused(
       [](auto& r) {

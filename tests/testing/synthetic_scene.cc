@@ -61,6 +61,8 @@ RgbdCalibration SyntheticScene::calibration() const {
   calibration.depth = options_.camera;
   calibration.depth_units_per_metre = options_.depth_units_per_metre;
   calibration.depth_registered_to_color = true;
+  calibration.source = "dataset";
+  calibration.source_detail = "the synthetic scene's exact camera";
   return calibration;
 }
 

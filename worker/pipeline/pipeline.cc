@@ -28,6 +28,8 @@
 #include <set>
 #include <thread>
 
+#include <spdlog/spdlog.h>
+
 #include "absl/strings/str_cat.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
@@ -454,6 +456,27 @@ class Progress {
 
 // Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
 // Table 4 lists the registration's rotation angles.
+// report.json "calibration" (CONTRACT.md; issue 25): where the numbers came from and the numbers.
+// A source that did not say is reported as a fallback: nothing vouches for its numbers.
+nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
+  auto camera = [](const PinholeCamera& c) {
+    return nlohmann::json{{"width", c.width}, {"height", c.height}, {"fx", c.fx},         {"fy", c.fy},
+                          {"cx", c.cx},       {"cy", c.cy},         {"distortion", c.distortion}};
+  };
+  const bool unsaid = calibration.source.empty();
+  nlohmann::json out = {
+      {"source", unsaid ? "fallback" : calibration.source},
+      {"detail", unsaid ? "the frame source did not say where its calibration came from" : calibration.source_detail},
+      {"color", camera(calibration.color)},
+      {"depth", camera(calibration.depth)},
+      {"depth_units_per_metre", calibration.depth_units_per_metre},
+      {"depth_registered_to_color", calibration.depth_registered_to_color}};
+  if (out["source"] == "fallback") {
+    out["warning"] = "the intrinsics are generic defaults, not this sensor's: give a calibration file (rgbd calibrate)";
+  }
+  return out;
+}
+
 std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
   const double to_deg = 180.0 / M_PI;
   return {std::atan2(r(2, 1), r(2, 2)) * to_deg, std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
@@ -516,6 +539,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
   const RgbdCalibration& calibration = source.calibration();
+  if (calibration.source == "fallback" || calibration.source.empty()) {
+    spdlog::warn("calibration: {} (report.json \"calibration\")",
+                 calibration.source.empty() ? "the frame source did not say where it came from"
+                                            : calibration.source_detail);
+  }
   StageTimes stages;
   Progress progress(hooks.progress);
   const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
@@ -1122,6 +1150,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                         {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
                         {"target", options.odometry_target}};
   report["range_eval"] = range_report;
+  report["calibration"] = CalibrationReport(calibration);
   report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();

@@ -93,6 +93,8 @@ TEST(PipelineTest, SyntheticSequenceGivesAccurateTrajectoryAndAllArtifacts) {
   }
   const nlohmann::json& report = result->report;
   EXPECT_EQ(report["frames"], 24);
+  EXPECT_EQ(report["calibration"]["source"], "dataset");  // the synthetic scene says where its camera is from
+  EXPECT_DOUBLE_EQ(report["calibration"]["depth"]["fx"].get<double>(), source.calibration().depth.fx);
   EXPECT_GT(report["mesh"]["vertices"].get<int>(), 1000);
   EXPECT_GT(report["mesh"]["max_range_m"].get<double>(), 1.0);
   EXPECT_LT(report["mesh"]["max_range_m"].get<double>(), 4.0);
