@@ -10,14 +10,6 @@ namespace {
 
 constexpr int64_t kMaxInt64 = std::numeric_limits<int64_t>::max();
 
-bool EqualsIgnoreCaseAscii(std::string_view a, std::string_view b) {
-  if (a.size() != b.size()) return false;
-  for (size_t i = 0; i < a.size(); ++i) {
-    const auto lower = [](char c) { return c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c; };
-    if (lower(a[i]) != lower(b[i])) return false;
-  }
-  return true;
-}
 
 // OWS (RFC 9110 §5.6.3) is spaces and horizontal tabs only.
 std::string_view TrimOws(std::string_view s) {
@@ -147,6 +139,15 @@ MultipartLayout MultipartByteranges(const std::vector<ByteRange>& ranges, int64_
   layout.trailer = absl::StrCat("\r\n--", std::string(boundary), "--\r\n");
   layout.content_length += static_cast<int64_t>(layout.trailer.size());
   return layout;
+}
+
+bool EqualsIgnoreCaseAscii(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const auto lower = [](char c) { return c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c; };
+    if (lower(a[i]) != lower(b[i])) return false;
+  }
+  return true;
 }
 
 }  // namespace rgbd::server::http

@@ -71,4 +71,8 @@ struct MultipartLayout {
 MultipartLayout MultipartByteranges(const std::vector<ByteRange>& ranges, int64_t size,
                                     std::string_view part_content_type, std::string_view boundary);
 
+// ASCII case-insensitive equality: HTTP's field names, range units and tokens (RFC 9110 §5.1,
+// §14.1) compare that way. Shared with http_server.cc.
+bool EqualsIgnoreCaseAscii(std::string_view a, std::string_view b);
+
 }  // namespace rgbd::server::http

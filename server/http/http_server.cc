@@ -15,6 +15,7 @@
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
+#include "server/http/byte_ranges.h"
 
 namespace rgbd::server::http {
 namespace {
@@ -32,14 +33,6 @@ constexpr size_t kMaxRoutedPathBytes = 2048;
 // Pending connects the kernel queues (Linux caps it at net.core.somaxconn).
 constexpr int kListenBacklog = 512;
 
-bool EqualsIgnoreCaseAscii(std::string_view a, std::string_view b) {
-  if (a.size() != b.size()) return false;
-  for (size_t i = 0; i < a.size(); ++i) {
-    const auto lower = [](char c) { return c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c; };
-    if (lower(a[i]) != lower(b[i])) return false;
-  }
-  return true;
-}
 
 int HexDigit(char c) {
   if (c >= '0' && c <= '9') return c - '0';
