@@ -1,7 +1,8 @@
 #!/bin/sh
 # Runs every libFuzzer target for SECONDS on its committed seed corpus, from the repository root:
 #   server/fuzz/run_fuzzers.sh BUILD_DIR [SECONDS] [NAME...]   (default 60 s, every fuzzer)
-# Fuzzers and corpora: the service's (server/fuzz/corpus/NAME), the Redwood / 7-Scenes readers
+# Fuzzers and corpora: the service's (server/fuzz/corpus/NAME, or written from the text seeds
+# server/fuzz/seeds/NAME.jsonl by seeds/write_seeds.py: byte_ranges), the Redwood / 7-Scenes readers
 # (common/dataset/fuzz/corpus/dataset_layouts), the colour decoder
 # (common/codec/fuzz/corpus/color_decode) and the depth decoders (codec_fuzzer,
 # common/codec/fuzz/corpus/codec). New inputs go to a scratch corpus (the committed one
@@ -32,9 +33,16 @@ for name in $names; do
   fi
   scratch="$build/fuzz/corpus_$name"
   mkdir -p "$scratch"
+  seeds=$(corpus_of "$name")
+  # A fuzzer whose seeds are kept as text (server/fuzz/seeds/NAME.jsonl) gets its binary seed
+  # corpus written here, so no binary file is committed for it.
+  if [ -f "$root/server/fuzz/seeds/$name.jsonl" ]; then
+    seeds="$build/fuzz/seeds_$name"
+    python3 "$root/server/fuzz/seeds/write_seeds.py" "$name" "$root/server/fuzz/seeds/$name.jsonl" "$seeds" || status=1
+  fi
   echo "== $name: ${seconds} s"
   if ! "$bin" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=4096 -print_final_stats=1 \
-      -artifact_prefix="$build/fuzz/" "$scratch" "$(corpus_of "$name")" > "$build/fuzz/$name.log" 2>&1; then
+      -artifact_prefix="$build/fuzz/" "$scratch" "$seeds" > "$build/fuzz/$name.log" 2>&1; then
     echo "FINDING in $name: see $build/fuzz/$name.log" >&2
     status=1
   fi
