@@ -37,26 +37,6 @@ constexpr int64_t kHourMs = 3600 * 1000;
 
 class LifecycleTest : public ServerFixture {
  protected:
-  // Stops the server and starts a new one on the same data directory (the tokens stay).
-  void Restart(ServerOptions options) {
-    capture_.reset();
-    jobs_.reset();
-    worker_.reset();
-    app_.reset();
-    options.data_dir = dir_.string();
-    options.listen = "127.0.0.1:0";
-    options.http = "";
-    options.workers = 0;
-    options.drain_seconds = 1;
-    auto app = ServerApp::Start(options);
-    ASSERT_TRUE(app.ok()) << app.status();
-    app_ = std::move(*app);
-    auto channel =
-        grpc::CreateChannel("127.0.0.1:" + std::to_string(app_->grpc_port()), grpc::InsecureChannelCredentials());
-    capture_ = v1::Capture::NewStub(channel);
-    jobs_ = v1::Jobs::NewStub(channel);
-    worker_ = v1::Worker::NewStub(channel);
-  }
   // `count` frames of one content (so each has the same size) into `session`.
   std::vector<v1::Frame> SameFrames(const std::string& session, int count) {
     const auto& tum = TumFrames(1);

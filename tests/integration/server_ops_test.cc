@@ -57,25 +57,6 @@ class OpsTest : public ServerFixture {
     auto channel = Channel();
     return grpc::internal::BlockingUnaryCall(channel.get(), method, ctx.get(), request, response);
   }
-  // Starts a server again on the same data directory (what a restart after freeing space is).
-  void Restart(ServerOptions options) {
-    capture_.reset();
-    jobs_.reset();
-    worker_.reset();
-    app_.reset();
-    options.data_dir = dir_.string();
-    options.listen = "127.0.0.1:0";
-    options.http = "127.0.0.1:0";
-    options.workers = 0;
-    options.drain_seconds = 1;
-    auto app = ServerApp::Start(options);
-    ASSERT_TRUE(app.ok()) << app.status();
-    app_ = std::move(*app);
-    auto channel = Channel();
-    capture_ = v1::Capture::NewStub(channel);
-    jobs_ = v1::Jobs::NewStub(channel);
-    worker_ = v1::Worker::NewStub(channel);
-  }
   std::vector<v1::Frame> Frames(const std::string& session, int begin, int end) {
     const auto& tum = TumFrames(end);
     std::vector<v1::Frame> frames;

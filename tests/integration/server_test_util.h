@@ -168,6 +168,18 @@ class ServerFixture : public ::testing::Test {
     other_token_ = MakeToken(dir_.string(), "client-b", Role::kClient);
     worker_token_ = MakeToken(dir_.string(), "worker", Role::kWorker);
     admin_token_ = MakeToken(dir_.string(), "admin", Role::kAdmin);
+    StartOnDataDir(std::move(options));
+  }
+  // Stops the server and starts a new one on the same data directory, with the same tokens (a
+  // restart: recovery, freed space, new limits).
+  void Restart(ServerOptions options) {
+    capture_.reset();
+    jobs_.reset();
+    worker_.reset();
+    app_.reset();
+    StartOnDataDir(std::move(options));
+  }
+  void StartOnDataDir(ServerOptions options) {
     options.data_dir = dir_.string();
     options.listen = "127.0.0.1:0";
     options.http = "127.0.0.1:0";
@@ -200,8 +212,12 @@ class ServerFixture : public ::testing::Test {
     std::error_code ec;
     auto root = dir_ / "blobs" / sub;
     if (!std::filesystem::exists(root)) return 0;
-    for (auto& e : std::filesystem::recursive_directory_iterator(root, ec)) {
-      if (e.is_regular_file()) ++n;
+    // The server's sweep may remove files and folders while this walks them (the lifecycle tests
+    // poll it): advance with error codes, so a vanished entry is skipped instead of throwing.
+    std::filesystem::recursive_directory_iterator it(root, ec), end;
+    for (; !ec && it != end; it.increment(ec)) {
+      std::error_code kind;
+      if (it->is_regular_file(kind)) ++n;
     }
     return n;
   }
