@@ -1,7 +1,7 @@
 # The RGB front end (paper §3.3.1-3.3.2): SIFT, matching, F/H RANSAC, tracks, Algorithm 1, key frames.
 rgbd_library(rgbd_features SOURCES sift.cc matching.cc tracks.cc false_match_rejection.cc keyframes.cc front_end.cc
   rolling_shutter.cc track_refinement.cc
-  DEPS rgbd_geometry rgbd_dataset rgbd_util opencv_core opencv_imgproc opencv_features2d opencv_flann
+  DEPS rgbd_geometry rgbd_dataset rgbd_util rgbd_depth opencv_core opencv_imgproc opencv_features2d opencv_flann
        opencv_calib3d absl::status absl::statusor absl::strings absl::str_format)
 rgbd_test(sift_test SOURCES sift_test.cc DEPS rgbd_features rgbd_testing)
 rgbd_test(matching_test SOURCES matching_test.cc DEPS rgbd_features rgbd_testing)

@@ -16,6 +16,7 @@
 #include "absl/strings/str_format.h"
 #include "common/dataset/associate.h"
 #include "common/util/status_macros.h"
+#include "worker/depth/depth_registration.h"
 
 namespace rgbd {
 
@@ -259,6 +260,10 @@ struct IncrementalRgbFrontEnd::State {
   RgbFrontEndOptions options;
   absl::Status status;
   bool use_depth = false;
+  // A two-camera rig's depth is looked up after mapping it into the colour camera (each frame's map
+  // reuses depth_in_color's buffer); a registered sensor's depth is read at the colour pixel.
+  std::optional<DepthToColorMapper> depth_to_color;
+  cv::Mat depth_in_color;
   RgbFrontEndResult result;  // the counts, frame stats and key frames so far (no tracks)
   std::vector<FrameData> data;
   std::vector<Rigid3d> world_from_camera;  // the initial poses so far
@@ -293,7 +298,8 @@ IncrementalRgbFrontEnd::IncrementalRgbFrontEnd(const RgbdCalibration& calibratio
   s.options = options;
   std::string why;
   if (!options.Check(&why)) s.status = absl::InvalidArgumentError(why);
-  s.use_depth = calibration.depth_registered_to_color && calibration.depth_units_per_metre > 0;
+  s.use_depth = calibration.depth_units_per_metre > 0;
+  if (s.use_depth && !calibration.depth_registered_to_color) s.depth_to_color.emplace(calibration);
   s.result.camera = calibration.color.WithoutDistortion();
 }
 
@@ -346,6 +352,10 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
     depth_from_color_time = at_depth.rotation().transpose() * at_color.rotation();
   }
   if (s.use_depth && !frame.depth.empty() && frame.depth.type() == CV_16UC1) {
+    // The depth in the colour camera's raw pixels, metres (a registered sensor's own image, or the
+    // two-camera rig's depth mapped through color_from_depth: depth_registration.h).
+    if (s.depth_to_color) s.depth_to_color->Map(frame.depth, 0.0, options.rejection.max_depth_m, &s.depth_in_color);
+    const cv::Mat& depth_image = s.depth_to_color ? s.depth_in_color : frame.depth;
     for (int k = 0; k < n; ++k) {
       Eigen::Vector2d raw = current.features.raw_pixels[k];
       if (retime_here) {
@@ -357,8 +367,9 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
         raw = calibration.color.Project(turned);
       }
       const int u = static_cast<int>(std::lround(raw.x())), v = static_cast<int>(std::lround(raw.y()));
-      if (u < 0 || v < 0 || u >= frame.depth.cols || v >= frame.depth.rows) continue;
-      const double z = frame.depth.at<uint16_t>(v, u) / calibration.depth_units_per_metre;
+      if (u < 0 || v < 0 || u >= depth_image.cols || v >= depth_image.rows) continue;
+      const double z = s.depth_to_color ? static_cast<double>(depth_image.at<float>(v, u))
+                                        : depth_image.at<uint16_t>(v, u) / calibration.depth_units_per_metre;
       if (!(z > 0) || z > options.rejection.max_depth_m) continue;  // no depth / out of range
       current.has_point[k] = 1;
       // eq. 9, in the camera at the depth image's time (the same as the colour time without re-timing)

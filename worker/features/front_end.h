@@ -16,9 +16,11 @@
 //   rejected_depth_aided: of the RANSAC inliers, those whose two observations are not both kept in
 //                         one track by Algorithm 1 (including tracks dropped as contradictory).
 //
-// Depth: the pixel's raw depth is read at the key point's raw (distorted) position rounded to the
-// nearest pixel; it must be registered to the colour image (RgbdCalibration::
-// depth_registered_to_color). Unregistered depth is not used: every track then skips the depth test.
+// Depth: the depth is read at the key point's raw (distorted) position rounded to the nearest
+// pixel: in the depth image itself when it is registered to the colour image (RgbdCalibration::
+// depth_registered_to_color), otherwise in the depth mapped into the colour camera through both
+// intrinsics and color_from_depth (worker/depth/depth_registration.h), so that a two-camera rig's
+// tracks get their depth points and depth test too.
 #pragma once
 
 #include <cstdint>

@@ -17,6 +17,24 @@
 namespace rgbd {
 namespace {
 
+// Passes each Levenberg-Marquardt iteration on to RefinementOptions::on_iteration, counting on
+// from the iterations of the solves before, and aborts the solve when it answers false.
+class IterationReporter : public ceres::IterationCallback {
+ public:
+  IterationReporter(const std::function<bool(int)>& callback, int before) : callback_(callback), before_(before) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& iteration) override {
+    if (!callback_ || callback_(before_ + iteration.iteration)) return ceres::SOLVER_CONTINUE;
+    stopped_ = true;
+    return ceres::SOLVER_ABORT;
+  }
+  bool stopped() const { return stopped_; }
+
+ private:
+  const std::function<bool(int)>& callback_;
+  const int before_;
+  bool stopped_ = false;
+};
+
 // One track observation in the problem.
 struct Observation {
   int frame = 0;
@@ -376,8 +394,11 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     solver_options.max_num_iterations = options.max_iterations;
     solver_options.num_threads = options.num_threads;
     solver_options.logging_type = ceres::SILENT;
+    IterationReporter reporter(options.on_iteration, summary.num_iterations);
+    if (options.on_iteration) solver_options.callbacks.push_back(&reporter);
     ceres::Solver::Summary solver_summary;
     if (problem.NumResidualBlocks() > 0) ceres::Solve(solver_options, &problem, &solver_summary);
+    if (reporter.stopped()) return absl::CancelledError("refinement: canceled");
     if (summary.num_solves == 0) summary.initial_cost = solver_summary.initial_cost;
     summary.final_cost = solver_summary.final_cost;
     summary.num_iterations += static_cast<int>(solver_summary.iterations.size());

@@ -32,6 +32,7 @@
 // their old observations as anchors. RefineSlidingWindow picks the window from the last key frames.
 #pragma once
 
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -96,6 +97,10 @@ struct RefinementOptions {
   double loop_switch_weight = 30.0;
   int max_iterations = 50;
   int num_threads = 2;
+  // Called after every Levenberg-Marquardt iteration with the iterations so far over all solves
+  // (at most max_iterations * (outlier_rounds + 1)): the job's sub-progress. Returning false stops
+  // the refinement, which then fails with kCancelled.
+  std::function<bool(int iterations)> on_iteration;
   bool Check(std::string* why) const;
 };
 

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -145,6 +146,31 @@ TEST(DepthRefinementTest, JointRefinementRemovesOdometryDrift) {
   for (size_t i = 0; i < scene.truth.size(); ++i) {
     EXPECT_LT(RotationAngleDeg(scene.truth[i].inverse() * refined->world_from_depth[i].world_from_camera), 0.2) << i;
   }
+}
+
+// The job's sub-progress: every iteration is reported, counting on over the solves; a false answer
+// (the job was canceled) stops the refinement.
+TEST(DepthRefinementTest, ReportsEveryIterationAndStopsWhenAskedTo) {
+  const Scene scene = MakeScene(40, 1);
+  RefinementOptions options;
+  std::vector<int> seen;
+  options.on_iteration = [&seen](int iterations) {
+    seen.push_back(iterations);
+    return true;
+  };
+  absl::StatusOr<TrajectoryRefinement> refined =
+      RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  ASSERT_FALSE(seen.empty());
+  EXPECT_TRUE(std::is_sorted(seen.begin(), seen.end()));
+  EXPECT_LE(seen.back(), options.max_iterations * (options.outlier_rounds + 1));
+  EXPECT_GE(seen.back() + refined->summary.num_solves, refined->summary.num_iterations);
+
+  int calls = 0;
+  options.on_iteration = [&calls](int) { return ++calls < 3; };
+  EXPECT_EQ(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, options).status().code(),
+            absl::StatusCode::kCancelled);
+  EXPECT_EQ(calls, 3);
 }
 
 TEST(DepthRefinementTest, EachHalfAloneIsWorseThanTheJointProblem) {

@@ -12,6 +12,8 @@
 // The paper's RGB stages (§3.3, §3.4.2-3.4.4) come after odometry as they land.
 #include "worker/pipeline/pipeline.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -28,13 +30,13 @@
 #include <set>
 #include <thread>
 
-#include <spdlog/spdlog.h>
-
 #include "absl/strings/str_cat.h"
 #include "common/dataset/trajectory_io.h"
 #include "common/util/process_stats.h"
 #include "common/util/status_macros.h"
 #include "worker/dense/dense_enhancement.h"
+#include "worker/evaluation/depth_consistency.h"
+#include "worker/evaluation/range_evaluation.h"
 #include "worker/export/draco_codec.h"
 #include "worker/export/file_util.h"
 #include "worker/export/gltf_io.h"
@@ -49,7 +51,6 @@
 #include "worker/odometry/depth_odometry.h"
 #include "worker/optimization/depth_refinement.h"
 #include "worker/optimization/loop_closure.h"
-#include "worker/evaluation/range_evaluation.h"
 #include "worker/pipeline/depth_cut_source.h"
 #include "worker/pipeline/streaming_rgb.h"
 #include "worker/sfm/sfm_registration.h"
@@ -420,6 +421,84 @@ absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& pose
   return absl::OkStatus();
 }
 
+// The joint optimization's trajectory against the odometry's on the depth images alone
+// (depth_consistency.h): frames spread evenly over the scan, pairs chosen at the odometry's poses,
+// each trajectory's median point-to-plane disagreement in units of the sensor's noise. The refined
+// one is kept unless it disagrees more than `max_ratio` times as much as the odometry (0: no
+// gate). Why a ratio: the odometry already absorbs what the depth itself gets wrong (its
+// distortion, the depth camera's rolling shutter; fr1/rpy's ground truth disagrees more than
+// either), so the same scan's odometry is the reference the refined poses are held to. It is a
+// guard against gross failures, not a fine judge (docs/optimization.md "Never worse than depth
+// alone"): on fr1/rpy the refinement that takes the ATE from 1.87 to 1.21 cm reads 1.6 times the
+// odometry, on chess's 1000 frames the one that takes it from 3.39 to 4.74 cm reads 1.7 times, a
+// colour focal length 10 % off (chess, 300 frames, ATE 2.04 -> 4.08 cm) 3.7 times.
+struct DepthGateResult {
+  bool keep = true;
+  std::string why;
+  nlohmann::json report;
+};
+absl::StatusOr<DepthGateResult> CheckRefinementAgainstDepth(FrameSource& source, const RgbdCalibration& calibration,
+                                                            const DepthPreprocessor& preprocessor,
+                                                            const TsdfOptions& tsdf_options,
+                                                            const std::vector<StampedPose>& odometry,
+                                                            const std::vector<StampedPose>& refined, double max_ratio) {
+  DepthGateResult result;
+  result.report = {{"enabled", max_ratio > 0.0}, {"max_ratio", max_ratio}};
+  if (!(max_ratio > 0.0) || odometry.size() != refined.size() || odometry.empty()) return result;
+  constexpr size_t kMaxFrames = 60;  // pairs grow with the square: ~0.1 s of scoring at 60
+  const size_t n = odometry.size();
+  const size_t count = std::min(n, kMaxFrames);
+  std::vector<cv::Mat> depth;
+  std::vector<double> stamps;
+  std::vector<Rigid3d> odometry_poses, refined_poses;
+  cv::Mat metres;
+  for (size_t k = 0; k < count; ++k) {
+    const size_t i = count > 1 ? k * (n - 1) / (count - 1) : 0;
+    ASSIGN_OR_RETURN(const RgbdFrame frame, source.LoadFrame(i));
+    RawDepthToMetres(frame.depth, calibration.depth_units_per_metre, tsdf_options.depth_min, tsdf_options.depth_max,
+                     &metres);
+    cv::Mat undistorted;
+    preprocessor.UndistortDepth(metres, &undistorted);
+    depth.push_back(std::move(undistorted));
+    stamps.push_back(odometry[i].timestamp);
+    odometry_poses.push_back(odometry[i].world_from_camera);
+    refined_poses.push_back(refined[i].world_from_camera);
+  }
+  const PinholeCamera camera = calibration.depth.WithoutDistortion();
+  DepthConsistencyOptions consistency;
+  // A second apart, or a third of a shorter scan: the pairs must span more than the ICP's own
+  // frame-to-frame steps, and a short scan still needs some.
+  consistency.min_time_gap_s = std::min(consistency.min_time_gap_s, (stamps.back() - stamps.front()) / 3.0);
+  const auto pairs = SelectConsistencyPairs(depth, stamps, camera, odometry_poses, consistency);
+  const DepthConsistencyScore before = ScoreDepthConsistency(depth, camera, odometry_poses, pairs, consistency);
+  const DepthConsistencyScore after = ScoreDepthConsistency(depth, camera, refined_poses, pairs, consistency);
+  result.report["frames"] = depth.size();
+  result.report["min_time_gap_s"] = consistency.min_time_gap_s;
+  result.report["odometry"] = before.ToJson();
+  result.report["refined"] = after.ToJson();
+  constexpr int kMinPairs = 5;  // fewer pairs (a short or a still scan) say too little to overrule
+  if (before.pairs < kMinPairs) {
+    result.report["verdict"] = "too few overlapping frame pairs: not checked";
+    return result;
+  }
+  // Poses that are right leave the noise model's own scatter, a median of 0.674 sigmas (|N(0, 1)|):
+  // an odometry better than that (exact synthetic depth) does not make the bar stricter than it.
+  constexpr double kNoiseMedianSigmas = 0.674;
+  const double reference = std::max(before.median_sigmas, kNoiseMedianSigmas);
+  const double ratio = after.median_sigmas / reference;
+  result.report["reference_sigmas"] = reference;
+  result.report["ratio"] = ratio;
+  result.keep = ratio <= max_ratio;
+  result.report["verdict"] = result.keep ? "kept" : "rejected";
+  if (!result.keep) {
+    result.why = absl::StrCat("the refined trajectory makes the depth images disagree ", ratio,
+                              " times as much as the odometry (median ", after.median_sigmas, " against ", reference,
+                              " sigmas of the depth noise, ", before.pairs,
+                              " frame pairs): the depth odometry's trajectory is kept");
+  }
+  return result;
+}
+
 // While alive (and `enable`), OpenCV's functions run sequentially on their calling threads
 // (cv::setNumThreads(0)); the previous thread count comes back at destruction. Process-wide: the
 // worker runs one job at a time.
@@ -460,8 +539,8 @@ class Progress {
 // A source that did not say is reported as a fallback: nothing vouches for its numbers.
 nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
   auto camera = [](const PinholeCamera& c) {
-    return nlohmann::json{{"width", c.width}, {"height", c.height}, {"fx", c.fx},         {"fy", c.fy},
-                          {"cx", c.cx},       {"cy", c.cy},         {"distortion", c.distortion}};
+    return nlohmann::json{{"width", c.width}, {"height", c.height},        {"fx", c.fx}, {"fy", c.fy}, {"cx", c.cx},
+                          {"cy", c.cy},       {"distortion", c.distortion}};
   };
   const bool unsaid = calibration.source.empty();
   nlohmann::json out = {
@@ -540,13 +619,15 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
 
   const RgbdCalibration& calibration = source.calibration();
   if (calibration.source == "fallback" || calibration.source.empty()) {
-    spdlog::warn("calibration: {} (report.json \"calibration\")",
-                 calibration.source.empty() ? "the frame source did not say where it came from"
-                                            : calibration.source_detail);
+    spdlog::warn(
+        "calibration: {} (report.json \"calibration\")",
+        calibration.source.empty() ? "the frame source did not say where it came from" : calibration.source_detail);
   }
   StageTimes stages;
   Progress progress(hooks.progress);
-  const double depth_share = options.no_rgb ? 0.80 : 0.55;  // of the overall progress
+  // Shares of the overall progress, after the stages' times on fr1/rpy and chess (docs/benchmarks.md):
+  // with the RGB side, the features' tail and the joint solve take most of a job after the frames.
+  const double depth_share = options.no_rgb ? 0.80 : 0.25;
   RETURN_IF_ERROR(progress.Report("odometry", 0.0, 0.0, depth_share));
 
   // Odometry and fusion, frame by frame: frame-to-model tracking needs the
@@ -627,6 +708,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     // their features.
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
+    front_end_options.sift.max_features = options.rgb_max_features;
     front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
     rgb_options.refine_windows = options.optimize && options.sliding_window;
     rgb_options.icp_information_priors = options.icp_information_priors;
@@ -737,12 +819,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   nlohmann::json optimization_report = {{"applied", false}, {"message", "not run (--no-rgb or optimize off)"}};
   std::vector<StampedPose> odometry_trajectory, window_trajectory;  // trajectory_odometry.txt, trajectory_window.txt
   if (!options.no_rgb) {
-    RETURN_IF_ERROR(progress.Report("features", 0.0, 0.55, 0.80));
+    RETURN_IF_ERROR(progress.Report("features", 0.0, depth_share, 0.50));
     Stopwatch features_watch;
     std::vector<Rigid3d> world_from_color;
     for (const StampedPose& pose : trajectory) world_from_color.push_back(pose.world_from_camera * depth_from_color);
     absl::StatusOr<StreamingRgbResult> streamed = rgb_side->Finish([&](int done, int total) {
-      return progress.Report("features", static_cast<double>(done) / std::max(total, 1), 0.55, 0.80);
+      return progress.Report("features", static_cast<double>(done) / std::max(total, 1), depth_share, 0.50);
     });
     rgb_side.reset();
     RETURN_IF_ERROR(streamed.status());
@@ -793,9 +875,16 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     // tracks and colour poses moved into that refined world (FrontEndInRefinedWorld).
     std::optional<RgbFrontEndResult> refined_front_end;  // the tracks in the refined world, when refined
     if (options.optimize) {
-      RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.80, 0.81));
+      RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.50, 0.80));
       Stopwatch optimization_watch;
       RefinementOptions refinement_options;
+      refinement_options.max_iterations = options.refine_max_iterations;
+      refinement_options.min_track_views = options.refine_min_track_views;
+      // Sub-progress: the solve's iterations over the most it may take (it usually stops sooner).
+      const double max_iterations = refinement_options.max_iterations * (refinement_options.outlier_rounds + 1.0);
+      refinement_options.on_iteration = [&progress, max_iterations](int iterations) {
+        return progress.Report("optimization", iterations / max_iterations, 0.50, 0.80).ok();
+      };
       if (options.icp_information_priors) {
         refinement_options.odometry_information =
             IcpPriorInformation(trajectory, icp_hessians, icp_target_from_source, refinement_options);
@@ -820,17 +909,34 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       }
       absl::StatusOr<TrajectoryRefinement> refined =
           RefineDepthTrajectory(*front_end, trajectory, calibration, refinement_options, loops);
+      if (refined.status().code() == absl::StatusCode::kCancelled) return refined.status();
       // Kept only when it fits the features better than the odometry did (a failed solve must not
       // replace a working trajectory). Warm-started, "before" is at the windows' poses, each window
       // kept only when it improved the fit, so an equal fit is kept too.
       const double before = refined.ok() ? refined->summary.median_reprojection_px_before : 0.0;
       const double after = refined.ok() ? refined->summary.median_reprojection_px_after : 0.0;
-      const bool better = refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
-                          (after < before || (warm_start && after <= before));
+      bool better = refined.ok() && refined->world_from_depth.size() == trajectory.size() &&
+                    (after < before || (warm_start && after <= before));
       if (refined.ok()) {
         optimization_report = refined->summary.ToJson();
       } else {
         optimization_report = {{"message", std::string(refined.status().message())}};
+      }
+      // The features' fit is what the solve minimised, so it cannot tell a solve that followed a
+      // wrong colour model from a good one: the depth images, which the solve does not read
+      // densely, must agree too (depth_consistency.h; issue 25, "never worse than depth alone").
+      std::vector<StampedPose> smoothed;
+      if (better) {
+        smoothed = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
+        ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
+        ASSIGN_OR_RETURN(const DepthGateResult gate,
+                         CheckRefinementAgainstDepth(source, calibration, preprocessor, tsdf_options, trajectory,
+                                                     smoothed, options.refine_gate_max_ratio));
+        optimization_report["depth_gate"] = gate.report;
+        if (!gate.keep) {
+          better = false;
+          optimization_report["message"] = gate.why;
+        }
       }
       optimization_report["applied"] = better;
       optimization_report["sliding_window"] = window_report;
@@ -844,7 +950,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                                                {"rejected_disagreement", loop_stats.rejected_disagreement}};
       if (better) {
         const std::vector<StampedPose> odometry_poses = trajectory;
-        trajectory = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
+        trajectory = std::move(smoothed);
         refined_front_end = FrontEndInRefinedWorld(*front_end, odometry_poses, trajectory);
         for (size_t k = 0; k < trajectory.size(); ++k) {
           world_from_color[k] = trajectory[k].world_from_camera * depth_from_color;
@@ -1110,9 +1216,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     for (const StampedPose& pose : trajectory) stamps.push_back(pose.timestamp);
     const std::vector<RangeEvalFrame> eval_frames =
         SelectRangeEvalFrames(stamps, trajectory, eval_options.max_frames, eval_options.max_association_dt);
-    const absl::StatusOr<RangeEvalResult> evaluation =
-        EvaluateRangeExtension(enhanced_mesh, depth_mesh, calibration, eval_frames,
-                               [&source](size_t i) { return source.LoadUncut(i); }, eval_options);
+    const absl::StatusOr<RangeEvalResult> evaluation = EvaluateRangeExtension(
+        enhanced_mesh, depth_mesh, calibration, eval_frames, [&source](size_t i) { return source.LoadUncut(i); },
+        eval_options);
     if (evaluation.ok()) {
       range_report["evaluation"] = evaluation->ToJson();
     } else {

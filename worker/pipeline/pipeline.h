@@ -101,6 +101,17 @@ struct PipelineOptions {
   bool sliding_window = true;
   int sliding_window_key_frames = 6;
   int sliding_window_every = 3;
+  // SIFT key points kept per colour frame (the strongest; SiftOptions::max_features): the RGB
+  // front end's matching and the joint solve's size follow it.
+  int rgb_max_features = 4000;
+  // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve, and the
+  // observations a track needs to enter the problem.
+  int refine_max_iterations = 50;
+  int refine_min_track_views = 2;
+  // The refined trajectory is kept only if the depth images agree under it at most this many times
+  // as badly as under the odometry's (median point-to-plane distance of frame pairs a second or
+  // more apart, in sigmas of the depth noise; worker/evaluation/depth_consistency.h); 0: no check.
+  double refine_gate_max_ratio = 3.0;
   // The SfM's key-frame observations unrolled to each frame's timestamp (worker/features/
   // rolling_shutter.h) with the readout the joint optimization estimated and the refined poses'
   // angular velocities, before the RGB model is built and registered (§3.3.2, §3.4). Only when the

@@ -43,6 +43,14 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "sliding_window_key_frames must be in [2, 1000]";
   } else if (sliding_window_every < 1 || sliding_window_every > 1000) {
     *why = "sliding_window_every must be in [1, 1000]";
+  } else if (rgb_max_features < 100 || rgb_max_features > 100000) {
+    *why = "rgb_max_features must be in [100, 100000]";
+  } else if (refine_max_iterations < 1 || refine_max_iterations > 1000) {
+    *why = "refine_max_iterations must be in [1, 1000]";
+  } else if (refine_min_track_views < 2 || refine_min_track_views > 100) {
+    *why = "refine_min_track_views must be in [2, 100]";
+  } else if (!(refine_gate_max_ratio >= 0.0)) {
+    *why = "refine_gate_max_ratio must be >= 0";
   } else if (threads < 0) {
     *why = "threads must be >= 0";
   } else if (draco_position_bits < 1 || draco_position_bits > 30) {
@@ -75,6 +83,10 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sliding_window", sliding_window},
           {"sliding_window_key_frames", sliding_window_key_frames},
           {"sliding_window_every", sliding_window_every},
+          {"rgb_max_features", rgb_max_features},
+          {"refine_max_iterations", refine_max_iterations},
+          {"refine_min_track_views", refine_min_track_views},
+          {"refine_gate_max_ratio", refine_gate_max_ratio},
           {"sfm_rolling_shutter", sfm_rolling_shutter},
           {"dense", dense},
           {"dense_max_checkpoint_rmse", dense_max_checkpoint_rmse},
@@ -132,6 +144,14 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.sliding_window_key_frames = value.get<int>();
       } else if (key == "sliding_window_every") {
         options.sliding_window_every = value.get<int>();
+      } else if (key == "rgb_max_features") {
+        options.rgb_max_features = value.get<int>();
+      } else if (key == "refine_max_iterations") {
+        options.refine_max_iterations = value.get<int>();
+      } else if (key == "refine_min_track_views") {
+        options.refine_min_track_views = value.get<int>();
+      } else if (key == "refine_gate_max_ratio") {
+        options.refine_gate_max_ratio = value.get<double>();
       } else if (key == "dense") {
         options.dense = value.get<bool>();
       } else if (key == "dense_max_checkpoint_rmse") {

@@ -8,7 +8,9 @@
 #include <fstream>
 #include <iterator>
 #include <mutex>
+#include <optional>
 #include <thread>
+#include <tuple>
 
 #include "common/dataset/trajectory_io.h"
 #include "common/eval/trajectory_eval.h"
@@ -196,8 +198,7 @@ TEST(PipelineTest, EnhancedModelReachesBeyondTheDepthCutWhichNoStageReads) {
   ASSERT_TRUE(first.ok() && second.ok());
   ASSERT_EQ(first->size(), second->size());
   for (size_t i = 0; i < first->size(); ++i) {
-    EXPECT_LT(((*first)[i].world_from_camera.translation() - (*second)[i].world_from_camera.translation()).norm(),
-              1e-4)
+    EXPECT_LT(((*first)[i].world_from_camera.translation() - (*second)[i].world_from_camera.translation()).norm(), 1e-4)
         << "frame " << i;
   }
   fs::remove_all(out);
@@ -281,6 +282,136 @@ TEST(PipelineTest, LiveSourceIsConsumedAsItGrowsAndPublishesPreviews) {
     EXPECT_GT(mesh->num_triangles(), 10u);
     EXPECT_TRUE(mesh->has_colors());
   }
+  fs::remove_all(out);
+}
+
+// A sensor whose colour camera is not the one the calibration describes (7-Scenes' case: its
+// intrinsics file gives the depth camera's focal length for both).
+class MiscalibratedFrameSource : public SyntheticFrameSource {
+ public:
+  MiscalibratedFrameSource(testing::SyntheticScene scene, std::vector<Rigid3d> poses, double focal_scale)
+      : SyntheticFrameSource(std::move(scene), std::move(poses)), calibration_(SyntheticFrameSource::calibration()) {
+    calibration_.color.fx *= focal_scale;
+    calibration_.color.fy *= focal_scale;
+  }
+  const RgbdCalibration& calibration() const override { return calibration_; }
+
+ private:
+  RgbdCalibration calibration_;
+};
+
+// Issue 25, "never worse than depth alone": the joint solve fits the features with whatever colour
+// camera it is given, so its own fit accepts a refinement that follows a wrong one; the depth images
+// must agree too. With the true camera the refinement is checked and kept; with a colour focal
+// length 12 % off it is checked and rejected, and trajectory.txt is the depth odometry's.
+TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
+  const std::vector<Rigid3d> path = testing::CircularTrajectory(30, 0.5, 0.1);  // 1 s at 30 Hz
+  PipelineOptions options;
+  options.voxel_size = 0.02;
+  options.truncation = 0.08;
+  options.dense = false;
+  options.range_eval = false;
+  std::vector<StampedPose> truth;
+  for (size_t i = 0; i < path.size(); ++i) truth.push_back({SyntheticFrameSource::Timestamp(i), path[i]});
+  auto run = [&](double focal_scale, const std::string& name) {
+    MiscalibratedFrameSource source(testing::SyntheticScene(SceneOptions()), path, focal_scale);
+    const fs::path out = TempOutput(name);
+    auto result = RunPipeline(source, options, out.string());
+    EXPECT_TRUE(result.ok()) << result.status();
+    nlohmann::json optimization = result.ok() ? result->report["optimization"] : nlohmann::json::object();
+    const auto final_poses = ReadTumTrajectory((out / "trajectory.txt").string());
+    const auto odometry_poses = ReadTumTrajectory((out / "trajectory_odometry.txt").string());
+    EXPECT_TRUE(final_poses.ok() && odometry_poses.ok());
+    double final_ate = 1.0, odometry_ate = 1.0;
+    if (final_poses.ok() && odometry_poses.ok()) {
+      final_ate = EvaluateTrajectory(truth, *final_poses)->ate.rmse;
+      odometry_ate = EvaluateTrajectory(truth, *odometry_poses)->ate.rmse;
+    }
+    fs::remove_all(out);
+    return std::make_tuple(optimization, final_ate, odometry_ate);
+  };
+  {
+    const auto [optimization, final_ate, odometry_ate] = run(1.0, "gate_true");
+    ASSERT_TRUE(optimization.contains("depth_gate")) << optimization.dump();
+    EXPECT_EQ(optimization["depth_gate"]["verdict"], "kept") << optimization["depth_gate"].dump();
+    EXPECT_GE(optimization["depth_gate"]["odometry"]["pairs"].get<int>(), 5);
+    EXPECT_TRUE(optimization["applied"].get<bool>());
+    EXPECT_LT(final_ate, 0.005);
+  }
+  {
+    const auto [optimization, final_ate, odometry_ate] = run(1.12, "gate_wrong");
+    ASSERT_TRUE(optimization.contains("depth_gate")) << optimization.dump();
+    EXPECT_EQ(optimization["depth_gate"]["verdict"], "rejected") << optimization["depth_gate"].dump();
+    EXPECT_FALSE(optimization["applied"].get<bool>());
+    EXPECT_DOUBLE_EQ(final_ate, odometry_ate);  // trajectory.txt is the odometry's
+    EXPECT_LT(final_ate, 0.005);
+  }
+}
+
+// A two-camera rig (issue 25): colour from a 640x480 camera, depth from a 320x240 depth camera
+// 2.5 cm beside it and turned by 2 degrees, with a calibration that says so. The frames' poses are
+// the depth camera's (what trajectory.txt holds).
+class TwoCameraFrameSource : public FrameSource {
+ public:
+  TwoCameraFrameSource(testing::SyntheticSceneOptions scene, std::vector<Rigid3d> world_from_depth)
+      : poses_(std::move(world_from_depth)) {
+    calibration_.color = scene.camera;
+    calibration_.depth.width = 320;
+    calibration_.depth.height = 240;
+    calibration_.depth.fx = calibration_.depth.fy = 290.0;
+    calibration_.depth.cx = 159.5;
+    calibration_.depth.cy = 119.5;
+    calibration_.color_from_depth.linear() =
+        Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    calibration_.color_from_depth.translation() = Eigen::Vector3d(-0.025, 0.0, 0.0);
+    calibration_.depth_units_per_metre = scene.depth_units_per_metre;
+    calibration_.depth_registered_to_color = false;
+    calibration_.source = "file";
+    calibration_.source_detail = "the synthetic rig's exact cameras";
+    color_scene_.emplace(scene);
+    scene.camera = calibration_.depth;
+    depth_scene_.emplace(scene);
+  }
+  const RgbdCalibration& calibration() const override { return calibration_; }
+  size_t size() const override { return poses_.size(); }
+  absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override {
+    const double t = SyntheticFrameSource::Timestamp(index);
+    RgbdFrame frame =
+        color_scene_->Render(poses_[index] * calibration_.color_from_depth.inverse(), static_cast<int>(index), t);
+    frame.depth = depth_scene_->Render(poses_[index], static_cast<int>(index), t).depth;
+    return frame;
+  }
+
+ private:
+  std::vector<Rigid3d> poses_;
+  RgbdCalibration calibration_;
+  std::optional<testing::SyntheticScene> color_scene_, depth_scene_;
+};
+
+// The front end reads a two-camera rig's depth through the calibration (depth_registration.h): its
+// tracks get depth points, so the joint solve has depth ranges and the RGB model control points,
+// as with registered depth (before: none, and the registration always failed).
+TEST(PipelineTest, TwoCameraRigGetsDepthPointsLikeARegisteredSensor) {
+  const std::vector<Rigid3d> path = testing::CircularTrajectory(30, 0.5, 0.1);
+  TwoCameraFrameSource source(SceneOptions(), path);
+  PipelineOptions options;
+  options.voxel_size = 0.02;
+  options.truncation = 0.08;
+  options.dense = false;
+  options.range_eval = false;
+  const fs::path out = TempOutput("two_cameras");
+  auto result = RunPipeline(source, options, out.string());
+  ASSERT_TRUE(result.ok()) << result.status();
+  const nlohmann::json& report = result->report;
+  EXPECT_GT(report["optimization"]["depth_residuals"].get<int>(), 1000) << report["optimization"].dump();
+  EXPECT_GT(report["rejection"]["matches_in"].get<int64_t>(), 0);
+  EXPECT_TRUE(report["registration"]["success"].get<bool>()) << report["registration"].dump();
+  EXPECT_GT(report["registration"]["checkpoints"].get<int>(), 10);
+  std::vector<StampedPose> truth;
+  for (size_t i = 0; i < path.size(); ++i) truth.push_back({SyntheticFrameSource::Timestamp(i), path[i]});
+  const auto estimate = ReadTumTrajectory((out / "trajectory.txt").string());
+  ASSERT_TRUE(estimate.ok());
+  EXPECT_LT(EvaluateTrajectory(truth, *estimate)->ate.rmse, 0.005);
   fs::remove_all(out);
 }
 

@@ -1,0 +1,56 @@
+#include "worker/depth/depth_registration.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace rgbd {
+
+DepthToColorMapper::DepthToColorMapper(const RgbdCalibration& calibration) : calibration_(calibration) {
+  const PinholeCamera& depth = calibration.depth;
+  rays_ = cv::Mat(depth.height, depth.width, CV_32FC3);
+  for (int v = 0; v < depth.height; ++v) {
+    for (int u = 0; u < depth.width; ++u) {
+      const Eigen::Vector3d ray = depth.Unproject(Eigen::Vector2d(u, v), 1.0);
+      rays_.at<cv::Vec3f>(v, u) = cv::Vec3f(static_cast<float>(ray.x()), static_cast<float>(ray.y()), 1.0f);
+    }
+  }
+  // A depth pixel spans fx_colour / fx_depth colour pixels at the same depth (the baseline changes
+  // that little at the rig's ranges).
+  splat_ = std::max(1, static_cast<int>(std::ceil(calibration.color.fx / depth.fx - 0.25)));
+}
+
+void DepthToColorMapper::Map(const cv::Mat& raw_depth, double depth_min, double depth_max,
+                             cv::Mat* depth_in_color) const {
+  const PinholeCamera& color = calibration_.color;
+  depth_in_color->create(color.height, color.width, CV_32FC1);
+  depth_in_color->setTo(0.0f);
+  if (raw_depth.type() != CV_16UC1 || raw_depth.cols != rays_.cols || raw_depth.rows != rays_.rows) return;
+  const double metres_per_unit = 1.0 / calibration_.depth_units_per_metre;
+  const Eigen::Matrix3d rotation = calibration_.color_from_depth.rotation();
+  const Eigen::Vector3d translation = calibration_.color_from_depth.translation();
+  const int half = splat_ / 2;
+  for (int v = 0; v < raw_depth.rows; ++v) {
+    const uint16_t* raw = raw_depth.ptr<uint16_t>(v);
+    const cv::Vec3f* ray = rays_.ptr<cv::Vec3f>(v);
+    for (int u = 0; u < raw_depth.cols; ++u) {
+      if (raw[u] == 0) continue;
+      const double z = raw[u] * metres_per_unit;
+      if (z < depth_min || z > depth_max) continue;
+      const Eigen::Vector3d point =
+          rotation * Eigen::Vector3d(ray[u][0] * z, ray[u][1] * z, z) + translation;  // colour camera
+      if (!(point.z() > 0.0)) continue;
+      const Eigen::Vector2d pixel = color.Project(point);
+      const int cu = static_cast<int>(std::lround(pixel.x())) - half;
+      const int cv = static_cast<int>(std::lround(pixel.y())) - half;
+      const float depth = static_cast<float>(point.z());
+      for (int y = std::max(0, cv); y < std::min(color.height, cv + splat_); ++y) {
+        float* row = depth_in_color->ptr<float>(y);
+        for (int x = std::max(0, cu); x < std::min(color.width, cu + splat_); ++x) {
+          if (row[x] == 0.0f || depth < row[x]) row[x] = depth;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace rgbd

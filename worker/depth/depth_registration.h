@@ -1,0 +1,39 @@
+// Depth of a two-camera rig seen from its colour camera: the registration a Kinect v1 or an
+// Azure Kinect in its "depth to colour" mode does on the device, for rigs whose depth arrives in the
+// depth camera's own pixels (RgbdCalibration::depth_registered_to_color false; issue 25, "two
+// cameras end to end").
+//
+// Every depth pixel is back-projected with the depth camera and its distortion (eq. 9), moved by
+// color_from_depth, and projected into the colour camera with its distortion, i.e. onto the raw
+// colour grid on which the key points are found; the nearest depth wins per colour pixel (a surface
+// hides what lies behind it). Where the colour camera samples the scene more finely than the depth
+// camera, each depth sample covers a block of colour pixels, so that the map has no holes between
+// the projected samples.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include "common/geometry/camera.h"
+
+namespace rgbd {
+
+class DepthToColorMapper {
+ public:
+  // The depth camera's rays are computed once here (undistortion is iterative).
+  explicit DepthToColorMapper(const RgbdCalibration& calibration);
+
+  // raw_depth: CV_16UC1 of the depth camera's size, in calibration.depth_units_per_metre (0 = none).
+  // *depth_in_color: CV_32FC1 of the colour camera's size, metres along the colour camera's axis,
+  // 0 where no depth in [depth_min, depth_max] lands. Another input size gives an all-zero map.
+  void Map(const cv::Mat& raw_depth, double depth_min, double depth_max, cv::Mat* depth_in_color) const;
+
+  // Colour pixels per depth pixel along a row, at the image centres (>= 1: the splat's size).
+  int splat_size() const { return splat_; }
+
+ private:
+  RgbdCalibration calibration_;
+  cv::Mat rays_;  // CV_32FC3: per depth pixel, the undistorted ray (x/z, y/z, 1)
+  int splat_ = 1;
+};
+
+}  // namespace rgbd
