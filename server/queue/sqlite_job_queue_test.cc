@@ -190,6 +190,7 @@ TEST_F(JobQueueTest, CompleteAndFail) {
   ASSERT_TRUE(done.ok());
   EXPECT_EQ(done->state, JobState::kSucceeded);
   EXPECT_DOUBLE_EQ(done->progress, 1.0);
+  EXPECT_EQ(done->stage, "done");  // not the worker's last heartbeat stage
   EXPECT_EQ(done->report_json, R"({"frames": 3})");
   EXPECT_GT(done->finished_ms, 0);
 

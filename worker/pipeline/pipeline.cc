@@ -430,8 +430,9 @@ absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& pose
 // either), so the same scan's odometry is the reference the refined poses are held to. It is a
 // guard against gross failures, not a fine judge (docs/optimization.md "Never worse than depth
 // alone"): on fr1/rpy the refinement that takes the ATE from 1.87 to 1.21 cm reads 1.6 times the
-// odometry, on chess's 1000 frames the one that takes it from 3.39 to 4.74 cm reads 1.7 times, a
-// colour focal length 10 % off (chess, 300 frames, ATE 2.04 -> 4.08 cm) 3.7 times.
+// odometry, on chess's 1000 frames the one that takes it from 3.39 to 4.74 cm reads 1.7 times, one
+// with the colour camera given as 530 px and cx 310 instead of 585 and 320 (chess, 300 frames, ATE
+// 2.04 -> 4.08 cm) 3.7 times.
 struct DepthGateResult {
   bool keep = true;
   std::string why;
@@ -709,6 +710,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
     front_end_options.sift.max_features = options.rgb_max_features;
+    front_end_options.match.checks = options.rgb_match_checks;
     front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
     rgb_options.refine_windows = options.optimize && options.sliding_window;
     rgb_options.icp_information_priors = options.icp_information_priors;

@@ -104,6 +104,8 @@ struct PipelineOptions {
   // SIFT key points kept per colour frame (the strongest; SiftOptions::max_features): the RGB
   // front end's matching and the joint solve's size follow it.
   int rgb_max_features = 4000;
+  // FLANN leaves visited per descriptor query when frames are matched (MatchOptions::checks).
+  int rgb_match_checks = 64;
   // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve, and the
   // observations a track needs to enter the problem.
   int refine_max_iterations = 50;

@@ -45,6 +45,8 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "sliding_window_every must be in [1, 1000]";
   } else if (rgb_max_features < 100 || rgb_max_features > 100000) {
     *why = "rgb_max_features must be in [100, 100000]";
+  } else if (rgb_match_checks < 1 || rgb_match_checks > 4096) {
+    *why = "rgb_match_checks must be in [1, 4096]";
   } else if (refine_max_iterations < 1 || refine_max_iterations > 1000) {
     *why = "refine_max_iterations must be in [1, 1000]";
   } else if (refine_min_track_views < 2 || refine_min_track_views > 100) {
@@ -84,6 +86,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sliding_window_key_frames", sliding_window_key_frames},
           {"sliding_window_every", sliding_window_every},
           {"rgb_max_features", rgb_max_features},
+          {"rgb_match_checks", rgb_match_checks},
           {"refine_max_iterations", refine_max_iterations},
           {"refine_min_track_views", refine_min_track_views},
           {"refine_gate_max_ratio", refine_gate_max_ratio},
@@ -146,6 +149,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.sliding_window_every = value.get<int>();
       } else if (key == "rgb_max_features") {
         options.rgb_max_features = value.get<int>();
+      } else if (key == "rgb_match_checks") {
+        options.rgb_match_checks = value.get<int>();
       } else if (key == "refine_max_iterations") {
         options.refine_max_iterations = value.get<int>();
       } else if (key == "refine_min_track_views") {
