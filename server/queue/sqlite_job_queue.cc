@@ -1,10 +1,11 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
-#include <nlohmann/json.hpp>
 #include <random>
 #include <shared_mutex>
 #include <unordered_map>
+
+#include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "common/util/status_macros.h"
@@ -14,22 +15,18 @@ namespace rgbd::server {
 
 const char* JobStateName(JobState state) {
   switch (state) {
-    case JobState::kQueued:
-      return "queued";
-    case JobState::kRunning:
-      return "running";
-    case JobState::kSucceeded:
-      return "succeeded";
-    case JobState::kFailed:
-      return "failed";
-    case JobState::kCanceled:
-      return "canceled";
+    case JobState::kQueued: return "queued";
+    case JobState::kRunning: return "running";
+    case JobState::kSucceeded: return "succeeded";
+    case JobState::kFailed: return "failed";
+    case JobState::kCanceled: return "canceled";
   }
   return "unknown";
 }
 
 bool IsTerminal(JobState state) {
-  return state == JobState::kSucceeded || state == JobState::kFailed || state == JobState::kCanceled;
+  return state == JobState::kSucceeded || state == JobState::kFailed ||
+         state == JobState::kCanceled;
 }
 
 bool QueueOptions::Check(std::string* why) const {
@@ -160,7 +157,8 @@ class SqliteJobQueue : public JobQueue {
     return job;
   }
 
-  absl::StatusOr<std::vector<JobRecord>> List(int64_t owner, std::optional<JobState> state, int limit) override {
+  absl::StatusOr<std::vector<JobRecord>> List(int64_t owner, std::optional<JobState> state,
+                                              int limit) override {
     std::lock_guard lock(db_.mutex());
     Statement st(db_, absl::StrCat("SELECT ", kColumns,
                                    " FROM jobs WHERE (? < 0 OR owner = ?) AND (? = 0 OR state = ?) "
@@ -210,7 +208,8 @@ class SqliteJobQueue : public JobQueue {
     return grant;
   }
 
-  absl::StatusOr<std::optional<LeaseGrant>> Lease(const std::string& worker_id, int64_t wait_ms) override {
+  absl::StatusOr<std::optional<LeaseGrant>> Lease(const std::string& worker_id,
+                                                  int64_t wait_ms) override {
     auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(wait_ms);
     while (true) {
       uint64_t seen = version();
@@ -220,7 +219,8 @@ class SqliteJobQueue : public JobQueue {
       if (now >= deadline) return grant;
       // Wake on any change (a new or re-queued job) or after at most one second, so expired
       // leases of silent workers are noticed.
-      int64_t left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now).count();
+      int64_t left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now).count();
       WaitForChange(seen, std::min<int64_t>(left, 1000));
     }
   }
@@ -249,7 +249,8 @@ class SqliteJobQueue : public JobQueue {
       }
       int64_t now = clock_.NowMs();
       double progress = std::max(job->progress, Clamp01(update.progress));
-      std::string stages = update.stages.empty() ? StagesToJson(job->stages) : StagesToJson(update.stages);
+      std::string stages =
+          update.stages.empty() ? StagesToJson(job->stages) : StagesToJson(update.stages);
       Statement st(db_,
                    "UPDATE jobs SET lease_expiry_ms = ?, heartbeat_ms = ?, stage = ?, "
                    "stage_progress = ?, progress = ?, stages = ?, updated_ms = ? WHERE id = ?");
@@ -285,11 +286,11 @@ class SqliteJobQueue : public JobQueue {
       if (!job) return absl::NotFoundError(absl::StrCat("no job ", id));
       RETURN_IF_ERROR(CheckLeaseOf(*job, lease_id));
       int64_t now = clock_.NowMs();
+      // The stage says "done" rather than the worker's last one (its artifact upload), so that
+      // `rgbd status` and `watch` end on what the job is.
       Statement st(db_,
-                   // The stage says "done" rather than the worker's last one (its artifact upload),
-                   // so that `rgbd status` / `watch` end on what the job is.
-                   "UPDATE jobs SET state = ?, stage = 'done', progress = 1, stage_progress = 1, report = ?, "
-                   "lease_expiry_ms = 0, finished_ms = ?, updated_ms = ? WHERE id = ?");
+                   "UPDATE jobs SET state = ?, stage = 'done', progress = 1, stage_progress = 1, "
+                   "report = ?, lease_expiry_ms = 0, finished_ms = ?, updated_ms = ? WHERE id = ?");
       st.Bind(1, static_cast<int>(JobState::kSucceeded)).Bind(2, report_json).Bind(3, now);
       st.Bind(4, now).Bind(5, id);
       RETURN_IF_ERROR(st.Run());
@@ -302,8 +303,8 @@ class SqliteJobQueue : public JobQueue {
     return out;
   }
 
-  absl::StatusOr<JobRecord> Fail(const std::string& id, const std::string& lease_id, const std::string& error,
-                                 bool retryable) override {
+  absl::StatusOr<JobRecord> Fail(const std::string& id, const std::string& lease_id,
+                                 const std::string& error, bool retryable) override {
     RETURN_IF_ERROR(ExpireLeases().status());
     JobRecord out;
     {
@@ -322,7 +323,9 @@ class SqliteJobQueue : public JobQueue {
                    "WHERE id = ?");
       st.Bind(1, static_cast<int>(requeue ? JobState::kQueued : JobState::kFailed));
       st.Bind(2, requeue ? absl::StrCat("attempt ", job->attempts, " failed: ", error)
-                         : (retryable ? absl::StrCat(error, " (after ", job->attempts, " attempts)") : error));
+                         : (retryable ? absl::StrCat(error, " (after ", job->attempts,
+                                                     " attempts)")
+                                      : error));
       st.Bind(3, requeue).Bind(4, requeue ? 0 : now).Bind(5, now).Bind(6, id);
       RETURN_IF_ERROR(st.Run());
       ASSIGN_OR_RETURN(auto done, GetLocked(id));
@@ -447,8 +450,9 @@ class SqliteJobQueue : public JobQueue {
       return absl::FailedPreconditionError(absl::StrCat("job ", job.id, " was canceled"));
     }
     if (job.state != JobState::kRunning || job.lease_id.empty() || job.lease_id != lease_id) {
-      return absl::FailedPreconditionError(absl::StrCat("lease ", lease_id, " is not the live lease of job ", job.id,
-                                                        " (", JobStateName(job.state), ")"));
+      return absl::FailedPreconditionError(
+          absl::StrCat("lease ", lease_id, " is not the live lease of job ", job.id, " (",
+                       JobStateName(job.state), ")"));
     }
     return absl::OkStatus();
   }
@@ -499,7 +503,8 @@ class SqliteJobQueue : public JobQueue {
 
 }  // namespace
 
-std::unique_ptr<JobQueue> NewSqliteJobQueue(SqliteDb* db, const Clock* clock, const QueueOptions& options) {
+std::unique_ptr<JobQueue> NewSqliteJobQueue(SqliteDb* db, const Clock* clock,
+                                            const QueueOptions& options) {
   return std::make_unique<SqliteJobQueue>(db, clock, options);
 }
 
