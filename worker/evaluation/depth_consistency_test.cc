@@ -18,7 +18,7 @@ struct Scene {
   PinholeCamera camera;
 };
 
-Scene MakeScene(double noise_at_1m = 0.0) {
+Scene RenderScene(double noise_at_1m) {
   testing::SyntheticSceneOptions options;
   options.boxes.push_back({{0.8, -0.6, 0.0}, {1.3, 0.2, 0.9}});
   options.boxes.push_back({{-1.2, 0.9, 0.0}, {-0.6, 1.4, 1.2}});
@@ -37,6 +37,20 @@ Scene MakeScene(double noise_at_1m = 0.0) {
   return out;
 }
 
+// Rendered once per noise level for all the tests (the ray casting dominates under the sanitizers).
+const Scene& MakeScene(double noise_at_1m = 0.0) {
+  static const Scene exact = RenderScene(0.0);
+  static const Scene noisy = RenderScene(1.43e-3);
+  return noise_at_1m > 0.0 ? noisy : exact;
+}
+
+// Every 8th pixel (the pipeline's 4th): enough samples for every assertion, a quarter of the work.
+DepthConsistencyOptions TestOptions() {
+  DepthConsistencyOptions options;
+  options.stride = 8;
+  return options;
+}
+
 // Drift growing along the sequence: a yaw of `deg_per_frame` and `m_per_frame` sideways per frame.
 std::vector<Rigid3d> Drifted(const std::vector<Rigid3d>& truth, double deg_per_frame, double m_per_frame) {
   std::vector<Rigid3d> out;
@@ -50,8 +64,8 @@ std::vector<Rigid3d> Drifted(const std::vector<Rigid3d>& truth, double deg_per_f
 }
 
 TEST(DepthConsistencyTest, PairsAreFarApartInTimeAndOverlap) {
-  const Scene scene = MakeScene();
-  DepthConsistencyOptions options;
+  const Scene& scene = MakeScene();
+  DepthConsistencyOptions options = TestOptions();
   const auto pairs = SelectConsistencyPairs(scene.depth, scene.timestamps, scene.camera, scene.truth, options);
   ASSERT_FALSE(pairs.empty());
   for (const auto& [a, b] : pairs) {
@@ -63,8 +77,8 @@ TEST(DepthConsistencyTest, PairsAreFarApartInTimeAndOverlap) {
 }
 
 TEST(DepthConsistencyTest, TheTruePosesScoreBestAndDriftScoresWorseTheMoreThereIs) {
-  const Scene scene = MakeScene();
-  const DepthConsistencyOptions options;
+  const Scene& scene = MakeScene();
+  const DepthConsistencyOptions options = TestOptions();
   const auto pairs = SelectConsistencyPairs(scene.depth, scene.timestamps, scene.camera, scene.truth, options);
   ASSERT_GE(pairs.size(), 10u);
   const DepthConsistencyScore truth = ScoreDepthConsistency(scene.depth, scene.camera, scene.truth, pairs, options);
@@ -84,8 +98,8 @@ TEST(DepthConsistencyTest, TheTruePosesScoreBestAndDriftScoresWorseTheMoreThereI
 }
 
 TEST(DepthConsistencyTest, SensorNoiseRaisesTheFloorButKeepsTheOrder) {
-  const Scene scene = MakeScene(1.43e-3);  // Kinect v1
-  const DepthConsistencyOptions options;
+  const Scene& scene = MakeScene(1.43e-3);  // Kinect v1
+  const DepthConsistencyOptions options = TestOptions();
   const auto pairs = SelectConsistencyPairs(scene.depth, scene.timestamps, scene.camera, scene.truth, options);
   const DepthConsistencyScore truth = ScoreDepthConsistency(scene.depth, scene.camera, scene.truth, pairs, options);
   const DepthConsistencyScore drifted =
@@ -95,8 +109,8 @@ TEST(DepthConsistencyTest, SensorNoiseRaisesTheFloorButKeepsTheOrder) {
 }
 
 TEST(DepthConsistencyTest, AGrossErrorCountsOnlyAsTheTruncation) {
-  const Scene scene = MakeScene();
-  DepthConsistencyOptions options;
+  const Scene& scene = MakeScene();
+  DepthConsistencyOptions options = TestOptions();
   const auto pairs = SelectConsistencyPairs(scene.depth, scene.timestamps, scene.camera, scene.truth, options);
   std::vector<Rigid3d> poses = scene.truth;
   // One frame 1 m off: its pairs' samples are all beyond the truncation, or do not associate.
@@ -108,9 +122,8 @@ TEST(DepthConsistencyTest, AGrossErrorCountsOnlyAsTheTruncation) {
 }
 
 TEST(DepthConsistencyTest, NoPairsScoreNothing) {
-  const Scene scene = MakeScene();
-  const DepthConsistencyScore score =
-      ScoreDepthConsistency(scene.depth, scene.camera, scene.truth, {}, DepthConsistencyOptions{});
+  const Scene& scene = MakeScene();
+  const DepthConsistencyScore score = ScoreDepthConsistency(scene.depth, scene.camera, scene.truth, {}, TestOptions());
   EXPECT_EQ(score.pairs, 0);
   EXPECT_EQ(score.samples, 0);
   EXPECT_EQ(score.truncated_mean_m, 0.0);
