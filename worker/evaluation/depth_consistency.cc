@@ -16,14 +16,20 @@ bool PointAt(const cv::Mat& depth_m, const PinholeCamera& camera, int x, int y, 
   return true;
 }
 
+// The pixel a point in the camera's frame projects to (rounded), or false behind the camera.
+bool PixelOf(const PinholeCamera& camera, const Eigen::Vector3d& point, int* x, int* y) {
+  if (!(point.z() > 0.0)) return false;
+  *x = static_cast<int>(std::lround(camera.fx * point.x() / point.z() + camera.cx));
+  *y = static_cast<int>(std::lround(camera.fy * point.y() / point.z() + camera.cy));
+  return true;
+}
+
 // Where a point of another frame, in b's camera, meets b's depth: b's point at that pixel and its
 // normal. False off the image, on no depth, or where b's surface has no normal (an edge).
 bool Associate(const cv::Mat& depth_b, const PinholeCamera& camera, const Eigen::Vector3d& in_b, double max_step,
                Eigen::Vector3d* target, Eigen::Vector3d* normal) {
-  if (!(in_b.z() > 0.0)) return false;
-  const int x = static_cast<int>(std::lround(camera.fx * in_b.x() / in_b.z() + camera.cx));
-  const int y = static_cast<int>(std::lround(camera.fy * in_b.y() / in_b.z() + camera.cy));
-  if (!PointAt(depth_b, camera, x, y, target)) return false;
+  int x, y;
+  if (!PixelOf(camera, in_b, &x, &y) || !PointAt(depth_b, camera, x, y, target)) return false;
   std::array<Eigen::Vector3d, 4> n;
   if (!PointAt(depth_b, camera, x - 1, y, &n[0]) || !PointAt(depth_b, camera, x + 1, y, &n[1]) ||
       !PointAt(depth_b, camera, x, y - 1, &n[2]) || !PointAt(depth_b, camera, x, y + 1, &n[3])) {
@@ -121,11 +127,12 @@ std::vector<std::pair<int, int>> SelectConsistencyPairs(const std::vector<cv::Ma
           if (!PointAt(depth_m[a], camera, x, y, &point)) continue;
           ++valid;
           const Eigen::Vector3d in_b = b_from_a * point;
-          if (!(in_b.z() > 0.0)) continue;
-          const int u = static_cast<int>(std::lround(camera.fx * in_b.x() / in_b.z() + camera.cx));
-          const int v = static_cast<int>(std::lround(camera.fy * in_b.y() / in_b.z() + camera.cy));
+          int u, v;
           // Landing on b's depth near the point: seen by both, not occluded.
-          if (PointAt(depth_m[b], camera, u, v, &target) && std::abs(target.z() - in_b.z()) < 0.1) ++landed;
+          if (PixelOf(camera, in_b, &u, &v) && PointAt(depth_m[b], camera, u, v, &target) &&
+              std::abs(target.z() - in_b.z()) < 0.1) {
+            ++landed;
+          }
         }
       }
       const double overlap = valid > 0 ? static_cast<double>(landed) / valid : 0.0;

@@ -881,7 +881,6 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       Stopwatch optimization_watch;
       RefinementOptions refinement_options;
       refinement_options.max_iterations = options.refine_max_iterations;
-      refinement_options.min_track_views = options.refine_min_track_views;
       // Sub-progress: the solve's iterations over the most it may take (it usually stops sooner).
       const double max_iterations = refinement_options.max_iterations * (refinement_options.outlier_rounds + 1.0);
       refinement_options.on_iteration = [&progress, max_iterations](int iterations) {
@@ -928,11 +927,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       // wrong colour model from a good one: the depth images, which the solve does not read
       // densely, must agree too (depth_consistency.h; issue 25, "never worse than depth alone").
       std::vector<StampedPose> smoothed;
+      std::optional<DepthPreprocessor> preprocessor;  // the gate's, then the second fusion's
       if (better) {
         smoothed = SmoothedCorrections(trajectory, refined->world_from_depth, 1.0);
-        ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
+        ASSIGN_OR_RETURN(preprocessor, odometry.MakePreprocessor());
         ASSIGN_OR_RETURN(const DepthGateResult gate,
-                         CheckRefinementAgainstDepth(source, calibration, preprocessor, tsdf_options, trajectory,
+                         CheckRefinementAgainstDepth(source, calibration, *preprocessor, tsdf_options, trajectory,
                                                      smoothed, options.refine_gate_max_ratio));
         optimization_report["depth_gate"] = gate.report;
         if (!gate.keep) {
@@ -961,8 +961,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       stages.Add("optimization", optimization_watch.Seconds());
       if (better) {
         Stopwatch refuse_watch;
-        ASSIGN_OR_RETURN(DepthPreprocessor preprocessor, odometry.MakePreprocessor());
-        RETURN_IF_ERROR(FuseAgain(source, trajectory, calibration, preprocessor, tsdf_options, fusion_camera,
+        RETURN_IF_ERROR(FuseAgain(source, trajectory, calibration, *preprocessor, tsdf_options, fusion_camera,
                                   undistort_x, undistort_y, &volume));
         stages.Add("fusion", refuse_watch.Seconds());
       }

@@ -106,13 +106,11 @@ struct PipelineOptions {
   int rgb_max_features = 4000;
   // FLANN leaves visited per descriptor query when frames are matched (MatchOptions::checks).
   int rgb_match_checks = 64;
-  // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve, and the
-  // observations a track needs to enter the problem. The solve starts from the sliding windows'
-  // poses, near its optimum: 20 (of 50 before) left the ATE within 0.01 cm on fr1/rpy (1.212 ->
-  // 1.218 cm) and chess's first 300 frames (2.099 -> 2.097 cm) and took 13 s (27 %) off fr1's
-  // optimization stage (docs/benchmarks.md, "Profile of the whole pipeline").
+  // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve. It starts from the sliding
+  // windows' poses, near its optimum: 20 (of 50 before) left the ATE within 0.01 cm on fr1/rpy (1.212 -> 1.218 cm) and
+  // chess's first 300 frames (2.099 -> 2.097 cm) and took 13 s (27 %) off fr1's optimization stage (docs/benchmarks.md,
+  // "Profile of the whole pipeline").
   int refine_max_iterations = 20;
-  int refine_min_track_views = 2;
   // The refined trajectory is kept only if the depth images agree under it at most this many times
   // as badly as under the odometry's (median point-to-plane distance of frame pairs a second or
   // more apart, in sigmas of the depth noise; worker/evaluation/depth_consistency.h); 0: no check.

@@ -49,8 +49,6 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "rgb_match_checks must be in [1, 4096]";
   } else if (refine_max_iterations < 1 || refine_max_iterations > 1000) {
     *why = "refine_max_iterations must be in [1, 1000]";
-  } else if (refine_min_track_views < 2 || refine_min_track_views > 100) {
-    *why = "refine_min_track_views must be in [2, 100]";
   } else if (!(refine_gate_max_ratio >= 0.0)) {
     *why = "refine_gate_max_ratio must be >= 0";
   } else if (threads < 0) {
@@ -88,7 +86,6 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"rgb_max_features", rgb_max_features},
           {"rgb_match_checks", rgb_match_checks},
           {"refine_max_iterations", refine_max_iterations},
-          {"refine_min_track_views", refine_min_track_views},
           {"refine_gate_max_ratio", refine_gate_max_ratio},
           {"sfm_rolling_shutter", sfm_rolling_shutter},
           {"dense", dense},
@@ -153,8 +150,6 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.rgb_match_checks = value.get<int>();
       } else if (key == "refine_max_iterations") {
         options.refine_max_iterations = value.get<int>();
-      } else if (key == "refine_min_track_views") {
-        options.refine_min_track_views = value.get<int>();
       } else if (key == "refine_gate_max_ratio") {
         options.refine_gate_max_ratio = value.get<double>();
       } else if (key == "dense") {
