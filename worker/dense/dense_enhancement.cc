@@ -54,6 +54,42 @@ void ParallelFor(int count, int threads, const std::function<void(int, int)>& wo
   for (std::thread& thread : pool) thread.join();
 }
 
+}  // namespace
+
+long SplatSparseDepth(const cv::Mat& depth, const cv::Mat& weight, const cv::Mat& blocked, double focal_px,
+                      double cell_m, cv::Mat* splat_depth, cv::Mat* splat_weight) {
+  depth.copyTo(*splat_depth);
+  weight.copyTo(*splat_weight);
+  long filled = 0;
+  for (int v = 0; v < depth.rows; ++v) {
+    const float* z_row = depth.ptr<float>(v);
+    const float* w_row = weight.ptr<float>(v);
+    for (int u = 0; u < depth.cols; ++u) {
+      const float z = z_row[u];
+      if (z <= 0.0f) continue;
+      // Half the cell's footprint at this depth, so that a cell centre projecting anywhere near the
+      // point reads it.
+      const int r = static_cast<int>(std::ceil(0.5 * focal_px * cell_m / z));
+      for (int y = std::max(0, v - r); y <= std::min(depth.rows - 1, v + r); ++y) {
+        const float* original = depth.ptr<float>(y);
+        const uint8_t* no = blocked.empty() ? nullptr : blocked.ptr<uint8_t>(y);
+        float* out_z = splat_depth->ptr<float>(y);
+        float* out_w = splat_weight->ptr<float>(y);
+        for (int x = std::max(0, u - r); x <= std::min(depth.cols - 1, u + r); ++x) {
+          if (original[x] > 0.0f || (no != nullptr && no[x] != 0)) continue;
+          if (out_z[x] > 0.0f && out_z[x] <= z) continue;  // the nearest splat wins
+          if (out_z[x] <= 0.0f) ++filled;
+          out_z[x] = z;
+          out_w[x] = w_row[u];
+        }
+      }
+    }
+  }
+  return filled;
+}
+
+namespace {
+
 // Pinhole matrix products without building Eigen matrices per pixel.
 Eigen::Vector2d ProjectPinhole(const PinholeCamera& camera, const Eigen::Vector3d& point) {
   return {camera.fx * point.x() / point.z() + camera.cx, camera.fy * point.y() / point.z() + camera.cy};
@@ -116,13 +152,13 @@ bool DenseOptions::Check(std::string* why) const {
 std::string DenseStats::BriefReport() const {
   return absl::StrFormat(
       "key frames %d (matched %d), pairs %d (poses refined %d, mean %.2f deg), plane-sweep depths %d, "
-      "consistent %d (small regions removed %d), fused near %d far %d, far mesh %d "
+      "consistent %d (small regions removed %d), fused near %d far %d (splatted onto %d), far mesh %d "
       "vertices, RGB range %.2f m; views %.2f s, matching "
       "%.2f s (%.2f s CPU per key frame, %.0f planes), "
       "consistency %.2f s, fusion %.2f s, %.1f s CPU in all",
       key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
-      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_vertices, rgb_max_range_m,
-      seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency,
+      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_pixels_splatted,
+      far_vertices, rgb_max_range_m, seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency,
       seconds_fusion, cpu_seconds);
 }
 
@@ -476,6 +512,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::vector<float> fused_ranges;
   cv::Mat near_depth(height, width, CV_32FC1), near_weight(height, width, CV_32FC1);
   cv::Mat far_depth(height, width, CV_32FC1), far_weight(height, width, CV_32FC1);
+  cv::Mat far_splat_depth, far_splat_weight;
   if (options.keep_depth_maps) result.fused_masks.resize(count);
   for (int i = 0; i < count; ++i) {
     if (maps[i].depth.empty()) continue;
@@ -525,7 +562,15 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
       }
     }
     if (near_count > 0) depth_model->Integrate(near_depth, views[i].color, camera, poses[i], near_weight);
-    if (far_count > 0) far_volume.Integrate(far_depth, views[i].color, camera, poses[i], far_weight);
+    if (far_count > 0) {
+      // The coarse volume reads one pixel per voxel centre: at 4 cm voxels and a few metres a voxel
+      // spans several pixels, so isolated RGB depths would almost never be read and the far mesh
+      // would stay empty. Each is spread over its voxel's footprint first (not onto sensor pixels).
+      const long splat = SplatSparseDepth(far_depth, far_weight, views[i].sensor_depth > 0.0f, camera.fx,
+                                          options.far_voxel_size, &far_splat_depth, &far_splat_weight);
+      result.stats.far_pixels_splatted += splat;
+      far_volume.Integrate(far_splat_depth, views[i].color, camera, poses[i], far_splat_weight);
+    }
     result.stats.near_pixels_fused += near_count;
     result.stats.far_pixels_fused += far_count;
     if (options.keep_depth_maps) result.fused_masks[i] = fused_mask;

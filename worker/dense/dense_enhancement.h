@@ -141,6 +141,7 @@ struct DenseStats {
   long region_removed_pixels = 0;         // consistent depths the small-region filter removed
   long near_pixels_fused = 0;             // into the depth model's TSDF
   long far_pixels_fused = 0;              // into the coarse TSDF
+  long far_pixels_splatted = 0;           // empty pixels the far depths were spread onto (SplatSparseDepth)
   size_t far_vertices = 0;
   double rgb_max_range_m = 0.0;  // 99.9th percentile distance of fused RGB points to their camera
   double seconds_views = 0.0;    // wall seconds per step
@@ -184,6 +185,15 @@ absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const 
 // their depths differ by at most max_relative_step times the smaller. Returns the pixels cleared.
 long RemoveSmallDepthRegions(cv::Mat* depth, const std::vector<cv::Mat*>& others, int min_pixels,
                              double max_relative_step);
+
+// Step 5's far fusion: spreads each positive depth of `depth` (CV_32FC1, with its `weight`) over the
+// square of pixels that a cell of `cell_m` at that depth covers (radius ceil(f cell / 2z)), onto
+// pixels that have no depth of their own and are not `blocked` (CV_8UC1, may be empty); where
+// spreads overlap, the nearest depth wins. A TSDF integrates a depth image by projecting each voxel
+// centre to one pixel, so sparse depths (a few per voxel footprint) are otherwise never read.
+// Returns the pixels filled.
+long SplatSparseDepth(const cv::Mat& depth, const cv::Mat& weight, const cv::Mat& blocked, double focal_px,
+                      double cell_m, cv::Mat* splat_depth, cv::Mat* splat_weight);
 
 // Indices of the neighbours of key frame `reference` (step 2), best first.
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,

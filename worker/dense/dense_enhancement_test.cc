@@ -286,5 +286,43 @@ TEST(DenseEnhancementTest, SmallRegionFilterRemovesIsolatedDepthsOnly) {
   EXPECT_EQ(RemoveSmallDepthRegions(&depth, {}, 12, 0.01), 1 + 200);
 }
 
+// The far volume's splat: a wall 3 m away seen through sparse RGB depths (one pixel in 16, as the
+// consistency gates leave them on real scans) gives a coarse TSDF nothing to mesh unless each depth
+// is spread over its voxel's footprint first.
+TEST(DenseEnhancementTest, SparseFarDepthsMeshOnlyWhenSplatted) {
+  PinholeCamera camera{320, 240, 262.5, 262.5, 159.5, 119.5, {0, 0, 0, 0, 0}};
+  cv::Mat depth(240, 320, CV_32FC1, cv::Scalar(0)), weight(240, 320, CV_32FC1, cv::Scalar(0));
+  for (int v = 0; v < 240; v += 4) {
+    for (int u = 0; u < 320; u += 4) {
+      depth.at<float>(v, u) = 3.0f;
+      weight.at<float>(v, u) = 1.0f;
+    }
+  }
+  cv::Mat blocked(240, 320, CV_8UC1, cv::Scalar(0));
+  blocked(cv::Rect(0, 0, 40, 240)).setTo(1);  // where the sensor measured: never written
+  cv::Mat splat_depth, splat_weight;
+  const long filled = SplatSparseDepth(depth, weight, blocked, camera.fx, 0.04, &splat_depth, &splat_weight);
+  EXPECT_GT(filled, 20000);
+  EXPECT_EQ(splat_depth.at<float>(10, 1), 0.0f);    // blocked
+  EXPECT_EQ(splat_depth.at<float>(10, 101), 3.0f);  // between two samples
+  EXPECT_EQ(splat_weight.at<float>(10, 101), 1.0f);
+
+  auto mesh_of = [&](const cv::Mat& d, const cv::Mat& w) {
+    TsdfOptions options;
+    options.voxel_size = 0.04;
+    options.truncation = 0.2;
+    options.depth_max = 5.0;
+    options.allocation_pixel_stride = 1;
+    TsdfVolume volume(options);
+    const cv::Mat color(240, 320, CV_8UC3, cv::Scalar(128, 128, 128));
+    volume.Integrate(d, color, camera, Rigid3d::Identity(), w);
+    return ExtractMesh(volume, {});
+  };
+  const TriangleMesh sparse = mesh_of(depth, weight);
+  const TriangleMesh splatted = mesh_of(splat_depth, splat_weight);
+  EXPECT_GT(splatted.num_vertices(), 20 * std::max<size_t>(1, sparse.num_vertices()));
+  for (const Eigen::Vector3f& p : splatted.positions) EXPECT_NEAR(p.z(), 3.0f, 0.02f);
+}
+
 }  // namespace
 }  // namespace rgbd

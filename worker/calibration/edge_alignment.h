@@ -1,0 +1,95 @@
+// The colour camera of a two-camera rig checked and estimated from the scan itself: the occluding
+// contours of the depth image are silhouettes, and a silhouette is an edge of the colour image.
+// Where the depth camera's rays, moved by color_from_depth and projected by the colour camera, put
+// the depth edges onto strong colour gradients, the two cameras are consistent (issue 25, items 1
+// and 3; issue 23: chess's colour camera is not the 585 px depth camera its dataset names).
+//
+// The score of a candidate colour camera is the mean colour-gradient magnitude (Sobel of the
+// smoothed grey image) at the projected depth edges, over many frames. A wrong focal length,
+// principal point or offset moves the projected edges off the colour edges, onto the flat surfaces
+// beside them, and the score drops. It is the measure the data README uses for its coarse check.
+//
+// The estimate (EstimateColorCamera) maximises that score over the colour focal length (one for x
+// and y: square pixels), the principal point and the translation of color_from_depth in the image
+// plane, coarse to fine: a grid over focal length and horizontal shift (the two that a default
+// guess gets most wrong), then coordinate search with shrinking steps, first on images smoothed
+// by `coarse_blur_px` (a wide basin) and then by `fine_blur_px` (a sharp peak). Principal point
+// and translation differ only through parallax, i.e. where the scan has depth edges at several
+// depths; the rotation of color_from_depth stays as given (a small rotation is a principal-point
+// shift to first order).
+#pragma once
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
+
+namespace rgbd {
+
+struct DepthEdgeOptions {
+  double depth_min = 0.3;  // metres; sensor depth outside [min, max] is not an edge
+  double depth_max = 4.0;
+  // A pixel is on an occluding contour when a pixel `step` away (4 directions) is farther by at
+  // least max(min_jump_m, min_jump_relative * z): the near side of a depth discontinuity.
+  double min_jump_m = 0.1;
+  double min_jump_relative = 0.05;
+  int step = 2;
+  int pixel_stride = 1;  // look at every Nth pixel in x and y
+};
+
+// One frame's evidence: its depth edges back-projected into the depth camera's frame (metres,
+// eq. 9 with the depth camera's distortion) and its colour-gradient images.
+struct EdgeFrame {
+  std::vector<Eigen::Vector3d> edges;
+  cv::Mat coarse_gradient;  // CV_32FC1, colour camera's size
+  cv::Mat fine_gradient;
+};
+
+struct EdgeAlignmentOptions {
+  DepthEdgeOptions edges;
+  double coarse_blur_px = 3.0;  // Gaussian sigma before the Sobel of the coarse stage
+  double fine_blur_px = 1.0;
+  // The search around the initial colour camera.
+  double focal_range = 0.15;      // +- this share of the initial focal length (grid stage)
+  double focal_grid_step = 0.01;  // share
+  double shift_range_px = 24.0;   // +- horizontal principal-point shift (grid stage)
+  double shift_grid_step_px = 4.0;
+  double max_translation_m = 0.06;  // the image-plane translation stays within this of the initial
+  int max_rounds = 200;             // coordinate-search rounds per stage
+};
+
+// The near-side pixels of the depth discontinuities of `raw_depth` (CV_16UC1, calibration.depth's
+// size, calibration.depth_units_per_metre), back-projected with the depth camera.
+std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
+                                            const DepthEdgeOptions& options);
+
+// Gradient magnitude of a BGR (or grey) image after a Gaussian blur of `blur_px` (CV_32FC1).
+cv::Mat ColorGradientMagnitude(const cv::Mat& color, double blur_px);
+
+// Builds a frame's evidence from its raw depth and colour images.
+EdgeFrame MakeEdgeFrame(const cv::Mat& raw_depth, const cv::Mat& color, const RgbdCalibration& calibration,
+                        const EdgeAlignmentOptions& options);
+
+// Mean gradient (bilinear) at the projections of every frame's edges through color_from_depth and
+// `color` (with its distortion); edges that leave the image or fall behind the camera do not count.
+// `fine` picks the fine or the coarse gradient. *used (optional) receives the edges counted.
+double EdgeAlignmentScore(const std::vector<EdgeFrame>& frames, const PinholeCamera& color,
+                          const Rigid3d& color_from_depth, bool fine, long* used = nullptr);
+
+struct ColorCameraEstimate {
+  PinholeCamera color;  // fx = fy scaled together, cx, cy; distortion as given
+  Rigid3d color_from_depth = Rigid3d::Identity();
+  double initial_score = 0.0;  // fine score of the calibration given
+  double score = 0.0;          // fine score of the estimate
+  long edges = 0;              // edges counted at the estimate
+  int evaluations = 0;
+};
+
+// Maximises EdgeAlignmentScore over the colour camera and the translation of color_from_depth,
+// starting from `initial` (see the file comment).
+ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, const RgbdCalibration& initial,
+                                        const EdgeAlignmentOptions& options);
+
+}  // namespace rgbd

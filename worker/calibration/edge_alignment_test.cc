@@ -1,0 +1,134 @@
+#include "worker/calibration/edge_alignment.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+namespace rgbd {
+namespace {
+
+// Fronto-parallel discs (in the depth camera's frame) in front of a wall: every disc's rim is an
+// occluding contour of the depth image and an edge of the colour image.
+struct Disc {
+  Eigen::Vector3d centre;  // depth-camera frame, metres
+  double radius;
+  uint8_t grey;
+};
+constexpr double kWallZ = 3.5;
+
+// Nearest surface along the ray origin + s * direction (depth-camera frame): its depth-frame z and
+// grey level.
+std::pair<double, uint8_t> Trace(const std::vector<Disc>& discs, const Eigen::Vector3d& origin,
+                                 const Eigen::Vector3d& direction) {
+  double best_s = (kWallZ - origin.z()) / direction.z();
+  uint8_t grey = 200;
+  for (const Disc& disc : discs) {
+    const double s = (disc.centre.z() - origin.z()) / direction.z();
+    if (s <= 0.0 || s >= best_s) continue;
+    const Eigen::Vector3d p = origin + s * direction;
+    if ((p.head<2>() - disc.centre.head<2>()).norm() < disc.radius) {
+      best_s = s;
+      grey = disc.grey;
+    }
+  }
+  return {origin.z() + best_s * direction.z(), grey};
+}
+
+struct Scene {
+  RgbdCalibration truth;
+  std::vector<std::pair<cv::Mat, cv::Mat>> frames;  // raw depth, colour
+};
+
+Scene MakeScene() {
+  Scene scene;
+  RgbdCalibration& c = scene.truth;
+  c.depth = {640, 480, 585.0, 585.0, 320.0, 240.0, {0, 0, 0, 0, 0}};
+  c.color = {640, 480, 530.0, 530.0, 326.0, 236.0, {0, 0, 0, 0, 0}};
+  c.color_from_depth.translation() = Eigen::Vector3d(-0.025, 0.0, 0.0);
+  c.depth_units_per_metre = 1000.0;
+  c.depth_registered_to_color = false;
+  std::mt19937 random(7);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const Rigid3d depth_from_color = c.color_from_depth.inverse();
+  for (int f = 0; f < 6; ++f) {
+    std::vector<Disc> discs;
+    for (int k = 0; k < 4; ++k) {
+      const double z = 0.8 + 1.8 * unit(random);
+      discs.push_back({Eigen::Vector3d((unit(random) - 0.5) * 0.9 * z, (unit(random) - 0.5) * 0.6 * z, z),
+                       0.08 + 0.12 * unit(random) * z, static_cast<uint8_t>(20 + 60 * k)});
+    }
+    cv::Mat depth(480, 640, CV_16UC1), color(480, 640, CV_8UC1);
+    for (int v = 0; v < 480; ++v) {
+      for (int u = 0; u < 640; ++u) {
+        const Eigen::Vector3d ray((u - c.depth.cx) / c.depth.fx, (v - c.depth.cy) / c.depth.fy, 1.0);
+        depth.at<uint16_t>(v, u) =
+            static_cast<uint16_t>(std::lround(Trace(discs, Eigen::Vector3d::Zero(), ray).first * 1000));
+        const Eigen::Vector3d color_ray((u - c.color.cx) / c.color.fx, (v - c.color.cy) / c.color.fy, 1.0);
+        color.at<uint8_t>(v, u) =
+            Trace(discs, depth_from_color.translation(), depth_from_color.linear() * color_ray).second;
+      }
+    }
+    cv::GaussianBlur(color, color, cv::Size(0, 0), 0.7);  // a lens, not a perfect step
+    cv::Mat bgr;
+    cv::cvtColor(color, bgr, cv::COLOR_GRAY2BGR);
+    scene.frames.emplace_back(depth, bgr);
+  }
+  return scene;
+}
+
+std::vector<EdgeFrame> Frames(const Scene& scene, const RgbdCalibration& calibration,
+                              const EdgeAlignmentOptions& options) {
+  std::vector<EdgeFrame> frames;
+  for (const auto& [depth, color] : scene.frames) frames.push_back(MakeEdgeFrame(depth, color, calibration, options));
+  return frames;
+}
+
+TEST(EdgeAlignmentTest, DepthEdgesAreTheNearSideOfDiscontinuities) {
+  const Scene scene = MakeScene();
+  const std::vector<Eigen::Vector3d> edges = FindDepthEdges(scene.frames[0].first, scene.truth, {});
+  ASSERT_GT(edges.size(), 200u);
+  for (const Eigen::Vector3d& edge : edges) EXPECT_LT(edge.z(), kWallZ - 0.1);  // never the wall behind
+}
+
+TEST(EdgeAlignmentTest, TheTrueRigScoresHigherThanTheIdentityExtrinsicAndTheDepthCamera) {
+  const Scene scene = MakeScene();
+  const EdgeAlignmentOptions options;
+  const std::vector<EdgeFrame> frames = Frames(scene, scene.truth, options);
+  long used = 0;
+  const double truth = EdgeAlignmentScore(frames, scene.truth.color, scene.truth.color_from_depth, true, &used);
+  EXPECT_GT(used, 1000);
+  const double identity = EdgeAlignmentScore(frames, scene.truth.color, Rigid3d::Identity(), true);
+  const double depth_camera = EdgeAlignmentScore(frames, scene.truth.depth, Rigid3d::Identity(), true);
+  EXPECT_GT(truth, 1.3 * identity);
+  EXPECT_GT(truth, 1.3 * depth_camera);
+}
+
+TEST(EdgeAlignmentTest, RecoversTheColourCameraFromTheDepthCameraGuess) {
+  const Scene scene = MakeScene();
+  // The guess a dataset like 7-Scenes gives: the depth camera for both, no offset.
+  RgbdCalibration guess = scene.truth;
+  guess.color = guess.depth;
+  guess.color_from_depth = Rigid3d::Identity();
+  const EdgeAlignmentOptions options;
+  const std::vector<EdgeFrame> frames = Frames(scene, guess, options);
+  const ColorCameraEstimate estimate = EstimateColorCamera(frames, guess, options);
+  EXPECT_GT(estimate.score, 1.3 * estimate.initial_score);
+  EXPECT_NEAR(estimate.color.fx, 530.0, 0.01 * 530.0);
+  EXPECT_DOUBLE_EQ(estimate.color.fx / guess.color.fx, estimate.color.fy / guess.color.fy);
+  // Principal point and translation trade against each other except through parallax; what must
+  // hold is where a point lands in colour, near and far.
+  for (const double z : {0.9, 1.5, 2.5}) {
+    for (const Eigen::Vector2d& pixel :
+         {Eigen::Vector2d(100, 80), Eigen::Vector2d(320, 240), Eigen::Vector2d(560, 420)}) {
+      const Eigen::Vector3d point = scene.truth.depth.Unproject(pixel, z);
+      const Eigen::Vector2d truth = scene.truth.color.Project(scene.truth.color_from_depth * point);
+      const Eigen::Vector2d estimated = estimate.color.Project(estimate.color_from_depth * point);
+      EXPECT_LT((truth - estimated).norm(), 1.5) << "z " << z << " pixel " << pixel.transpose();
+    }
+  }
+}
+
+}  // namespace
+}  // namespace rgbd
