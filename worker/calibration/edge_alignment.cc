@@ -44,22 +44,21 @@ std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const Rgbd
   std::vector<Eigen::Vector3d> edges;
   if (raw_depth.empty() || raw_depth.type() != CV_16UC1) return edges;
   const double scale = 1.0 / calibration.depth_units_per_metre;
-  const int s = std::max(1, options.step), stride = std::max(1, options.pixel_stride);
-  const int offsets[4][2] = {{s, 0}, {-s, 0}, {0, s}, {0, -s}};
-  for (int v = s; v < raw_depth.rows - s; v += stride) {
-    for (int u = s; u < raw_depth.cols - s; u += stride) {
+  const int stride = std::max(1, options.pixel_stride);
+  const int offsets[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+  for (int v = 1; v < raw_depth.rows - 1; v += stride) {
+    for (int u = 1; u < raw_depth.cols - 1; u += stride) {
       const double z = raw_depth.at<uint16_t>(v, u) * scale;
       if (z < options.depth_min || z > options.depth_max) continue;
       const double jump = std::max(options.min_jump_m, options.min_jump_relative * z);
-      bool edge = false;
       for (const auto& o : offsets) {
         const uint16_t raw = raw_depth.at<uint16_t>(v + o[1], u + o[0]);
         if (raw != 0 && raw * scale - z >= jump) {
-          edge = true;
-          break;
+          // The silhouette runs between the two pixels: the edge point is half a pixel out, at the
+          // near depth (the pixel itself would sit half a pixel inside every silhouette).
+          edges.push_back(calibration.depth.Unproject(Eigen::Vector2d(u + 0.5 * o[0], v + 0.5 * o[1]), z));
         }
       }
-      if (edge) edges.push_back(calibration.depth.Unproject(Eigen::Vector2d(u, v), z));
     }
   }
   return edges;

@@ -31,11 +31,12 @@ namespace rgbd {
 struct DepthEdgeOptions {
   double depth_min = 0.3;  // metres; sensor depth outside [min, max] is not an edge
   double depth_max = 4.0;
-  // A pixel is on an occluding contour when a pixel `step` away (4 directions) is farther by at
-  // least max(min_jump_m, min_jump_relative * z): the near side of a depth discontinuity.
+  // A pixel is on an occluding contour when its neighbour (4 directions) is farther by at least
+  // max(min_jump_m, min_jump_relative * z): the near side of a depth discontinuity. The edge point
+  // is half a pixel towards that neighbour (where the silhouette runs), at the near depth; a pixel
+  // with several farther neighbours gives one point per direction.
   double min_jump_m = 0.1;
   double min_jump_relative = 0.05;
-  int step = 2;
   int pixel_stride = 1;  // look at every Nth pixel in x and y
 };
 
@@ -60,7 +61,7 @@ struct EdgeAlignmentOptions {
   int max_rounds = 200;             // coordinate-search rounds per stage
 };
 
-// The near-side pixels of the depth discontinuities of `raw_depth` (CV_16UC1, calibration.depth's
+// The silhouette points of the depth discontinuities of `raw_depth` (CV_16UC1, calibration.depth's
 // size, calibration.depth_units_per_metre), back-projected with the depth camera.
 std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
                                             const DepthEdgeOptions& options);

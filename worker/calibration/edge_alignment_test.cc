@@ -105,6 +105,31 @@ TEST(EdgeAlignmentTest, TheTrueRigScoresHigherThanTheIdentityExtrinsicAndTheDept
   EXPECT_GT(truth, 1.3 * depth_camera);
 }
 
+// Where a point lands in colour under the truth and under an estimate, near and far, over the image:
+// principal point and translation trade against each other except through parallax.
+double LargestDisplacementPx(const RgbdCalibration& truth, const PinholeCamera& color,
+                             const Rigid3d& color_from_depth) {
+  double largest = 0.0;
+  for (const double z : {0.9, 1.5, 2.5}) {
+    for (const Eigen::Vector2d& pixel :
+         {Eigen::Vector2d(100, 80), Eigen::Vector2d(320, 240), Eigen::Vector2d(560, 420)}) {
+      const Eigen::Vector3d point = truth.depth.Unproject(pixel, z);
+      const Eigen::Vector2d expected = truth.color.Project(truth.color_from_depth * point);
+      largest = std::max(largest, (expected - color.Project(color_from_depth * point)).norm());
+    }
+  }
+  return largest;
+}
+
+TEST(EdgeAlignmentTest, LeavesTheTrueCameraWhereItIs) {
+  const Scene scene = MakeScene();
+  const EdgeAlignmentOptions options;
+  const std::vector<EdgeFrame> frames = Frames(scene, scene.truth, options);
+  const ColorCameraEstimate estimate = EstimateColorCamera(frames, scene.truth, options);
+  EXPECT_LT(estimate.score, 1.05 * estimate.initial_score);
+  EXPECT_LT(LargestDisplacementPx(scene.truth, estimate.color, estimate.color_from_depth), 0.5);
+}
+
 TEST(EdgeAlignmentTest, RecoversTheColourCameraFromTheDepthCameraGuess) {
   const Scene scene = MakeScene();
   // The guess a dataset like 7-Scenes gives: the depth camera for both, no offset.
@@ -117,17 +142,8 @@ TEST(EdgeAlignmentTest, RecoversTheColourCameraFromTheDepthCameraGuess) {
   EXPECT_GT(estimate.score, 1.3 * estimate.initial_score);
   EXPECT_NEAR(estimate.color.fx, 530.0, 0.01 * 530.0);
   EXPECT_DOUBLE_EQ(estimate.color.fx / guess.color.fx, estimate.color.fy / guess.color.fy);
-  // Principal point and translation trade against each other except through parallax; what must
-  // hold is where a point lands in colour, near and far.
-  for (const double z : {0.9, 1.5, 2.5}) {
-    for (const Eigen::Vector2d& pixel :
-         {Eigen::Vector2d(100, 80), Eigen::Vector2d(320, 240), Eigen::Vector2d(560, 420)}) {
-      const Eigen::Vector3d point = scene.truth.depth.Unproject(pixel, z);
-      const Eigen::Vector2d truth = scene.truth.color.Project(scene.truth.color_from_depth * point);
-      const Eigen::Vector2d estimated = estimate.color.Project(estimate.color_from_depth * point);
-      EXPECT_LT((truth - estimated).norm(), 1.5) << "z " << z << " pixel " << pixel.transpose();
-    }
-  }
+  EXPECT_LT(LargestDisplacementPx(scene.truth, estimate.color, estimate.color_from_depth), 1.0);
+  EXPECT_GT(LargestDisplacementPx(scene.truth, guess.color, guess.color_from_depth), 20.0);
 }
 
 }  // namespace

@@ -266,7 +266,7 @@ long RemoveSmallDepthRegions(cv::Mat* depth, const std::vector<cv::Mat*>& others
 }
 
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,
-                                  const DenseOptions& options) {
+                                  const DenseOptions& options, const PinholeCamera* camera, double target_depth) {
   struct Candidate {
     int index;
     double score;
@@ -275,12 +275,49 @@ std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras
   const Rigid3d& ref = world_from_cameras[reference];
   const Eigen::Vector3d ref_axis = ref.rotation().col(2);
   const double max_angle = options.max_viewing_angle_deg * M_PI / 180.0;
+  const bool by_triangulation = camera != nullptr && target_depth > 0.0 && options.good_triangulation_deg > 0.0;
+  // The probe points: a 3 x 3 grid over the reference's image (a sixth of the size in from the
+  // borders) at the target depth, in the world.
+  std::vector<Eigen::Vector3d> probes;
+  if (by_triangulation) {
+    for (const double fu : {1.0 / 6, 0.5, 5.0 / 6}) {
+      for (const double fv : {1.0 / 6, 0.5, 5.0 / 6}) {
+        const Eigen::Vector3d ray((fu * camera->width - camera->cx) / camera->fx,
+                                  (fv * camera->height - camera->cy) / camera->fy, 1.0);
+        probes.push_back(ref * (ray * target_depth));
+      }
+    }
+  }
+  const double good = options.good_triangulation_deg * M_PI / 180.0;
   for (int i = 0; i < static_cast<int>(world_from_cameras.size()); ++i) {
     if (i == reference) continue;
-    const double baseline = (world_from_cameras[i].translation() - ref.translation()).norm();
-    const double angle = std::acos(std::clamp(ref_axis.dot(world_from_cameras[i].rotation().col(2)), -1.0, 1.0));
+    const Rigid3d& other = world_from_cameras[i];
+    const double baseline = (other.translation() - ref.translation()).norm();
+    const double angle = std::acos(std::clamp(ref_axis.dot(other.rotation().col(2)), -1.0, 1.0));
     if (baseline < options.min_baseline || angle > max_angle) continue;
-    candidates.push_back({i, baseline * std::cos(angle)});
+    if (!by_triangulation) {
+      candidates.push_back({i, baseline * std::cos(angle)});
+      continue;
+    }
+    // Mean over the probes the candidate sees of the triangulation score: rising linearly to the
+    // good angle (depth precision ~ 1 / angle), falling beyond it (window distortion, occlusion);
+    // zero past max_viewing_angle_deg or off the candidate's image.
+    const Rigid3d other_from_world = other.inverse();
+    double score = 0.0;
+    int seen = 0;
+    for (const Eigen::Vector3d& probe : probes) {
+      const Eigen::Vector3d in_other = other_from_world * probe;
+      if (in_other.z() <= 0.0) continue;
+      const Eigen::Vector2d pixel = ProjectPinhole(*camera, in_other);
+      if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() >= camera->width || pixel.y() >= camera->height) continue;
+      const Eigen::Vector3d a = (ref.translation() - probe).normalized(), b = (other.translation() - probe).normalized();
+      const double theta = std::acos(std::clamp(a.dot(b), -1.0, 1.0));
+      if (theta > max_angle) continue;
+      ++seen;
+      score += theta < good ? theta / good : good / theta;
+    }
+    if (seen * 3 < static_cast<int>(probes.size())) continue;  // less than a third of the view shared
+    candidates.push_back({i, score / static_cast<double>(probes.size())});
   }
   std::sort(candidates.begin(), candidates.end(),
             [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
@@ -357,7 +394,23 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::vector<Rigid3d> poses(count);
   for (int i = 0; i < count; ++i) poses[i] = key_frames[i].world_from_camera;
   std::vector<std::vector<int>> neighbours(count);
-  for (int i = 0; i < count; ++i) neighbours[i] = SelectNeighbours(poses, i, options);
+  // Neighbours are chosen for the depth the RGB side must resolve: the depth cut (what lies beyond
+  // it is the reason to match), or the reference's median sensor depth where that is farther.
+  for (int i = 0; i < count; ++i) {
+    double target = options.sensor_depth_max;
+    std::vector<float> depths;
+    const cv::Mat& sensor = views[i].sensor_depth;
+    for (int v = 0; v < sensor.rows; v += 4) {
+      for (int u = 0; u < sensor.cols; u += 4) {
+        if (sensor.at<float>(v, u) > 0.0f) depths.push_back(sensor.at<float>(v, u));
+      }
+    }
+    if (!depths.empty()) {
+      std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+      target = std::max(target, static_cast<double>(depths[depths.size() / 2]));
+    }
+    neighbours[i] = SelectNeighbours(poses, i, options, &camera, target);
+  }
   const int required = std::max(1, options.min_consistent_views - 1);
   std::vector<DenseDepthMap> raw_maps(count);
   std::vector<double> cpu_seconds(count, 0.0);

@@ -7,9 +7,11 @@
 //     grid (eq. 9 back-projection through calibration.depth, color_from_depth and the key frame's
 //     color_from_depth_motion; nearest depth per pixel), so "the sensor measured this pixel" is
 //     known on the matching grid.
-//  2. Neighbours. For each reference key frame, the `neighbours` other key frames with the highest
-//     score b * cos(angle) among those with baseline b >= min_baseline and an angle between the
-//     optical axes <= max_viewing_angle_deg.
+//  2. Neighbours. For each reference key frame, the `neighbours` other key frames with baseline
+//     >= min_baseline and an angle between the optical axes <= max_viewing_angle_deg that give
+//     the best triangulation angles at the depth to resolve (the depth cut or the reference's
+//     median sensor depth, whichever is farther) over the part of the view they share
+//     (SelectNeighbours).
 //  2b. Optionally (refine_poses), each neighbour's pose relative to the reference is refined by
 //     direct photometric alignment through the reference's sensor depth (pose_refinement.h).
 //  3. Dense matching by plane sweep with ZNCC (worker/dense/plane_sweep.h), the sensor's depth
@@ -96,7 +98,12 @@ struct DenseOptions {
   bool require_refined_pose = false;
   int neighbours = 4;                   // matched neighbours per reference (>= 2 for consistency)
   double min_baseline = 0.03;           // metres
-  double max_viewing_angle_deg = 30.0;  // between the optical axes
+  double max_viewing_angle_deg = 30.0;  // between the optical axes (and the triangulation angle)
+  // Neighbour ranking by triangulation angle at the depth to resolve (SelectNeighbours): the angle
+  // at which the score peaks. At level 1 (f ~ 260 px) and 0.25-0.5 px of disparity error, the
+  // relative depth error is sigma_px / (f theta): 1 % needs theta ~ 5-11 deg; ZNCC on
+  // fronto-parallel windows still matches there. 0 = rank by baseline (the first version).
+  double good_triangulation_deg = 10.0;
   int min_consistent_views = 3;         // views agreeing on a depth, the reference included
   double consistency_sigmas = 2.0;      // agreement bound in combined sigmas ...
   double consistency_floor = 0.005;     // ... plus this share of the depth
@@ -195,9 +202,16 @@ long RemoveSmallDepthRegions(cv::Mat* depth, const std::vector<cv::Mat*>& others
 long SplatSparseDepth(const cv::Mat& depth, const cv::Mat& weight, const cv::Mat& blocked, double focal_px,
                       double cell_m, cv::Mat* splat_depth, cv::Mat* splat_weight);
 
-// Indices of the neighbours of key frame `reference` (step 2), best first.
+// Indices of the neighbours of key frame `reference` (step 2), best first. With a camera and a
+// target depth (and good_triangulation_deg > 0), candidates are ranked by the triangulation angle
+// they give at 9 probe points of the reference's view at that depth, as COLMAP's and OpenMVS's
+// view selection rank by triangulation angle: theta / good below the good angle, good / theta
+// above it, 0 where the candidate does not see the probe or theta > max_viewing_angle_deg; a
+// candidate that sees fewer than a third of the probes is not taken. Without them, by
+// baseline * cos(angle between the optical axes) (the first version).
 std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras, int reference,
-                                  const DenseOptions& options);
+                                  const DenseOptions& options, const PinholeCamera* camera = nullptr,
+                                  double target_depth = 0.0);
 
 // One mesh with both meshes' vertices and triangles; normals and colours are
 // kept when both have them.

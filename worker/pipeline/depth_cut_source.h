@@ -23,7 +23,13 @@ class DepthCutSource : public FrameSource {
   // depth_min < depth_max, metres; the raw units come from the inner source's calibration.
   DepthCutSource(FrameSource& inner, double depth_min, double depth_max);
 
-  const RgbdCalibration& calibration() const override { return inner_.calibration(); }
+  // The inner source's calibration, or the job's own once OverrideCalibration was called (a colour
+  // camera estimated from the scan, color_camera_check.h). Call it before any stage reads frames.
+  const RgbdCalibration& calibration() const override { return overridden_ ? calibration_ : inner_.calibration(); }
+  void OverrideCalibration(const RgbdCalibration& calibration) {
+    calibration_ = calibration;
+    overridden_ = true;
+  }
   size_t size() const override { return inner_.size(); }
   absl::StatusOr<bool> WaitForFrame(size_t index) override { return inner_.WaitForFrame(index); }
   bool live() const override { return inner_.live(); }
@@ -41,6 +47,8 @@ class DepthCutSource : public FrameSource {
 
  private:
   FrameSource& inner_;
+  RgbdCalibration calibration_;
+  bool overridden_ = false;
   double min_raw_;  // raw depth below this is cut
   double max_raw_;  // raw depth above this is cut
   std::mutex mutex_;

@@ -35,6 +35,7 @@
 #include "common/util/process_stats.h"
 #include "common/util/status_macros.h"
 #include "worker/dense/dense_enhancement.h"
+#include "worker/pipeline/color_camera_check.h"
 #include "worker/evaluation/depth_consistency.h"
 #include "worker/evaluation/range_evaluation.h"
 #include "worker/export/draco_codec.h"
@@ -543,6 +544,10 @@ nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
     return nlohmann::json{{"width", c.width}, {"height", c.height},        {"fx", c.fx}, {"fy", c.fy}, {"cx", c.cx},
                           {"cy", c.cy},       {"distortion", c.distortion}};
   };
+  auto row_major = [](const Eigen::Matrix3d& r) {
+    const Eigen::Matrix3d t = r.transpose();  // column-major storage of r^T = r row by row
+    return std::vector<double>(t.data(), t.data() + 9);
+  };
   const bool unsaid = calibration.source.empty();
   nlohmann::json out = {
       {"source", unsaid ? "fallback" : calibration.source},
@@ -550,7 +555,11 @@ nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
       {"color", camera(calibration.color)},
       {"depth", camera(calibration.depth)},
       {"depth_units_per_metre", calibration.depth_units_per_metre},
-      {"depth_registered_to_color", calibration.depth_registered_to_color}};
+      {"depth_registered_to_color", calibration.depth_registered_to_color},
+      {"color_from_depth",
+       {{"rotation", row_major(calibration.color_from_depth.rotation())},
+        {"translation", std::vector<double>(calibration.color_from_depth.translation().data(),
+                                             calibration.color_from_depth.translation().data() + 3)}}}};
   if (out["source"] == "fallback") {
     out["warning"] = "the intrinsics are generic defaults, not this sensor's: give a calibration file (rgbd calibrate)";
   }
@@ -618,6 +627,19 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   fs::create_directories(output_dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
+  nlohmann::json edge_check_report = {{"run", false}, {"why", "off, or no RGB side, or a live source"}};
+  if (options.color_camera_check && !options.no_rgb && !source.live()) {
+    ColorCameraCheckOptions check_options;
+    check_options.adopt_ratio = options.color_camera_adopt_ratio;
+    check_options.depth_min = std::max(check_options.depth_min, options.depth_min);
+    check_options.depth_max = std::min(check_options.depth_max, options.depth_max);
+    ASSIGN_OR_RETURN(const ColorCameraCheck check, CheckColorCamera(source, source.calibration(), check_options));
+    edge_check_report = check.report;
+    if (check.adopted) {
+      spdlog::info("calibration: {}", check.calibration.source_detail);
+      source.OverrideCalibration(check.calibration);
+    }
+  }
   const RgbdCalibration& calibration = source.calibration();
   if (calibration.source == "fallback" || calibration.source.empty()) {
     spdlog::warn(
@@ -1258,6 +1280,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                         {"target", options.odometry_target}};
   report["range_eval"] = range_report;
   report["calibration"] = CalibrationReport(calibration);
+  report["calibration"]["edge_check"] = edge_check_report;
   report["tsdf"] = {{"blocks", volume.num_blocks()}, {"memory_mb", volume.memory_bytes() / (1024.0 * 1024.0)}};
   report["options"] = options.ToJson();
   report["wall_seconds"] = wall.Seconds();

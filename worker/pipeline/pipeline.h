@@ -82,6 +82,12 @@ struct PipelineOptions {
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
   double decimation_error = 0.0;
+  // With the RGB side, a calibration that came from the dataset or from defaults (not a file, not a
+  // sensor's published values) is checked against the depth images' occluding contours, and the
+  // colour camera estimated there replaces it when its edge score is color_camera_adopt_ratio times
+  // better (color_camera_check.h; report.json calibration.edge_check). Not for live sources.
+  bool color_camera_check = true;
+  double color_camera_adopt_ratio = 1.25;
   // The joint optimization of the depth poses with the RGB tracks (§3.4.2, worker/optimization
   // RefineDepthTrajectory), with the RGB side only. On fr1/rpy 1.87 -> 1.22 cm ATE (1.07 cm without
   // loop edges; docs/optimization.md, docs/benchmarks.md).

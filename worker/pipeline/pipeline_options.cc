@@ -57,6 +57,8 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "draco_position_bits must be in [1, 30]";
   } else if (draco_normal_bits < 0 || draco_normal_bits > 30) {
     *why = "draco_normal_bits must be in [0, 30]";
+  } else if (!(color_camera_adopt_ratio >= 1.0)) {
+    *why = "color_camera_adopt_ratio must be >= 1";
   } else if (draco_compression_level < 0 || draco_compression_level > 10) {
     *why = "draco_compression_level must be in [0, 10]";
   } else {
@@ -77,6 +79,8 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"model_raycast_every", model_raycast_every},
           {"icp_iterations", icp_iterations},
           {"icp_depth_noise_weights", icp_depth_noise_weights},
+          {"color_camera_check", color_camera_check},
+          {"color_camera_adopt_ratio", color_camera_adopt_ratio},
           {"optimize", optimize},
           {"loop_closure", loop_closure},
           {"icp_information_priors", icp_information_priors},
@@ -130,6 +134,10 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.icp_iterations = value.get<std::vector<int>>();
       } else if (key == "icp_depth_noise_weights") {
         options.icp_depth_noise_weights = value.get<bool>();
+      } else if (key == "color_camera_check") {
+        options.color_camera_check = value.get<bool>();
+      } else if (key == "color_camera_adopt_ratio") {
+        options.color_camera_adopt_ratio = value.get<double>();
       } else if (key == "optimize") {
         options.optimize = value.get<bool>();
       } else if (key == "loop_closure") {

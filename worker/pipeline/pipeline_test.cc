@@ -313,12 +313,15 @@ TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
   options.range_eval = false;
   std::vector<StampedPose> truth;
   for (size_t i = 0; i < path.size(); ++i) truth.push_back({SyntheticFrameSource::Timestamp(i), path[i]});
-  auto run = [&](double focal_scale, const std::string& name) {
+  auto run = [&](double focal_scale, const std::string& name, bool check_color_camera,
+                 nlohmann::json* calibration = nullptr) {
     MiscalibratedFrameSource source(testing::SyntheticScene(SceneOptions()), path, focal_scale);
     const fs::path out = TempOutput(name);
+    options.color_camera_check = check_color_camera;
     auto result = RunPipeline(source, options, out.string());
     EXPECT_TRUE(result.ok()) << result.status();
     nlohmann::json optimization = result.ok() ? result->report["optimization"] : nlohmann::json::object();
+    if (calibration != nullptr && result.ok()) *calibration = result->report["calibration"];
     const auto final_poses = ReadTumTrajectory((out / "trajectory.txt").string());
     const auto odometry_poses = ReadTumTrajectory((out / "trajectory_odometry.txt").string());
     EXPECT_TRUE(final_poses.ok() && odometry_poses.ok());
@@ -331,7 +334,7 @@ TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
     return std::make_tuple(optimization, final_ate, odometry_ate);
   };
   {
-    const auto [optimization, final_ate, odometry_ate] = run(1.0, "gate_true");
+    const auto [optimization, final_ate, odometry_ate] = run(1.0, "gate_true", false);
     ASSERT_TRUE(optimization.contains("depth_gate")) << optimization.dump();
     EXPECT_EQ(optimization["depth_gate"]["verdict"], "kept") << optimization["depth_gate"].dump();
     EXPECT_GE(optimization["depth_gate"]["odometry"]["pairs"].get<int>(), 5);
@@ -339,11 +342,23 @@ TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
     EXPECT_LT(final_ate, 0.005);
   }
   {
-    const auto [optimization, final_ate, odometry_ate] = run(1.12, "gate_wrong");
+    const auto [optimization, final_ate, odometry_ate] = run(1.12, "gate_wrong", false);
     ASSERT_TRUE(optimization.contains("depth_gate")) << optimization.dump();
     EXPECT_EQ(optimization["depth_gate"]["verdict"], "rejected") << optimization["depth_gate"].dump();
     EXPECT_FALSE(optimization["applied"].get<bool>());
     EXPECT_DOUBLE_EQ(final_ate, odometry_ate);  // trajectory.txt is the odometry's
+    EXPECT_LT(final_ate, 0.005);
+  }
+  {
+    // With the colour-camera check (the default), the depth edges find the true focal length
+    // before any stage runs, and the refinement is kept again.
+    nlohmann::json calibration;
+    const auto [optimization, final_ate, odometry_ate] = run(1.12, "gate_checked", true, &calibration);
+    ASSERT_TRUE(calibration.contains("edge_check")) << calibration.dump();
+    EXPECT_TRUE(calibration["edge_check"]["adopted"].get<bool>()) << calibration["edge_check"].dump();
+    const double true_fx = SyntheticFrameSource(testing::SyntheticScene(SceneOptions()), path).calibration().color.fx;
+    EXPECT_NEAR(calibration["color"]["fx"].get<double>(), true_fx, 0.01 * true_fx);
+    EXPECT_EQ(optimization["depth_gate"]["verdict"], "kept") << optimization["depth_gate"].dump();
     EXPECT_LT(final_ate, 0.005);
   }
 }
