@@ -456,6 +456,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   });
   for (const absl::Status& status : statuses) RETURN_IF_ERROR(status);
   result.stats.seconds_matching = Seconds(matching_start);
+  result.neighbours = pair_neighbour;
   double cpu_total = 0.0, planes_total = 0.0;
   for (int i = 0; i < count; ++i) {
     if (raw_maps[i].depth.empty()) continue;

@@ -169,6 +169,7 @@ struct DenseResult {
   // (CV_8UC1: 0 no, 1 near, 2 far).
   std::vector<DenseDepthMap> depth_maps;
   std::vector<cv::Mat> fused_masks;
+  std::vector<std::vector<int>> neighbours;  // per key frame (input order), the neighbours it was matched with
   DenseStats stats;
 };
 

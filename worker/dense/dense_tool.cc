@@ -77,9 +77,12 @@ struct ErrorStats {
       sum += e;
     }
     std::nth_element(abs_errors.begin(), abs_errors.begin() + abs_errors.size() / 2, abs_errors.end());
+    std::vector<double> signed_errors = errors;
+    std::nth_element(signed_errors.begin(), signed_errors.begin() + signed_errors.size() / 2, signed_errors.end());
     return {{"n", errors.size()},
             {"rmse_m", std::sqrt(sum_sq / errors.size())},
             {"mean_m", sum / errors.size()},
+            {"median_m", signed_errors[signed_errors.size() / 2]},
             {"median_abs_m", abs_errors[abs_errors.size() / 2]}};
   }
 };
@@ -204,7 +207,7 @@ int main(int argc, char** argv) {
       "dense_tool: the range-extension experiment of the enhanced "
       "model (issue #9)"};
   std::string dataset_path = "../shared/data/tum/rgbd_dataset_freiburg1_rpy";
-  std::string trajectory_path, out_dir = ".";
+  std::string trajectory_path, calibration_path, out_dir = ".";
   double depth_cut = 1.5;
   int keyframe_every = 5, max_frames = 0, level = 1, threads = 2;
   bool no_prior = false, no_refine = false, no_sync = false, no_guard = false;
@@ -216,6 +219,7 @@ int main(int argc, char** argv) {
   double max_cost_ratio = defaults.max_cost_ratio, disparity_sigma_px = defaults.sweep.disparity_sigma_px;
   app.add_option("dataset", dataset_path, "TUM dataset folder");
   app.add_option("--trajectory", trajectory_path, "TUM trajectory of the colour camera (default: ground truth)");
+  app.add_option("--calibration", calibration_path, "calibration file instead of the dataset's");
   bool trajectory_at_depth = false;
   app.add_flag("--trajectory-at-depth", trajectory_at_depth,
                "the --trajectory is the pipeline's trajectory.txt: the depth camera at each frame's depth "
@@ -266,6 +270,7 @@ int main(int argc, char** argv) {
 
   rgbd::DatasetOptions dataset_options;
   dataset_options.max_frames = max_frames;
+  dataset_options.calibration_file = calibration_path;
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
   const rgbd::RgbdCalibration& calibration = dataset->calibration();
@@ -540,7 +545,7 @@ int main(int argc, char** argv) {
     std::vector<rgbd::Rigid3d> key_poses;
     for (const rgbd::KeyFrameView& kf : key_frames) key_poses.push_back(kf.world_from_camera);
     for (int i = 0; i < static_cast<int>(key_poses.size()); ++i) {
-      for (int n : rgbd::SelectNeighbours(key_poses, i, options)) {
+      for (int n : dense->neighbours[i]) {
         neighbour_baselines.push_back((key_poses[n].translation() - key_poses[i].translation()).norm());
         neighbour_angles.push_back(rgbd::RotationAngleDeg(key_poses[i].inverse() * key_poses[n]));
       }

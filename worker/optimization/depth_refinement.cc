@@ -17,6 +17,9 @@
 namespace rgbd {
 namespace {
 
+// Metres in front of a camera below which a landmark is not observed there (see its use).
+constexpr double kMinLandmarkDepth = 0.05;
+
 // Passes each Levenberg-Marquardt iteration on to RefinementOptions::on_iteration, counting on
 // from the iterations of the solves before, and aborts the solve when it answers false.
 class IterationReporter : public ceres::IterationCallback {
@@ -216,6 +219,20 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     } else {
       landmarks.push_back(track.point_in_world);
     }
+    // A landmark at or behind one of its cameras' image planes cannot be projected there (the
+    // reprojection cost fails, and with it the whole solve at its start point). It happens with
+    // two-view tracks between frames at identical poses, e.g. a duplicated depth frame (7-Scenes
+    // chess repeats some): the rays meet at the camera centre.
+    const Eigen::Vector3d& landmark = landmarks.back();
+    std::erase_if(track_observations, [&](const Observation& o) {
+      const Rigid3d& world_from_depth =
+          has_initial ? options.initial_world_from_depth[o.frame] : odometry[o.frame].world_from_camera;
+      return !(((world_from_depth * depth_from_color_time[o.frame]).inverse() * landmark).z() > kMinLandmarkDepth);
+    });
+    if (static_cast<int>(track_observations.size()) < options.min_track_views) {
+      landmarks.pop_back();
+      continue;
+    }
     observations.insert(observations.end(), track_observations.begin(), track_observations.end());
   }
 
@@ -405,6 +422,8 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
     summary.converged = solver_summary.termination_type == ceres::CONVERGENCE;
     ++summary.num_solves;
     summary.median_reprojection_px_after = median_reprojection();
+    // A solve that failed did not move from its start: its residuals say nothing about outliers.
+    if (solver_summary.termination_type == ceres::FAILURE) break;
 
     // Outliers (wrong matches that passed Algorithm 1, depth read across an edge): dropped, then
     // the problem is solved again from where it is.

@@ -628,6 +628,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
   nlohmann::json edge_check_report = {{"run", false}, {"why", "off, or no RGB side, or a live source"}};
+  bool color_camera_estimated = false;
   if (options.color_camera_check && !options.no_rgb && !source.live()) {
     ColorCameraCheckOptions check_options;
     check_options.adopt_ratio = options.color_camera_adopt_ratio;
@@ -638,8 +639,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     if (check.adopted) {
       spdlog::info("calibration: {}", check.calibration.source_detail);
       source.OverrideCalibration(check.calibration);
+      color_camera_estimated = true;
     }
   }
+  // The joint solve's trajectory follows the colour focal length (at the same feature fit, chess's
+  // first 300 frames refine to 2.2 cm ATE with 585 px and to 4.5 cm with 526 px), which the depth
+  // edges estimate only to a few per cent: with an estimated colour camera the depth odometry is
+  // kept (docs/calibration.md, "A colour camera estimated from the scan").
+  const bool optimize = options.optimize && !color_camera_estimated;
   const RgbdCalibration& calibration = source.calibration();
   if (calibration.source == "fallback" || calibration.source.empty()) {
     spdlog::warn(
@@ -733,8 +740,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     front_end_options.rejection.random_seed = options.random_seed;
     front_end_options.sift.max_features = options.rgb_max_features;
     front_end_options.match.checks = options.rgb_match_checks;
-    front_end_options.keep_key_frame_features = options.optimize && options.loop_closure;
-    rgb_options.refine_windows = options.optimize && options.sliding_window;
+    front_end_options.keep_key_frame_features = optimize && options.loop_closure;
+    rgb_options.refine_windows = optimize && options.sliding_window;
     rgb_options.icp_information_priors = options.icp_information_priors;
     rgb_options.window_key_frames = options.sliding_window_key_frames;
     rgb_options.window_every_key_frames = options.sliding_window_every;
@@ -840,7 +847,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   // refined world when the optimization was applied); `trajectory` holds the depth camera at the
   // depth instants, which on TUM are 7 ms (median; up to 14 ms) away: 0.4 deg at fr1/rpy's rate.
   std::vector<Rigid3d> color_at_color_time;
-  nlohmann::json optimization_report = {{"applied", false}, {"message", "not run (--no-rgb or optimize off)"}};
+  nlohmann::json optimization_report = {
+      {"applied", false},
+      {"message", color_camera_estimated ? "not run: the colour camera is estimated from this scan (calibration.edge_check), "
+                                           "and the refined trajectory would follow its focal length"
+                                         : "not run (--no-rgb or optimize off)"}};
   std::vector<StampedPose> odometry_trajectory, window_trajectory;  // trajectory_odometry.txt, trajectory_window.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, depth_share, 0.50));
@@ -865,7 +876,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                                        {"front_end", streamed->front_end_seconds},
                                        {"sliding_window", streamed->window_seconds}};
     stages.Add("features", features_watch.Seconds());
-    nlohmann::json window_report = {{"enabled", options.optimize && options.sliding_window},
+    nlohmann::json window_report = {{"enabled", optimize && options.sliding_window},
                                     {"windows", streamed->windows.size()}};
     {
       int applied = 0, iterations = 0;
@@ -898,7 +909,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     // trajectory.txt and the model is fused again with them; the SfM below gets the front end's
     // tracks and colour poses moved into that refined world (FrontEndInRefinedWorld).
     std::optional<RgbFrontEndResult> refined_front_end;  // the tracks in the refined world, when refined
-    if (options.optimize) {
+    if (optimize) {
       RETURN_IF_ERROR(progress.Report("optimization", 0.0, 0.50, 0.80));
       Stopwatch optimization_watch;
       RefinementOptions refinement_options;

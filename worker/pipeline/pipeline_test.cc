@@ -351,14 +351,16 @@ TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
   }
   {
     // With the colour-camera check (the default), the depth edges find the true focal length
-    // before any stage runs, and the refinement is kept again.
+    // before any stage runs; with an estimated colour camera the joint solve is not run (its
+    // trajectory would follow the estimate's focal length) and the odometry is the trajectory.
     nlohmann::json calibration;
     const auto [optimization, final_ate, odometry_ate] = run(1.12, "gate_checked", true, &calibration);
     ASSERT_TRUE(calibration.contains("edge_check")) << calibration.dump();
     EXPECT_TRUE(calibration["edge_check"]["adopted"].get<bool>()) << calibration["edge_check"].dump();
     const double true_fx = SyntheticFrameSource(testing::SyntheticScene(SceneOptions()), path).calibration().color.fx;
     EXPECT_NEAR(calibration["color"]["fx"].get<double>(), true_fx, 0.01 * true_fx);
-    EXPECT_EQ(optimization["depth_gate"]["verdict"], "kept") << optimization["depth_gate"].dump();
+    EXPECT_FALSE(optimization["applied"].get<bool>()) << optimization.dump();
+    EXPECT_DOUBLE_EQ(final_ate, odometry_ate);
     EXPECT_LT(final_ate, 0.005);
   }
 }
