@@ -19,7 +19,7 @@ float Bilinear(const cv::Mat& image, double u, double v) {
 // The search's parameters: the colour focal lengths' scale, the principal point, and the
 // image-plane translation of color_from_depth (added to the initial one).
 struct Candidate {
-  std::array<double, 5> p = {1.0, 0.0, 0.0, 0.0, 0.0};  // scale, cx, cy, tx, ty
+  std::array<double, 6> p = {1.0, 0.0, 0.0, 0.0, 0.0, 0.0};  // scale, cx, cy, tx, ty, inset
 };
 
 PinholeCamera CameraOf(const PinholeCamera& initial, const Candidate& c) {
@@ -39,9 +39,9 @@ Rigid3d ExtrinsicOf(const Rigid3d& initial, const Candidate& c) {
 
 }  // namespace
 
-std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
-                                            const DepthEdgeOptions& options) {
-  std::vector<Eigen::Vector3d> edges;
+std::vector<DepthEdge> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
+                                      const DepthEdgeOptions& options) {
+  std::vector<DepthEdge> edges;
   if (raw_depth.empty() || raw_depth.type() != CV_16UC1) return edges;
   const double scale = 1.0 / calibration.depth_units_per_metre;
   const int stride = std::max(1, options.pixel_stride);
@@ -56,7 +56,10 @@ std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const Rgbd
         if (raw != 0 && raw * scale - z >= jump) {
           // The silhouette runs between the two pixels: the edge point is half a pixel out, at the
           // near depth (the pixel itself would sit half a pixel inside every silhouette).
-          edges.push_back(calibration.depth.Unproject(Eigen::Vector2d(u + 0.5 * o[0], v + 0.5 * o[1]), z));
+          const Eigen::Vector2d silhouette(u + 0.5 * o[0], v + 0.5 * o[1]);
+          const Eigen::Vector3d point = calibration.depth.Unproject(silhouette, z);
+          const Eigen::Vector2d outward(o[0], o[1]);
+          edges.push_back({point, calibration.depth.Unproject(silhouette + outward, z) - point});
         }
       }
     }
@@ -91,15 +94,15 @@ EdgeFrame MakeEdgeFrame(const cv::Mat& raw_depth, const cv::Mat& color, const Rg
 }
 
 double EdgeAlignmentScore(const std::vector<EdgeFrame>& frames, const PinholeCamera& color,
-                          const Rigid3d& color_from_depth, bool fine, long* used) {
+                          const Rigid3d& color_from_depth, bool fine, long* used, double inset_px) {
   double sum = 0.0;
   long count = 0;
   for (const EdgeFrame& frame : frames) {
     const cv::Mat& gradient = fine ? frame.fine_gradient : frame.coarse_gradient;
     if (gradient.empty()) continue;
     const double u_max = gradient.cols - 1.001, v_max = gradient.rows - 1.001;
-    for (const Eigen::Vector3d& edge : frame.edges) {
-      const Eigen::Vector3d in_color = color_from_depth * edge;
+    for (const DepthEdge& edge : frame.edges) {
+      const Eigen::Vector3d in_color = color_from_depth * (edge.point - inset_px * edge.outward);
       if (in_color.z() <= 1e-6) continue;
       const Eigen::Vector2d pixel = color.Project(in_color);
       if (!(pixel.x() >= 0.0 && pixel.y() >= 0.0 && pixel.x() < u_max && pixel.y() < v_max)) continue;
@@ -118,10 +121,10 @@ ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, co
   const Rigid3d& extrinsic0 = initial.color_from_depth;
   auto score = [&](const Candidate& c, bool fine) {
     ++estimate.evaluations;
-    return EdgeAlignmentScore(frames, CameraOf(camera0, c), ExtrinsicOf(extrinsic0, c), fine);
+    return EdgeAlignmentScore(frames, CameraOf(camera0, c), ExtrinsicOf(extrinsic0, c), fine, nullptr, c.p[5]);
   };
   Candidate best;
-  best.p = {1.0, camera0.cx, camera0.cy, 0.0, 0.0};
+  best.p = {1.0, camera0.cx, camera0.cy, 0.0, 0.0, 0.0};
   estimate.initial_score = score(best, true);
 
   // Grid over the focal length's scale and the horizontal principal-point shift, coarse gradient.
@@ -144,16 +147,18 @@ ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, co
 
   // Coordinate search with shrinking steps, on the coarse and then on the fine gradient.
   for (const bool fine : {false, true}) {
-    std::array<double, 5> step = {0.005, 2.0, 2.0, 0.005, 0.005};
-    const std::array<double, 5> min_step = {0.0002, 0.1, 0.1, 0.0002, 0.0002};
+    std::array<double, 6> step = {0.005, 2.0, 2.0, 0.005, 0.005, 0.5};
+    const std::array<double, 6> min_step = {0.0002, 0.1, 0.1, 0.0002, 0.0002, 0.05};
+    const int parameters = options.max_inset_px > 0.0 ? 6 : 5;
     best_score = score(best, fine);
     for (int round = 0; round < options.max_rounds; ++round) {
       bool improved = false;
-      for (int k = 0; k < 5; ++k) {
+      for (int k = 0; k < parameters; ++k) {
         for (const double sign : {1.0, -1.0}) {
           Candidate c = best;
           c.p[k] += sign * step[k];
-          if (k >= 3 && std::hypot(c.p[3], c.p[4]) > options.max_translation_m) continue;
+          if ((k == 3 || k == 4) && std::hypot(c.p[3], c.p[4]) > options.max_translation_m) continue;
+          if (k == 5 && (c.p[5] < 0.0 || c.p[5] > options.max_inset_px)) continue;
           const double s = score(c, fine);
           if (s > best_score) {
             best_score = s;
@@ -165,7 +170,7 @@ ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, co
       }
       if (improved) continue;
       bool finished = true;
-      for (int k = 0; k < 5; ++k) {
+      for (int k = 0; k < parameters; ++k) {
         step[k] *= 0.5;
         if (step[k] >= min_step[k]) finished = false;
       }
@@ -174,7 +179,9 @@ ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, co
   }
   estimate.color = CameraOf(camera0, best);
   estimate.color_from_depth = ExtrinsicOf(extrinsic0, best);
-  estimate.score = EdgeAlignmentScore(frames, estimate.color, estimate.color_from_depth, true, &estimate.edges);
+  estimate.silhouette_inset_px = best.p[5];
+  estimate.score = EdgeAlignmentScore(frames, estimate.color, estimate.color_from_depth, true, &estimate.edges,
+                                      estimate.silhouette_inset_px);
   return estimate;
 }
 

@@ -40,10 +40,17 @@ struct DepthEdgeOptions {
   int pixel_stride = 1;  // look at every Nth pixel in x and y
 };
 
-// One frame's evidence: its depth edges back-projected into the depth camera's frame (metres,
-// eq. 9 with the depth camera's distortion) and its colour-gradient images.
+// A silhouette point of the depth image, back-projected into the depth camera's frame (metres,
+// eq. 9 with the depth camera's distortion), and the displacement of one depth pixel outwards
+// (towards the farther side) at its depth.
+struct DepthEdge {
+  Eigen::Vector3d point;
+  Eigen::Vector3d outward;
+};
+
+// One frame's evidence: its depth edges and its colour-gradient images.
 struct EdgeFrame {
-  std::vector<Eigen::Vector3d> edges;
+  std::vector<DepthEdge> edges;
   cv::Mat coarse_gradient;  // CV_32FC1, colour camera's size
   cv::Mat fine_gradient;
 };
@@ -58,13 +65,18 @@ struct EdgeAlignmentOptions {
   double shift_range_px = 24.0;   // +- horizontal principal-point shift (grid stage)
   double shift_grid_step_px = 4.0;
   double max_translation_m = 0.06;  // the image-plane translation stays within this of the initial
+  // Structured-light depth (Kinect v1) grows every foreground silhouette by a few pixels (its
+  // correlation window straddles the edge). A growth moves the edges on both sides of an object
+  // outwards, which a smaller focal length imitates in part, so it is estimated too: the edge
+  // points move inwards by `inset` depth pixels, 0 <= inset <= max_inset_px (0 = not estimated).
+  double max_inset_px = 4.0;
   int max_rounds = 200;             // coordinate-search rounds per stage
 };
 
 // The silhouette points of the depth discontinuities of `raw_depth` (CV_16UC1, calibration.depth's
 // size, calibration.depth_units_per_metre), back-projected with the depth camera.
-std::vector<Eigen::Vector3d> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
-                                            const DepthEdgeOptions& options);
+std::vector<DepthEdge> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibration& calibration,
+                                      const DepthEdgeOptions& options);
 
 // Gradient magnitude of a BGR (or grey) image after a Gaussian blur of `blur_px` (CV_32FC1).
 cv::Mat ColorGradientMagnitude(const cv::Mat& color, double blur_px);
@@ -76,20 +88,22 @@ EdgeFrame MakeEdgeFrame(const cv::Mat& raw_depth, const cv::Mat& color, const Rg
 // Mean gradient (bilinear) at the projections of every frame's edges through color_from_depth and
 // `color` (with its distortion); edges that leave the image or fall behind the camera do not count.
 // `fine` picks the fine or the coarse gradient. *used (optional) receives the edges counted.
+// `inset_px` moves every edge point inwards by that many depth pixels first.
 double EdgeAlignmentScore(const std::vector<EdgeFrame>& frames, const PinholeCamera& color,
-                          const Rigid3d& color_from_depth, bool fine, long* used = nullptr);
+                          const Rigid3d& color_from_depth, bool fine, long* used = nullptr, double inset_px = 0.0);
 
 struct ColorCameraEstimate {
   PinholeCamera color;  // fx = fy scaled together, cx, cy; distortion as given
   Rigid3d color_from_depth = Rigid3d::Identity();
-  double initial_score = 0.0;  // fine score of the calibration given
+  double silhouette_inset_px = 0.0;  // the depth silhouettes' growth (EdgeAlignmentOptions::max_inset_px)
+  double initial_score = 0.0;        // fine score of the calibration given (no inset)
   double score = 0.0;          // fine score of the estimate
   long edges = 0;              // edges counted at the estimate
   int evaluations = 0;
 };
 
-// Maximises EdgeAlignmentScore over the colour camera and the translation of color_from_depth,
-// starting from `initial` (see the file comment).
+// Maximises EdgeAlignmentScore over the colour camera, the translation of color_from_depth and the
+// silhouettes' inset, starting from `initial` (see the file comment).
 ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, const RgbdCalibration& initial,
                                         const EdgeAlignmentOptions& options);
 

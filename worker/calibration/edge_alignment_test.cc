@@ -41,7 +41,9 @@ struct Scene {
   std::vector<std::pair<cv::Mat, cv::Mat>> frames;  // raw depth, colour
 };
 
-Scene MakeScene() {
+// fatten_px > 0 grows every foreground silhouette of the depth images by that many pixels (a min
+// filter), as structured-light depth does.
+Scene MakeScene(int fatten_px = 0) {
   Scene scene;
   RgbdCalibration& c = scene.truth;
   c.depth = {640, 480, 585.0, 585.0, 320.0, 240.0, {0, 0, 0, 0, 0}};
@@ -71,6 +73,9 @@ Scene MakeScene() {
       }
     }
     cv::GaussianBlur(color, color, cv::Size(0, 0), 0.7);  // a lens, not a perfect step
+    if (fatten_px > 0) {
+      cv::erode(depth, depth, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * fatten_px + 1, 2 * fatten_px + 1)));
+    }
     cv::Mat bgr;
     cv::cvtColor(color, bgr, cv::COLOR_GRAY2BGR);
     scene.frames.emplace_back(depth, bgr);
@@ -87,9 +92,13 @@ std::vector<EdgeFrame> Frames(const Scene& scene, const RgbdCalibration& calibra
 
 TEST(EdgeAlignmentTest, DepthEdgesAreTheNearSideOfDiscontinuities) {
   const Scene scene = MakeScene();
-  const std::vector<Eigen::Vector3d> edges = FindDepthEdges(scene.frames[0].first, scene.truth, {});
+  const std::vector<DepthEdge> edges = FindDepthEdges(scene.frames[0].first, scene.truth, {});
   ASSERT_GT(edges.size(), 200u);
-  for (const Eigen::Vector3d& edge : edges) EXPECT_LT(edge.z(), kWallZ - 0.1);  // never the wall behind
+  for (const DepthEdge& edge : edges) {
+    EXPECT_LT(edge.point.z(), kWallZ - 0.1);  // never the wall behind
+    // One depth pixel at the edge's depth: z / f metres.
+    EXPECT_NEAR(edge.outward.norm(), edge.point.z() / scene.truth.depth.fx, 1e-3 * edge.point.z());
+  }
 }
 
 TEST(EdgeAlignmentTest, TheTrueRigScoresHigherThanTheIdentityExtrinsicAndTheDepthCamera) {
@@ -128,6 +137,7 @@ TEST(EdgeAlignmentTest, LeavesTheTrueCameraWhereItIs) {
   const ColorCameraEstimate estimate = EstimateColorCamera(frames, scene.truth, options);
   EXPECT_LT(estimate.score, 1.05 * estimate.initial_score);
   EXPECT_LT(LargestDisplacementPx(scene.truth, estimate.color, estimate.color_from_depth), 0.5);
+  EXPECT_LT(estimate.silhouette_inset_px, 0.5);
 }
 
 TEST(EdgeAlignmentTest, RecoversTheColourCameraFromTheDepthCameraGuess) {
@@ -144,6 +154,23 @@ TEST(EdgeAlignmentTest, RecoversTheColourCameraFromTheDepthCameraGuess) {
   EXPECT_DOUBLE_EQ(estimate.color.fx / guess.color.fx, estimate.color.fy / guess.color.fy);
   EXPECT_LT(LargestDisplacementPx(scene.truth, estimate.color, estimate.color_from_depth), 1.0);
   EXPECT_GT(LargestDisplacementPx(scene.truth, guess.color, guess.color_from_depth), 20.0);
+}
+
+// Silhouettes grown by 2 px, as a Kinect v1's are: without the inset the focal length comes out
+// too small (the edges on both sides of every disc lie outwards); with it, right.
+TEST(EdgeAlignmentTest, SeparatesTheFocalLengthFromGrownSilhouettes) {
+  const Scene scene = MakeScene(2);
+  RgbdCalibration guess = scene.truth;
+  guess.color = guess.depth;
+  guess.color_from_depth = Rigid3d::Identity();
+  EdgeAlignmentOptions options;
+  const std::vector<EdgeFrame> frames = Frames(scene, guess, options);
+  const ColorCameraEstimate estimate = EstimateColorCamera(frames, guess, options);
+  EXPECT_NEAR(estimate.color.fx, 530.0, 0.01 * 530.0);
+  EXPECT_NEAR(estimate.silhouette_inset_px, 2.0, 0.6);
+  options.max_inset_px = 0.0;
+  const ColorCameraEstimate without = EstimateColorCamera(frames, guess, options);
+  EXPECT_LT(without.score, estimate.score);
 }
 
 }  // namespace

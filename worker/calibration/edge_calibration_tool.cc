@@ -76,6 +76,7 @@ int main(int argc, char** argv) {
       {"initial_edges", initial_edges},
       {"estimate", CameraJson(estimate.color, estimate.color_from_depth)},
       {"score", estimate.score},
+      {"silhouette_inset_px", estimate.silhouette_inset_px},
       {"edges", estimate.edges},
       {"score_estimate_with_identity_extrinsic", rgbd::EdgeAlignmentScore(frames, estimate.color, identity, true)},
       {"evaluations", estimate.evaluations}};
