@@ -53,4 +53,42 @@ void DepthToColorMapper::Map(const cv::Mat& raw_depth, double depth_min, double 
   }
 }
 
+void DepthToColorMapper::ColorOnDepthGrid(const cv::Mat& raw_depth, const cv::Mat& color, double depth_min,
+                                          double depth_max, cv::Mat* color_on_depth) const {
+  color_on_depth->create(rays_.rows, rays_.cols, CV_8UC3);
+  color_on_depth->setTo(cv::Scalar::all(0));
+  const PinholeCamera& camera = calibration_.color;
+  if (raw_depth.type() != CV_16UC1 || raw_depth.cols != rays_.cols || raw_depth.rows != rays_.rows ||
+      color.type() != CV_8UC3 || color.cols != camera.width || color.rows != camera.height) {
+    return;
+  }
+  const double metres_per_unit = 1.0 / calibration_.depth_units_per_metre;
+  const Eigen::Matrix3d rotation = calibration_.color_from_depth.rotation();
+  const Eigen::Vector3d translation = calibration_.color_from_depth.translation();
+  for (int v = 0; v < raw_depth.rows; ++v) {
+    const uint16_t* raw = raw_depth.ptr<uint16_t>(v);
+    const cv::Vec3f* ray = rays_.ptr<cv::Vec3f>(v);
+    cv::Vec3b* out = color_on_depth->ptr<cv::Vec3b>(v);
+    for (int u = 0; u < raw_depth.cols; ++u) {
+      if (raw[u] == 0) continue;
+      const double z = raw[u] * metres_per_unit;
+      if (z < depth_min || z > depth_max) continue;
+      const Eigen::Vector3d point = rotation * Eigen::Vector3d(ray[u][0] * z, ray[u][1] * z, z) + translation;
+      if (!(point.z() > 0.0)) continue;
+      const Eigen::Vector2d pixel = camera.Project(point);
+      const double x = pixel.x(), y = pixel.y();
+      if (!(x >= 0.0 && y >= 0.0 && x < camera.width - 1 && y < camera.height - 1)) continue;
+      const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+      const double a = x - x0, b = y - y0;
+      const cv::Vec3b* row0 = color.ptr<cv::Vec3b>(y0);
+      const cv::Vec3b* row1 = color.ptr<cv::Vec3b>(y0 + 1);
+      for (int c = 0; c < 3; ++c) {
+        const double value =
+            (1 - b) * ((1 - a) * row0[x0][c] + a * row0[x0 + 1][c]) + b * ((1 - a) * row1[x0][c] + a * row1[x0 + 1][c]);
+        out[u][c] = static_cast<uint8_t>(std::lround(value));
+      }
+    }
+  }
+}
+
 }  // namespace rgbd

@@ -27,6 +27,15 @@ class DepthToColorMapper {
   // 0 where no depth in [depth_min, depth_max] lands. Another input size gives an all-zero map.
   void Map(const cv::Mat& raw_depth, double depth_min, double depth_max, cv::Mat* depth_in_color) const;
 
+  // The other direction, for fusing colour into the depth model: the colour image (CV_8UC3)
+  // resampled onto the depth camera's raw grid, each depth pixel with depth in range taking the
+  // colour pixel its point projects to (bilinear), (0, 0, 0) elsewhere: the colour a registered
+  // sensor gives a depth pixel. Occlusion between the two cameras is not modelled (a surface that
+  // the colour camera cannot see takes the colour of what hides it, as with a sensor's own
+  // registration). Another input size gives an all-zero image.
+  void ColorOnDepthGrid(const cv::Mat& raw_depth, const cv::Mat& color, double depth_min, double depth_max,
+                        cv::Mat* color_on_depth) const;
+
   // Colour pixels per depth pixel along a row, at the image centres (>= 1: the splat's size).
   int splat_size() const { return splat_; }
 

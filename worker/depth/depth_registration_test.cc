@@ -103,6 +103,47 @@ TEST(DepthRegistrationTest, DepthCameraPixelsLandWhereTheColourCameraSeesThem) {
   EXPECT_GT(Compare(misplaced, truth, rig.calibration.depth_units_per_metre).median_m, 3.0 * agreement.median_m);
 }
 
+// The reverse direction (colour fused into the depth model of a two-camera rig): each depth pixel
+// takes the colour that the depth camera itself would have seen there.
+TEST(DepthRegistrationTest, ColourReachesTheDepthPixelsThatSeeIt) {
+  const Rig rig = MakeRig();
+  Rigid3d world_from_color = Rigid3d::Identity();
+  world_from_color.linear() =
+      (Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  world_from_color.translation() = Eigen::Vector3d(-0.5, 0.0, 1.2);
+  const Rigid3d world_from_depth = world_from_color * rig.calibration.color_from_depth;
+  testing::SyntheticSceneOptions depth_view = rig.scene;
+  depth_view.camera = rig.calibration.depth;
+  testing::SyntheticSceneOptions color_view = rig.scene;
+  color_view.camera = rig.calibration.color;
+  const RgbdFrame seen_by_depth = testing::SyntheticScene(depth_view).Render(world_from_depth);
+  const cv::Mat color = testing::SyntheticScene(color_view).Render(world_from_color).color;
+
+  auto mean_difference = [&](const RgbdCalibration& calibration) {
+    cv::Mat on_depth;
+    DepthToColorMapper(calibration).ColorOnDepthGrid(seen_by_depth.depth, color, 0.1, 10.0, &on_depth);
+    EXPECT_EQ(on_depth.size(), seen_by_depth.depth.size());
+    double sum = 0.0;
+    long count = 0;
+    for (int v = 0; v < on_depth.rows; ++v) {
+      for (int u = 0; u < on_depth.cols; ++u) {
+        if (seen_by_depth.depth.at<uint16_t>(v, u) == 0) continue;
+        const cv::Vec3b a = on_depth.at<cv::Vec3b>(v, u), b = seen_by_depth.color.at<cv::Vec3b>(v, u);
+        sum += std::abs(a[0] - b[0]) + std::abs(a[1] - b[1]) + std::abs(a[2] - b[2]);
+        ++count;
+      }
+    }
+    return count > 0 ? sum / (3.0 * count) : 255.0;
+  };
+  const double right = mean_difference(rig.calibration);
+  RgbdCalibration wrong = rig.calibration;
+  wrong.color_from_depth = Rigid3d::Identity();
+  const double identity = mean_difference(wrong);
+  EXPECT_LT(right, 8.0);  // grey levels; the texture's aliasing between two samplings
+  EXPECT_GT(identity, 1.5 * right);
+}
+
 TEST(DepthRegistrationTest, RangeAndSizeAreChecked) {
   const Rig rig = MakeRig();
   const DepthToColorMapper mapper(rig.calibration);

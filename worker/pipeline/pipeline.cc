@@ -35,6 +35,7 @@
 #include "common/util/process_stats.h"
 #include "common/util/status_macros.h"
 #include "worker/dense/dense_enhancement.h"
+#include "worker/depth/depth_registration.h"
 #include "worker/pipeline/color_camera_check.h"
 #include "worker/evaluation/depth_consistency.h"
 #include "worker/evaluation/range_evaluation.h"
@@ -402,7 +403,7 @@ RgbFrontEndResult FrontEndInRefinedWorld(const RgbFrontEndResult& front_end, con
 absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& poses, const RgbdCalibration& calibration,
                        const DepthPreprocessor& preprocessor, const TsdfOptions& tsdf_options,
                        const PinholeCamera& fusion_camera, const cv::Mat& undistort_x, const cv::Mat& undistort_y,
-                       TsdfVolume* volume) {
+                       const DepthToColorMapper* colour_mapper, TsdfVolume* volume) {
   *volume = TsdfVolume(tsdf_options);
   Recycler<cv::Mat> depth_buffers;
   FusionThread fusion(*volume, fusion_camera, undistort_x, undistort_y, depth_buffers);
@@ -414,7 +415,12 @@ absl::Status FuseAgain(FrameSource& source, const std::vector<StampedPose>& pose
     FusionThread::Item item;
     item.depth_m = depth_buffers.Take();
     preprocessor.UndistortDepth(depth_m, &item.depth_m);
-    if (calibration.depth_registered_to_color) item.colour = std::move(frame.color);
+    if (calibration.depth_registered_to_color) {
+      item.colour = std::move(frame.color);
+    } else if (colour_mapper != nullptr) {
+      colour_mapper->ColorOnDepthGrid(frame.depth, frame.color, tsdf_options.depth_min, tsdf_options.depth_max,
+                                      &item.colour);
+    }
     item.world_from_camera = poses[i].world_from_camera;
     fusion.Push(std::move(item));
   }
@@ -697,6 +703,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   // a registered sensor shares the colour camera's pixels).
   cv::Mat undistort_x, undistort_y;
   const bool colour_registered = calibration.depth_registered_to_color;
+  // A two-camera rig's colour reaches the depth model through the depth camera's pixels
+  // (depth_registration.h), so that its mesh is coloured like a registered sensor's.
+  std::optional<DepthToColorMapper> colour_mapper;
+  if (!colour_registered && calibration.color.width > 0) colour_mapper.emplace(calibration);
   if (calibration.depth.HasDistortion()) {
     const PinholeCamera& c = calibration.depth;
     const cv::Matx33d k(c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
@@ -806,7 +816,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
 
       FusionThread::Item item;
       item.depth_m = std::move(prepared->undistorted_depth);
-      if (colour_registered) item.colour = std::move(prepared->frame.color);
+      if (colour_registered) {
+        item.colour = std::move(prepared->frame.color);
+      } else if (colour_mapper) {
+        colour_mapper->ColorOnDepthGrid(prepared->frame.depth, prepared->frame.color, options.depth_min,
+                                        options.depth_max, &item.colour);
+      }
       item.world_from_camera = tracked.world_from_camera;
       stages.Add("odometry", watch.Seconds());
       fusion.Push(std::move(item));
@@ -995,7 +1010,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       if (better) {
         Stopwatch refuse_watch;
         RETURN_IF_ERROR(FuseAgain(source, trajectory, calibration, *preprocessor, tsdf_options, fusion_camera,
-                                  undistort_x, undistort_y, &volume));
+                                  undistort_x, undistort_y, colour_mapper ? &*colour_mapper : nullptr, &volume));
         stages.Add("fusion", refuse_watch.Seconds());
       }
     }

@@ -429,6 +429,16 @@ TEST(PipelineTest, TwoCameraRigGetsDepthPointsLikeARegisteredSensor) {
   const auto estimate = ReadTumTrajectory((out / "trajectory.txt").string());
   ASSERT_TRUE(estimate.ok());
   EXPECT_LT(EvaluateTrajectory(truth, *estimate)->ate.rmse, 0.005);
+  // The depth model is coloured through the depth camera's pixels (ColorOnDepthGrid): before, a
+  // two-camera rig's mesh had no colour at all.
+  std::ifstream drc(out / "mesh_depth_only.drc", std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(drc)), std::istreambuf_iterator<char>());
+  const absl::StatusOr<TriangleMesh> mesh = DecodeDraco(bytes);
+  ASSERT_TRUE(mesh.ok()) << mesh.status();
+  ASSERT_TRUE(mesh->has_colors());
+  size_t coloured = 0;
+  for (const auto& c : mesh->colors) coloured += (c[0] > 0 || c[1] > 0 || c[2] > 0) ? 1 : 0;
+  EXPECT_GT(coloured, mesh->num_vertices() * 9 / 10);
   fs::remove_all(out);
 }
 
