@@ -232,6 +232,10 @@ int main(int argc, char** argv) {
   app.add_flag("--no-depth-prior", no_prior, "match without the sensor depth bounding the search");
   app.add_option("--min-baseline", min_baseline, "neighbour baseline lower bound (metres)");
   app.add_option("--max-angle", max_angle, "neighbour viewing angle upper bound (degrees)");
+  double good_angle = defaults.good_triangulation_deg;
+  int max_planes = defaults.sweep.max_planes;
+  app.add_option("--good-angle", good_angle, "neighbours ranked by triangulation angle around this (degrees; 0 = by baseline)");
+  app.add_option("--max-planes", max_planes, "most plane-sweep hypotheses");
   app.add_option("--neighbours", neighbours, "neighbours per reference key frame");
   app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");
   app.add_option("--max-refine-deg", max_refine_deg, "largest accepted rotation correction (degrees)");
@@ -360,6 +364,8 @@ int main(int argc, char** argv) {
   rgbd::DenseOptions options;
   options.pyramid_level = level;
   options.min_baseline = min_baseline;
+  options.good_triangulation_deg = good_angle;
+  options.sweep.max_planes = max_planes;
   options.max_viewing_angle_deg = max_angle;
   options.neighbours = neighbours;
   options.refine_poses = !no_refine;

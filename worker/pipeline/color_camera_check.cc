@@ -28,7 +28,7 @@ absl::StatusOr<ColorCameraCheck> CheckColorCamera(FrameSource& source, const Rgb
   const std::string& from = given.source;
   if (!(from.empty() || from == "dataset" || from == "fallback")) {
     check.report = {{"run", false},
-                    {"why", absl::StrFormat("the calibration is the %s's; it is not re-estimated", from)}};
+                    {"why", absl::StrFormat("the calibration's source is \"%s\": it is not re-estimated", from)}};
     return check;
   }
   if (source.size() < 2 || options.frames < 1) {
