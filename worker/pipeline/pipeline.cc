@@ -633,9 +633,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   fs::create_directories(output_dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", output_dir, ": ", error.message()));
 
-  nlohmann::json edge_check_report = {{"run", false}, {"why", "off, or no RGB side, or a live source"}};
+  nlohmann::json edge_check_report = {{"run", false}, {"why", "off, or a live source"}};
   bool color_camera_estimated = false;
-  if (options.color_camera_check && !options.no_rgb && !source.live()) {
+  if (options.color_camera_check && !source.live()) {
     ColorCameraCheckOptions check_options;
     check_options.adopt_ratio = options.color_camera_adopt_ratio;
     check_options.depth_min = std::max(check_options.depth_min, options.depth_min);

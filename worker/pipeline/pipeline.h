@@ -82,10 +82,13 @@ struct PipelineOptions {
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.
   double decimation_error = 0.0;
-  // With the RGB side, a calibration that came from the dataset or from defaults (not a file, not a
-  // sensor's published values) is checked against the depth images' occluding contours, and the
-  // colour camera estimated there replaces it when its edge score is color_camera_adopt_ratio times
-  // better (color_camera_check.h; report.json calibration.edge_check). Not for live sources.
+  // A calibration that came from the dataset or from defaults (not a file, not a sensor's
+  // published values) is checked against the depth images' occluding contours, and the colour
+  // camera estimated there replaces it when its edge score is color_camera_adopt_ratio times better
+  // (color_camera_check.h; report.json calibration.edge_check). The depth side needs it too: the
+  // ICP's colour term reads colour at the depth pixels only when they are registered (on chess
+  // seq-01 the 585 px guess as registered costs the depth odometry 3.39 against 2.58 cm ATE). Not
+  // for live sources.
   bool color_camera_check = true;
   double color_camera_adopt_ratio = 1.25;
   // The joint optimization of the depth poses with the RGB tracks (§3.4.2, worker/optimization
