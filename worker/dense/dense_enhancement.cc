@@ -157,9 +157,9 @@ std::string DenseStats::BriefReport() const {
       "%.2f s (%.2f s CPU per key frame, %.0f planes), "
       "consistency %.2f s, fusion %.2f s, %.1f s CPU in all",
       key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
-      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_pixels_splatted,
-      far_vertices, rgb_max_range_m, seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency,
-      seconds_fusion, cpu_seconds);
+      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_pixels_splatted, far_vertices,
+      rgb_max_range_m, seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes,
+      seconds_consistency, seconds_fusion, cpu_seconds);
 }
 
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
@@ -310,7 +310,8 @@ std::vector<int> SelectNeighbours(const std::vector<Rigid3d>& world_from_cameras
       if (in_other.z() <= 0.0) continue;
       const Eigen::Vector2d pixel = ProjectPinhole(*camera, in_other);
       if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() >= camera->width || pixel.y() >= camera->height) continue;
-      const Eigen::Vector3d a = (ref.translation() - probe).normalized(), b = (other.translation() - probe).normalized();
+      const Eigen::Vector3d a = (ref.translation() - probe).normalized(),
+                            b = (other.translation() - probe).normalized();
       const double theta = std::acos(std::clamp(a.dot(b), -1.0, 1.0));
       if (theta > max_angle) continue;
       ++seen;

@@ -104,9 +104,9 @@ struct DenseOptions {
   // relative depth error is sigma_px / (f theta): 1 % needs theta ~ 5-11 deg; ZNCC on
   // fronto-parallel windows still matches there. 0 = rank by baseline (the first version).
   double good_triangulation_deg = 10.0;
-  int min_consistent_views = 3;         // views agreeing on a depth, the reference included
-  double consistency_sigmas = 2.0;      // agreement bound in combined sigmas ...
-  double consistency_floor = 0.005;     // ... plus this share of the depth
+  int min_consistent_views = 3;      // views agreeing on a depth, the reference included
+  double consistency_sigmas = 2.0;   // agreement bound in combined sigmas ...
+  double consistency_floor = 0.005;  // ... plus this share of the depth
   // Small-region (speckle) filter after the consistency step: a kept depth survives only in a
   // 4-connected region of at least min_region_pixels kept depths whose neighbours differ by at most
   // region_max_relative_step of the depth (2 %: a surface up to 79 deg from the view ray at level 1,

@@ -234,7 +234,8 @@ int main(int argc, char** argv) {
   app.add_option("--max-angle", max_angle, "neighbour viewing angle upper bound (degrees)");
   double good_angle = defaults.good_triangulation_deg;
   int max_planes = defaults.sweep.max_planes;
-  app.add_option("--good-angle", good_angle, "neighbours ranked by triangulation angle around this (degrees; 0 = by baseline)");
+  app.add_option("--good-angle", good_angle,
+                 "neighbours ranked by triangulation angle around this (degrees; 0 = by baseline)");
   app.add_option("--max-planes", max_planes, "most plane-sweep hypotheses");
   app.add_option("--neighbours", neighbours, "neighbours per reference key frame");
   app.add_option("--time-offset", time_offset, "seconds added to the frame times before the pose look-up");

@@ -565,7 +565,7 @@ nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
       {"color_from_depth",
        {{"rotation", row_major(calibration.color_from_depth.rotation())},
         {"translation", std::vector<double>(calibration.color_from_depth.translation().data(),
-                                             calibration.color_from_depth.translation().data() + 3)}}}};
+                                            calibration.color_from_depth.translation().data() + 3)}}}};
   if (out["source"] == "fallback") {
     out["warning"] = "the intrinsics are generic defaults, not this sensor's: give a calibration file (rgbd calibrate)";
   }
@@ -864,9 +864,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   std::vector<Rigid3d> color_at_color_time;
   nlohmann::json optimization_report = {
       {"applied", false},
-      {"message", color_camera_estimated ? "not run: the colour camera is estimated from this scan (calibration.edge_check), "
-                                           "and the refined trajectory would follow its focal length"
-                                         : "not run (--no-rgb or optimize off)"}};
+      {"message", color_camera_estimated
+                      ? "not run: the colour camera is estimated from this scan (calibration.edge_check), "
+                        "and the refined trajectory would follow its focal length"
+                      : "not run (--no-rgb or optimize off)"}};
   std::vector<StampedPose> odometry_trajectory, window_trajectory;  // trajectory_odometry.txt, trajectory_window.txt
   if (!options.no_rgb) {
     RETURN_IF_ERROR(progress.Report("features", 0.0, depth_share, 0.50));
