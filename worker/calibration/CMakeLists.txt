@@ -4,7 +4,8 @@ rgbd_library(rgbd_calibration
   SOURCES checkerboard.cc homography.cc zhang_initialization.cc camera_calibration.cc affine_correction.cc
           edge_alignment.cc
   DEPS rgbd_geometry rgbd_util Ceres::ceres Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d
-       absl::status absl::statusor absl::strings absl::str_format)
+       absl::status absl::statusor absl::strings absl::str_format
+       nlohmann_json::nlohmann_json)
 rgbd_test(homography_test SOURCES homography_test.cc DEPS rgbd_calibration)
 rgbd_test(zhang_initialization_test SOURCES zhang_initialization_test.cc DEPS rgbd_calibration)
 rgbd_test(checkerboard_test SOURCES checkerboard_test.cc DEPS rgbd_calibration opencv_imgcodecs)

@@ -114,6 +114,15 @@ double EdgeAlignmentScore(const std::vector<EdgeFrame>& frames, const PinholeCam
   return count > 0 ? sum / count : 0.0;
 }
 
+nlohmann::json ColorCameraJson(const PinholeCamera& color, const Rigid3d& color_from_depth) {
+  const Eigen::Vector3d t = color_from_depth.translation();
+  return {{"fx", color.fx},
+          {"fy", color.fy},
+          {"cx", color.cx},
+          {"cy", color.cy},
+          {"color_from_depth_translation", {t.x(), t.y(), t.z()}}};
+}
+
 ColorCameraEstimate EstimateColorCamera(const std::vector<EdgeFrame>& frames, const RgbdCalibration& initial,
                                         const EdgeAlignmentOptions& options) {
   ColorCameraEstimate estimate;

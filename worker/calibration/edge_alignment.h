@@ -20,6 +20,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -70,7 +71,7 @@ struct EdgeAlignmentOptions {
   // outwards, which a smaller focal length imitates in part, so it is estimated too: the edge
   // points move inwards by `inset` depth pixels, 0 <= inset <= max_inset_px (0 = not estimated).
   double max_inset_px = 4.0;
-  int max_rounds = 200;             // coordinate-search rounds per stage
+  int max_rounds = 200;  // coordinate-search rounds per stage
 };
 
 // The silhouette points of the depth discontinuities of `raw_depth` (CV_16UC1, calibration.depth's
@@ -97,10 +98,14 @@ struct ColorCameraEstimate {
   Rigid3d color_from_depth = Rigid3d::Identity();
   double silhouette_inset_px = 0.0;  // the depth silhouettes' growth (EdgeAlignmentOptions::max_inset_px)
   double initial_score = 0.0;        // fine score of the calibration given (no inset)
-  double score = 0.0;          // fine score of the estimate
-  long edges = 0;              // edges counted at the estimate
+  double score = 0.0;                // fine score of the estimate
+  long edges = 0;                    // edges counted at the estimate
   int evaluations = 0;
 };
+
+// {fx, fy, cx, cy, color_from_depth_translation}: a colour camera as the tool and report.json's
+// calibration.edge_check print it.
+nlohmann::json ColorCameraJson(const PinholeCamera& color, const Rigid3d& color_from_depth);
 
 // Maximises EdgeAlignmentScore over the colour camera, the translation of color_from_depth and the
 // silhouettes' inset, starting from `initial` (see the file comment).

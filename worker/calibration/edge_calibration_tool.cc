@@ -25,15 +25,6 @@ int Fail(const std::string& message) {
   return 1;
 }
 
-nlohmann::json CameraJson(const rgbd::PinholeCamera& camera, const rgbd::Rigid3d& color_from_depth) {
-  const Eigen::Vector3d t = color_from_depth.translation();
-  return {{"fx", camera.fx},
-          {"fy", camera.fy},
-          {"cx", camera.cx},
-          {"cy", camera.cy},
-          {"color_from_depth_translation", {t.x(), t.y(), t.z()}}};
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -71,10 +62,10 @@ int main(int argc, char** argv) {
   const rgbd::Rigid3d identity = rgbd::Rigid3d::Identity();
   nlohmann::json result = {
       {"frames", count},
-      {"initial", CameraJson(calibration.color, calibration.color_from_depth)},
+      {"initial", rgbd::ColorCameraJson(calibration.color, calibration.color_from_depth)},
       {"initial_score", estimate.initial_score},
       {"initial_edges", initial_edges},
-      {"estimate", CameraJson(estimate.color, estimate.color_from_depth)},
+      {"estimate", rgbd::ColorCameraJson(estimate.color, estimate.color_from_depth)},
       {"score", estimate.score},
       {"silhouette_inset_px", estimate.silhouette_inset_px},
       {"edges", estimate.edges},

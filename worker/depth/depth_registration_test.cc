@@ -38,6 +38,16 @@ Rig MakeRig() {
   return rig;
 }
 
+// The colour camera in the room: looking along +x, z up.
+Rigid3d RigPose() {
+  Rigid3d world_from_color = Rigid3d::Identity();
+  world_from_color.linear() =
+      (Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  world_from_color.translation() = Eigen::Vector3d(-0.5, 0.0, 1.2);
+  return world_from_color;
+}
+
 // |mapped - truth| over the colour pixels where both have depth, and the share of the truth's
 // pixels the map covers.
 struct Agreement {
@@ -67,11 +77,7 @@ Agreement Compare(const cv::Mat& mapped, const cv::Mat& truth_raw, double units)
 
 TEST(DepthRegistrationTest, DepthCameraPixelsLandWhereTheColourCameraSeesThem) {
   const Rig rig = MakeRig();
-  Rigid3d world_from_color = Rigid3d::Identity();
-  world_from_color.linear() =
-      (Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitX()))
-          .toRotationMatrix();  // looking along +x, z up
-  world_from_color.translation() = Eigen::Vector3d(-0.5, 0.0, 1.2);
+  const Rigid3d world_from_color = RigPose();
   const Rigid3d world_from_depth = world_from_color * rig.calibration.color_from_depth;
 
   testing::SyntheticSceneOptions depth_view = rig.scene;
@@ -107,11 +113,7 @@ TEST(DepthRegistrationTest, DepthCameraPixelsLandWhereTheColourCameraSeesThem) {
 // takes the colour that the depth camera itself would have seen there.
 TEST(DepthRegistrationTest, ColourReachesTheDepthPixelsThatSeeIt) {
   const Rig rig = MakeRig();
-  Rigid3d world_from_color = Rigid3d::Identity();
-  world_from_color.linear() =
-      (Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitX()))
-          .toRotationMatrix();
-  world_from_color.translation() = Eigen::Vector3d(-0.5, 0.0, 1.2);
+  const Rigid3d world_from_color = RigPose();
   const Rigid3d world_from_depth = world_from_color * rig.calibration.color_from_depth;
   testing::SyntheticSceneOptions depth_view = rig.scene;
   depth_view.camera = rig.calibration.depth;

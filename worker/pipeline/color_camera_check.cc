@@ -8,18 +8,6 @@
 #include "worker/calibration/edge_alignment.h"
 
 namespace rgbd {
-namespace {
-
-nlohmann::json CameraJson(const PinholeCamera& camera, const Rigid3d& color_from_depth) {
-  const Eigen::Vector3d t = color_from_depth.translation();
-  return {{"fx", camera.fx},
-          {"fy", camera.fy},
-          {"cx", camera.cx},
-          {"cy", camera.cy},
-          {"color_from_depth_translation", {t.x(), t.y(), t.z()}}};
-}
-
-}  // namespace
 
 absl::StatusOr<ColorCameraCheck> CheckColorCamera(FrameSource& source, const RgbdCalibration& given,
                                                   const ColorCameraCheckOptions& options) {
@@ -84,9 +72,9 @@ absl::StatusOr<ColorCameraCheck> CheckColorCamera(FrameSource& source, const Rgb
                   {"largest_shift_px", largest_shift},
                   {"frames", frames.size()},
                   {"edges", estimate.edges},
-                  {"initial", CameraJson(initial.color, initial.color_from_depth)},
+                  {"initial", ColorCameraJson(initial.color, initial.color_from_depth)},
                   {"initial_score", estimate.initial_score},
-                  {"estimate", CameraJson(estimate.color, estimate.color_from_depth)},
+                  {"estimate", ColorCameraJson(estimate.color, estimate.color_from_depth)},
                   {"score", estimate.score},
                   {"ratio", ratio},
                   {"adopt_ratio", options.adopt_ratio},
