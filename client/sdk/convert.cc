@@ -26,8 +26,10 @@ PinholeCamera FromProto(const v1::CameraIntrinsics& camera) {
   out.fy = camera.fy();
   out.cx = camera.cx();
   out.cy = camera.cy();
-  out.distortion = {0, 0, 0, 0, 0};
-  for (int i = 0; i < camera.distortion_size() && i < 5; ++i) out.distortion[i] = camera.distortion(i);
+  out.distortion = {};
+  for (int i = 0; i < camera.distortion_size() && i < kDistortionCoefficients; ++i) {
+    out.distortion[i] = camera.distortion(i);
+  }
   return out;
 }
 

@@ -45,12 +45,12 @@ absl::Status ReadCamera(const DocumentNode& node, const std::string& name, Pinho
   if (!(camera->fx > 0) || !(camera->fy > 0)) {
     return absl::InvalidArgumentError(absl::StrCat("'", name, "': focal lengths must be positive"));
   }
-  camera->distortion = {0, 0, 0, 0, 0};
+  camera->distortion = {};
   if (const DocumentNode* dist = node.Find("dist"); dist != nullptr) {
     ASSIGN_OR_RETURN(std::vector<double> values, DocumentNumbers(*dist, absl::StrCat(name, ".dist")));
-    if (values.size() > 5) {  // OpenCV's rational and thin-prism terms would be silently dropped
+    if (values.size() > kDistortionCoefficients) {  // OpenCV's thin-prism terms would be silently dropped
       return absl::InvalidArgumentError(
-          absl::StrCat("'", name, ".dist' has ", values.size(), " coefficients; at most 5 (k1 k2 p1 p2 k3)"));
+          absl::StrCat("'", name, ".dist' has ", values.size(), " coefficients; at most 8 (k1 k2 p1 p2 k3 k4 k5 k6)"));
     }
     for (size_t i = 0; i < values.size(); ++i) camera->distortion[i] = values[i];
   }

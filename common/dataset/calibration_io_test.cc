@@ -16,6 +16,8 @@ RgbdCalibration Example() {
   calibration.color.fx = 517.3;
   calibration.color.distortion = {0.26, -0.95, -0.005, 0.002, 1.16};
   calibration.depth.fx = 580.0;
+  // OpenCV's rational model, as the Azure Kinect's factory calibration gives it.
+  calibration.depth.distortion = {0.55, -0.02, 2e-5, -7e-5, -0.0027, 0.89, 0.086, -0.014};
   calibration.depth.width = 320;
   calibration.depth.height = 240;
   calibration.color_from_depth =
@@ -38,6 +40,7 @@ TEST(CalibrationIoTest, RoundTripsYamlAndJson) {
     EXPECT_DOUBLE_EQ(read->color.fx, 517.3);
     EXPECT_DOUBLE_EQ(read->color.distortion[4], 1.16);
     EXPECT_EQ(read->depth.width, 320);
+    EXPECT_EQ(read->depth.distortion, Example().depth.distortion);
     EXPECT_TRUE(read->color_from_depth.isApprox(Example().color_from_depth, 1e-12));
     EXPECT_DOUBLE_EQ(read->depth_units_per_metre, 1000.0);
     EXPECT_FALSE(read->depth_registered_to_color);

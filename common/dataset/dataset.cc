@@ -138,6 +138,77 @@ std::optional<RgbdCalibration> ReadMatrixIntrinsics(const fs::path& file) {
   return UsableOrNothing(CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], 640, 480, 1000.0));
 }
 
+// The numbers of a text file, skipping lines that start with '#'; nullopt when it is missing or
+// holds anything that is not a number.
+std::optional<std::vector<double>> ReadNumbersSkippingComments(const fs::path& file) {
+  std::ifstream in(file);
+  if (!in) return std::nullopt;
+  std::vector<double> values;
+  std::string line;
+  while (std::getline(in, line)) {
+    const absl::string_view trimmed = absl::StripLeadingAsciiWhitespace(line);
+    if (trimmed.empty() || trimmed.front() == '#') continue;
+    std::istringstream words{std::string(trimmed)};
+    double value = 0.0;
+    while (words >> value) values.push_back(value);
+    if (!words.eof()) return std::nullopt;
+  }
+  return values;
+}
+
+// One camera of a two-camera rig as text: the 3x3 K, then optionally its distortion (OpenCV's
+// order, up to k1..k6 of the rational model). Its pixel size comes from its first image's header.
+std::optional<PinholeCamera> ReadCameraMatrixFile(const fs::path& file, const std::string& first_image) {
+  const auto values = ReadNumbersSkippingComments(file);
+  if (!values || values->size() < 9 || values->size() > 9 + kDistortionCoefficients) return std::nullopt;
+  std::ifstream image(first_image, std::ios::binary);
+  std::string head(size_t{1} << 16, '\0');
+  image.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(image.gcount()));
+  const std::optional<cv::Size> size = ImageHeaderSize(head);
+  if (!size) return std::nullopt;
+  PinholeCamera camera;
+  camera.width = size->width;
+  camera.height = size->height;
+  const std::vector<double>& k = *values;
+  camera.fx = k[0];
+  camera.fy = k[4];
+  camera.cx = k[2];
+  camera.cy = k[5];
+  for (size_t i = 9; i < k.size(); ++i) camera.distortion[i - 9] = k[i];
+  return camera;
+}
+
+// A two-camera rig's calibration beside a TUM-layout index, as ScanNet's and Azure Kinect
+// exports write it: intrinsic_color.txt and intrinsic_depth.txt (K, then distortion) and
+// extrinsic_depth_to_color.txt (4x4, x_color = R x_depth + t; identity when absent). Those
+// exports store depth in millimetres. nullopt without both intrinsics files or when they are
+// malformed or unusable.
+std::optional<RgbdCalibration> ReadRigIntrinsics(const fs::path& dir, const FrameRecord& first) {
+  if (!fs::exists(dir / "intrinsic_color.txt") || !fs::exists(dir / "intrinsic_depth.txt")) return std::nullopt;
+  RgbdCalibration calibration;
+  const auto color = ReadCameraMatrixFile(dir / "intrinsic_color.txt", first.color_path);
+  const auto depth = ReadCameraMatrixFile(dir / "intrinsic_depth.txt", first.depth_path);
+  if (!color || !depth) return std::nullopt;
+  calibration.color = *color;
+  calibration.depth = *depth;
+  calibration.depth_units_per_metre = 1000.0;
+  calibration.depth_registered_to_color = false;
+  if (fs::exists(dir / "extrinsic_depth_to_color.txt")) {
+    const auto m = ReadNumbersSkippingComments(dir / "extrinsic_depth_to_color.txt");
+    if (!m || m->size() != 16) return std::nullopt;
+    Rigid3d color_from_depth = Rigid3d::Identity();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) color_from_depth.linear()(r, c) = (*m)[4 * r + c];
+      color_from_depth.translation()(r) = (*m)[4 * r + 3];
+    }
+    calibration.color_from_depth = Orthonormalized(color_from_depth);
+  }
+  calibration.source_detail =
+      "the dataset's intrinsic_color.txt, intrinsic_depth.txt and extrinsic_depth_to_color.txt (depth in mm)";
+  return UsableOrNothing(calibration);
+}
+
 absl::StatusOr<Rigid3d> ReadPoseMatrix(const std::string& path) {
   std::ifstream in(path);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot open pose file: ", path));
@@ -254,6 +325,7 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
       ASSIGN_OR_RETURN(const auto colors, ReadTumIndex(dir, "rgb.txt"));
       ASSIGN_OR_RETURN(const auto depths, ReadTumIndex(dir, "depth.txt"));
       all = AssociateByTimestamp(colors, depths, options.max_association_dt);
+      if (!all.empty()) in_dataset = ReadRigIntrinsics(dir, all.front());
       if (fs::exists(dir / "groundtruth.txt")) {
         dataset.ground_truth_path_ = (dir / "groundtruth.txt").string();
         ASSIGN_OR_RETURN(dataset.ground_truth_, ReadTumTrajectory(dataset.ground_truth_path_));

@@ -180,6 +180,42 @@ TEST(DatasetTest, SevenScenesLayoutWithPosesAndIntrinsics) {
   EXPECT_EQ(cv::countNonZero(frame->depth), 0);
 }
 
+// A two-camera rig beside a TUM index (ScanNet's and Azure Kinect exports' files): both cameras
+// with their own size and rational distortion, the extrinsic, millimetre depth, not registered.
+TEST(DatasetTest, TumLayoutWithRigIntrinsicsFiles) {
+  TempDir dir;
+  WriteImages(dir.path() / "color/0.png", dir.path() / "depth/0.png", 640, 576);
+  cv::imwrite((dir.path() / "color/0.png").string(), cv::Mat(720, 1280, CV_8UC3, cv::Scalar(1, 2, 3)));
+  std::ofstream(dir.path() / "rgb.txt") << "# colour\n0.1 color/0.png\n";
+  std::ofstream(dir.path() / "depth.txt") << "# depth\n0.1 depth/0.png\n";
+  std::ofstream(dir.path() / "intrinsic_color.txt")
+      << "# K\n611.8 0 639.3\n0 611.9 365.9\n0 0 1\n# distortion\n0.33 -2.49 -1.6e-4 -1.3e-4 1.45 0.21 -2.30 1.38\n";
+  std::ofstream(dir.path() / "intrinsic_depth.txt") << "504.6 0 332.8\n0 504.7 348.8\n0 0 1\n";
+  std::ofstream(dir.path() / "extrinsic_depth_to_color.txt")
+      << "# x_color = R x_depth + t\n1 0 0 -0.032\n0 1 0 -0.002\n0 0 1 0.004\n0 0 0 1\n";
+  const auto dataset = Dataset::Open(dir.path().string());
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  const RgbdCalibration& rig = dataset->calibration();
+  EXPECT_EQ(dataset->calibration_source(), "dataset");
+  EXPECT_FALSE(rig.depth_registered_to_color);
+  EXPECT_DOUBLE_EQ(rig.depth_units_per_metre, 1000.0);
+  EXPECT_EQ(rig.color.width, 1280);
+  EXPECT_EQ(rig.color.height, 720);
+  EXPECT_EQ(rig.depth.width, 640);
+  EXPECT_EQ(rig.depth.height, 576);
+  EXPECT_DOUBLE_EQ(rig.color.cy, 365.9);
+  EXPECT_DOUBLE_EQ(rig.color.distortion[7], 1.38);
+  EXPECT_FALSE(rig.depth.HasDistortion());
+  EXPECT_DOUBLE_EQ(rig.color_from_depth.translation().x(), -0.032);
+  ASSERT_TRUE(dataset->LoadFrame(0).ok());
+
+  // A malformed extrinsic is not half-read: the layout's defaults apply and say so.
+  std::ofstream(dir.path() / "extrinsic_depth_to_color.txt") << "1 0 0 -0.032\n0 1 x 0\n";
+  const auto fallback = Dataset::Open(dir.path().string());
+  ASSERT_TRUE(fallback.ok()) << fallback.status();
+  EXPECT_NE(fallback->calibration_source(), "dataset");
+}
+
 TEST(DatasetTest, FormatNames) {
   EXPECT_EQ(*ParseDatasetFormat("7scenes"), DatasetFormat::kSevenScenes);
   EXPECT_EQ(DatasetFormatName(DatasetFormat::kRedwood), "redwood");

@@ -1,5 +1,6 @@
 rgbd_library(rgbd_geometry SOURCES camera.cc rigid3.cc DEPS Eigen3::Eigen)
-rgbd_test(camera_test SOURCES camera_test.cc DEPS rgbd_geometry)
+# OpenCV only as the reference model of the distortion test.
+rgbd_test(camera_test SOURCES camera_test.cc DEPS rgbd_geometry opencv_core opencv_calib3d)
 rgbd_test(rigid3_test SOURCES rigid3_test.cc DEPS rgbd_geometry)
 # The checks of a sensor calibration (calibration_check.h), a library of its own so that the
 # server links them without the rest of the geometry's users relinking when they change.

@@ -1,5 +1,6 @@
 #include "common/geometry/camera.h"
 
+#include <Eigen/LU>
 #include <cmath>
 #include <sstream>
 
@@ -13,23 +14,31 @@ bool PinholeCamera::HasDistortion() const {
 }
 
 Eigen::Vector2d PinholeCamera::Distort(const Eigen::Vector2d& normalized) const {
-  const double k1 = distortion[0], k2 = distortion[1], p1 = distortion[2], p2 = distortion[3],
-               k3 = distortion[4];
+  const double k1 = distortion[0], k2 = distortion[1], p1 = distortion[2], p2 = distortion[3], k3 = distortion[4],
+               k4 = distortion[5], k5 = distortion[6], k6 = distortion[7];
   const double x = normalized.x(), y = normalized.y();
   const double r2 = x * x + y * y;
-  const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+  const double radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
   return {x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
           y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y};
 }
 
 Eigen::Vector2d PinholeCamera::Undistort(const Eigen::Vector2d& distorted) const {
   if (!HasDistortion()) return distorted;
-  // Fixed-point iteration x <- (x_d - tangential(x)) / radial(x), as cv::undistortPoints does.
+  // Gauss-Newton from the distorted point, with the Jacobian of eq. 2 by central differences
+  // (exact enough at h = 1e-6 for a smooth polynomial ratio). Quadratic convergence: 3-5
+  // iterations to 1e-12 for Kinect-class distortion.
   Eigen::Vector2d x = distorted;
+  constexpr double h = 1e-6;
   for (int iteration = 0; iteration < 20; ++iteration) {
     const Eigen::Vector2d error = Distort(x) - distorted;
     if (error.squaredNorm() < 1e-24) break;
-    x -= error;
+    Eigen::Matrix2d jacobian;
+    jacobian.col(0) = (Distort(x + Eigen::Vector2d(h, 0)) - Distort(x - Eigen::Vector2d(h, 0))) / (2 * h);
+    jacobian.col(1) = (Distort(x + Eigen::Vector2d(0, h)) - Distort(x - Eigen::Vector2d(0, h))) / (2 * h);
+    const double det = jacobian.determinant();
+    // A singular Jacobian (beyond the fold of a wild polynomial) falls back to the plain step.
+    x -= std::abs(det) > 1e-9 ? Eigen::Vector2d(jacobian.inverse() * error) : error;
   }
   return x;
 }
@@ -48,7 +57,7 @@ Eigen::Vector3d PinholeCamera::Unproject(const Eigen::Vector2d& pixel, double de
 
 PinholeCamera PinholeCamera::WithoutDistortion() const {
   PinholeCamera camera = *this;
-  camera.distortion = {0, 0, 0, 0, 0};
+  camera.distortion = {};
   return camera;
 }
 
@@ -67,9 +76,9 @@ PinholeCamera PinholeCamera::Scaled(int level) const {
 
 std::string PinholeCamera::ToString() const {
   std::ostringstream out;
-  out << width << "x" << height << " fx=" << fx << " fy=" << fy << " cx=" << cx << " cy=" << cy
-      << " dist=[" << distortion[0] << " " << distortion[1] << " " << distortion[2] << " "
-      << distortion[3] << " " << distortion[4] << "]";
+  out << width << "x" << height << " fx=" << fx << " fy=" << fy << " cx=" << cx << " cy=" << cy << " dist=[";
+  for (int i = 0; i < kDistortionCoefficients; ++i) out << (i > 0 ? " " : "") << distortion[i];
+  out << "]";
   return out.str();
 }
 

@@ -2,11 +2,14 @@
 //
 // A point (X, Y, Z) in camera coordinates (x right, y down, z forward, metres) projects to the
 // normalised point (x, y) = (X/Z, Y/Z), which is distorted by eq. 2 (Brown-Conrady, OpenCV's order
-// k1, k2, p1, p2, k3):
+// k1, k2, p1, p2, k3), extended by OpenCV's rational model (k4, k5, k6 in the denominator), which
+// the Azure Kinect's and many wide-angle depth cameras' factory calibrations use (issue 25):
 //   r^2 = x^2 + y^2
-//   x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
-//   y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
-// and mapped to pixels by eq. 1: u = fx x_d + cx, v = fy y_d + cy.
+//   s   = (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)
+//   x_d = x s + 2 p1 x y + p2 (r^2 + 2 x^2)
+//   y_d = y s + p1 (r^2 + 2 y^2) + 2 p2 x y
+// and mapped to pixels by eq. 1: u = fx x_d + cx, v = fy y_d + cy. With k4 = k5 = k6 = 0 this is
+// the paper's eq. 2 exactly.
 #pragma once
 
 #include <array>
@@ -18,6 +21,9 @@
 
 namespace rgbd {
 
+// Distortion coefficients a camera carries, OpenCV's order k1 k2 p1 p2 k3 k4 k5 k6.
+inline constexpr int kDistortionCoefficients = 8;
+
 struct PinholeCamera {
   int width = 640;    // image width in pixels
   int height = 480;   // image height in pixels
@@ -25,13 +31,15 @@ struct PinholeCamera {
   double fy = 525.0;  // focal length in pixels, y
   double cx = 319.5;  // principal point in pixels, x
   double cy = 239.5;  // principal point in pixels, y
-  // Distortion coefficients in OpenCV's order: k1, k2, p1, p2, k3 (eq. 2).
-  std::array<double, 5> distortion = {0, 0, 0, 0, 0};
+  // Distortion coefficients in OpenCV's order: k1, k2, p1, p2, k3 (eq. 2), k4, k5, k6 (rational).
+  // A list of five, as the paper's model and `rgbd calibrate` give it, leaves k4..k6 zero.
+  std::array<double, kDistortionCoefficients> distortion = {};
 
   bool HasDistortion() const;
   // Applies eq. 2 to a normalised image point.
   Eigen::Vector2d Distort(const Eigen::Vector2d& normalized) const;
-  // Inverts eq. 2 by fixed-point iteration (converges for the moderate distortion of RGB-D cameras).
+  // Inverts eq. 2 by Gauss-Newton on the 2x2 Jacobian (the fixed-point iteration of
+  // cv::undistortPoints diverges near the corners of strongly distorted wide-angle cameras).
   Eigen::Vector2d Undistort(const Eigen::Vector2d& distorted_normalized) const;
   // Projects a camera-frame point to pixels, with distortion. Requires z > 0.
   Eigen::Vector2d Project(const Eigen::Vector3d& point_in_camera) const;

@@ -19,8 +19,9 @@ namespace {
 // Distortion vector lengths OpenCV accepts (cv::undistort, calibrateCamera): none, k1 k2 p1 p2,
 // + k3, + k4 k5 k6 (rational), + s1..s4 (thin prism), + tau_x tau_y (tilted sensor).
 constexpr int kDistortionCounts[] = {0, 4, 5, 8, 12, 14};
-// The pipeline's model (eq. 2, common/geometry/camera.h) has the first five.
-constexpr int kModelDistortionCount = 5;
+// The pipeline's model (eq. 2 with OpenCV's rational terms, common/geometry/camera.h) has the
+// first eight.
+constexpr int kModelDistortionCount = kDistortionCoefficients;
 constexpr size_t kMaxTextBytes = 1024;  // name, device, calibration_ref
 constexpr size_t kMaxClientKeyBytes = 256;
 constexpr size_t kMaxPipelineOptionsBytes = 64 << 10;
@@ -36,7 +37,7 @@ absl::Status CheckDistortionCount(const v1::CameraIntrinsics& camera, const std:
     if (camera.distortion(i) != 0.0) {
       return absl::InvalidArgumentError(absl::StrCat(field, ".distortion[", i, "] must be 0 (got ",
                                                      camera.distortion(i),
-                                                     "): the pipeline models k1, k2, p1, p2, k3 only"));
+                                                     "): the pipeline models k1, k2, p1, p2, k3, k4, k5, k6 only"));
     }
   }
   return absl::OkStatus();
@@ -50,7 +51,7 @@ PinholeCamera CameraFromProto(const v1::CameraIntrinsics& camera) {
   out.fy = camera.fy();
   out.cx = camera.cx();
   out.cy = camera.cy();
-  out.distortion = {0, 0, 0, 0, 0};
+  out.distortion = {};
   for (int i = 0; i < camera.distortion_size() && i < kModelDistortionCount; ++i) {
     out.distortion[i] = camera.distortion(i);
   }

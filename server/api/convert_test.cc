@@ -122,12 +122,12 @@ TEST(SessionFromProtoTest, DistortionAndAffineLengths) {
   ExpectRefused([](auto& r) { Depth(r).add_distortion(0.0); }, "calibration.depth.distortion");  // 6
   ExpectRefused([](auto& r) { Color(r).clear_distortion(), Color(r).add_distortion(0.1); },
                 "calibration.color.distortion");
-  // k4 of the rational model: the pipeline would ignore it.
+  // s1 of the thin-prism model (12 values): the pipeline would ignore it.
   ExpectRefused(
       [](auto& r) {
-        for (double k : {0.3, 0.0, 0.0}) Color(r).add_distortion(k);
+        for (double k : {0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0}) Color(r).add_distortion(k);
       },
-      "calibration.color.distortion[5]");
+      "calibration.color.distortion[8]");
   ExpectRefused([](auto& r) { Color(r).set_distortion(1, kNan); }, "calibration.color.distortion[1]");
   ExpectRefused([](auto& r) { r.mutable_calibration()->add_depth_to_color_affine(0.0); },  // 7 values
                 "calibration.depth_to_color_affine");

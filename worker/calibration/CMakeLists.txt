@@ -15,7 +15,7 @@ rgbd_test(affine_correction_test SOURCES affine_correction_test.cc DEPS rgbd_cal
 rgbd_test(calibration_file_test SOURCES calibration_file_test.cc DEPS rgbd_calibration rgbd_dataset)
 rgbd_test(rendered_board_test SOURCES rendered_board_test.cc DEPS rgbd_calibration TIMEOUT 120)
 rgbd_benchmark(calibration_benchmark SOURCES calibration_benchmark.cc DEPS rgbd_calibration)
-rgbd_test(edge_alignment_test SOURCES edge_alignment_test.cc DEPS rgbd_calibration)
+rgbd_test(edge_alignment_test SOURCES edge_alignment_test.cc DEPS rgbd_calibration rgbd_dataset)
 add_executable(edge_calibration_tool edge_calibration_tool.cc)
 target_link_libraries(edge_calibration_tool PRIVATE rgbd_calibration rgbd_dataset)
 set_target_properties(edge_calibration_tool PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

@@ -52,7 +52,12 @@ std::vector<DepthEdge> FindDepthEdges(const cv::Mat& raw_depth, const RgbdCalibr
       if (z < options.depth_min || z > options.depth_max) continue;
       const double jump = std::max(options.min_jump_m, options.min_jump_relative * z);
       for (const auto& o : offsets) {
-        const uint16_t raw = raw_depth.at<uint16_t>(v + o[1], u + o[0]);
+        uint16_t raw = 0;
+        for (int step = 1; step <= 1 + std::max(0, options.max_gap_px) && raw == 0; ++step) {
+          const int x = u + step * o[0], y = v + step * o[1];
+          if (x < 0 || y < 0 || x >= raw_depth.cols || y >= raw_depth.rows) break;
+          raw = raw_depth.at<uint16_t>(y, x);
+        }
         if (raw != 0 && raw * scale - z >= jump) {
           // The silhouette runs between the two pixels: the edge point is half a pixel out, at the
           // near depth (the pixel itself would sit half a pixel inside every silhouette).

@@ -38,6 +38,12 @@ struct DepthEdgeOptions {
   // with several farther neighbours gives one point per direction.
   double min_jump_m = 0.1;
   double min_jump_relative = 0.05;
+  // Time-of-flight sensors (the Azure Kinect) invalidate the mixed pixels along a silhouette, so
+  // the far side lies across a gap of invalid (0) pixels: the neighbour compared is then the first
+  // valid pixel within 1 + max_gap_px steps. The edge point stays half a pixel out from the near
+  // pixel. 0: only the direct neighbour (structured light, whose gaps are shadows beside, not on,
+  // the silhouette).
+  int max_gap_px = 0;
   int pixel_stride = 1;  // look at every Nth pixel in x and y
 };
 

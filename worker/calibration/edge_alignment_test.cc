@@ -3,8 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <random>
+
+#include "common/dataset/dataset.h"
 
 namespace rgbd {
 namespace {
@@ -171,6 +174,52 @@ TEST(EdgeAlignmentTest, SeparatesTheFocalLengthFromGrownSilhouettes) {
   options.max_inset_px = 0.0;
   const ColorCameraEstimate without = EstimateColorCamera(frames, guess, options);
   EXPECT_LT(without.score, estimate.score);
+}
+
+// The real Azure Kinect frame (../shared/data/devices/azure_kinect_single_frame): 640x576 depth
+// beside 1280x720 colour, both with the rational distortion of the factory calibration, 3.2 cm and
+// 5 degrees apart (issue 25, item 1). Read through the dataset's rig files, the factory extrinsic
+// must put the depth silhouettes on the colour edges, clearly better than the identity, the
+// inverse, or the same rig with its distortion ignored.
+TEST(EdgeAlignmentTest, TheAzureKinectFactoryCalibrationPutsDepthEdgesOnColourEdges) {
+  const auto dataset = Dataset::Open("../shared/data/devices/azure_kinect_single_frame");
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  const RgbdCalibration& rig = dataset->calibration();
+  ASSERT_EQ(rig.source, "dataset");
+  ASSERT_FALSE(rig.depth_registered_to_color);
+  ASSERT_EQ(rig.depth.width, 640);
+  ASSERT_EQ(rig.color.width, 1280);
+  ASSERT_NEAR(rig.depth.distortion[5], 0.8897, 1e-4);  // k4: the rational model was read
+  const auto frame = dataset->LoadFrame(0);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+
+  EdgeAlignmentOptions options;
+  options.edges.max_gap_px = 2;  // time of flight: the 1-2 mixed pixels along silhouettes are invalid
+  auto score = [&](const RgbdCalibration& calibration, const Rigid3d& color_from_depth, long* used) {
+    const std::vector<EdgeFrame> frames = {MakeEdgeFrame(frame->depth, frame->color, calibration, options)};
+    return EdgeAlignmentScore(frames, calibration.color, color_from_depth, /*fine=*/true, used);
+  };
+  long used = 0;
+  const double factory = score(rig, rig.color_from_depth, &used);
+  const double identity = score(rig, Rigid3d::Identity(), nullptr);
+  const double inverse = score(rig, rig.color_from_depth.inverse(), nullptr);
+  RgbdCalibration pinhole = rig;
+  pinhole.color = rig.color.WithoutDistortion();
+  pinhole.depth = rig.depth.WithoutDistortion();
+  const double no_distortion = score(pinhole, rig.color_from_depth, nullptr);
+  RecordProperty("factory", std::to_string(factory));
+  RecordProperty("identity", std::to_string(identity));
+  RecordProperty("inverse", std::to_string(inverse));
+  RecordProperty("no_distortion", std::to_string(no_distortion));
+  std::cout << "Azure Kinect edge score (mean colour gradient at " << used << " projected depth edges): factory "
+            << factory << ", identity " << identity << ", inverse " << inverse << ", distortion ignored "
+            << no_distortion << "\n";
+  // Measured: 289 edges; factory 45.2, identity 27.1, inverse 12.6, distortion ignored 39.7 (the
+  // data README's check, with depth edges found differently: 41.8, 27.8, 24.0).
+  EXPECT_GT(used, 150);
+  EXPECT_GT(factory, 1.4 * identity);
+  EXPECT_GT(factory, 1.4 * inverse);
+  EXPECT_GT(factory, 1.08 * no_distortion);
 }
 
 }  // namespace

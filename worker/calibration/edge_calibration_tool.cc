@@ -3,7 +3,7 @@
 // colour edges. A measurement program (not one of the contract's), for datasets such as 7-Scenes
 // whose colour camera is not the depth camera the dataset names (issues 23 and 25).
 //
-//   edge_calibration_tool DATASET [--frames N] [--calibration FILE] [--out CALIBRATION.json]
+//   edge_calibration_tool DATASET [--frames N] [--calibration FILE] [--max-gap PX] [--out CALIBRATION.json]
 //
 // N frames (default 30) are spread over the sequence. Prints one JSON object: the initial and the
 // estimated colour camera and translation, their scores and the edges counted; --out writes the
@@ -28,9 +28,12 @@ int Fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) return Fail("usage: edge_calibration_tool DATASET [--frames N] [--calibration FILE] [--out FILE]");
+  if (argc < 2) {
+    return Fail("usage: edge_calibration_tool DATASET [--frames N] [--calibration FILE] [--max-gap PX] [--out FILE]");
+  }
   rgbd::DatasetOptions dataset_options;
   int frames_wanted = 30;
+  rgbd::EdgeAlignmentOptions options;
   std::string out;
   for (int k = 2; k < argc; ++k) {
     const std::string arg = argv[k];
@@ -38,6 +41,8 @@ int main(int argc, char** argv) {
       frames_wanted = std::max(1, std::stoi(argv[++k]));
     } else if (arg == "--calibration" && k + 1 < argc) {
       dataset_options.calibration_file = argv[++k];
+    } else if (arg == "--max-gap" && k + 1 < argc) {
+      options.edges.max_gap_px = std::max(0, std::stoi(argv[++k]));
     } else if (arg == "--out" && k + 1 < argc) {
       out = argv[++k];
     } else {
@@ -47,7 +52,6 @@ int main(int argc, char** argv) {
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(argv[1], dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
   const rgbd::RgbdCalibration& calibration = dataset->calibration();
-  const rgbd::EdgeAlignmentOptions options;
   std::vector<rgbd::EdgeFrame> frames;
   const size_t count = std::min<size_t>(frames_wanted, dataset->size());
   for (size_t k = 0; k < count; ++k) {

@@ -81,27 +81,42 @@ class RayTable {
 // The camera of pyramid level `level`: pixel grid scaled by 2^-level, distortion kept.
 PinholeCamera PyramidCamera(const PinholeCamera& camera, int level);
 
-// Projects a camera-frame point (z > 0) to continuous pixel coordinates of `camera`, applying
-// eq. 2 when the camera has distortion (float version of PinholeCamera::Project for hot loops).
-inline Eigen::Vector2f ProjectToPixel(const PinholeCamera& camera, const Eigen::Vector3f& point) {
-  const float inv_z = 1.0f / point.z();
-  float x = point.x() * inv_z;
-  float y = point.y() * inv_z;
-  if (camera.HasDistortion()) {
-    const float k1 = static_cast<float>(camera.distortion[0]);
-    const float k2 = static_cast<float>(camera.distortion[1]);
-    const float p1 = static_cast<float>(camera.distortion[2]);
-    const float p2 = static_cast<float>(camera.distortion[3]);
-    const float k3 = static_cast<float>(camera.distortion[4]);
-    const float r2 = x * x + y * y;
-    const float radial = 1.0f + r2 * (k1 + r2 * (k2 + r2 * k3));
-    const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
-    const float yd = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
-    x = xd;
-    y = yd;
+// Projects camera-frame points (z > 0) to continuous pixel coordinates of `camera`, applying eq. 2
+// (with the rational terms) when the camera has distortion: PinholeCamera::Project in float, with
+// the coefficients converted once, for hot loops (ICP, fusion, registration).
+struct PixelProjector {
+  explicit PixelProjector(const PinholeCamera& camera)
+      : fx(static_cast<float>(camera.fx)),
+        fy(static_cast<float>(camera.fy)),
+        cx(static_cast<float>(camera.cx)),
+        cy(static_cast<float>(camera.cy)),
+        distorted(camera.HasDistortion()) {
+    for (int i = 0; i < kDistortionCoefficients; ++i) k[i] = static_cast<float>(camera.distortion[i]);
   }
-  return {static_cast<float>(camera.fx) * x + static_cast<float>(camera.cx),
-          static_cast<float>(camera.fy) * y + static_cast<float>(camera.cy)};
+
+  Eigen::Vector2f operator()(const Eigen::Vector3f& point) const {
+    const float inv_z = 1.0f / point.z();
+    float x = point.x() * inv_z, y = point.y() * inv_z;
+    if (distorted) {
+      const float p1 = k[2], p2 = k[3];
+      const float r2 = x * x + y * y;
+      const float radial =
+          (1.0f + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))) / (1.0f + r2 * (k[5] + r2 * (k[6] + r2 * k[7])));
+      const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
+      y = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
+      x = xd;
+    }
+    return {fx * x + cx, fy * y + cy};
+  }
+
+  float fx, fy, cx, cy;
+  float k[kDistortionCoefficients];  // OpenCV's order k1 k2 p1 p2 k3 k4 k5 k6
+  bool distorted;
+};
+
+// One point through PixelProjector (callers that project many points keep a PixelProjector).
+inline Eigen::Vector2f ProjectToPixel(const PinholeCamera& camera, const Eigen::Vector3f& point) {
+  return PixelProjector(camera)(point);
 }
 
 // One level of a depth pyramid. Every map has the level's size; invalid pixels are 0 (depth) or

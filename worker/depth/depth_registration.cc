@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 
 namespace rgbd {
 
@@ -89,6 +90,24 @@ void DepthToColorMapper::ColorOnDepthGrid(const cv::Mat& raw_depth, const cv::Ma
       }
     }
   }
+}
+
+namespace {
+bool IsIdentityAffine(const std::array<double, 6>& affine) { return affine == std::array<double, 6>{1, 0, 0, 0, 1, 0}; }
+}  // namespace
+
+cv::Mat ApplyDepthToColorAffine(const cv::Mat& raw_depth, const std::array<double, 6>& affine) {
+  if (raw_depth.empty() || IsIdentityAffine(affine)) return raw_depth;
+  const cv::Matx23d a(affine[0], affine[1], affine[2], affine[3], affine[4], affine[5]);
+  cv::Mat moved;
+  // warpAffine samples dst(p) = src(A^-1 p): the depth at colour pixel p_c is the depth pixel that
+  // A maps there.
+  cv::warpAffine(raw_depth, moved, a, raw_depth.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+  return moved;
+}
+
+bool AppliesDepthToColorAffine(const RgbdCalibration& calibration) {
+  return calibration.depth_registered_to_color && !IsIdentityAffine(calibration.depth_to_color_affine);
 }
 
 }  // namespace rgbd

@@ -11,6 +11,7 @@
 // the projected samples.
 #pragma once
 
+#include <array>
 #include <opencv2/core.hpp>
 
 #include "common/geometry/camera.h"
@@ -44,5 +45,19 @@ class DepthToColorMapper {
   cv::Mat rays_;  // CV_32FC3: per depth pixel, the undistorted ray (x/z, y/z, 1)
   int splat_ = 1;
 };
+
+// The paper's depth-to-colour correction (§3.3.1, after Khoshelham and Elberink 2012): a sensor
+// that registers its depth to colour itself leaves a residual misalignment, which markers seen in
+// both the IR and the colour image measure as an affine map (u_c, v_c) = A (u_d, v_d, 1)
+// (worker/calibration/affine_correction.h fits it; RgbdCalibration::depth_to_color_affine stores
+// it). The depth of pixel p_d moves to colour pixel A p_d: raw_depth (CV_16UC1) resampled
+// nearest-neighbour (depth is never blended across an edge), 0 where nothing lands.
+cv::Mat ApplyDepthToColorAffine(const cv::Mat& raw_depth, const std::array<double, 6>& affine);
+
+// Whether the pipeline applies calibration.depth_to_color_affine: when it is not the identity
+// and the sensor registers depth to colour itself. Unregistered rigs map depth through
+// color_from_depth and both cameras (DepthToColorMapper), which the marker affine of a sensor's
+// own registration does not describe.
+bool AppliesDepthToColorAffine(const RgbdCalibration& calibration);
 
 }  // namespace rgbd

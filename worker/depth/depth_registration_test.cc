@@ -4,8 +4,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 #include <vector>
 
+#include "common/dataset/dataset.h"
 #include "tests/testing/synthetic_scene.h"
 
 namespace rgbd {
@@ -157,6 +159,29 @@ TEST(DepthRegistrationTest, RangeAndSizeAreChecked) {
   mapper.Map(cv::Mat(480, 640, CV_16UC1, cv::Scalar(10000)), 0.1, 4.0, &mapped);  // not the depth camera's size
   EXPECT_EQ(mapped.size(), cv::Size(640, 480));
   EXPECT_EQ(cv::countNonZero(mapped), 0);
+}
+
+// The real Azure Kinect frame (640x576 depth with the rational distortion beside 1280x720
+// colour, 3.2 cm and 5 degrees apart): the depth pixels the colour camera sees get its colour.
+TEST(DepthRegistrationTest, TheAzureKinectFrameIsColouredThroughItsFactoryCalibration) {
+  const auto dataset = Dataset::Open("../shared/data/devices/azure_kinect_single_frame");
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  const auto frame = dataset->LoadFrame(0);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  const DepthToColorMapper mapper(dataset->calibration());
+  cv::Mat color_on_depth;
+  mapper.ColorOnDepthGrid(frame->depth, frame->color, 0.2, 4.0, &color_on_depth);
+  cv::Mat grey;
+  cv::cvtColor(color_on_depth, grey, cv::COLOR_BGR2GRAY);
+  const int valid = cv::countNonZero(frame->depth);
+  const int coloured = cv::countNonZero(grey);
+  EXPECT_GT(valid, 100000);
+  // The colour camera's 90x59 degree view holds nearly all of the NFOV depth camera's 75x65.
+  EXPECT_GT(coloured, 0.85 * valid) << coloured << " of " << valid;
+
+  cv::Mat depth_in_color;
+  mapper.Map(frame->depth, 0.2, 4.0, &depth_in_color);
+  EXPECT_GT(cv::countNonZero(depth_in_color), 0.6 * valid);  // measured 0.91
 }
 
 }  // namespace

@@ -106,37 +106,6 @@ inline float Bilinear(const cv::Mat& image, float x, float y) {
   return (1.0f - ay) * ((1.0f - ax) * r0[0] + ax * r0[1]) + ay * ((1.0f - ax) * r1[0] + ax * r1[1]);
 }
 
-// ProjectToPixel with the camera's coefficients converted to float once per level.
-struct Projector {
-  explicit Projector(const PinholeCamera& camera)
-      : fx(static_cast<float>(camera.fx)),
-        fy(static_cast<float>(camera.fy)),
-        cx(static_cast<float>(camera.cx)),
-        cy(static_cast<float>(camera.cy)),
-        k1(static_cast<float>(camera.distortion[0])),
-        k2(static_cast<float>(camera.distortion[1])),
-        p1(static_cast<float>(camera.distortion[2])),
-        p2(static_cast<float>(camera.distortion[3])),
-        k3(static_cast<float>(camera.distortion[4])),
-        distorted(camera.HasDistortion()) {}
-
-  Eigen::Vector2f operator()(const Eigen::Vector3f& point) const {
-    const float inv_z = 1.0f / point.z();
-    float x = point.x() * inv_z, y = point.y() * inv_z;
-    if (distorted) {
-      const float r2 = x * x + y * y;
-      const float radial = 1.0f + r2 * (k1 + r2 * (k2 + r2 * k3));
-      const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
-      y = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
-      x = xd;
-    }
-    return {fx * x + cx, fy * y + cy};
-  }
-
-  float fx, fy, cx, cy, k1, k2, p1, p2, k3;
-  bool distorted;
-};
-
 struct LevelSettings {
   int stride = 1;
   float max_distance = 0.1f;
@@ -149,7 +118,7 @@ NormalEquations BuildNormalEquations(const DepthLevel& source, const DepthLevel&
                                      const IcpOptions& options) {
   const Eigen::Matrix3f rotation = target_from_source.linear().cast<float>();
   const Eigen::Vector3f translation = target_from_source.translation().cast<float>();
-  const Projector project(target.camera);
+  const PixelProjector project(target.camera);
   const float max_u = static_cast<float>(target.vertex_map.cols) - 0.5f;
   const float max_v = static_cast<float>(target.vertex_map.rows) - 0.5f;
   const float max_distance_sq = level.max_distance * level.max_distance;

@@ -4,3 +4,4 @@ rgbd_library(rgbd_pipeline SOURCES pipeline.cc pipeline_options.cc streaming_rgb
 rgbd_test(pipeline_test SOURCES pipeline_test.cc DEPS rgbd_pipeline rgbd_testing rgbd_eval)
 rgbd_test(streaming_rgb_test SOURCES streaming_rgb_test.cc DEPS rgbd_pipeline rgbd_testing)
 rgbd_test(depth_cut_source_test SOURCES depth_cut_source_test.cc DEPS rgbd_pipeline)
+rgbd_test(color_camera_check_test SOURCES color_camera_check_test.cc DEPS rgbd_pipeline)

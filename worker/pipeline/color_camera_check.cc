@@ -19,6 +19,16 @@ absl::StatusOr<ColorCameraCheck> CheckColorCamera(FrameSource& source, const Rgb
                     {"why", absl::StrFormat("the calibration's source is \"%s\": it is not re-estimated", from)}};
     return check;
   }
+  // A dataset that calibrates both cameras and the relation between them (a rig's factory
+  // calibration, e.g. intrinsic_color.txt + intrinsic_depth.txt + extrinsic_depth_to_color.txt)
+  // is a calibration, not a guess. On the Azure Kinect frame the search moves its colour focal
+  // length by 4 % and scores 1.40x the factory values from one frame's 289 edges: overfitting, not
+  // a correction (docs/calibration.md).
+  if (from == "dataset" && !given.depth_registered_to_color) {
+    check.report = {{"run", false},
+                    {"why", "the dataset calibrates the colour and depth cameras apart: it is not re-estimated"}};
+    return check;
+  }
   if (source.size() < 2 || options.frames < 1) {
     check.report = {{"run", false}, {"why", "too few frames"}};
     return check;

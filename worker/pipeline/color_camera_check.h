@@ -35,8 +35,9 @@ struct ColorCameraCheck {
   nlohmann::json report;  // report.json "calibration.edge_check"
 };
 
-// Runs the check when `given.source` is "dataset", "fallback" or empty; otherwise returns the
-// given calibration with run = false and the reason in the report.
+// Runs the check when `given.source` is "fallback" or empty, or "dataset" for a registered sensor
+// (the dataset described one camera, and the colour camera was taken to be it: 7-Scenes);
+// otherwise returns the given calibration with run = false and the reason in the report.
 absl::StatusOr<ColorCameraCheck> CheckColorCamera(FrameSource& source, const RgbdCalibration& given,
                                                   const ColorCameraCheckOptions& options);
 

@@ -4,6 +4,7 @@
 #include <opencv2/core.hpp>
 
 #include "common/util/status_macros.h"
+#include "worker/depth/depth_registration.h"
 
 namespace rgbd {
 
@@ -32,10 +33,23 @@ DepthCutSource::DepthCutSource(FrameSource& inner, double depth_min, double dept
       min_raw_(depth_min * inner.calibration().depth_units_per_metre),
       max_raw_(depth_max * inner.calibration().depth_units_per_metre) {}
 
+bool DepthCutSource::affine_applied() const { return AppliesDepthToColorAffine(calibration()); }
+
+absl::StatusOr<RgbdFrame> DepthCutSource::LoadUncut(size_t index) {
+  ASSIGN_OR_RETURN(RgbdFrame frame, inner_.LoadFrame(index));
+  if (affine_applied()) frame.depth = ApplyDepthToColorAffine(frame.depth, calibration().depth_to_color_affine);
+  return frame;
+}
+
 absl::StatusOr<RgbdFrame> DepthCutSource::LoadFrame(size_t index) {
   ASSIGN_OR_RETURN(RgbdFrame frame, inner_.LoadFrame(index));
-  // A frame's depth may be shared with the inner source's cache: cut a copy.
-  if (!frame.depth.empty()) frame.depth = frame.depth.clone();
+  // A frame's depth may be shared with the inner source's cache: cut a copy (the affine's
+  // resampling makes one).
+  if (affine_applied()) {
+    frame.depth = ApplyDepthToColorAffine(frame.depth, calibration().depth_to_color_affine);
+  } else if (!frame.depth.empty()) {
+    frame.depth = frame.depth.clone();
+  }
   const auto [below, beyond] = CutRawDepth(&frame.depth, min_raw_, max_raw_);
   std::lock_guard<std::mutex> lock(mutex_);
   if (counted_.size() <= index) counted_.resize(index + 1, false);

@@ -33,11 +33,17 @@ class DepthCutSource : public FrameSource {
   size_t size() const override { return inner_.size(); }
   absl::StatusOr<bool> WaitForFrame(size_t index) override { return inner_.WaitForFrame(index); }
   bool live() const override { return inner_.live(); }
-  // The inner frame with depth outside the range set to 0. Thread-safe as the inner source is.
+  // The inner frame with depth outside the range set to 0, and, for depth that the sensor
+  // registers to colour, moved by the calibration's §3.3.1 affine correction when it has one
+  // (ApplyDepthToColorAffine): every stage reads depth through here, so every stage sees it
+  // corrected. Thread-safe as the inner source is.
   absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override;
 
-  // The frame as the inner source gives it, the withheld depth included: for the evaluation only.
-  absl::StatusOr<RgbdFrame> LoadUncut(size_t index) { return inner_.LoadFrame(index); }
+  // The frame with the withheld depth included (corrected the same way): for the evaluation only.
+  absl::StatusOr<RgbdFrame> LoadUncut(size_t index);
+
+  // Whether LoadFrame applies the affine correction (report.json calibration.affine_applied).
+  bool affine_applied() const;
 
   // Over the distinct frames loaded so far: the depth pixels removed beyond depth_max (the
   // reference an evaluation of the range extension has) and below depth_min.

@@ -16,6 +16,7 @@ class RampSource : public FrameSource {
     kept.col(0).setTo(0);
   }
   const RgbdCalibration& calibration() const override { return calibration_; }
+  RgbdCalibration& mutable_calibration() { return calibration_; }
   size_t size() const override { return 3; }
   absl::StatusOr<RgbdFrame> LoadFrame(size_t index) override {
     RgbdFrame frame;
@@ -69,6 +70,33 @@ TEST(DepthCutSourceTest, CountsEachFrameOnceHoweverOftenItIsLoaded) {
   EXPECT_EQ(source.frames_with_depth_beyond(), 3u);
   EXPECT_EQ(source.pixels_cut_beyond(), 3u * 5u * 3u);
   EXPECT_EQ(source.pixels_cut_below(), 0u);
+}
+
+// §3.3.1: with a depth-to-colour affine of one pixel right and one row down, the depth of pixel
+// (x, y) is read at (x + 1, y + 1), cut or not; a rig that is not registered is left to its
+// extrinsic.
+TEST(DepthCutSourceTest, AppliesTheAffineCorrectionToRegisteredDepth) {
+  RampSource inner;
+  inner.mutable_calibration().depth_to_color_affine = {1, 0, 1, 0, 1, 1};
+  DepthCutSource source(inner, 0.1, 10.0);
+  EXPECT_TRUE(source.affine_applied());
+  for (const bool cut : {true, false}) {
+    const auto frame = cut ? source.LoadFrame(0) : source.LoadUncut(0);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    for (int y = 0; y < 8; ++y) {
+      for (int x = 0; x < 4; ++x) {
+        const uint16_t expected = x == 0 || y == 0 ? 0 : inner.kept.at<uint16_t>(y - 1, x - 1);
+        EXPECT_EQ(frame->depth.at<uint16_t>(y, x), expected) << x << " " << y << " cut " << cut;
+      }
+    }
+  }
+  EXPECT_EQ(inner.kept.at<uint16_t>(7, 3), 20000);  // the inner buffer is untouched
+
+  inner.mutable_calibration().depth_registered_to_color = false;
+  EXPECT_FALSE(source.affine_applied());
+  inner.mutable_calibration().depth_registered_to_color = true;
+  inner.mutable_calibration().depth_to_color_affine = {1, 0, 0, 0, 1, 0};
+  EXPECT_FALSE(source.affine_applied());
 }
 
 }  // namespace

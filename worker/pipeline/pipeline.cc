@@ -105,7 +105,7 @@ class Recycler {
 
 // A frame ready for tracking: read, decoded and preprocessed (eq. 9 depth, pyramid, normals).
 struct PreparedFrame {
-  RgbdFrame frame;            // the colour stays for the fusion; the raw depth is dropped
+  RgbdFrame frame;            // the colour stays for the fusion; the raw depth only where it colours it
   DepthPyramid pyramid;       // for DepthOdometry::TrackPreprocessed
   cv::Mat undistorted_depth;  // metres on the undistorted pinhole grid, for TsdfVolume::Integrate
   double load_seconds = 0.0;
@@ -118,11 +118,15 @@ struct PreparedFrame {
 // (FrameSource::WaitForFrame); Next() returns nullopt once the sequence is complete.
 class FramePrefetcher {
  public:
+  // keep_raw_depth: a two-camera rig's fusion colours the depth pixels through their raw depth
+  // (DepthToColorMapper::ColorOnDepthGrid); otherwise the raw depth is dropped once the pyramid
+  // holds it in metres.
   FramePrefetcher(FrameSource& source, DepthPreprocessor preprocessor, size_t capacity,
-                  Recycler<DepthPyramid>& pyramids, Recycler<cv::Mat>& depth_buffers)
+                  Recycler<DepthPyramid>& pyramids, Recycler<cv::Mat>& depth_buffers, bool keep_raw_depth)
       : source_(source),
         preprocessor_(std::move(preprocessor)),
         capacity_(capacity),
+        keep_raw_depth_(keep_raw_depth),
         pyramids_(pyramids),
         depth_buffers_(depth_buffers),
         thread_([this] { Run(); }) {}
@@ -160,7 +164,7 @@ class FramePrefetcher {
     RETURN_IF_ERROR(preprocessor_.Process(item.frame, &item.pyramid));
     item.undistorted_depth = depth_buffers_.Take();
     preprocessor_.UndistortDepth(item.pyramid.levels[0].depth, &item.undistorted_depth);
-    item.frame.depth.release();  // the pyramid holds it in metres
+    if (!keep_raw_depth_) item.frame.depth.release();  // the pyramid holds it in metres
     item.preprocess_seconds = watch.Seconds();
     return item;
   }
@@ -193,6 +197,7 @@ class FramePrefetcher {
   FrameSource& source_;
   DepthPreprocessor preprocessor_;  // this thread's own (it keeps scratch buffers)
   const size_t capacity_;
+  const bool keep_raw_depth_;
   Recycler<DepthPyramid>& pyramids_;
   Recycler<cv::Mat>& depth_buffers_;
   std::mutex mutex_;
@@ -541,8 +546,6 @@ class Progress {
   double overall_ = 0.0;
 };
 
-// Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
-// Table 4 lists the registration's rotation angles.
 // report.json "calibration" (CONTRACT.md; issue 25): where the numbers came from and the numbers.
 // A source that did not say is reported as a fallback: nothing vouches for its numbers.
 nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
@@ -566,12 +569,17 @@ nlohmann::json CalibrationReport(const RgbdCalibration& calibration) {
        {{"rotation", row_major(calibration.color_from_depth.rotation())},
         {"translation", std::vector<double>(calibration.color_from_depth.translation().data(),
                                             calibration.color_from_depth.translation().data() + 3)}}}};
+  // §3.3.1's marker correction, and whether the frames were moved by it (DepthCutSource).
+  out["depth_to_color_affine"] = {{"matrix", calibration.depth_to_color_affine},
+                                  {"applied", AppliesDepthToColorAffine(calibration)}};
   if (out["source"] == "fallback") {
     out["warning"] = "the intrinsics are generic defaults, not this sensor's: give a calibration file (rgbd calibrate)";
   }
   return out;
 }
 
+// Rotation as (roll, pitch, yaw) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), as
+// Table 4 lists the registration's rotation angles.
 std::vector<double> RollPitchYawDeg(const Eigen::Matrix3d& r) {
   const double to_deg = 180.0 / M_PI;
   return {std::atan2(r(2, 1), r(2, 2)) * to_deg, std::asin(std::clamp(-r(2, 0), -1.0, 1.0)) * to_deg,
@@ -770,7 +778,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     // during a live frame loop with the RGB side, OpenCV runs serially on the calling threads.
     const SerialOpenCv serial_opencv(source.live() && rgb_side != nullptr);
     // Declared after the pools and the publisher they use, so they stop first.
-    FramePrefetcher prefetcher(source, std::move(preprocessor), 4, pyramids, depth_buffers);
+    FramePrefetcher prefetcher(source, std::move(preprocessor), 4, pyramids, depth_buffers,
+                               /*keep_raw_depth=*/colour_mapper.has_value());
     FusionThread fusion(volume, fusion_camera, undistort_x, undistort_y, depth_buffers);
     for (size_t i = 0;; ++i) {
       ASSIGN_OR_RETURN(std::optional<PreparedFrame> prepared, prefetcher.Next());

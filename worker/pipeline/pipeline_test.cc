@@ -408,6 +408,18 @@ class TwoCameraFrameSource : public FrameSource {
 // The front end reads a two-camera rig's depth through the calibration (depth_registration.h): its
 // tracks get depth points, so the joint solve has depth ranges and the RGB model control points,
 // as with registered depth (before: none, and the registration always failed).
+// More than 90 % of the Draco mesh's vertices have a colour other than black.
+void ExpectColouredMesh(const fs::path& drc_path) {
+  std::ifstream drc(drc_path, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(drc)), std::istreambuf_iterator<char>());
+  const absl::StatusOr<TriangleMesh> mesh = DecodeDraco(bytes);
+  ASSERT_TRUE(mesh.ok()) << mesh.status();
+  ASSERT_TRUE(mesh->has_colors());
+  size_t coloured = 0;
+  for (const auto& c : mesh->colors) coloured += (c[0] > 0 || c[1] > 0 || c[2] > 0) ? 1 : 0;
+  EXPECT_GT(coloured, mesh->num_vertices() * 9 / 10) << drc_path;
+}
+
 TEST(PipelineTest, TwoCameraRigGetsDepthPointsLikeARegisteredSensor) {
   const std::vector<Rigid3d> path = testing::CircularTrajectory(30, 0.5, 0.1);
   TwoCameraFrameSource source(SceneOptions(), path);
@@ -430,16 +442,17 @@ TEST(PipelineTest, TwoCameraRigGetsDepthPointsLikeARegisteredSensor) {
   ASSERT_TRUE(estimate.ok());
   EXPECT_LT(EvaluateTrajectory(truth, *estimate)->ate.rmse, 0.005);
   // The depth model is coloured through the depth camera's pixels (ColorOnDepthGrid): before, a
-  // two-camera rig's mesh had no colour at all.
-  std::ifstream drc(out / "mesh_depth_only.drc", std::ios::binary);
-  const std::string bytes((std::istreambuf_iterator<char>(drc)), std::istreambuf_iterator<char>());
-  const absl::StatusOr<TriangleMesh> mesh = DecodeDraco(bytes);
-  ASSERT_TRUE(mesh.ok()) << mesh.status();
-  ASSERT_TRUE(mesh->has_colors());
-  size_t coloured = 0;
-  for (const auto& c : mesh->colors) coloured += (c[0] > 0 || c[1] > 0 || c[2] > 0) ? 1 : 0;
-  EXPECT_GT(coloured, mesh->num_vertices() * 9 / 10);
+  // two-camera rig's mesh had no colour at all. Here the refined poses re-fuse it (FuseAgain).
+  ExpectColouredMesh(out / "mesh_depth_only.drc");
   fs::remove_all(out);
+
+  // The depth side alone keeps the frame loop's fusion, whose colour comes through the raw depth
+  // the prefetcher must keep for such rigs (it dropped it, and the mesh was black).
+  options.no_rgb = true;
+  const fs::path depth_only = TempOutput("two_cameras_no_rgb");
+  ASSERT_TRUE(RunPipeline(source, options, depth_only.string()).ok());
+  ExpectColouredMesh(depth_only / "mesh_depth_only.drc");
+  fs::remove_all(depth_only);
 }
 
 TEST(PipelineTest, CancelStopsTheRun) {
