@@ -1,6 +1,7 @@
 find_package(OpenMP REQUIRED)
 rgbd_library(rgbd_odometry SOURCES icp.cc depth_odometry.cc
-  DEPS rgbd_depth rgbd_geometry OpenMP::OpenMP_CXX absl::status absl::statusor absl::strings)
+  DEPS rgbd_depth rgbd_geometry rgbd_estimators opencv_features2d OpenMP::OpenMP_CXX absl::status absl::statusor
+       absl::strings)
 rgbd_test(icp_test SOURCES icp_test.cc DEPS rgbd_odometry rgbd_testing)
 rgbd_test(depth_odometry_test SOURCES depth_odometry_test.cc DEPS rgbd_odometry rgbd_testing)
 rgbd_benchmark(icp_benchmark SOURCES icp_benchmark.cc DEPS rgbd_odometry rgbd_dataset)

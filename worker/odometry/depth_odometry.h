@@ -17,6 +17,14 @@
 // time step) keeps the motion prior's pose instead (OdometryResult::fell_back), so a bad frame
 // never corrupts the trajectory or the map with a wild pose.
 //
+// Feature seeding (issue 25, item 5: phones, `--every N`, fast hand-held motion): when the
+// alignment from the motion prior fails, the frame's ORB features (on its intensity image, i.e.
+// colour registered to depth) are matched against the current key frame's, each match backed by
+// both depths, and a RANSAC rigid transform of the 3D-3D matches seeds a second alignment. The
+// prior of a constant-velocity model is poor exactly when the camera accelerates or frames are
+// sparse; the features do not depend on it. When the second alignment fails too, a seed with
+// enough inliers is the better fall-back pose than the prior (OdometryResult::feature_seeded).
+//
 // Poses: world_from_camera of the depth camera; the world is the first frame's camera
 // (options.initial_world_from_camera, identity by default).
 //
@@ -78,6 +86,20 @@ struct DepthOdometryOptions {
   double min_time_step = 1.0 / 60.0;
   double max_time_step = 1.0;
 
+  // Feature seeding (see the file comment). Needs the intensity image (DepthPreprocessOptions::
+  // compute_intensity); off otherwise.
+  bool feature_seed = true;
+  int feature_seed_max_features = 1500;  // ORB features per image
+  // RANSAC inlier distance of a 3D-3D match (metres): the Kinect's depth noise 1.43e-3 z^2 is
+  // 2.3 cm at 4 m, a key point's half-pixel 2 mm at 2 m.
+  double feature_seed_max_error = 0.03;
+  int feature_seed_min_inliers = 25;  // a seed needs this many RANSAC inliers
+  // A seed is tried when the alignment from the prior failed or kept fewer than this share of
+  // the frame's points.
+  double feature_seed_below_inlier_fraction = 0.3;
+  // When both alignments fail: the seed's pose (true) or the prior's (false) is kept.
+  bool feature_seed_keep_on_failure = true;
+
   bool Check(std::string* why) const;
 };
 
@@ -94,6 +116,10 @@ struct OdometryResult {
   bool fell_back = false;      // the alignment was rejected; the motion prior's pose was kept
   std::string failure_reason;  // why it fell back (empty otherwise)
   bool new_reference = false;  // the frame became the next frame's reference (key frame)
+  // The alignment from the motion prior failed and the features' pose seeded the one kept (or,
+  // with fell_back, was kept itself); seed_inliers: its RANSAC inliers (0 = no seed tried or found).
+  bool feature_seeded = false;
+  int seed_inliers = 0;
   double seconds = 0.0;        // wall time of Track()
   std::string BriefReport() const;
 };
@@ -148,6 +174,23 @@ class DepthOdometry {
   absl::StatusOr<OdometryResult> TrackCurrent(int frame_index, double depth_timestamp,
                                               std::chrono::steady_clock::time_point start);
 
+  // Features of a pyramid's finest level where depth is valid: ORB descriptors and the key points
+  // back-projected with the level's camera (metres, camera frame).
+  struct DepthFeatures {
+    cv::Mat descriptors;
+    std::vector<Eigen::Vector3d> points;
+  };
+  DepthFeatures ExtractDepthFeatures(const DepthLevel& level) const;
+  // The frame's features matched with the reference's: 3D points in the current and the
+  // reference camera.
+  struct FeatureMatches {
+    std::vector<Eigen::Vector3d> current, reference;
+    // Matches that a candidate reference_from_current maps within feature_seed_max_error.
+    int Agreeing(const Rigid3d& reference_from_current, double max_error) const;
+  };
+  // reference_from_current by RANSAC over matched features; nullopt without enough inliers.
+  std::optional<Rigid3d> FeatureSeed(int* inliers, FeatureMatches* matches);
+
   RgbdCalibration calibration_;
   DepthOdometryOptions options_;
   absl::Status status_;
@@ -166,6 +209,8 @@ class DepthOdometry {
   Rigid3d world_from_reference_ = Rigid3d::Identity();
   Rigid3d world_from_last_ = Rigid3d::Identity();
   Rigid3d last_motion_ = Rigid3d::Identity();  // previous_from_camera of the last frame
+  // The reference's features, extracted the first time a seed needs them.
+  std::optional<DepthFeatures> reference_features_;
 };
 
 }  // namespace rgbd

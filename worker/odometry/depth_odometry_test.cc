@@ -1,8 +1,9 @@
 #include "worker/odometry/depth_odometry.h"
 
-#include <cmath>
-
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <iostream>
 
 #include "tests/testing/synthetic_scene.h"
 
@@ -188,6 +189,59 @@ TEST(DepthOdometryTest, ImplausibleMotionFallsBack) {
   ASSERT_TRUE(result.ok());
   EXPECT_TRUE(result->fell_back);
   EXPECT_NE(result->failure_reason.find("speed"), std::string::npos) << result->failure_reason;
+}
+
+// Issue 25, item 5: a camera that swings back and forth, seen at 7.5 Hz (fr1/rpy with --every 4:
+// 6-14 degrees a frame, the direction changing): the constant-velocity prior then points the
+// wrong way, up to twice the step off, and the alignment from it fails or is weak. The features'
+// pose (ORB on the registered colour, backed by both depths, RANSAC) seeds a second alignment.
+TEST(DepthOdometryTest, FeatureSeedTracksAnOscillatingCameraAtLowFrameRate) {
+  const SyntheticScene scene(SceneOptions());
+  Rigid3d start = Rigid3d::Identity();
+  start.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  start.linear() = Eigen::AngleAxisd(0.6, Eigen::Vector3d::UnitZ()).toRotationMatrix() * start.linear() *
+                   Eigen::AngleAxisd(-0.35, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  start.translation() = Eigen::Vector3d(-0.5, 0.0, 1.3);
+  std::vector<Rigid3d> path;
+  for (int i = 0; i < 10; ++i) {
+    // Yaw and pitch swing by +-12 and +-6 degrees around the start, a quarter period a frame.
+    const double yaw = 0.21 * std::sin(0.5 * M_PI * i), pitch = 0.1 * std::cos(0.5 * M_PI * i);
+    Rigid3d swing = Rigid3d::Identity();
+    swing.linear() =
+        (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()) * Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()))
+            .toRotationMatrix();
+    swing.translation() = Eigen::Vector3d(0.02 * std::sin(0.5 * M_PI * i), 0.0, 0.01 * i);
+    path.push_back(start * swing);
+  }
+  auto track = [&](bool feature_seed, int* fell_back, int* seeded, double* worst_metres, double* worst_degrees) {
+    DepthOdometryOptions options;
+    options.min_inliers = 200;
+    options.feature_seed = feature_seed;
+    DepthOdometry odometry(scene.calibration(), options);
+    *fell_back = *seeded = 0;
+    *worst_metres = *worst_degrees = 0.0;
+    for (size_t i = 0; i < path.size(); ++i) {
+      auto result = odometry.Track(scene.Render(path[i], static_cast<int>(i), i / 7.5));
+      ASSERT_TRUE(result.ok()) << result.status();
+      *fell_back += result->fell_back ? 1 : 0;
+      *seeded += result->feature_seeded ? 1 : 0;
+      const Rigid3d expected = path[0].inverse() * path[i];
+      *worst_metres = std::max(*worst_metres, PositionError(result->world_from_camera, expected));
+      *worst_degrees = std::max(*worst_degrees, RotationAngleDeg(expected.inverse() * result->world_from_camera));
+    }
+  };
+  int fell_back = 0, seeded = 0;
+  double metres = 0.0, degrees = 0.0;
+  track(false, &fell_back, &seeded, &metres, &degrees);
+  std::cout << "without seeds: " << fell_back << " fall-backs, worst " << metres << " m, " << degrees << " deg\n";
+  EXPECT_TRUE(fell_back > 0 || degrees > 2.0) << "the prior alone must struggle here, or the test shows nothing";
+  track(true, &fell_back, &seeded, &metres, &degrees);
+  std::cout << "with seeds: " << fell_back << " fall-backs, " << seeded << " seeded, worst " << metres << " m, "
+            << degrees << " deg\n";
+  EXPECT_EQ(fell_back, 0);
+  EXPECT_GT(seeded, 0);
+  EXPECT_LT(metres, 0.01);
+  EXPECT_LT(degrees, 0.5);
 }
 
 TEST(DepthOdometryTest, BadOptionsAndBadFramesAreErrors) {

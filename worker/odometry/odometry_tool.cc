@@ -6,8 +6,9 @@
 // (--mode model, the default when worker/fusion is built, fuses every frame into a TsdfVolume and
 // tracks the next frame against its raycast, with the raycast colour for the photometric term.)
 //                 [--photometric W] [--strides FINEST,...] [--gates M,...]
-//                 [--bilateral DIAMETER (0 = off)] [--max-frames N] [--threads N] [--verbose]
-//                 [--no-distortion] [--iters FINEST,...,COARSEST] [--convergence X] [--loss none|huber|tukey] [--robust-scale M]
+//                 [--bilateral DIAMETER (0 = off)] [--max-frames N] [--every N] [--threads N] [--verbose]
+//                 [--no-feature-seed] [--no-distortion] [--iters FINEST,...,COARSEST] [--convergence X] [--loss
+//                 none|huber|tukey] [--robust-scale M]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -42,7 +43,8 @@ int main(int argc, char** argv) {
 #endif
   std::string dataset_path, out_path, prior = "velocity";
   double photometric = -1.0;
-  int max_frames = 0, threads = 0, bilateral = -1;
+  int max_frames = 0, every = 1, threads = 0, bilateral = -1;
+  bool no_feature_seed = false;
   std::string strides, gates;
   double convergence = 0.0;
   bool verbose = false;
@@ -67,8 +69,12 @@ int main(int argc, char** argv) {
     else if (arg == "--bilateral") bilateral = std::stoi(next());
     else if (arg == "--convergence") convergence = std::stod(next());
     else if (arg == "--max-frames") max_frames = std::stoi(next());
+    else if (arg == "--every")
+      every = std::max(1, std::stoi(next()));
     else if (arg == "--threads") threads = std::stoi(next());
     else if (arg == "--verbose") verbose = true;
+    else if (arg == "--no-feature-seed")
+      no_feature_seed = true;
     else if (arg == "--no-distortion") no_distortion = true;
     else if (arg == "--iters") iterations = next();
     else if (arg == "--loss") loss = next();
@@ -80,10 +86,12 @@ int main(int argc, char** argv) {
 
   rgbd::DatasetOptions dataset_options;
   dataset_options.max_frames = max_frames;
+  dataset_options.every = every;
   auto dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
 
   rgbd::DepthOdometryOptions options;
+  options.feature_seed = !no_feature_seed;
   if (mode == "keyframe") options.target_mode = rgbd::OdometryTargetMode::kKeyframe;
   else if (mode == "frame") options.target_mode = rgbd::OdometryTargetMode::kPreviousFrame;
   else if (mode != "model") return Fail("unknown --mode " + mode);
@@ -171,8 +179,11 @@ int main(int argc, char** argv) {
       if (model_color) {
         cv::remap(frame->color, undistorted_color, map_x, map_y, cv::INTER_LINEAR);
       }
-      volume.Integrate(undistorted_depth, model_color ? undistorted_color : cv::Mat(), camera,
-                       result->world_from_camera);
+      // A frame whose alignment was rejected is not fused: its pose is a guess.
+      if (!result->fell_back) {
+        volume.Integrate(undistorted_depth, model_color ? undistorted_color : cv::Mat(), camera,
+                         result->world_from_camera);
+      }
       const rgbd::RaycastResult model = volume.Raycast(camera, result->world_from_camera, model_color);
       model_intensity.release();
       if (model_color) {

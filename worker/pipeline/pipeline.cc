@@ -729,6 +729,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   std::vector<Rigid3d> icp_target_from_source;
   trajectory.reserve(source.size());
   int fallbacks = 0;
+  // Frames whose alignment from the motion prior failed and whose features seeded another
+  // (DepthOdometryOptions::feature_seed), and those of them that still fell back.
+  std::vector<int> seeded_frames, seeded_fell_back;
   double inlier_fraction_sum = 0.0;
   cv::Mat model_grey, model_intensity;
   RaycastResult prediction;  // the last model prediction (frame-to-model)
@@ -813,6 +816,11 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                        odometry.TrackPreprocessed(frame.index, frame.depth_timestamp, &prepared->pyramid));
       pyramids.Give(std::move(prepared->pyramid));  // the odometry's spent buffer
       fallbacks += tracked.fell_back ? 1 : 0;
+      if (tracked.fell_back || tracked.seed_inliers > 0) spdlog::debug("odometry: {}", tracked.BriefReport());
+      if (tracked.feature_seeded) {
+        seeded_frames.push_back(frame.index);
+        if (tracked.fell_back) seeded_fell_back.push_back(frame.index);
+      }
       inlier_fraction_sum += tracked.inlier_fraction;
       trajectory.push_back({frame.color_timestamp, tracked.world_from_camera});
       const bool aligned = tracked.target != OdometryTargetKind::kNone && !tracked.fell_back;
@@ -833,7 +841,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       }
       item.world_from_camera = tracked.world_from_camera;
       stages.Add("odometry", watch.Seconds());
-      fusion.Push(std::move(item));
+      // A frame whose alignment was rejected is not fused: its pose is the motion prior's guess,
+      // and a wrong one would put a ghost into the model that the next frames track against.
+      if (!tracked.fell_back) fusion.Push(std::move(item));
       if (hooks.frame_tracked) hooks.frame_tracked(trajectory.size(), trajectory.back().timestamp);
       if (with_previews && since_preview.Seconds() >= options.preview_interval_s && !previews.Busy()) {
         // The mesh is extracted here (the volume must hold still); clustering, Draco and the
@@ -1313,7 +1323,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                     {"draco_bytes_depth_only", depth_draco_bytes.size()}};
   report["odometry"] = {{"fallbacks", fallbacks},
                         {"mean_inlier_fraction", inlier_fraction_sum / frame_count},
-                        {"target", options.odometry_target}};
+                        {"target", options.odometry_target},
+                        {"feature_seeded", seeded_frames.size()},
+                        {"feature_seeded_frames", seeded_frames},
+                        {"feature_seeded_fell_back_frames", seeded_fell_back}};
   report["range_eval"] = range_report;
   report["calibration"] = CalibrationReport(calibration);
   report["calibration"]["edge_check"] = edge_check_report;
