@@ -27,14 +27,20 @@ SyntheticSceneOptions SceneOptions() {
   return options;
 }
 
-// A hand-held-like path looking into the room's (2, 2) corner over the boxes, so that walls,
-// floor and boxes constrain every motion: each step moves ~1.5 cm and turns ~2 degrees.
-std::vector<Rigid3d> CornerPath(int frames) {
+// A view into the room's (2, 2) corner over the boxes, so that walls, floor and boxes constrain
+// every motion.
+Rigid3d CornerStart() {
   Rigid3d start = Rigid3d::Identity();
   start.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
   start.linear() = Eigen::AngleAxisd(0.6, Eigen::Vector3d::UnitZ()).toRotationMatrix() * start.linear() *
                    Eigen::AngleAxisd(-0.35, Eigen::Vector3d::UnitX()).toRotationMatrix();
   start.translation() = Eigen::Vector3d(-0.5, 0.0, 1.3);
+  return start;
+}
+
+// A hand-held-like path from CornerStart(): each step moves ~1.5 cm and turns ~2 degrees.
+std::vector<Rigid3d> CornerPath(int frames) {
+  const Rigid3d start = CornerStart();
   std::vector<Rigid3d> path;
   for (int i = 0; i < frames; ++i) {
     Eigen::Matrix<double, 6, 1> twist;
@@ -197,11 +203,7 @@ TEST(DepthOdometryTest, ImplausibleMotionFallsBack) {
 // pose (ORB on the registered colour, backed by both depths, RANSAC) seeds a second alignment.
 TEST(DepthOdometryTest, FeatureSeedTracksAnOscillatingCameraAtLowFrameRate) {
   const SyntheticScene scene(SceneOptions());
-  Rigid3d start = Rigid3d::Identity();
-  start.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
-  start.linear() = Eigen::AngleAxisd(0.6, Eigen::Vector3d::UnitZ()).toRotationMatrix() * start.linear() *
-                   Eigen::AngleAxisd(-0.35, Eigen::Vector3d::UnitX()).toRotationMatrix();
-  start.translation() = Eigen::Vector3d(-0.5, 0.0, 1.3);
+  const Rigid3d start = CornerStart();
   std::vector<Rigid3d> path;
   for (int i = 0; i < 10; ++i) {
     // Yaw and pitch swing by +-12 and +-6 degrees around the start, a quarter period a frame.

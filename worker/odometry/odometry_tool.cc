@@ -179,8 +179,8 @@ int main(int argc, char** argv) {
       if (model_color) {
         cv::remap(frame->color, undistorted_color, map_x, map_y, cv::INTER_LINEAR);
       }
-      // A frame whose alignment was rejected is not fused: its pose is a guess.
-      if (!result->fell_back) {
+      // As the pipeline: with feature seeding a frame whose alignment was rejected is not fused.
+      if (!result->fell_back || no_feature_seed) {
         volume.Integrate(undistorted_depth, model_color ? undistorted_color : cv::Mat(), camera,
                          result->world_from_camera);
       }

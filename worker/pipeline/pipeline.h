@@ -78,6 +78,8 @@ struct PipelineOptions {
   // floor is the TSDF's voxel_size / sqrt(12)). Measured on fr1/rpy: ATE 1.83-2.05 cm over five
   // iteration settings, against 2.49-2.65 cm with equal weights (docs/odometry.md).
   bool icp_depth_noise_weights = true;
+  // Seed a weak or failed alignment from the colour features (DepthOdometryOptions::feature_seed).
+  bool odometry_feature_seed = true;
   // Quadric decimation bound (metres) on the mesh's deviation; 0 = no decimation. Off by default:
   // on fr1/rpy it costs ~1.5 s of a ~9.5 s run, and the undecimated mesh compresses better in
   // Draco (1/12.9 of its PLY vs 1/11.9); 0.005 (half a voxel) gives a 2.4x smaller mesh.drc.

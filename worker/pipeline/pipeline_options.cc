@@ -79,6 +79,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"model_raycast_every", model_raycast_every},
           {"icp_iterations", icp_iterations},
           {"icp_depth_noise_weights", icp_depth_noise_weights},
+          {"odometry_feature_seed", odometry_feature_seed},
           {"color_camera_check", color_camera_check},
           {"color_camera_adopt_ratio", color_camera_adopt_ratio},
           {"optimize", optimize},
@@ -134,6 +135,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.icp_iterations = value.get<std::vector<int>>();
       } else if (key == "icp_depth_noise_weights") {
         options.icp_depth_noise_weights = value.get<bool>();
+      } else if (key == "odometry_feature_seed") {
+        options.odometry_feature_seed = value.get<bool>();
       } else if (key == "color_camera_check") {
         options.color_camera_check = value.get<bool>();
       } else if (key == "color_camera_adopt_ratio") {
