@@ -266,10 +266,11 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     // second one from the features' pose, the better of the two kept. (Not converging within
     // the iteration budget is no sign: the pipeline's 4-5-5 iterations rarely converge, at
     // 30 Hz as at 7.5 Hz.)
-    const bool weak = !failure->empty() || icp_result.inlier_fraction < options_.feature_seed_below_inlier_fraction;
+    const bool weak_alignment =
+        !failure->empty() || icp_result.inlier_fraction < options_.feature_seed_below_inlier_fraction;
     int seed_inliers = 0;
     FeatureMatches matches;
-    const std::optional<Rigid3d> seed = weak ? FeatureSeed(&seed_inliers, &matches) : std::nullopt;
+    const std::optional<Rigid3d> seed = weak_alignment ? FeatureSeed(&seed_inliers, &matches) : std::nullopt;
     if (seed) {
       const Rigid3d world_from_seed = Orthonormalized(world_from_reference_ * *seed);
       result.seed_inliers = seed_inliers;
@@ -288,9 +289,10 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
         world_from_camera = world_from_seeded;
         failure = std::string();
         result.feature_seeded = true;
-      } else if (!failure->empty()) {
+      } else if (!failure->empty()) {  // both alignments rejected
         result.feature_seeded = options_.feature_seed_keep_on_failure;
-        *failure += "; from the feature seed: " + (seeded_failure->empty() ? "fewer inliers" : *seeded_failure);
+        *failure += "; from the feature seed: " + *seeded_failure +
+                    (options_.feature_seed_keep_on_failure ? " (the seed's pose kept)" : "");
       }
     }
     const IcpResult* icp = &icp_result;
