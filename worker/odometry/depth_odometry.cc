@@ -310,8 +310,8 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     // is the motion prior's guess does not: the next seeds are relative to the reference's pose,
     // so it must be a measured one (an alignment, or a feature seed kept as the fall-back).
     const bool usable = current_.levels[0].CountValid() >= options_.min_inliers;
-    const bool seeding = options_.feature_seed && current_.levels[0].has_intensity();
-    const bool measured = !result.fell_back || result.feature_seeded || !seeding;
+    result.feature_seed_available = options_.feature_seed && current_.levels[0].has_intensity();
+    const bool measured = !result.fell_back || result.feature_seeded || !result.feature_seed_available;
     if (options_.target_mode == OdometryTargetMode::kPreviousFrame) {
       result.new_reference = (usable || !result.fell_back) && measured;
     } else {

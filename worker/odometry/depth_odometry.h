@@ -120,6 +120,9 @@ struct OdometryResult {
   // with fell_back, was kept itself); seed_inliers: its RANSAC inliers (0 = no seed tried or found).
   bool feature_seeded = false;
   int seed_inliers = 0;
+  // Seeding was possible for this frame (on, and the frame has an intensity image): the caller's
+  // rule for fusing a fell-back frame follows it (docs/odometry.md).
+  bool feature_seed_available = false;
   double seconds = 0.0;        // wall time of Track()
   std::string BriefReport() const;
 };

@@ -227,6 +227,9 @@ TEST(DepthOdometryTest, FeatureSeedTracksAnOscillatingCameraAtLowFrameRate) {
       ASSERT_TRUE(result.ok()) << result.status();
       *fell_back += result->fell_back ? 1 : 0;
       *seeded += result->feature_seeded ? 1 : 0;
+      if (i > 0) {
+        EXPECT_EQ(result->feature_seed_available, feature_seed);
+      }
       const Rigid3d expected = path[0].inverse() * path[i];
       *worst_metres = std::max(*worst_metres, PositionError(result->world_from_camera, expected));
       *worst_degrees = std::max(*worst_degrees, RotationAngleDeg(expected.inverse() * result->world_from_camera));

@@ -180,7 +180,7 @@ int main(int argc, char** argv) {
         cv::remap(frame->color, undistorted_color, map_x, map_y, cv::INTER_LINEAR);
       }
       // As the pipeline: with feature seeding a frame whose alignment was rejected is not fused.
-      if (!result->fell_back || no_feature_seed) {
+      if (!result->fell_back || !result->feature_seed_available) {
         volume.Integrate(undistorted_depth, model_color ? undistorted_color : cv::Mat(), camera,
                          result->world_from_camera);
       }

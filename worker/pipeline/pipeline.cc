@@ -842,16 +842,12 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       }
       item.world_from_camera = tracked.world_from_camera;
       stages.Add("odometry", watch.Seconds());
-      // A frame whose alignment was rejected is not fused: its pose is the motion prior's guess,
-      // and a wrong one would put a ghost into the model that the next frames track against.
       // With feature seeding a frame whose alignment was rejected is not fused: its pose is a seed
       // or the prior's guess, and a wrong one puts a ghost into the model that the next frames
-      // track against. Without seeding (no colour registered to depth, or turned off) the model
-      // must still follow the camera, so it is fused. Measured on fr1/rpy at --every 4, depth side:
-      // 6.3 cm ATE seeded and not fused, 9.0 seeded and fused, 7.4 unseeded and fused, 26.7
-      // unseeded and not fused (docs/odometry.md).
-      const bool seeding = options.odometry_feature_seed && colour_registered;
-      if (!tracked.fell_back || !seeding) fusion.Push(std::move(item));
+      // track against. Without seeding the model must still follow the camera, so it is fused.
+      // Measured on fr1/rpy at --every 4, depth side: 6.3 cm ATE seeded and not fused, 9.0 seeded
+      // and fused, 7.4 unseeded and fused, 26.7 unseeded and not fused (docs/odometry.md).
+      if (!tracked.fell_back || !tracked.feature_seed_available) fusion.Push(std::move(item));
       if (hooks.frame_tracked) hooks.frame_tracked(trajectory.size(), trajectory.back().timestamp);
       if (with_previews && since_preview.Seconds() >= options.preview_interval_s && !previews.Busy()) {
         // The mesh is extracted here (the volume must hold still); clustering, Draco and the
