@@ -20,7 +20,31 @@
 
 namespace rgbd {
 
+bool FrameSelectionOptions::Check(std::string* why) const {
+  if (!(min_rotation_deg >= 0.0) || !(min_translation_m >= 0.0) || !(max_interval_s >= 0.0)) {
+    return *why = "frame selection thresholds must be >= 0", false;
+  }
+  return true;
+}
+
+bool FrameSelector::Next(const Rigid3d& world_from_camera, double timestamp) {
+  bool describe = !any_ || options_.DescribesEveryFrame();
+  if (!describe) {
+    const Rigid3d motion = last_pose_.inverse() * world_from_camera;
+    describe = (options_.min_rotation_deg > 0.0 && RotationAngleDeg(motion) >= options_.min_rotation_deg) ||
+               (options_.min_translation_m > 0.0 && motion.translation().norm() >= options_.min_translation_m) ||
+               (options_.max_interval_s > 0.0 && timestamp - last_time_ >= options_.max_interval_s - 1e-6);
+  }
+  if (describe) {
+    any_ = true;
+    last_pose_ = world_from_camera;
+    last_time_ = timestamp;
+  }
+  return describe;
+}
+
 bool RgbFrontEndOptions::Check(std::string* why) const {
+  if (!frame_selection.Check(why)) return false;
   if (!sift.Check(why) || !match.Check(why) || !verification.Check(why) || !rejection.Check(why) ||
       !key_frames.Check(why)) {
     return false;
@@ -71,8 +95,8 @@ std::string RgbFrontEndResult::BriefReport() const {
   int64_t features = 0;
   for (const RgbFrameStats& f : frames) features += f.num_features;
   return absl::StrCat(
-      "frames=", frames.size(), " key_frames=", key_frames.size(),
-      " features/frame=", frames.empty() ? 0 : features / static_cast<int64_t>(frames.size()), " pairs=", matched_pairs,
+      "frames=", frames.size(), " described=", described_frames, " key_frames=", key_frames.size(),
+      " features/frame=", described_frames == 0 ? 0 : features / described_frames, " pairs=", matched_pairs,
       " key_frame_pairs=", key_frame_pairs, " key_frame_pair_matches=", key_frame_pair_matches,
       " matches_in=", rejection.matches_in, " rejected_ransac=", rejection.rejected_ransac,
       " rejected_depth_aided=", rejection.rejected_depth_aided, " tracks_in=", false_match_stats.tracks_in,
@@ -102,9 +126,14 @@ double Seconds(Clock::time_point since) { return std::chrono::duration<double>(C
 // the frames before, so it stays on the caller's thread. Calls to `load` are serialised.
 class AheadExtractor {
  public:
+  // options.frame_selection decides, from world_from_camera and the loaded frames' colour
+  // timestamps, in frame order, which frames are described; the others are loaded (the caller
+  // needs their timestamps) but not described.
   AheadExtractor(int num_frames, const FrameLoader& load, const PinholeCamera& camera,
-                 const RgbFrontEndOptions& options)
+                 const RgbFrontEndOptions& options, const std::vector<Rigid3d>& world_from_camera)
       : num_frames_(num_frames),
+        world_from_camera_(world_from_camera),
+        selector_(options.frame_selection),
         lookahead_(options.extraction_lookahead),
         load_(load),
         camera_(camera),
@@ -125,8 +154,9 @@ class AheadExtractor {
   AheadExtractor(const AheadExtractor&) = delete;
   AheadExtractor& operator=(const AheadExtractor&) = delete;
 
-  // Frame i (the next in order) with its features; blocks until they are ready.
-  absl::Status Take(int i, RgbdFrame* frame, FrameFeatures* features, double* seconds) {
+  // Frame i (the next in order) with its features (none when it is not *described); blocks until
+  // they are ready.
+  absl::Status Take(int i, RgbdFrame* frame, FrameFeatures* features, bool* described, double* seconds) {
     Slot slot;
     {
       std::unique_lock<std::mutex> lock(mutex_);
@@ -139,6 +169,7 @@ class AheadExtractor {
     RETURN_IF_ERROR(slot.status);
     *frame = std::move(slot.frame);
     *features = std::move(slot.features);
+    *described = slot.described;
     *seconds = slot.seconds;
     return absl::OkStatus();
   }
@@ -148,29 +179,32 @@ class AheadExtractor {
     absl::Status status;
     RgbdFrame frame;
     FrameFeatures features;
+    bool described = false;
     double seconds = 0.0;
   };
 
   void Run() {
     while (true) {
       int i = 0;
-      {
-        std::unique_lock<std::mutex> lock(mutex_);
-        changed_.wait(lock, [&] { return stop_ || next_ >= num_frames_ || next_ < taken_ + lookahead_; });
-        if (stop_ || next_ >= num_frames_) return;
-        i = next_++;
-      }
       Slot slot;
       {
-        std::lock_guard<std::mutex> lock(load_mutex_);
+        // Frames are taken and loaded under load_mutex_, so they are loaded, and selected, in order.
+        std::lock_guard<std::mutex> load_lock(load_mutex_);
+        {
+          std::unique_lock<std::mutex> lock(mutex_);
+          changed_.wait(lock, [&] { return stop_ || next_ >= num_frames_ || next_ < taken_ + lookahead_; });
+          if (stop_ || next_ >= num_frames_) return;
+          i = next_++;
+        }
         absl::StatusOr<RgbdFrame> frame = load_(i);
         if (frame.ok()) {
           slot.frame = *std::move(frame);
+          slot.described = selector_.Next(world_from_camera_[static_cast<size_t>(i)], slot.frame.color_timestamp);
         } else {
           slot.status = frame.status();
         }
       }
-      if (slot.status.ok()) {
+      if (slot.status.ok() && slot.described) {
         const Clock::time_point t = Clock::now();
         absl::StatusOr<FrameFeatures> features = DescribeFrame(slot.frame.color, camera_, options_.sift, i);
         if (features.ok()) {
@@ -189,6 +223,8 @@ class AheadExtractor {
   }
 
   const int num_frames_;
+  const std::vector<Rigid3d>& world_from_camera_;
+  FrameSelector selector_;  // guarded by load_mutex_
   const int lookahead_;
   const FrameLoader& load_;
   const PinholeCamera camera_;
@@ -273,7 +309,19 @@ struct IncrementalRgbFrontEnd::State {
   TrackBuilder track_builder;
   std::vector<PairMatch> verified;
   int previous_key = -1;
-  double seconds = 0.0;  // spent in AddFrame and Snapshot
+  std::vector<int> described;  // the described frames so far, ascending
+  double seconds = 0.0;        // spent in AddFrame and Snapshot
+
+  // The frame's times and pose, and its (empty) place in the per-frame vectors.
+  void Record(double color_timestamp, double depth_timestamp, const Rigid3d& pose) {
+    data.emplace_back();
+    world_from_camera.push_back(pose);
+    result.frames.emplace_back();
+    color_times.push_back(color_timestamp);
+    depth_times.push_back(depth_timestamp);
+    pose_times.push_back(options.pose_time == InitialPoseTime::kDepthTimestamp ? depth_timestamp : color_timestamp);
+    distinct_times |= color_timestamp != depth_timestamp;
+  }
 
   int MatchPair(int a, int b) {
     const Clock::time_point t = Clock::now();
@@ -320,13 +368,15 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   RgbFrontEndResult& result = s.result;
   const Clock::time_point frame_start = Clock::now();
   const int i = num_frames();
-  s.data.emplace_back();
+  s.Record(frame.color_timestamp, frame.depth_timestamp, world_from_camera);
   s.data[i].features = std::move(features);
-  s.world_from_camera.push_back(world_from_camera);
-  result.frames.emplace_back();
-  // The FLANN index is built here, in frame order: its randomised k-d trees draw from the C
-  // library's rand(), whose one global sequence would otherwise be shared between the threads
-  // in a timing-dependent order (and the results would change from run to run).
+  // The described frames this one is matched with in sequence (the last match_window before it).
+  const std::vector<int> window(s.described.end() - std::min<ptrdiff_t>(options.match_window, s.described.size()),
+                                s.described.end());
+  s.described.push_back(i);
+  ++result.described_frames;
+  const auto in_window = [&window](int k) { return std::find(window.begin(), window.end(), k) != window.end(); };
+  // The FLANN index (seeded per index: BuildMatchIndex) is built on the matching thread.
   const Clock::time_point index_start = Clock::now();
   BuildMatchIndex(&s.data[i].features, options.match);
   result.seconds_features += extraction_seconds + Seconds(index_start);
@@ -334,12 +384,7 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   const int n = current.features.size();
   current.has_point.assign(n, 0);
   current.point_in_camera.assign(n, Eigen::Vector3d::Zero());
-  s.color_times.push_back(frame.color_timestamp);
-  s.depth_times.push_back(frame.depth_timestamp);
-  s.pose_times.push_back(options.pose_time == InitialPoseTime::kDepthTimestamp ? frame.depth_timestamp
-                                                                               : frame.color_timestamp);
   const std::vector<double>& pose_times = s.pose_times;
-  s.distinct_times |= frame.color_timestamp != frame.depth_timestamp;
   // The depth image was taken while the camera was turned by depth_from_color_time against the
   // colour image (from the poses so far: the last segment is extended when the other instant is
   // still ahead); a key point's ray is turned by it to find its depth pixel.
@@ -381,12 +426,12 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   stats.num_features = n;
   int& previous_key = s.previous_key;
   int matches_with_previous_key = 0;
-  for (int d = 1; d <= options.match_window && i - d >= 0; ++d) {
-    const int verified_count = s.MatchPair(i - d, i);
-    if (d == 1) stats.num_matches_previous = verified_count;
-    if (i - d == previous_key) matches_with_previous_key = verified_count;
+  for (auto it = window.rbegin(); it != window.rend(); ++it) {
+    const int verified_count = s.MatchPair(*it, i);
+    if (it == window.rbegin()) stats.num_matches_previous = verified_count;
+    if (*it == previous_key) matches_with_previous_key = verified_count;
   }
-  if (previous_key >= 0 && i - previous_key > options.match_window) {
+  if (previous_key >= 0 && !in_window(previous_key)) {
     matches_with_previous_key = s.MatchPair(previous_key, i);
   }
   // Eq. 8.
@@ -407,7 +452,7 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
       const Eigen::Vector3d axis = s.world_from_camera[i].rotation() * Eigen::Vector3d::UnitZ();
       std::vector<std::pair<double, int>> candidates;
       for (int k : result.key_frames) {
-        if (k == previous_key || i - k <= options.match_window) continue;
+        if (k == previous_key || in_window(k)) continue;
         const Eigen::Vector3d other = s.world_from_camera[k].rotation() * Eigen::Vector3d::UnitZ();
         const double angle = std::acos(std::clamp(axis.dot(other), -1.0, 1.0)) * 180.0 / M_PI;
         if (angle <= options.key_frame_match_max_angle_deg) candidates.push_back({angle, k});
@@ -428,7 +473,7 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   // still to be matched) and the key frame that was just replaced (unless it is still in the
   // window or key frames keep theirs).
   const bool keep_key_descriptors = options.key_frame_match_count > 0 || options.keep_key_frame_features;
-  const int leaving = i - options.match_window;
+  const int leaving = static_cast<int>(window.size()) == options.match_window ? window.front() : -1;
   if (leaving >= 0 && leaving != previous_key && !(keep_key_descriptors && result.frames[leaving].is_key_frame)) {
     s.data[leaving].features.ReleaseDescriptors();
   }
@@ -437,6 +482,16 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   }
   stats.seconds = Seconds(frame_start);
   s.seconds += stats.seconds;
+  return absl::OkStatus();
+}
+
+absl::Status IncrementalRgbFrontEnd::AddUndescribedFrame(double color_timestamp, double depth_timestamp,
+                                                         const Rigid3d& world_from_camera) {
+  State& s = *state_;
+  RETURN_IF_ERROR(s.status);
+  if (s.described.empty()) return absl::FailedPreconditionError("RGB front end: frame 0 must be described");
+  s.Record(color_timestamp, depth_timestamp, world_from_camera);
+  s.result.frames.back().described = false;
   return absl::OkStatus();
 }
 
@@ -524,12 +579,18 @@ absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoad
   }
   const Clock::time_point start = Clock::now();
   IncrementalRgbFrontEnd front_end(calibration, options);
-  AheadExtractor extractor(num_frames, load_frame, calibration.color, options);
+  AheadExtractor extractor(num_frames, load_frame, calibration.color, options, world_from_camera);
   for (int i = 0; i < num_frames; ++i) {
     RgbdFrame frame;
     FrameFeatures features;
+    bool described = false;
     double extraction_seconds = 0.0;
-    RETURN_IF_ERROR(extractor.Take(i, &frame, &features, &extraction_seconds));
+    RETURN_IF_ERROR(extractor.Take(i, &frame, &features, &described, &extraction_seconds));
+    if (!described) {
+      RETURN_IF_ERROR(
+          front_end.AddUndescribedFrame(frame.color_timestamp, frame.depth_timestamp, world_from_camera[i]));
+      continue;
+    }
     RETURN_IF_ERROR(front_end.AddFrame(frame, std::move(features), world_from_camera[i], extraction_seconds));
   }
   ASSIGN_OR_RETURN(RgbFrontEndResult result, front_end.Snapshot());

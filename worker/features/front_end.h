@@ -61,13 +61,47 @@ struct KeyFrameFeatures {
   std::vector<bool> has_point;                    // per key point: the depth gave a point
 };
 
+// Which frames the front end describes (SIFT, matching, key-frame test) and which it only records
+// (timestamps and initial pose, no features): issue 24's "SIFT only on key-frame candidates chosen
+// from the depth poses". Consecutive frames of a 30 Hz scan are 1-2 cm and 1-2 degrees apart; their
+// tracks add views but almost no baseline (eq. 8 rejects them as key frames anyway), and the solve
+// ties an undescribed frame to its neighbours through its ICP constraint. A frame is described when
+// its initial pose has turned by at least min_rotation_deg or moved by at least min_translation_m
+// since the last described frame, or max_interval_s has passed since then; frame 0 always is. The
+// thresholds are physical, so a 15 Hz scan and a 30 Hz scan of the same motion describe the same
+// views. All zero (the default): every frame is described, as the paper does.
+struct FrameSelectionOptions {
+  double min_rotation_deg = 0.0;
+  double min_translation_m = 0.0;
+  double max_interval_s = 0.0;
+  bool Check(std::string* why) const;
+  bool DescribesEveryFrame() const {
+    return min_rotation_deg <= 0.0 && min_translation_m <= 0.0 && max_interval_s <= 0.0;
+  }
+};
+
+// FrameSelectionOptions applied to frames in order. Deterministic: it sees only the poses and times.
+class FrameSelector {
+ public:
+  explicit FrameSelector(const FrameSelectionOptions& options) : options_(options) {}
+  // Whether the next frame (initial pose, colour timestamp) is described.
+  bool Next(const Rigid3d& world_from_camera, double timestamp);
+
+ private:
+  FrameSelectionOptions options_;
+  bool any_ = false;
+  Rigid3d last_pose_ = Rigid3d::Identity();
+  double last_time_ = 0.0;
+};
+
 struct RgbFrontEndOptions {
+  FrameSelectionOptions frame_selection;
   SiftOptions sift;
   MatchOptions match;
   VerificationOptions verification;
   FalseMatchOptions rejection;  // Algorithm 1, including the 8 m depth range
   KeyFrameOptions key_frames;
-  int match_window = 2;  // frame i is matched with the previous match_window frames (>= 1)
+  int match_window = 2;  // a described frame is matched with the previous match_window described frames (>= 1)
   // Key-frame matching (beyond the paper's sequential matching): a new key frame is also matched
   // with up to key_frame_match_count earlier key frames (other than the previous one) whose initial
   // viewing directions lie within key_frame_match_max_angle_deg of its own, the closest directions
@@ -107,6 +141,7 @@ struct RejectionCounts {
 };
 
 struct RgbFrameStats {
+  bool described = true;  // FrameSelectionOptions chose it (else it has no features)
   int num_features = 0;
   int num_matches_previous = 0;  // verified matches with frame i-1
   bool is_key_frame = false;
@@ -129,6 +164,7 @@ struct RgbFrontEndResult {
   TrackBuildStats track_stats;  // before Algorithm 1
   FalseMatchStats false_match_stats;
   std::vector<RgbFrameStats> frames;
+  int described_frames = 0;  // frames with features (FrameSelectionOptions)
   // With keep_key_frame_features: per key frame (in key_frames' order), its features and depth
   // points, read as the tracks' are (at the re-timed pixel, in the colour camera at the depth
   // image's instant).
@@ -200,6 +236,10 @@ class IncrementalRgbFrontEnd {
   // `extraction_seconds` is added to seconds_features.
   absl::Status AddFrame(const RgbdFrame& frame, FrameFeatures features, const Rigid3d& world_from_camera,
                         double extraction_seconds = 0.0);
+  // Frame num_frames() without features (FrameSelectionOptions left it out): its times and initial
+  // pose keep the re-timing's interpolation and the result's per-frame vectors whole; it is matched
+  // with nothing and is never a key frame.
+  absl::Status AddUndescribedFrame(double color_timestamp, double depth_timestamp, const Rigid3d& world_from_camera);
   int num_frames() const;
   const std::vector<int>& key_frames() const;  // so far, ascending
   // The result over the frames so far. key_frame_features is filled only with
@@ -213,8 +253,9 @@ class IncrementalRgbFrontEnd {
 };
 
 // Runs the front end over frames 0 .. num_frames-1. `world_from_camera[i]` is frame i's initial
-// pose (colour camera). Fails on bad options, a pose count that differs from num_frames, or a frame
-// that cannot be loaded or described.
+// pose (colour camera); options.frame_selection picks the frames that are described (the others are
+// still loaded, for their timestamps, but not described). Fails on bad options, a pose count that differs from
+// num_frames, or a frame that cannot be loaded or described.
 absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
                                                  const RgbdCalibration& calibration,
                                                  const std::vector<Rigid3d>& world_from_camera,

@@ -135,6 +135,84 @@ TEST(RgbFrontEndTest, MatchesKeyFramesWithEarlierOnesLookingTheSameWay) {
   EXPECT_GT(mean_views(result->KeyFrameTracks(2)), mean_views(sequential->KeyFrameTracks(2)));
 }
 
+// Issue 24: FrameSelectionOptions describes a frame once the pose has turned or moved far enough, or
+// enough time has passed, since the last described frame; all zero describes every frame.
+TEST(FrameSelectorTest, DescribesOnMotionOrElapsedTime) {
+  const auto step = [](double yaw_deg, double x) {
+    Rigid3d pose = Rigid3d::Identity();
+    pose.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    pose.translation() = Eigen::Vector3d(x, 0.0, 0.0);
+    return pose;
+  };
+  FrameSelectionOptions options;
+  FrameSelector every(options);
+  for (int i = 0; i < 4; ++i) EXPECT_TRUE(every.Next(Rigid3d::Identity(), i / 30.0));
+
+  options.min_rotation_deg = 5.0;
+  options.min_translation_m = 0.05;
+  options.max_interval_s = 0.5;
+  FrameSelector selector(options);
+  EXPECT_TRUE(selector.Next(step(0.0, 0.0), 0.0));    // the first frame always
+  EXPECT_FALSE(selector.Next(step(3.0, 0.02), 0.1));  // not far enough yet
+  EXPECT_TRUE(selector.Next(step(5.5, 0.02), 0.2));   // turned 5.5 deg since frame 0
+  EXPECT_FALSE(selector.Next(step(8.0, 0.06), 0.3));  // 2.5 deg, 4 cm since the last described
+  EXPECT_TRUE(selector.Next(step(8.0, 0.08), 0.4));   // 6 cm
+  EXPECT_FALSE(selector.Next(step(8.0, 0.08), 0.8));  // still, 0.4 s
+  EXPECT_TRUE(selector.Next(step(8.0, 0.08), 0.9));   // still, 0.5 s: time alone
+  std::string why;
+  EXPECT_TRUE(options.Check(&why));
+  options.max_interval_s = -1.0;
+  EXPECT_FALSE(options.Check(&why));
+}
+
+// With a frame selection only the selected frames carry features and observations; the others keep
+// their poses and place, and nothing else changes shape (key frames, tracks on the scene).
+TEST(RgbFrontEndTest, DescribesOnlyTheSelectedFrames) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  const int n = 12;
+  const std::vector<Rigid3d> poses = testing::CircularTrajectory(n, 0.5, 0.06);  // ~1.7 cm steps
+  int loads = 0;
+  const FrameLoader loader = [&](int i) -> absl::StatusOr<RgbdFrame> {
+    ++loads;
+    return scene.Render(poses[i], i, i / 30.0);
+  };
+  RgbFrontEndOptions options;
+  options.frame_selection.min_translation_m = 0.03;
+  absl::StatusOr<RgbFrontEndResult> result = RunRgbFrontEnd(n, loader, scene.calibration(), poses, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  SCOPED_TRACE(result->BriefReport());
+  EXPECT_EQ(loads, n);  // every frame is loaded (for its timestamps), not every one described
+  ASSERT_EQ(result->frames.size(), static_cast<size_t>(n));
+  ASSERT_EQ(result->world_from_camera.size(), static_cast<size_t>(n));
+  // The selection by translation, restated: 1.7 cm steps make it every other frame.
+  std::vector<bool> expected(n, false);
+  expected[0] = true;
+  for (int i = 1, last = 0; i < n; ++i) {
+    if ((poses[i].translation() - poses[last].translation()).norm() >= 0.03) expected[i] = true, last = i;
+  }
+  int described = 0;
+  for (int i = 0; i < n; ++i) {
+    EXPECT_EQ(result->frames[i].described, expected[i]) << i;
+    described += expected[i];
+    if (!expected[i]) {
+      EXPECT_EQ(result->frames[i].num_features, 0) << i;
+    }
+  }
+  EXPECT_EQ(result->described_frames, described);
+  EXPECT_GE(described, 5);
+  EXPECT_LE(described, 7);
+  for (int k : result->key_frames) EXPECT_TRUE(expected[k]) << k;
+  ASSERT_GT(result->tracks.size(), 100u);
+  int near_surface = 0;
+  for (const Track& track : result->tracks) {
+    near_surface += scene.DistanceToSurface(track.point_in_world) < 0.02;
+    for (const TrackObservation& o : track.observations) EXPECT_TRUE(expected[o.frame]) << o.frame;
+  }
+  EXPECT_GE(near_surface, 0.95 * result->tracks.size());
+  // Fewer pairs than describing every frame: (described - 1) * match_window at most, plus key frames.
+  EXPECT_LE(result->matched_pairs, 2 * described + static_cast<int64_t>(result->key_frames.size()) * 10);
+}
+
 // The re-timing's interpolation (also PosesAtColorTimes'): linear centres, slerp rotations, the end
 // segments extended by at most one segment.
 TEST(RgbFrontEndTest, PoseAtTimeInterpolatesAndExtendsOneSegment) {

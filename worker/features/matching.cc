@@ -1,5 +1,8 @@
 #include "worker/features/matching.h"
 
+#include <cstdlib>
+#include <memory>
+#include <mutex>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/flann.hpp>
 
@@ -31,10 +34,26 @@ const char* TwoViewModelName(TwoViewModel model) {
   return "?";
 }
 
+namespace {
+
+// FLANN's randomised k-d trees shuffle and pick split dimensions from the calling thread's
+// cv::theRNG() (or, in an OpenCV built with OPENCV_FLANN_USE_STD_RAND, the C library's one global
+// rand(): opencv2/flann/random.h), so an index depended on everything that thread (or the process)
+// drew before: an earlier job or test, the RANSAC of the last pair. Each index is built from a
+// fixed seed instead (the global one under a lock): it is then a function of its descriptors alone.
+std::shared_ptr<cv::flann::Index> MakeIndex(const cv::Mat& descriptors, const MatchOptions& options) {
+  static std::mutex rand_mutex;
+  std::lock_guard<std::mutex> lock(rand_mutex);
+  std::srand(0x5eed);
+  cv::theRNG().state = 0x5eed;
+  return std::make_shared<cv::flann::Index>(descriptors, cv::flann::KDTreeIndexParams(options.kd_trees));
+}
+
+}  // namespace
+
 void BuildMatchIndex(FrameFeatures* features, const MatchOptions& options) {
   if (features->index || features->descriptors.rows < 2) return;
-  features->index =
-      std::make_shared<cv::flann::Index>(features->descriptors, cv::flann::KDTreeIndexParams(options.kd_trees));
+  features->index = MakeIndex(features->descriptors, options);
 }
 
 namespace {
@@ -44,7 +63,7 @@ void KnnTwo(const FrameFeatures& train, const cv::Mat& query, const MatchOptions
             cv::Mat* distances) {
   std::shared_ptr<cv::flann::Index> index = train.index;
   if (!index) {
-    index = std::make_shared<cv::flann::Index>(train.descriptors, cv::flann::KDTreeIndexParams(options.kd_trees));
+    index = MakeIndex(train.descriptors, options);
   }
   index->knnSearch(query, *indices, *distances, 2, cv::flann::SearchParams(options.checks));
 }

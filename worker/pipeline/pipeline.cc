@@ -762,6 +762,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     front_end_options.rejection.random_seed = options.random_seed;
     front_end_options.sift.max_features = options.rgb_max_features;
     front_end_options.match.checks = options.rgb_match_checks;
+    front_end_options.frame_selection.min_rotation_deg = options.rgb_frame_min_rotation_deg;
+    front_end_options.frame_selection.min_translation_m = options.rgb_frame_min_translation_m;
+    front_end_options.frame_selection.max_interval_s = options.rgb_frame_max_interval_s;
     front_end_options.keep_key_frame_features = optimize && options.loop_closure;
     rgb_options.refine_windows = optimize && options.sliding_window;
     rgb_options.icp_information_priors = options.icp_information_priors;
@@ -828,7 +831,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       icp_hessians.push_back(aligned ? tracked.icp.hessian : Eigen::Matrix<double, 6, 6>::Zero());
       icp_target_from_source.push_back(aligned ? tracked.icp.target_from_source : Rigid3d::Identity());
       if (rgb_side) {
-        rgb_side->Push(trajectory.back(), icp_hessians.back(), icp_target_from_source.back());
+        rgb_side->Push(trajectory.back(), frame.depth_timestamp, icp_hessians.back(), icp_target_from_source.back());
         if (source.live()) rgb_side->SetTrackerBacklog(source.size() - std::min(source.size(), trajectory.size()));
       }
 
@@ -908,6 +911,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                  {"rejected_ransac", front_end->rejection.rejected_ransac},
                  {"rejected_depth_aided", front_end->rejection.rejected_depth_aided}};
     rgb_report["tracks"] = front_end->tracks.size();
+    rgb_report["described_frames"] = front_end->described_frames;
     rgb_report["front_end"] = front_end->BriefReport();
     // Seconds of work on each background thread (wall time, overlapping the tracking); the features
     // stage's own time is what was left of it after the frame loop.

@@ -117,6 +117,18 @@ struct PipelineOptions {
   int rgb_max_features = 4000;
   // FLANN leaves visited per descriptor query when frames are matched (MatchOptions::checks).
   int rgb_match_checks = 64;
+  // The frames the RGB front end describes (FrameSelectionOptions, worker/features/front_end.h): a
+  // frame gets SIFT and matching when the odometry has turned it by rgb_frame_min_rotation_deg or
+  // moved it by rgb_frame_min_translation_m since the last described frame, or
+  // rgb_frame_max_interval_s has passed; the others enter the solve through their ICP constraints
+  // only. All 0: every frame, as the paper does. The defaults: 2 deg is about one frame of a
+  // hand-held scan's median turn at 30 Hz (fr1/rpy 2.2, chess 1.6), 2 cm a fifth of eq. 8's key-frame
+  // baseline, and at least 5 frames a second are described. Measured (docs/benchmarks.md "Frame
+  // selection"): fr1/rpy 132 of 200 frames described, 112.7 -> 76.9 s, ATE 1.23 -> 1.22 cm; chess
+  // 300 of 1000, ATE unchanged; 5 deg / 5 cm / 0.5 s was faster but cost 0.2 cm on fr1/rpy.
+  double rgb_frame_min_rotation_deg = 2.0;
+  double rgb_frame_min_translation_m = 0.02;
+  double rgb_frame_max_interval_s = 0.2;
   // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve. It starts from the sliding
   // windows' poses, near its optimum: 20 (of 50 before) left the ATE within 0.01 cm on fr1/rpy (1.212 -> 1.218 cm) and
   // chess's first 300 frames (2.099 -> 2.097 cm) and took 13 s (27 %) off fr1's optimization stage (docs/benchmarks.md,

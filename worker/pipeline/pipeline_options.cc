@@ -47,6 +47,12 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "rgb_max_features must be in [100, 100000]";
   } else if (rgb_match_checks < 1 || rgb_match_checks > 4096) {
     *why = "rgb_match_checks must be in [1, 4096]";
+  } else if (!(rgb_frame_min_rotation_deg >= 0.0 && rgb_frame_min_rotation_deg <= 180.0)) {
+    *why = "rgb_frame_min_rotation_deg must be in [0, 180]";
+  } else if (!(rgb_frame_min_translation_m >= 0.0 && rgb_frame_min_translation_m <= 100.0)) {
+    *why = "rgb_frame_min_translation_m must be in [0, 100]";
+  } else if (!(rgb_frame_max_interval_s >= 0.0 && rgb_frame_max_interval_s <= 3600.0)) {
+    *why = "rgb_frame_max_interval_s must be in [0, 3600]";
   } else if (refine_max_iterations < 1 || refine_max_iterations > 1000) {
     *why = "refine_max_iterations must be in [1, 1000]";
   } else if (!(refine_gate_max_ratio >= 0.0)) {
@@ -90,6 +96,9 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sliding_window_every", sliding_window_every},
           {"rgb_max_features", rgb_max_features},
           {"rgb_match_checks", rgb_match_checks},
+          {"rgb_frame_min_rotation_deg", rgb_frame_min_rotation_deg},
+          {"rgb_frame_min_translation_m", rgb_frame_min_translation_m},
+          {"rgb_frame_max_interval_s", rgb_frame_max_interval_s},
           {"refine_max_iterations", refine_max_iterations},
           {"refine_gate_max_ratio", refine_gate_max_ratio},
           {"sfm_rolling_shutter", sfm_rolling_shutter},
@@ -159,6 +168,12 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.rgb_max_features = value.get<int>();
       } else if (key == "rgb_match_checks") {
         options.rgb_match_checks = value.get<int>();
+      } else if (key == "rgb_frame_min_rotation_deg") {
+        options.rgb_frame_min_rotation_deg = value.get<double>();
+      } else if (key == "rgb_frame_min_translation_m") {
+        options.rgb_frame_min_translation_m = value.get<double>();
+      } else if (key == "rgb_frame_max_interval_s") {
+        options.rgb_frame_max_interval_s = value.get<double>();
       } else if (key == "refine_max_iterations") {
         options.refine_max_iterations = value.get<int>();
       } else if (key == "refine_gate_max_ratio") {

@@ -29,7 +29,8 @@ void LowerThreadPriority(int niceness) {
 
 struct Extracted {
   absl::Status status;
-  RgbdFrame frame;  // timestamps and depth; the colour is released once described
+  bool described = true;  // RgbFrontEndOptions::frame_selection chose it; else only its times are set
+  RgbdFrame frame;        // timestamps and depth; the colour is released once described
   FrameFeatures features;
   double seconds = 0.0;
 };
@@ -62,6 +63,7 @@ struct StreamingRgbSide::State {
   std::condition_variable changed;
   // Guarded by mutex:
   std::vector<StampedPose> odometry;  // pushed so far
+  std::vector<double> depth_times;    // parallel: each frame's depth timestamp
   std::vector<Eigen::Matrix<double, 6, 6>> hessians;
   std::vector<Rigid3d> target_from_source;
   std::map<int, Extracted> extracted;  // described, not yet matched
@@ -103,8 +105,11 @@ struct StreamingRgbSide::State {
   void ExtractionLoop() {
     LowerThreadPriority(options.niceness);
     const int lookahead = options.front_end.extraction_lookahead;
+    FrameSelector selector(options.front_end.frame_selection);  // frames are taken in order
     while (true) {
       int i = 0;
+      Extracted item;
+      Rigid3d world_from_color = Rigid3d::Identity();
       {
         std::unique_lock<std::mutex> lock(mutex);
         changed.wait(lock, [&] {
@@ -115,8 +120,17 @@ struct StreamingRgbSide::State {
         });
         if (stop || next_to_extract >= static_cast<int>(odometry.size())) return;
         i = next_to_extract++;
+        item.frame.color_timestamp = odometry[static_cast<size_t>(i)].timestamp;
+        item.frame.depth_timestamp = depth_times[static_cast<size_t>(i)];
+        world_from_color = odometry[static_cast<size_t>(i)].world_from_camera * depth_from_color;
       }
-      Extracted item;
+      item.described = selector.Next(world_from_color, item.frame.color_timestamp);
+      if (!item.described) {  // neither loaded nor described: its times are all the front end needs
+        std::lock_guard<std::mutex> lock(mutex);
+        extracted[i] = std::move(item);
+        changed.notify_all();
+        continue;
+      }
       const Clock::time_point start = Clock::now();
       absl::StatusOr<RgbdFrame> frame = source.LoadFrame(static_cast<size_t>(i));
       if (frame.ok()) {
@@ -236,8 +250,11 @@ struct StreamingRgbSide::State {
       if (!item.status.ok()) return Fail(item.status);
       const Clock::time_point start = Clock::now();
       const size_t key_frames_before = front_end.key_frames().size();
-      absl::Status added = front_end.AddFrame(item.frame, std::move(item.features),
-                                              pose.world_from_camera * depth_from_color, item.seconds);
+      const Rigid3d world_from_color = pose.world_from_camera * depth_from_color;
+      absl::Status added =
+          item.described
+              ? front_end.AddFrame(item.frame, std::move(item.features), world_from_color, item.seconds)
+              : front_end.AddUndescribedFrame(item.frame.color_timestamp, item.frame.depth_timestamp, world_from_color);
       if (!added.ok()) return Fail(added);
       {
         std::lock_guard<std::mutex> lock(mutex);
@@ -281,11 +298,12 @@ StreamingRgbSide::~StreamingRgbSide() {
   if (s.matching_thread.joinable()) s.matching_thread.join();
 }
 
-void StreamingRgbSide::Push(const StampedPose& pose, const Eigen::Matrix<double, 6, 6>& icp_hessian,
-                            const Rigid3d& icp_target_from_source) {
+void StreamingRgbSide::Push(const StampedPose& pose, double depth_timestamp,
+                            const Eigen::Matrix<double, 6, 6>& icp_hessian, const Rigid3d& icp_target_from_source) {
   State& s = *state_;
   std::lock_guard<std::mutex> lock(s.mutex);
   s.odometry.push_back(pose);
+  s.depth_times.push_back(depth_timestamp);
   s.hessians.push_back(icp_hessian);
   s.target_from_source.push_back(icp_target_from_source);
   s.changed.notify_all();

@@ -5,7 +5,8 @@
 // The depth tracker hands over each frame once it is tracked (its ICP pose, Hessian and alignment).
 // Two background threads then work behind it:
 //  - the extraction thread loads the frame from the source a second time and extracts its SIFT
-//    features (at most `extraction_lookahead` frames ahead of the matcher);
+//    features (at most `extraction_lookahead` frames ahead of the matcher), for the frames that
+//    the front end's frame_selection describes (by the odometry's motion);
 //  - the matching thread feeds IncrementalRgbFrontEnd in frame order and, every
 //    `window_every_key_frames` new key frames, takes a snapshot of the tracks and refines the last
 //    `window_key_frames` key frames' frames (RefineSlidingWindow), starting from and holding the
@@ -79,9 +80,11 @@ class StreamingRgbSide {
   StreamingRgbSide& operator=(const StreamingRgbSide&) = delete;
 
   // Frame `pose`'s index is the number pushed so far: tracked, with its odometry pose (the depth
-  // camera at its depth instant, stamped as trajectory.txt is), the ICP's Hessian and
-  // target_from_source (zero / identity without an alignment). Never blocks.
-  void Push(const StampedPose& pose, const Eigen::Matrix<double, 6, 6>& icp_hessian,
+  // camera at its depth instant, stamped as trajectory.txt is: with the colour timestamp), its depth
+  // image's timestamp, the ICP's Hessian and target_from_source (zero / identity without an
+  // alignment). A frame that options.front_end.frame_selection leaves out is never loaded again.
+  // Never blocks.
+  void Push(const StampedPose& pose, double depth_timestamp, const Eigen::Matrix<double, 6, 6>& icp_hessian,
             const Rigid3d& icp_target_from_source);
   // Frames received but not yet tracked (a live source); see yield_backlog_frames. Never blocks.
   void SetTrackerBacklog(size_t frames);

@@ -32,12 +32,17 @@ class RenderedSource : public FrameSource {
     if (delay_ms_ > 0) std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms_));
     if (static_cast<int>(index) == fail_at_) return absl::DataLossError("frame does not decode");
     std::lock_guard<std::mutex> lock(mutex_);
+    ++loads_;
     auto [it, inserted] = rendered_.try_emplace(index);
     if (inserted) it->second = scene_.Render(poses_[index], static_cast<int>(index), index / 30.0);
     RgbdFrame frame = it->second;
     frame.color = it->second.color.clone();
     frame.depth = it->second.depth.clone();
     return frame;
+  }
+  int loads() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return loads_;
   }
 
  private:
@@ -48,6 +53,7 @@ class RenderedSource : public FrameSource {
   int delay_ms_;
   std::mutex mutex_;
   std::map<size_t, RgbdFrame> rendered_;
+  int loads_ = 0;
 };
 
 // An odometry that drifts: 0.06 deg of yaw and 0.6 mm per frame on top of the true motion.
@@ -92,7 +98,7 @@ TEST(StreamingRgbSideTest, GivesTheBatchFrontEndAndRefinesWhileFramesArrive) {
   StreamingRgbSide side(source, scene.calibration(), options);
   std::vector<StampedPose> pushed;
   for (const StampedPose& pose : odometry) {
-    side.Push(pose, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+    side.Push(pose, pose.timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
     pushed.push_back(pose);
     const std::vector<StampedPose> corrected = side.Corrected(pushed);  // callable at any time
     ASSERT_EQ(corrected.size(), pushed.size());
@@ -138,6 +144,42 @@ TEST(StreamingRgbSideTest, GivesTheBatchFrontEndAndRefinesWhileFramesArrive) {
   }
 }
 
+// Issue 24: with a frame selection (here every other frame, by time) the streaming side loads and
+// describes only the selected frames, and still gives the batch front end's result.
+TEST(StreamingRgbSideTest, DescribesOnlyTheSelectedFramesAsTheBatchFrontEndDoes) {
+  const testing::SyntheticScene scene{testing::SyntheticSceneOptions{}};
+  const int n = 12;
+  const std::vector<Rigid3d> truth = testing::CircularTrajectory(n, 0.5, 0.12);  // ~2.7 cm, 4 deg steps
+  const std::vector<StampedPose> odometry = Drifted(truth);
+  RenderedSource source(scene, truth);
+  StreamingRgbOptions options = TestOptions();
+  options.front_end.frame_selection.max_interval_s = 2.0 / 30.0;
+  StreamingRgbSide side(source, scene.calibration(), options);
+  for (const StampedPose& pose : odometry) {
+    side.Push(pose, pose.timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+  }
+  absl::StatusOr<StreamingRgbResult> result = side.Finish(nullptr);
+  ASSERT_TRUE(result.ok()) << result.status();
+  SCOPED_TRACE(result->front_end.BriefReport());
+  EXPECT_EQ(source.loads(), n / 2);  // the others were never read again
+  EXPECT_EQ(result->front_end.described_frames, n / 2);
+  ASSERT_EQ(result->front_end.frames.size(), static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) EXPECT_EQ(result->front_end.frames[i].described, i % 2 == 0) << i;
+  ASSERT_EQ(result->world_from_depth.size(), static_cast<size_t>(n));
+
+  std::vector<Rigid3d> world_from_color;
+  for (const StampedPose& pose : odometry) world_from_color.push_back(pose.world_from_camera);
+  const FrameLoader loader = [&](int i) { return source.LoadFrame(static_cast<size_t>(i)); };
+  absl::StatusOr<RgbFrontEndResult> batch =
+      RunRgbFrontEnd(n, loader, scene.calibration(), world_from_color, options.front_end);
+  ASSERT_TRUE(batch.ok()) << batch.status();
+  EXPECT_EQ(batch->described_frames, n / 2);
+  EXPECT_EQ(result->front_end.key_frames, batch->key_frames);
+  EXPECT_EQ(result->front_end.tracks.size(), batch->tracks.size());
+  EXPECT_EQ(result->front_end.rejection.matches_in, batch->rejection.matches_in);
+  EXPECT_GT(batch->tracks.size(), 100u);
+}
+
 // While the tracker reports frames waiting, the side starts no new frame; once it has caught up (or
 // the scan is over) the work goes on.
 TEST(StreamingRgbSideTest, YieldsWhileTheTrackerHasFramesWaiting) {
@@ -147,7 +189,8 @@ TEST(StreamingRgbSideTest, YieldsWhileTheTrackerHasFramesWaiting) {
   StreamingRgbSide side(source, scene.calibration(), TestOptions());
   const std::vector<StampedPose> odometry = Drifted(truth);
   side.SetTrackerBacklog(5);
-  for (int i = 0; i < 3; ++i) side.Push(odometry[i], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+  for (int i = 0; i < 3; ++i)
+    side.Push(odometry[i], odometry[i].timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
   std::this_thread::sleep_for(std::chrono::milliseconds(1500));
   EXPECT_EQ(side.frames_matched(), 0);
   side.SetTrackerBacklog(0);
@@ -156,7 +199,8 @@ TEST(StreamingRgbSideTest, YieldsWhileTheTrackerHasFramesWaiting) {
   while (side.frames_matched() < 3) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   EXPECT_EQ(side.frames_matched(), 3);
   side.SetTrackerBacklog(5);  // Finish ends the waiting: the scan is over
-  for (int i = 3; i < 6; ++i) side.Push(odometry[i], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+  for (int i = 3; i < 6; ++i)
+    side.Push(odometry[i], odometry[i].timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
   absl::StatusOr<StreamingRgbResult> result = side.Finish(nullptr);
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->front_end.frames.size(), 6u);
@@ -168,7 +212,7 @@ TEST(StreamingRgbSideTest, AFrameThatDoesNotLoadFailsTheFinish) {
   RenderedSource source(scene, truth, /*fail_at=*/5);
   StreamingRgbSide side(source, scene.calibration(), TestOptions());
   for (const StampedPose& pose : Drifted(truth))
-    side.Push(pose, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+    side.Push(pose, pose.timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
   absl::StatusOr<StreamingRgbResult> result = side.Finish(nullptr);
   EXPECT_EQ(result.status().code(), absl::StatusCode::kDataLoss);
 }
@@ -180,13 +224,14 @@ TEST(StreamingRgbSideTest, ProgressCanCancelAndBadOptionsAreRefused) {
   {
     StreamingRgbSide side(source, scene.calibration(), TestOptions());
     for (const StampedPose& pose : Drifted(truth))
-      side.Push(pose, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+      side.Push(pose, pose.timestamp, Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
     absl::StatusOr<StreamingRgbResult> result = side.Finish([](int, int) { return absl::CancelledError("stop"); });
     EXPECT_EQ(result.status().code(), absl::StatusCode::kCancelled);
   }
   {
     StreamingRgbSide abandoned(source, scene.calibration(), TestOptions());  // destroyed without Finish
-    abandoned.Push(Drifted(truth)[0], Eigen::Matrix<double, 6, 6>::Zero(), Rigid3d::Identity());
+    abandoned.Push(Drifted(truth)[0], Drifted(truth)[0].timestamp, Eigen::Matrix<double, 6, 6>::Zero(),
+                   Rigid3d::Identity());
   }
   StreamingRgbOptions bad = TestOptions();
   bad.window_key_frames = 1;

@@ -261,6 +261,7 @@ bool SfmOptions::Check(std::string* why) const {
   if (!(pnp_reprojection_error_px > 0.0)) return fail("sfm.pnp_reprojection_error_px must be > 0");
   if (pnp_iterations < 1) return fail("sfm.pnp_iterations must be >= 1");
   if (!(pnp_confidence > 0.0 && pnp_confidence < 1.0)) return fail("sfm.pnp_confidence must be in (0, 1)");
+  if (!(bundle_adjust_growth >= 1.0)) return fail("sfm.bundle_adjust_growth must be >= 1");
   return true;
 }
 
@@ -423,6 +424,7 @@ absl::StatusOr<SfmResult> RunIncrementalSfm(const std::vector<Track>& tracks, co
   result.initial_frame_b = frame_of_image[image_b];
   const BundleAdjustmentGauge gauge{image_a, image_b};
   std::vector<int> registration_order = {image_a, image_b};
+  double adjusted_at = 2.0;  // registered frames at the last global BA (the initial pair's)
 
   // Incremental registration.
   const cv::Matx33d intrinsics(camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0, 1);
@@ -498,9 +500,10 @@ absl::StatusOr<SfmResult> RunIncrementalSfm(const std::vector<Track>& tracks, co
     registration_order.push_back(best);
     reconstruction.AddObservationsOf(best);
     reconstruction.TriangulateNewTracks(best);
-    if (options.bundle_adjust_each_image) {
+    if (static_cast<double>(registration_order.size()) >= options.bundle_adjust_growth * adjusted_at) {
       reconstruction.Adjust(gauge);
       reconstruction.FilterObservations();
+      adjusted_at = static_cast<double>(registration_order.size());
     }
     std::fill(failed.begin(), failed.end(), false);  // more points now: retry the others
   }

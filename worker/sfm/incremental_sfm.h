@@ -46,7 +46,12 @@ struct SfmOptions {
   double pnp_reprojection_error_px = 4.0;  // PnP RANSAC threshold, pixels
   int pnp_iterations = 1000;
   double pnp_confidence = 0.999;
-  bool bundle_adjust_each_image = true;  // global BA after each registered frame (else only at the end)
+  // A global BA (and observation filter) after a frame is registered once the registered frames have
+  // grown by this factor since the last one (COLMAP's ba_global_images_ratio, 1.1 there), and at the
+  // end: 1 adjusts after every frame, which is quadratic in the key frames (chess seq-01: ~100 s of
+  // the registration for 62 key frames). With 1.2 a small model is still adjusted after every frame
+  // (2 -> 3 -> 4 -> 5 -> 6), a large one every 20 %: ~6 frames' worth of BA per frame.
+  double bundle_adjust_growth = 1.2;
 
   bool Check(std::string* why) const;
 };
