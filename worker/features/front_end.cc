@@ -154,7 +154,7 @@ class AheadExtractor {
   AheadExtractor(const AheadExtractor&) = delete;
   AheadExtractor& operator=(const AheadExtractor&) = delete;
 
-  // Frame i (the next in order) with its features (none when it is not *described); blocks until
+  // Frame i (the next in order) with its features (none when it is not described); blocks until
   // they are ready.
   absl::Status Take(int i, RgbdFrame* frame, FrameFeatures* features, bool* described, double* seconds) {
     Slot slot;
