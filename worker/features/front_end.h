@@ -143,7 +143,7 @@ struct RejectionCounts {
 struct RgbFrameStats {
   bool described = true;  // FrameSelectionOptions chose it (else it has no features)
   int num_features = 0;
-  int num_matches_previous = 0;  // verified matches with frame i-1
+  int num_matches_previous = 0;  // verified matches with the previous described frame (i-1 without a selection)
   bool is_key_frame = false;
   double baseline_m = 0.0;            // B_l to the previous key frame (eq. 8)
   double correspondence_ratio = 0.0;  // R_c with the previous key frame (eq. 8)
@@ -253,9 +253,9 @@ class IncrementalRgbFrontEnd {
 };
 
 // Runs the front end over frames 0 .. num_frames-1. `world_from_camera[i]` is frame i's initial
-// pose (colour camera); options.frame_selection picks the frames that are described (the others are
-// still loaded, for their timestamps, but not described). Fails on bad options, a pose count that differs from
-// num_frames, or a frame that cannot be loaded or described.
+// pose (colour camera); options.frame_selection picks the frames that are described (the others
+// are still loaded, for their timestamps, but not described). Fails on bad options, a pose count
+// that differs from num_frames, or a frame that cannot be loaded or described.
 absl::StatusOr<RgbFrontEndResult> RunRgbFrontEnd(int num_frames, const FrameLoader& load_frame,
                                                  const RgbdCalibration& calibration,
                                                  const std::vector<Rigid3d>& world_from_camera,
