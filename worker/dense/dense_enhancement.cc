@@ -151,15 +151,16 @@ bool DenseOptions::Check(std::string* why) const {
 
 std::string DenseStats::BriefReport() const {
   return absl::StrFormat(
-      "key frames %d (matched %d), pairs %d (poses refined %d, mean %.2f deg), plane-sweep depths %d, "
+      "key frames %d (matched %d, skipped %d: nothing to add; %.1f %% of their pixels swept), pairs %d (poses refined "
+      "%d, mean %.2f deg), plane-sweep depths %d, "
       "consistent %d (small regions removed %d), fused near %d far %d (splatted onto %d), far mesh %d "
       "vertices, RGB range %.2f m; views %.2f s, matching "
       "%.2f s (%.2f s CPU per key frame, %.0f planes), "
       "consistency %.2f s, fusion %.2f s, %.1f s CPU in all",
-      key_frames, matched_key_frames, matched_pairs, refined_pairs, mean_rotation_change_deg, matched_pixels,
-      consistent_pixels, region_removed_pixels, near_pixels_fused, far_pixels_fused, far_pixels_splatted, far_vertices,
-      rgb_max_range_m, seconds_views, seconds_matching, matching_cpu_seconds_per_key_frame, mean_planes,
-      seconds_consistency, seconds_fusion, cpu_seconds);
+      key_frames, matched_key_frames, skipped_key_frames, 100.0 * matched_share, matched_pairs, refined_pairs,
+      mean_rotation_change_deg, matched_pixels, consistent_pixels, region_removed_pixels, near_pixels_fused,
+      far_pixels_fused, far_pixels_splatted, far_vertices, rgb_max_range_m, seconds_views, seconds_matching,
+      matching_cpu_seconds_per_key_frame, mean_planes, seconds_consistency, seconds_fusion, cpu_seconds);
 }
 
 absl::StatusOr<DenseView> PrepareDenseView(const KeyFrameView& key_frame, const RgbdCalibration& calibration,
@@ -389,6 +390,55 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     }
   });
   for (const absl::Status& status : statuses) RETURN_IF_ERROR(status);
+  // What the depth model already explains per view: the sensor's depth, else the model's surface
+  // ray-cast from the key frame (its z, 0 = none); step 5 fuses RGB depth nowhere else, and with
+  // match_only_unexplained step 3 matches nowhere else.
+  std::vector<cv::Mat> model_depth(count), match_masks(count);
+  std::vector<char> worth_matching(count, 1);
+  const int edge_r = options.sweep.window_radius;
+  const cv::Mat edge_kernel = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * edge_r + 1, 2 * edge_r + 1));
+  for (int i = 0; i < count; ++i) {
+    if (depth_model != nullptr) {
+      const cv::Mat vertices = depth_model->Raycast(camera, key_frames[i].world_from_camera).vertex_map;
+      model_depth[i] = cv::Mat(height, width, CV_32FC1, cv::Scalar(0));
+      for (int v = 0; v < height; ++v) {
+        const cv::Vec3f* vertex = vertices.ptr<cv::Vec3f>(v);
+        float* z = model_depth[i].ptr<float>(v);
+        for (int u = 0; u < width; ++u) z[u] = std::isnan(vertex[u][2]) ? 0.0f : vertex[u][2];
+      }
+    }
+    if (!options.match_only_unexplained) continue;
+    cv::Mat explained = views[i].sensor_depth > 0.0f;
+    if (!model_depth[i].empty()) explained |= model_depth[i] > 0.0f;
+    // Matched: what step 5 could fuse, the unexplained pixels outside the edge guard (the guard's
+    // band would only take the foreground's depth, and only as a partner for the neighbours).
+    match_masks[i] = explained == 0;
+    if (options.sensor_edge_guard) {
+      cv::Mat near_sensor;
+      cv::dilate(views[i].sensor_depth > 0.0f, near_sensor, edge_kernel);
+      match_masks[i].setTo(0, near_sensor);
+    }
+    // A kept depth lies in a 4-connected region of at least min_region_pixels consistent depths
+    // (step 4's small-region filter), all of them matched pixels: smaller pieces of the mask can
+    // keep nothing and are not matched, and a key frame with no piece left is not matched at all.
+    cv::Mat labels, component_stats, centroids;
+    const int components = cv::connectedComponentsWithStats(match_masks[i], labels, component_stats, centroids, 4);
+    std::vector<char> keep(components, 0);
+    bool any_kept = false;
+    for (int c = 1; c < components; ++c) {
+      keep[c] = component_stats.at<int>(c, cv::CC_STAT_AREA) >= std::max(1, options.min_region_pixels) ? 1 : 0;
+      any_kept = any_kept || keep[c];
+    }
+    for (int v = 0; v < height; ++v) {
+      const int* label = labels.ptr<int>(v);
+      uint8_t* mask = match_masks[i].ptr<uint8_t>(v);
+      for (int u = 0; u < width; ++u) {
+        if (!keep[label[u]]) mask[u] = 0;
+      }
+    }
+    worth_matching[i] = any_kept ? 1 : 0;
+    if (!worth_matching[i]) ++result.stats.skipped_key_frames;
+  }
   result.stats.seconds_views = Seconds(start);
 
   // 2-3. Neighbours and plane sweep, one reference per thread at a time.
@@ -423,7 +473,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   std::vector<double> rotation_changes(count, 0.0);
   const auto matching_start = std::chrono::steady_clock::now();
   ParallelFor(count, options.threads, [&](int i, int thread) {
-    if (static_cast<int>(neighbours[i].size()) < required) return;
+    if (!worth_matching[i] || static_cast<int>(neighbours[i].size()) < required) return;
     const double t0 = CpuSeconds(CLOCK_THREAD_CPUTIME_ID);
     std::vector<DenseView> moved;
     moved.reserve(neighbours[i].size());
@@ -447,7 +497,8 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     if (static_cast<int>(moved.size()) < required) return;
     std::vector<const DenseView*> matched;
     for (const DenseView& view : moved) matched.push_back(&view);
-    absl::StatusOr<DenseDepthMap> map = PlaneSweepDepth(views[i], matched, options.sweep, &workspaces[thread]);
+    absl::StatusOr<DenseDepthMap> map =
+        PlaneSweepDepth(views[i], matched, options.sweep, &workspaces[thread], match_masks[i]);
     if (map.ok()) {
       raw_maps[i] = *std::move(map);
     } else {
@@ -465,7 +516,10 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     result.stats.matched_pixels += raw_maps[i].matched_pixels;
     cpu_total += cpu_seconds[i];
     planes_total += raw_maps[i].planes;
+    result.stats.matched_share +=
+        match_masks[i].empty() ? 1.0 : static_cast<double>(cv::countNonZero(match_masks[i])) / (width * height);
   }
+  if (result.stats.matched_key_frames > 0) result.stats.matched_share /= result.stats.matched_key_frames;
   double rotation_change_total = 0.0;
   for (int i = 0; i < count; ++i) {
     result.stats.refined_pairs += refined_pairs[i];
@@ -480,8 +534,25 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     result.stats.mean_planes = planes_total / result.stats.matched_key_frames;
   }
 
-  // 4. Geometric consistency against the neighbours' depth maps.
+  // 4. Geometric consistency against the neighbours' depth maps: what each view offers is its
+  // matched depth and, with match_only_unexplained, the known depth (sensor, else model) elsewhere.
   const auto consistency_start = std::chrono::steady_clock::now();
+  // The depth neighbour n offers at a pixel (and its sigma): its matched depth, else (with
+  // match_only_unexplained) the sensor's, else the depth model's; 0 = none.
+  auto offered = [&](int n, int u, int v, float* sigma) -> float {
+    if (!raw_maps[n].depth.empty()) {
+      const float z = raw_maps[n].depth.at<float>(v, u);
+      if (z > 0.0f) {
+        *sigma = raw_maps[n].sigma.at<float>(v, u);
+        return z;
+      }
+    }
+    if (!options.match_only_unexplained) return 0.0f;
+    float z = views[n].sensor_depth.at<float>(v, u);
+    if (z <= 0.0f && !model_depth[n].empty()) z = model_depth[n].at<float>(v, u);
+    *sigma = static_cast<float>(kSensorSigmaAt1m * z * z);
+    return z;
+  };
   std::vector<DenseDepthMap> maps(count);
   std::vector<long> region_removed(count, 0);
   ParallelFor(count, options.threads, [&](int i, int) {
@@ -497,7 +568,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     std::vector<int> others;
     for (size_t j = 0; j < pair_neighbour[i].size(); ++j) {
       const int n = pair_neighbour[i][j];
-      if (raw_maps[n].depth.empty()) continue;
+      if (raw_maps[n].depth.empty() && !options.match_only_unexplained) continue;
       others.push_back(n);
       n_from_r.push_back(pair_n_from_r[i][j]);
       r_from_n.push_back(n_from_r.back().inverse());
@@ -518,9 +589,9 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
           const Eigen::Vector2d pixel = ProjectPinhole(camera, in_n);
           const int pu = static_cast<int>(std::lround(pixel.x())), pv = static_cast<int>(std::lround(pixel.y()));
           if (pu < 0 || pv < 0 || pu >= width || pv >= height) continue;
-          const float z_n = raw_maps[others[j]].depth.at<float>(pv, pu);
+          float sigma_n = 0.0f;
+          const float z_n = offered(others[j], pu, pv, &sigma_n);
           if (z_n <= 0.0f) continue;
-          const float sigma_n = raw_maps[others[j]].sigma.at<float>(pv, pu);
           const double bound =
               options.consistency_sigmas * std::hypot(sigma[u], sigma_n) + options.consistency_floor * z_n;
           if (std::abs(in_n.z() - z_n) > bound) continue;
@@ -571,8 +642,6 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
   if (options.keep_depth_maps) result.fused_masks.resize(count);
   for (int i = 0; i < count; ++i) {
     if (maps[i].depth.empty()) continue;
-    cv::Mat model_vertices;
-    if (depth_model != nullptr) model_vertices = depth_model->Raycast(camera, poses[i]).vertex_map;
     near_depth.setTo(0.0f);
     near_weight.setTo(0.0f);
     far_depth.setTo(0.0f);
@@ -580,11 +649,7 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
     // Pixels within a ZNCC window of a sensor-measured pixel: their window straddles what the sensor
     // saw, so at a depth edge their RGB depth is the foreground's (foreground fattening).
     cv::Mat near_sensor;
-    if (options.sensor_edge_guard) {
-      const int r = options.sweep.window_radius;
-      cv::dilate(views[i].sensor_depth > 0.0f, near_sensor,
-                 cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-    }
+    if (options.sensor_edge_guard) cv::dilate(views[i].sensor_depth > 0.0f, near_sensor, edge_kernel);
     cv::Mat fused_mask;
     if (options.keep_depth_maps) fused_mask = cv::Mat(height, width, CV_8UC1, cv::Scalar(0));
     long near_count = 0, far_count = 0;
@@ -593,12 +658,12 @@ absl::StatusOr<DenseResult> RunDenseEnhancement(const std::vector<KeyFrameView>&
       const float* sigma = maps[i].sigma.ptr<float>(v);
       const float* sensor = views[i].sensor_depth.ptr<float>(v);
       const uint8_t* guard = near_sensor.empty() ? nullptr : near_sensor.ptr<uint8_t>(v);
-      const cv::Vec3f* model = model_vertices.empty() ? nullptr : model_vertices.ptr<cv::Vec3f>(v);
+      const float* model = model_depth[i].empty() ? nullptr : model_depth[i].ptr<float>(v);
       for (int u = 0; u < width; ++u) {
         const float z = depth[u];
         if (z <= 0.0f || sensor[u] > 0.0f) continue;
         if (guard != nullptr && guard[u] != 0) continue;             // next to sensor depth: fattening risk
-        if (model != nullptr && !std::isnan(model[u][2])) continue;  // the depth model has it
+        if (model != nullptr && model[u] > 0.0f) continue;           // the depth model has it
         fused_ranges.push_back(static_cast<float>(UnprojectPinhole(camera, u, v, z).norm()));
         if (fuse_near && z < near_limit) {
           const double sensor_sigma = kSensorSigmaAt1m * z * z;

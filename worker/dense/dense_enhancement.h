@@ -6,7 +6,9 @@
 //     2^-pyramid_level; its depth (possibly cut) is carried into the colour camera's undistorted
 //     grid (eq. 9 back-projection through calibration.depth, color_from_depth and the key frame's
 //     color_from_depth_motion; nearest depth per pixel), so "the sensor measured this pixel" is
-//     known on the matching grid.
+//     known on the matching grid. The depth model is ray-cast from the key frame; with
+//     match_only_unexplained only the pixels that neither explains are matched in step 3, and a
+//     key frame with none that step 5 could fuse is skipped.
 //  2. Neighbours. For each reference key frame, the `neighbours` other key frames with baseline
 //     >= min_baseline and an angle between the optical axes <= max_viewing_angle_deg that give
 //     the best triangulation angles at the depth to resolve (the depth cut or the reference's
@@ -131,6 +133,15 @@ struct DenseOptions {
   // Skip RGB pixels within a ZNCC window (window_radius) of a sensor-measured pixel: at depth edges
   // their windows straddle the edge and take the foreground's depth (foreground fattening).
   bool sensor_edge_guard = true;
+  // Match only what the depth model does not explain (issue 24, "dense matching only where the
+  // depth model has no surface"): a pixel is matched only where the sensor has no depth and the
+  // depth model, ray-cast from the key frame, shows no surface; elsewhere the view offers that known
+  // depth (sigma of the sensor model) to its neighbours' consistency check (step 4). A key frame
+  // with fewer than max(1, min_region_pixels) pixels that step 5 could fuse (matchable and outside
+  // the edge guard) is not matched at all (DenseStats::skipped_key_frames). Nothing that step 5
+  // fuses is lost: it fuses only such pixels. false: every pixel is matched (the tools' RGB-against-
+  // sensor measurements within the sensor's range).
+  bool match_only_unexplained = true;
   bool fuse_near = true;         // integrate near RGB depth into depth_model (when given)
   int threads = 2;               // std::threads for views, matching and consistency
   bool keep_depth_maps = false;  // return the consistent depth maps (tools, tests)
@@ -140,6 +151,8 @@ struct DenseOptions {
 struct DenseStats {
   int key_frames = 0;
   int matched_key_frames = 0;             // key frames with enough neighbours to be matched
+  int skipped_key_frames = 0;             // not matched: nothing the depth model lacks (match_only_unexplained)
+  double matched_share = 0.0;             // mean share of a matched key frame's pixels that were swept
   int matched_pairs = 0;                  // (reference, neighbour) pairs swept
   int refined_pairs = 0;                  // ... whose relative pose the photometric refinement changed
   double mean_rotation_change_deg = 0.0;  // mean rotation correction of the refined pairs

@@ -134,6 +134,10 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
     EXPECT_TRUE(WritePly(std::string(dump) + "/synthetic_enhanced.ply", enhanced).ok());
   }
   EXPECT_EQ(dense->stats.matched_key_frames, static_cast<int>(poses.size())) << dense->stats.BriefReport();
+  // Only what the depth model lacks was swept (match_only_unexplained): the far wall, the patch,
+  // the sensor's holes that no key frame filled.
+  EXPECT_LT(dense->stats.matched_share, 0.65) << dense->stats.BriefReport();
+  EXPECT_GT(dense->stats.matched_share, 0.3);
   EXPECT_GT(dense->stats.near_pixels_fused, 0);
   EXPECT_GT(dense->stats.far_pixels_fused, 0);
 
@@ -229,6 +233,67 @@ TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
     EXPECT_EQ(cv::countNonZero(fused_on_sensor), 0);
   }
   EXPECT_GT(MeshMaxRange(enhanced, {poses[0].translation()}), MeshMaxRange(depth_only, {poses[0].translation()}) + 2.0);
+}
+
+// With match_only_unexplained (the default), a key frame whose pixels the sensor or the depth
+// model all explain is not matched: the corridor seen by a sensor that reaches its end wall gives
+// the dense stage nothing to add. Key frame 0's sensor misses a 60 x 60 pixel block that the other
+// seven measured: with the depth model the block is explained and all eight are skipped; without it
+// only key frame 0 is matched, and only near its block. Matching every pixel sweeps all eight.
+TEST(DenseEnhancementTest, SkipsKeyFramesTheDepthModelExplains) {
+  constexpr double kFullRange = 10.0;
+  testing::SyntheticSceneOptions scene_options = CorridorScene();
+  scene_options.max_depth = kFullRange;
+  scene_options.hole_fraction = 0.0;
+  const testing::SyntheticScene scene(scene_options);
+  const RgbdCalibration calibration = scene.calibration();
+  TsdfOptions tsdf_options;
+  tsdf_options.voxel_size = 0.03;
+  tsdf_options.truncation = 0.12;
+  tsdf_options.depth_max = kFullRange;
+  tsdf_options.threads = 2;
+  TsdfVolume volume(tsdf_options);
+  std::vector<KeyFrameView> key_frames;
+  int index = 0;
+  for (double z : {1.1, 1.4}) {
+    for (double y : {-0.3, -0.1, 0.1, 0.3}) {
+      const Rigid3d pose = LookingAlongX({0.0, y, z}, (index % 3 - 1) * 2.0);
+      const RgbdFrame frame = scene.Render(pose, index++);
+      cv::Mat depth_m;
+      frame.depth.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
+      volume.Integrate(depth_m, frame.color, calibration.color, pose);
+      key_frames.push_back({frame.color_timestamp, frame.color, frame.depth.clone(), pose});
+    }
+  }
+  const cv::Rect block(290, 210, 60, 60);
+  key_frames[0].depth(block).setTo(0);
+  DenseOptions options;
+  options.sweep.depth_min = 1.0;
+  options.sweep.depth_max = 9.0;
+  options.sensor_depth_max = kFullRange;
+  const absl::StatusOr<DenseResult> masked = RunDenseEnhancement(key_frames, calibration, options, &volume);
+  ASSERT_TRUE(masked.ok()) << masked.status();
+  EXPECT_EQ(masked->stats.skipped_key_frames, 8) << masked->stats.BriefReport();
+  EXPECT_EQ(masked->stats.matched_key_frames, 0);
+  EXPECT_EQ(masked->stats.matched_pixels, 0);
+  EXPECT_EQ(masked->stats.near_pixels_fused + masked->stats.far_pixels_fused, 0);
+
+  const absl::StatusOr<DenseResult> no_model = RunDenseEnhancement(key_frames, calibration, options, nullptr);
+  ASSERT_TRUE(no_model.ok()) << no_model.status();
+  EXPECT_EQ(no_model->stats.skipped_key_frames, 7) << no_model->stats.BriefReport();
+  EXPECT_EQ(no_model->stats.matched_key_frames, 1);
+  // The block at level 1 is 30 x 30 pixels, less the edge guard's 3-pixel band.
+  const double working_pixels = no_model->camera.width * no_model->camera.height;
+  EXPECT_NEAR(no_model->stats.matched_share * working_pixels, 24 * 24, 2 * 24);
+  EXPECT_GT(no_model->stats.matched_pixels, 0);
+
+  options.match_only_unexplained = false;
+  const absl::StatusOr<DenseResult> every_pixel = RunDenseEnhancement(key_frames, calibration, options, &volume);
+  ASSERT_TRUE(every_pixel.ok()) << every_pixel.status();
+  EXPECT_EQ(every_pixel->stats.skipped_key_frames, 0);
+  EXPECT_EQ(every_pixel->stats.matched_key_frames, 8);
+  EXPECT_GT(every_pixel->stats.matched_pixels, 8 * 0.3 * working_pixels);
+  EXPECT_NEAR(every_pixel->stats.matched_share, 1.0, 1e-9);
 }
 
 TEST(DenseEnhancementTest, RejectsBadInput) {

@@ -11,34 +11,97 @@ namespace {
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 constexpr int kMaxNeighbours = 16;
 
-// Window sums of `in` over (2 r + 1)^2 (separable running sums, double
-// accumulators); pixels whose window leaves the image get 0. `row_sums` is
-// scratch of the same size.
-void BoxSum(const cv::Mat& in, int r, cv::Mat* row_sums, cv::Mat* out) {
+// Column runs [begin, end) of one image row, and of every row.
+using Runs = std::vector<std::pair<int, int>>;
+using RowRuns = std::vector<Runs>;
+
+// The runs of non-zero `mask` pixels (every pixel when empty) inside [r, width - r) x [r, height - r),
+// the pixels whose (2 r + 1)^2 window stays inside the image (no other pixel is ever matched).
+RowRuns MaskRuns(const cv::Mat& mask, int width, int height, int r) {
+  RowRuns runs(height);
+  for (int v = r; v + r < height; ++v) {
+    if (mask.empty()) {
+      if (r < width - r) runs[v].emplace_back(r, width - r);
+      continue;
+    }
+    const uint8_t* m = mask.ptr<uint8_t>(v);
+    for (int u = r; u < width - r;) {
+      if (m[u] == 0) {
+        ++u;
+        continue;
+      }
+      const int begin = u;
+      while (u < width - r && m[u] != 0) ++u;
+      runs[v].emplace_back(begin, u);
+    }
+  }
+  return runs;
+}
+
+// Per row w, the union of the runs of rows w - r .. w + r, each widened by `widen` columns on both
+// sides (clamped to the image): where the windows of the masked pixels reach.
+RowRuns VerticalUnion(const RowRuns& runs, int r, int widen, int width) {
+  const int height = static_cast<int>(runs.size());
+  RowRuns out(height);
+  Runs all;
+  for (int w = 0; w < height; ++w) {
+    all.clear();
+    for (int v = std::max(0, w - r); v <= std::min(height - 1, w + r); ++v) {
+      for (const auto& [begin, end] : runs[v])
+        all.emplace_back(std::max(0, begin - widen), std::min(width, end + widen));
+    }
+    std::sort(all.begin(), all.end());
+    for (const auto& run : all) {
+      if (!out[w].empty() && run.first <= out[w].back().second) {
+        out[w].back().second = std::max(out[w].back().second, run.second);
+      } else {
+        out[w].push_back(run);
+      }
+    }
+  }
+  return out;
+}
+
+// Window sums of `in` over (2 r + 1)^2 (separable running sums, double accumulators in the row
+// pass) at the pixels of `out_runs` (MaskRuns: windows inside the image), the row pass over
+// `row_runs` (VerticalUnion(out_runs, r, 0)); `in` is read only where those windows reach.
+// Other pixels of `out` are left as they were. `row_sums` is scratch of the same size.
+void BoxSumRuns(const cv::Mat& in, int r, const RowRuns& row_runs, const RowRuns& out_runs, cv::Mat* row_sums,
+                cv::Mat* out) {
   const int width = in.cols, height = in.rows;
   row_sums->create(height, width, CV_32FC1);
   out->create(height, width, CV_32FC1);
-  out->setTo(0.0f);
   for (int v = 0; v < height; ++v) {
     const float* src = in.ptr<float>(v);
     float* dst = row_sums->ptr<float>(v);
-    double sum = 0.0;
-    for (int u = 0; u < 2 * r + 1 && u < width; ++u) sum += src[u];
-    for (int u = r; u + r < width; ++u) {
-      dst[u] = static_cast<float>(sum);
-      if (u + r + 1 < width) sum += src[u + r + 1] - src[u - r];
+    for (const auto& [begin, end] : row_runs[v]) {
+      double sum = 0.0;
+      for (int u = begin - r; u <= begin + r; ++u) sum += src[u];
+      for (int u = begin; u < end; ++u) {
+        dst[u] = static_cast<float>(sum);
+        if (u + 1 < end) sum += src[u + r + 1] - src[u - r];
+      }
     }
   }
-  // Vertical pass, column-wise running sums kept per column (one double per
-  // column would need a buffer; summing the window directly per row is cheap
-  // for small r and never allocates).
-  for (int v = r; v + r < height; ++v) {
+  // Vertical pass: summing the window's rows directly is cheap for small r and never allocates.
+  for (int v = 0; v < height; ++v) {
     float* dst = out->ptr<float>(v);
-    for (int dv = -r; dv <= r; ++dv) {
-      const float* src = row_sums->ptr<float>(v + dv);
-      for (int u = r; u + r < width; ++u) dst[u] += src[u];
+    for (const auto& [begin, end] : out_runs[v]) {
+      for (int u = begin; u < end; ++u) dst[u] = 0.0f;
+      for (int dv = -r; dv <= r; ++dv) {
+        const float* src = row_sums->ptr<float>(v + dv);
+        for (int u = begin; u < end; ++u) dst[u] += src[u];
+      }
     }
   }
+}
+
+// Window sums of `in` over (2 r + 1)^2 at every pixel; pixels whose window leaves the image get 0.
+void BoxSum(const cv::Mat& in, int r, cv::Mat* row_sums, cv::Mat* out) {
+  const RowRuns inner = MaskRuns(cv::Mat(), in.cols, in.rows, r);
+  out->create(in.rows, in.cols, CV_32FC1);
+  out->setTo(0.0f);
+  BoxSumRuns(in, r, VerticalUnion(inner, r, 0, in.cols), inner, row_sums, out);
 }
 
 bool SameSize(const cv::Mat& a, const cv::Mat& b) { return a.rows == b.rows && a.cols == b.cols; }
@@ -121,7 +184,8 @@ bool PlaneSweepOptions::Check(std::string* why) const {
 
 absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
                                               const std::vector<const DenseView*>& neighbours,
-                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace) {
+                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace,
+                                              const cv::Mat& match_mask) {
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError("PlaneSweepOptions: " + why);
   if (neighbours.empty()) return absl::InvalidArgumentError("plane sweep needs at least one neighbour");
@@ -143,9 +207,18 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
     return absl::InvalidArgumentError("sensor depth must be CV_32FC1 of the grey image's size");
   }
 
+  if (!match_mask.empty() && (match_mask.type() != CV_8UC1 || !SameSize(match_mask, ref))) {
+    return absl::InvalidArgumentError("the match mask must be CV_8UC1 of the grey image's size");
+  }
+
   const int width = ref.cols, height = ref.rows, r = options.window_radius;
   const double window_n = (2.0 * r + 1) * (2.0 * r + 1);
   PlaneSweepWorkspace& ws = *workspace;
+  // Where work is done: the matched pixels (runs per row), the rows of the window sums' first pass,
+  // and the warped pixels (every pixel a matched pixel's window reaches).
+  const RowRuns match_runs = MaskRuns(match_mask, width, height, r);
+  const RowRuns sum_runs = VerticalUnion(match_runs, r, 0, width);
+  const RowRuns warp_runs = VerticalUnion(match_runs, r, r, width);
 
   // Neighbour geometry: n_from_r and the baselines.
   const int num_neighbours = static_cast<int>(neighbours.size());
@@ -224,9 +297,11 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
       int* lo = ws.plane_lo.ptr<int>(v);
       int* hi = ws.plane_hi.ptr<int>(v);
       const float* d = has_prior ? reference.sensor_depth.ptr<float>(v) : nullptr;
+      const uint8_t* matched = match_mask.empty() ? nullptr : match_mask.ptr<uint8_t>(v);
       for (int u = 0; u < width; ++u) {
         lo[u] = planes;
         hi[u] = -1;
+        if (matched != nullptr && matched[u] == 0) continue;
         const double nr = normal_dot_ray(n, u, v);
         if (nr < 0.05) continue;  // the plane is seen edge-on or from behind
         double near_rho = rho_max, far_rho = rho_min;
@@ -305,30 +380,32 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
           float* warped_sq = ws.warped_sq.ptr<float>(v);
           float* product = ws.product.ptr<float>(v);
           float* valid = ws.valid.ptr<float>(v);
-          Eigen::Vector3d p = h * Eigen::Vector3d(0.0, v, 1.0);
           const Eigen::Vector3d step = h.col(0);
-          for (int u = 0; u < width; ++u, p += step) {
-            const float x = static_cast<float>(p.x() / p.z()), y = static_cast<float>(p.y() / p.z());
-            if (!(p.z() > 0.0) || !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
-              warped[u] = warped_sq[u] = product[u] = valid[u] = 0.0f;
-              continue;
+          for (const auto& [begin, end] : warp_runs[v]) {
+            Eigen::Vector3d p = h * Eigen::Vector3d(begin, v, 1.0);
+            for (int u = begin; u < end; ++u, p += step) {
+              const float x = static_cast<float>(p.x() / p.z()), y = static_cast<float>(p.y() / p.z());
+              if (!(p.z() > 0.0) || !(x >= 0.0f && y >= 0.0f && x <= max_x && y <= max_y)) {
+                warped[u] = warped_sq[u] = product[u] = valid[u] = 0.0f;
+                continue;
+              }
+              const int x0 = std::min(static_cast<int>(x), width - 2), y0 = std::min(static_cast<int>(y), height - 2);
+              const float ax = x - x0, ay = y - y0;
+              const float* row0 = nb.grey.ptr<float>(y0) + x0;
+              const float* row1 = nb.grey.ptr<float>(y0 + 1) + x0;
+              const float value =
+                  (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) + ay * ((1 - ax) * row1[0] + ax * row1[1]);
+              warped[u] = value;
+              warped_sq[u] = value * value;
+              product[u] = value * ref_row[u];
+              valid[u] = 1.0f;
             }
-            const int x0 = std::min(static_cast<int>(x), width - 2), y0 = std::min(static_cast<int>(y), height - 2);
-            const float ax = x - x0, ay = y - y0;
-            const float* row0 = nb.grey.ptr<float>(y0) + x0;
-            const float* row1 = nb.grey.ptr<float>(y0 + 1) + x0;
-            const float value =
-                (1 - ay) * ((1 - ax) * row0[0] + ax * row0[1]) + ay * ((1 - ax) * row1[0] + ax * row1[1]);
-            warped[u] = value;
-            warped_sq[u] = value * value;
-            product[u] = value * ref_row[u];
-            valid[u] = 1.0f;
           }
         }
-        BoxSum(ws.warped, r, &ws.row_sums, &ws.sum_warped);
-        BoxSum(ws.warped_sq, r, &ws.row_sums, &ws.sum_warped_sq);
-        BoxSum(ws.product, r, &ws.row_sums, &ws.sum_product);
-        BoxSum(ws.valid, r, &ws.row_sums, &ws.sum_valid);
+        BoxSumRuns(ws.warped, r, sum_runs, match_runs, &ws.row_sums, &ws.sum_warped);
+        BoxSumRuns(ws.warped_sq, r, sum_runs, match_runs, &ws.row_sums, &ws.sum_warped_sq);
+        BoxSumRuns(ws.product, r, sum_runs, match_runs, &ws.row_sums, &ws.sum_product);
+        BoxSumRuns(ws.valid, r, sum_runs, match_runs, &ws.row_sums, &ws.sum_valid);
         for (int v = 0; v < height; ++v) {
           const float* sj = ws.sum_warped.ptr<float>(v);
           const float* sjj = ws.sum_warped_sq.ptr<float>(v);
@@ -337,15 +414,16 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
           const float* mean_i = ws.mean_ref.ptr<float>(v);
           const float* std_i = ws.std_ref.ptr<float>(v);
           float* cost = ws.neighbour_cost[i].ptr<float>(v);
-          for (int u = 0; u < width; ++u) {
-            cost[u] = kNaN;
-            if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5) continue;
-            const float mean_j = static_cast<float>(sj[u] / window_n);
-            const float var_j = static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
-            if (var_j < min_var) continue;
-            const float cov = static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
-            cost[u] = 1.0f - cov / (std_i[u] * std::sqrt(var_j));
-          }
+          for (const auto& [begin, end] : match_runs[v])
+            for (int u = begin; u < end; ++u) {
+              cost[u] = kNaN;
+              if (std_i[u] <= 0.0f || sv[u] < window_n - 0.5) continue;
+              const float mean_j = static_cast<float>(sj[u] / window_n);
+              const float var_j = static_cast<float>(sjj[u] / window_n) - mean_j * mean_j;
+              if (var_j < min_var) continue;
+              const float cov = static_cast<float>(sij[u] / window_n) - mean_i[u] * mean_j;
+              cost[u] = 1.0f - cov / (std_i[u] * std::sqrt(var_j));
+            }
         }
       }
       // Aggregate over the neighbours and update the running minimum.
@@ -363,49 +441,50 @@ absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
         int* best_plane = ws.best_plane.ptr<int>(v);
         int* best_neighbour = ws.best_neighbour.ptr<int>(v);
         int* best_normal = ws.best_normal.ptr<int>(v);
-        for (int u = 0; u < width; ++u) {
-          float aggregated = kNaN;
-          int lowest_neighbour = -1;
-          if (k >= lo[u] && k <= hi[u]) {
-            float lowest[kMaxNeighbours];
-            int count = 0;
-            for (int i = 0; i < num_neighbours; ++i) {
-              const float c = ws.neighbour_cost[i].ptr<float>(v)[u];
-              if (std::isnan(c)) continue;
-              // Insertion into the sorted list of the lowest costs.
-              int j = std::min(count, views_in_cost - 1);
-              if (count == views_in_cost && c >= lowest[j]) continue;
-              while (j > 0 && lowest[j - 1] > c) {
-                lowest[j] = lowest[j - 1];
-                --j;
+        for (const auto& [begin, end] : match_runs[v])
+          for (int u = begin; u < end; ++u) {
+            float aggregated = kNaN;
+            int lowest_neighbour = -1;
+            if (k >= lo[u] && k <= hi[u]) {
+              float lowest[kMaxNeighbours];
+              int count = 0;
+              for (int i = 0; i < num_neighbours; ++i) {
+                const float c = ws.neighbour_cost[i].ptr<float>(v)[u];
+                if (std::isnan(c)) continue;
+                // Insertion into the sorted list of the lowest costs.
+                int j = std::min(count, views_in_cost - 1);
+                if (count == views_in_cost && c >= lowest[j]) continue;
+                while (j > 0 && lowest[j - 1] > c) {
+                  lowest[j] = lowest[j - 1];
+                  --j;
+                }
+                lowest[j] = c;
+                if (j == 0) lowest_neighbour = i;
+                count = std::min(count + 1, views_in_cost);
               }
-              lowest[j] = c;
-              if (j == 0) lowest_neighbour = i;
-              count = std::min(count + 1, views_in_cost);
+              if (count > 0) {
+                float sum = 0.0f;
+                for (int j = 0; j < count; ++j) sum += lowest[j];
+                aggregated = sum / count;
+              }
             }
-            if (count > 0) {
-              float sum = 0.0f;
-              for (int j = 0; j < count; ++j) sum += lowest[j];
-              aggregated = sum / count;
+            if (!std::isnan(aggregated) && aggregated < best[u]) {
+              best[u] = aggregated;
+              before[u] = previous[u];
+              after[u] = kNaN;
+              best_plane[u] = k;
+              best_neighbour[u] = lowest_neighbour;
+              best_normal[u] = m;
+            } else if (best_normal[u] == m && best_plane[u] == k - 1) {
+              after[u] = aggregated;
             }
+            if (IsLocalMinimum(previous2[u], previous[u], aggregated)) {
+              AddMinimum(MinimumValue(previous2[u], previous[u], aggregated), plane_index(k - 1, u, v), exclusion,
+                         &minimum[u], &minimum_index[u], &second[u]);
+            }
+            previous2[u] = previous[u];
+            previous[u] = aggregated;
           }
-          if (!std::isnan(aggregated) && aggregated < best[u]) {
-            best[u] = aggregated;
-            before[u] = previous[u];
-            after[u] = kNaN;
-            best_plane[u] = k;
-            best_neighbour[u] = lowest_neighbour;
-            best_normal[u] = m;
-          } else if (best_normal[u] == m && best_plane[u] == k - 1) {
-            after[u] = aggregated;
-          }
-          if (IsLocalMinimum(previous2[u], previous[u], aggregated)) {
-            AddMinimum(MinimumValue(previous2[u], previous[u], aggregated), plane_index(k - 1, u, v), exclusion,
-                       &minimum[u], &minimum_index[u], &second[u]);
-          }
-          previous2[u] = previous[u];
-          previous[u] = aggregated;
-        }
       }
     }
     // The last plane is a minimum when the curve still falls there.

@@ -115,9 +115,14 @@ struct PlaneSweepWorkspace {
 };
 
 // The depth map of `reference` from `neighbours` (at least one; all on grids of
-// the same size). Fails on empty or mismatched images and on invalid options.
+// the same size). With a `match_mask` (CV_8UC1 of the reference's size, non-zero = match), only
+// those pixels are matched and the warps, window sums and costs are computed only where a masked
+// pixel's window reaches (per-row runs), so the cost follows the masked area: the dense stage
+// matches only what the depth model does not explain (DenseOptions::match_only_unexplained).
+// Empty: every pixel. Fails on empty or mismatched images and on invalid options.
 absl::StatusOr<DenseDepthMap> PlaneSweepDepth(const DenseView& reference,
                                               const std::vector<const DenseView*>& neighbours,
-                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace);
+                                              const PlaneSweepOptions& options, PlaneSweepWorkspace* workspace,
+                                              const cv::Mat& match_mask = cv::Mat());
 
 }  // namespace rgbd

@@ -103,6 +103,49 @@ TEST(PlaneSweepTest, RecoversTheWallWithinItsUncertainty) {
   EXPECT_GT(within_3_sigma, 0.9 * matched);
 }
 
+// A match mask restricts the sweep to its pixels (and the work to where their windows reach) and
+// gives there the depths of the full sweep: the window sums of a run start from its own first
+// window instead of sliding in from the image border, so they agree to float rounding.
+TEST(PlaneSweepTest, MaskedSweepGivesTheFullSweepsDepthsInsideTheMask) {
+  const testing::SyntheticScene scene(WallScene());
+  const std::vector<Rigid3d> poses = {LookingAlongX({0.0, 0.0, 1.25}), LookingAlongX({0.0, 0.15, 1.25}),
+                                      LookingAlongX({0.0, -0.15, 1.25})};
+  const Views views = MakeViews(scene, poses);
+  PlaneSweepOptions options;
+  options.depth_min = 0.8;
+  options.depth_max = 8.0;
+  PlaneSweepWorkspace workspace;
+  const std::vector<const DenseView*> neighbours = {&views.views[1], &views.views[2]};
+  const absl::StatusOr<DenseDepthMap> full = PlaneSweepDepth(views.views[0], neighbours, options, &workspace);
+  ASSERT_TRUE(full.ok()) << full.status();
+  const int width = full->depth.cols, height = full->depth.rows;
+  cv::Mat mask(height, width, CV_8UC1, cv::Scalar(0));
+  cv::rectangle(mask, cv::Rect(width / 8, height / 4, width / 4, height / 3), cv::Scalar(255), cv::FILLED);
+  cv::circle(mask, cv::Point(3 * width / 4, height / 2), height / 5, cv::Scalar(255), cv::FILLED);
+  const absl::StatusOr<DenseDepthMap> masked = PlaneSweepDepth(views.views[0], neighbours, options, &workspace, mask);
+  ASSERT_TRUE(masked.ok()) << masked.status();
+  int in_mask_full = 0, in_mask_masked = 0, agreeing = 0, outside = 0;
+  for (int v = 0; v < height; ++v) {
+    for (int u = 0; u < width; ++u) {
+      const float z_full = full->depth.at<float>(v, u), z_masked = masked->depth.at<float>(v, u);
+      if (mask.at<uint8_t>(v, u) == 0) {
+        outside += z_masked > 0.0f ? 1 : 0;
+        continue;
+      }
+      in_mask_full += z_full > 0.0f ? 1 : 0;
+      in_mask_masked += z_masked > 0.0f ? 1 : 0;
+      agreeing += z_full > 0.0f && std::abs(z_masked - z_full) <= 1e-4f * z_full ? 1 : 0;
+    }
+  }
+  EXPECT_EQ(outside, 0);
+  EXPECT_EQ(masked->matched_pixels, in_mask_masked);
+  ASSERT_GT(in_mask_full, 0.15 * width * height);
+  EXPECT_GT(agreeing, 0.99 * in_mask_full);
+  EXPECT_NEAR(in_mask_masked, in_mask_full, 0.01 * in_mask_full);
+  cv::Mat wrong_size(height / 2, width, CV_8UC1, cv::Scalar(255));
+  EXPECT_FALSE(PlaneSweepDepth(views.views[0], neighbours, options, &workspace, wrong_size).ok());
+}
+
 TEST(PlaneSweepTest, SensorDepthBoundsTheSearch) {
   const testing::SyntheticScene scene(WallScene());
   const std::vector<Rigid3d> poses = {LookingAlongX({0.0, 0.0, 1.25}), LookingAlongX({0.0, 0.15, 1.25}),

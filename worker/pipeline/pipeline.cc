@@ -1188,6 +1188,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     dense_options.min_consistent_views = options.dense_min_views;
     dense_options.neighbours = std::max(dense_options.neighbours, options.dense_min_views - 1);
     dense_options.max_relative_sigma = options.dense_max_relative_sigma;
+    dense_options.match_only_unexplained = options.dense_match_only_unexplained;
     // The colour camera's rolling-shutter readout as the joint optimization estimated it
     // (self-calibrated, docs/optimization.md); a global shutter without it.
     if (optimization_report.value("applied", false)) {
@@ -1207,6 +1208,9 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
                     {"frame_stride", options.dense_frame_stride},
                     {"stride_used", dense_stride},
                     {"min_views", options.dense_min_views},
+                    {"matched_key_frames", dense.stats.matched_key_frames},
+                    {"skipped_key_frames", dense.stats.skipped_key_frames},
+                    {"matched_share", dense.stats.matched_share},
                     {"near_pixels_fused", dense.stats.near_pixels_fused},
                     {"far_pixels_fused", dense.stats.far_pixels_fused},
                     {"far_vertices", dense.stats.far_vertices},

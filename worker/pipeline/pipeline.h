@@ -163,6 +163,10 @@ struct PipelineOptions {
   // predicted sigma_z / z.
   int dense_min_views = 5;
   double dense_max_relative_sigma = 0.01;
+  // DenseOptions::match_only_unexplained: the dense stage matches only the pixels that neither the
+  // sensor nor the depth model explains, and skips the frames with nothing to add (docs/dense.md,
+  // "Matching only what the depth model lacks"). false: every pixel, as before session 17.
+  bool dense_match_only_unexplained = true;
   int draco_position_bits = 11;  // Draco position quantization
   int draco_normal_bits = 6;     // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   // Draco encoder speed/ratio, 0 (fast) .. 10 (small). 4 (Draco's standard edgebreaker): mesh.drc
