@@ -45,8 +45,8 @@ bool FrameSelector::Next(const Rigid3d& world_from_camera, double timestamp) {
 
 bool RgbFrontEndOptions::Check(std::string* why) const {
   if (!frame_selection.Check(why)) return false;
-  if (!sift.Check(why) || !match.Check(why) || !verification.Check(why) || !rejection.Check(why) ||
-      !key_frames.Check(why)) {
+  if (!sift.Check(why) || !match.Check(why) || !guided.Check(why) || !verification.Check(why) ||
+      !rejection.Check(why) || !key_frames.Check(why)) {
     return false;
   }
   if (match_window < 1) return *why = "match_window must be >= 1", false;
@@ -325,7 +325,13 @@ struct IncrementalRgbFrontEnd::State {
 
   int MatchPair(int a, int b) {
     const Clock::time_point t = Clock::now();
-    const std::vector<FeatureMatch> matches = MatchFeatures(data[a].features, data[b].features, options.match);
+    const std::vector<FeatureMatch> matches =
+        options.guided_matching
+            ? MatchFeaturesGuided(data[a].features, data[b].features, {&data[a].has_point, &data[a].point_in_camera},
+                                  {&data[b].has_point, &data[b].point_in_camera},
+                                  world_from_camera[b].inverse() * world_from_camera[a], result.camera, options.match,
+                                  options.guided)
+            : MatchFeatures(data[a].features, data[b].features, options.match);
     const VerificationResult verification =
         VerifyMatches(data[a].features, data[b].features, matches, options.verification);
     ++result.matched_pairs;
@@ -378,7 +384,7 @@ absl::Status IncrementalRgbFrontEnd::AddFrame(const RgbdFrame& frame, FrameFeatu
   const auto in_window = [&window](int k) { return std::find(window.begin(), window.end(), k) != window.end(); };
   // The FLANN index (seeded per index: BuildMatchIndex) is built on the matching thread.
   const Clock::time_point index_start = Clock::now();
-  BuildMatchIndex(&s.data[i].features, options.match);
+  if (!options.guided_matching) BuildMatchIndex(&s.data[i].features, options.match);
   result.seconds_features += extraction_seconds + Seconds(index_start);
   FrameData& current = s.data[i];
   const int n = current.features.size();

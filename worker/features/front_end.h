@@ -98,6 +98,11 @@ struct RgbFrontEndOptions {
   FrameSelectionOptions frame_selection;
   SiftOptions sift;
   MatchOptions match;
+  // Search by projection (matching.h, MatchFeaturesGuided) with the initial poses instead of
+  // FLANN over whole frames: every pair this front end matches (the sequential window, the previous
+  // key frame, the earlier key frames) has the depth odometry's relative pose. false: FLANN.
+  bool guided_matching = true;
+  GuidedMatchOptions guided;
   VerificationOptions verification;
   FalseMatchOptions rejection;  // Algorithm 1, including the 8 m depth range
   KeyFrameOptions key_frames;

@@ -13,11 +13,12 @@
 // lines), otherwise F's.
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
 
-#include <Eigen/Core>
-
+#include "common/geometry/camera.h"
+#include "common/geometry/rigid3.h"
 #include "worker/features/sift.h"
 
 namespace rgbd {
@@ -44,6 +45,39 @@ void BuildMatchIndex(FrameFeatures* features, const MatchOptions& options = {});
 // Matches the descriptors of a against b (using their indices when built). Empty inputs give no matches.
 std::vector<FeatureMatch> MatchFeatures(const FrameFeatures& a, const FrameFeatures& b,
                                         const MatchOptions& options = {});
+
+// Search by projection (guided matching, as ORB-SLAM's SearchByProjection; Hartley & Zisserman
+// §11.2's guided search): where the relative pose of two frames is known (the depth odometry gives
+// it before any feature is matched), a key point of a with a depth is looked for in b only near
+// where its 3D point projects, and one without a depth only near its epipolar segment (the ray from
+// min_depth_m to infinity). The candidates are few (a disk of radius_px holds ~10 of 2,500 key
+// points), so a pair costs a few thousand short descriptor comparisons instead of two FLANN
+// searches over whole frames. radius_px absorbs what the prediction does not know: the odometry's
+// error, the colour and depth streams' relative timing (up to a frame on 7-Scenes: ~1-2 deg when the
+// camera turns) and an estimated colour camera's offset; at 640 px, 20 px is 2 degrees.
+struct GuidedMatchOptions {
+  double radius_px = 20.0;   // search radius around the predicted position, undistorted pixels
+  double min_depth_m = 0.3;  // a key point without depth lies anywhere from here to infinity
+  bool Check(std::string* why) const;
+};
+
+// A frame's key points for the guided search: per key point whether it has a depth and its 3D
+// point (metres, the frame's camera); both the frame's size.
+struct GuidedPoints {
+  const std::vector<char>* has_point = nullptr;
+  const std::vector<Eigen::Vector3d>* points = nullptr;
+};
+
+// Matches a against b given b_from_a (camera frames) and the undistorted pinhole `camera` of both:
+// a key point of a with a depth is searched within radius_px of its point's projection into b, one
+// without within radius_px of its epipolar segment. Lowe's ratio test (options.ratio) among each
+// key point's candidates (a key point with a single candidate is dropped), one-to-one (a key point
+// of b chosen by several keeps the nearest descriptor) and, with options.symmetric, the same search
+// from b back into a must choose the same pair. Empty or inconsistent inputs give no matches.
+std::vector<FeatureMatch> MatchFeaturesGuided(const FrameFeatures& a, const FrameFeatures& b,
+                                              const GuidedPoints& points_a, const GuidedPoints& points_b,
+                                              const Rigid3d& b_from_a, const PinholeCamera& camera,
+                                              const MatchOptions& options, const GuidedMatchOptions& guided);
 
 struct VerificationOptions {
   double f_threshold_px = 2.0;      // RANSAC threshold of F, distance to the epipolar line (paper: 2)

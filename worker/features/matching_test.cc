@@ -56,6 +56,58 @@ TEST_F(MatchingTest, RatioAndSymmetricMatchingThenRansacGivesCorrectMatches) {
               0.03 * matches.size());
 }
 
+// Search by projection: with the true relative pose, a's key points with a depth (half of them
+// here; the rest are searched along their epipolar segments) find as many correct matches as FLANN
+// over the whole frames, as cleanly; with the pose wrong by far more than the search radius
+// (10 degrees: ~90 px) almost nothing is matched, so the prediction, not luck, did the work.
+TEST_F(MatchingTest, GuidedMatchingWithTheRelativePoseFindsWhatFlannFinds) {
+  auto points_of = [&](const FrameFeatures& f, const RgbdFrame& frame, bool every_other, std::vector<char>* has,
+                       std::vector<Eigen::Vector3d>* points) {
+    has->assign(f.size(), 0);
+    points->assign(f.size(), Eigen::Vector3d::Zero());
+    for (int k = 0; k < f.size(); ++k) {
+      const Eigen::Vector2d& p = f.raw_pixels[k];
+      const int u = static_cast<int>(std::lround(p.x())), v = static_cast<int>(std::lround(p.y()));
+      const double z = frame.depth.at<uint16_t>(v, u) / 5000.0;
+      if (!(z > 0) || (every_other && k % 2 == 1)) continue;
+      (*has)[k] = 1;
+      (*points)[k] = camera_.Unproject(p, z);
+    }
+  };
+  std::vector<char> has_a, has_b;
+  std::vector<Eigen::Vector3d> points_a, points_b;
+  points_of(a_, frame_a_, true, &has_a, &points_a);
+  points_of(b_, frame_b_, false, &has_b, &points_b);
+  const Rigid3d b_from_a = poses_[3].inverse() * poses_[0];
+  const PinholeCamera ideal = camera_.WithoutDistortion();
+  const std::vector<FeatureMatch> guided =
+      MatchFeaturesGuided(a_, b_, {&has_a, &points_a}, {&has_b, &points_b}, b_from_a, ideal, {}, {});
+  const std::vector<FeatureMatch> flann = MatchFeatures(a_, b_);
+  auto correct = [&](const std::vector<FeatureMatch>& matches) {
+    int n = 0;
+    for (const FeatureMatch& m : matches) n += IsCorrect(m, 3.0);
+    return n;
+  };
+  int guided_without_depth = 0;
+  for (const FeatureMatch& m : guided) guided_without_depth += has_a[m.index_a] ? 0 : IsCorrect(m, 3.0);
+  ASSERT_GT(flann.size(), 100u);
+  EXPECT_GE(correct(guided), 0.95 * correct(flann));
+  EXPECT_GE(correct(guided), 0.95 * guided.size());
+  EXPECT_GT(guided_without_depth, 0.3 * correct(guided));  // the epipolar segments find theirs too
+  std::vector<int> used(b_.size(), 0);
+  for (const FeatureMatch& m : guided) EXPECT_EQ(used[m.index_b]++, 0);
+
+  Rigid3d wrong = b_from_a;
+  wrong.linear() =
+      Eigen::AngleAxisd(10.0 * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix() * b_from_a.rotation();
+  const std::vector<FeatureMatch> misled =
+      MatchFeaturesGuided(a_, b_, {&has_a, &points_a}, {&has_b, &points_b}, wrong, ideal, {}, {});
+  EXPECT_LT(correct(misled), 0.05 * correct(guided));
+  EXPECT_TRUE(
+      MatchFeaturesGuided(a_, FrameFeatures(), {&has_a, &points_a}, {&has_b, &points_b}, b_from_a, ideal, {}, {})
+          .empty());
+}
+
 TEST_F(MatchingTest, RansacRejectsInjectedFalseMatches) {
   std::vector<FeatureMatch> matches = VerifyMatches(a_, b_, MatchFeatures(a_, b_)).inliers;
   const size_t num_true = matches.size();
