@@ -132,6 +132,8 @@ def main():
     parser.add_argument("--threads", type=int, default=2, help="worker pipeline threads")
     parser.add_argument("--preview-interval", type=float, default=5.0)
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    parser.add_argument("--pipeline-options", default="", help="a JSON object passed to both uploads' "
+                        "--pipeline-options (docs/pipeline.md), e.g. '{\"rgb_guided_matching\": false}'")
     parser.add_argument("--rgb", action="store_true",
                         help="both jobs with the RGB side (features, sliding windows while streaming, joint "
                         "optimization, SfM, dense); default: --no-rgb")
@@ -140,6 +142,8 @@ def main():
     work = tempfile.mkdtemp(prefix="rgbd_live_bench_")
     frames = ["--max-frames", str(args.frames)] if args.frames > 0 else []
     rgb = [] if args.rgb else ["--no-rgb"]
+    if args.pipeline_options:
+        rgb += ["--pipeline-options", args.pipeline_options]
     print("load before: %s" % open("/proc/loadavg").read().strip())
     stack = Stack(os.path.abspath(args.bin), work,
                   ["--threads", str(args.threads), "--preview-interval", str(args.preview_interval),

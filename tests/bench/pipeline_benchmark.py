@@ -21,7 +21,12 @@ under `/usr/bin/time -v` and reports:
 With --repeat K every configuration runs K times and the table shows medians; --json writes every run.
 
   /usr/bin/python3 tests/bench/pipeline_benchmark.py [--sequences fr1_rpy,chess] [--bin build/bin ...]
-      [--max-frames N] [--extra-args "--no-rgb"] [--repeat K] [--json out.json] [--work DIR] [--keep]
+      [--config FILE ...] [--max-frames N] [--extra-args "--no-rgb"] [--repeat K] [--json out.json]
+      [--work DIR] [--keep]
+
+Example, the defaults against a config that turns two levers off, same binary (the first variant is
+the baseline of the ratio column):
+  /usr/bin/python3 tests/bench/pipeline_benchmark.py --config levers_off.json --config - --repeat 1
 
 Example, a baseline and a candidate build, 3 runs each, outputs kept:
   /usr/bin/python3 tests/bench/pipeline_benchmark.py --bin build-base/bin --bin build/bin --repeat 3 \
@@ -272,7 +277,7 @@ def fmt(value, digits=2):
 
 def print_table(summaries, bins, top_stages, repeat):
     compare = len(bins) > 1
-    header = ["sequence", "binary", "frames", "capture s", "wall s", "CPU s", "x real time", "peak RSS MB",
+    header = ["sequence", "variant", "frames", "capture s", "wall s", "CPU s", "x real time", "peak RSS MB",
               "ATE cm (final)", "ATE cm (odometry)", "optimization", "top stages (s)"]
     if compare:
         header.insert(5, "wall / baseline")
@@ -304,6 +309,8 @@ def main():
     parser.add_argument("--sequences", default="fr1_rpy,chess", help="comma-separated: " + ",".join(SEQUENCES))
     parser.add_argument("--bin", action="append", help="folder holding rgbd (repeatable; the first is the "
                         "baseline of the wall-time ratio); default build/bin")
+    parser.add_argument("--config", action="append", help="an rgbd reconstruct --config file (repeatable): each "
+                        "is a variant run with every --bin, the first one the baseline; '-' = the defaults")
     parser.add_argument("--max-frames", type=int, help="passed to rgbd reconstruct --max-frames")
     parser.add_argument("--extra-args", default="", help="more rgbd reconstruct arguments, one string")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each configuration (medians)")
@@ -331,6 +338,15 @@ def main():
         binaries[b] = rgbd
     if len(set(bins)) != len(bins):
         parser.error("a --bin folder is given twice")
+    configs = args.config or ["-"]
+    for c in configs:
+        if c != "-" and not os.path.isfile(c):
+            parser.error("config %s not found" % c)
+    if len(set(configs)) != len(configs):
+        parser.error("a --config is given twice")
+    # (label, bin folder, config): every binary with every config, the first pair the baseline.
+    variants = [(b if len(configs) == 1 else "%s + %s" % (b, os.path.basename(c) if c != "-" else "defaults"), b, c)
+                for b in bins for c in configs]
     if not os.access(args.time, os.X_OK):
         parser.error("%s not found (GNU time is needed for -v)" % args.time)
 
@@ -373,24 +389,27 @@ def main():
                 used = len(range(0, n, every))
                 used = min(used, max_frames) if max_frames > 0 else used
                 capture_s = used * every / fps
-            runs = {b: [] for b in bins}
+            runs = {label: [] for label, _, _ in variants}
             for rep in range(args.repeat):
-                for index, b in enumerate(bins):  # interleaved: baseline, candidate, baseline, ...
-                    out_dir = os.path.join(work, "runs", "%s-bin%d-run%d" % (name, index, rep + 1))
+                for index, (label, b, config) in enumerate(variants):  # interleaved: baseline, candidate, ...
+                    out_dir = os.path.join(work, "runs", "%s-variant%d-run%d" % (name, index, rep + 1))
                     if os.path.join(work, "runs") not in made:
                         made.append(os.path.join(work, "runs"))
-                    print("  %s, %s, run %d/%d ..." % (name, b, rep + 1, args.repeat), end="", file=sys.stderr,
+                    print("  %s, %s, run %d/%d ..." % (name, label, rep + 1, args.repeat), end="", file=sys.stderr,
                           flush=True)
-                    run = run_once(seq, b, binaries[b], out_dir, gt, capture_s, reconstruct_args, args.time)
+                    config_args = ["--config", os.path.abspath(config)] if config != "-" else []
+                    run = run_once(seq, b, binaries[b], out_dir, gt, capture_s, reconstruct_args + config_args,
+                                   args.time)
+                    run["variant"] = label
                     run["repeat"] = rep + 1
                     print(" %s s wall, ATE %s cm%s" % (fmt(run.get("wall_s")), fmt(run.get("ate_cm")),
                           ", FAILED: " + run["error"][-200:] if "error" in run else ""), file=sys.stderr)
-                    runs[b].append(run)
+                    runs[label].append(run)
                     all_runs.append(run)
             base = None
-            for b in bins:
-                entry = {"sequence": name, "bin": b, "dataset": seq["dataset"], "groundtruth": gt,
-                         "summary": summarise(runs[b])}
+            for label, b, config in variants:
+                entry = {"sequence": name, "bin": label, "config": config, "dataset": seq["dataset"],
+                         "groundtruth": gt, "summary": summarise(runs[label])}
                 if base is None:
                     base = entry["summary"]["wall_s"]
                 elif base and entry["summary"]["wall_s"]:
@@ -417,7 +436,7 @@ def main():
     print("\nrgbd reconstruct DATASET --out OUT --quiet %s; load %.2f before, %.2f after; %d cores%s\n"
           % (" ".join(shlex.quote(a) for a in reconstruct_args), load_before[0], load_after[0], os.cpu_count() or 0,
              "; outputs kept in " + work if args.keep else ""))
-    print_table(summaries, bins, args.top_stages, args.repeat)
+    print_table(summaries, [label for label, _, _ in variants], args.top_stages, args.repeat)
     return 0 if all(r.get("rc") == 0 and "error" not in r for r in all_runs) else 1
 
 

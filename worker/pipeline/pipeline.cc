@@ -765,6 +765,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     front_end_options.frame_selection.min_rotation_deg = options.rgb_frame_min_rotation_deg;
     front_end_options.frame_selection.min_translation_m = options.rgb_frame_min_translation_m;
     front_end_options.frame_selection.max_interval_s = options.rgb_frame_max_interval_s;
+    front_end_options.guided_matching = options.rgb_guided_matching;
     front_end_options.keep_key_frame_features = optimize && options.loop_closure;
     rgb_options.refine_windows = optimize && options.sliding_window;
     rgb_options.icp_information_priors = options.icp_information_priors;

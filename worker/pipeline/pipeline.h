@@ -129,6 +129,10 @@ struct PipelineOptions {
   double rgb_frame_min_rotation_deg = 2.0;
   double rgb_frame_min_translation_m = 0.02;
   double rgb_frame_max_interval_s = 0.2;
+  // RgbFrontEndOptions::guided_matching: each pair's features are matched by projection with the
+  // depth odometry's relative pose (worker/features/matching.h) instead of FLANN over whole frames
+  // (docs/benchmarks.md "Session 17"). false: FLANN, as before session 17.
+  bool rgb_guided_matching = true;
   // The final joint solve (RefinementOptions): Levenberg-Marquardt iterations per solve. It starts from the sliding
   // windows' poses, near its optimum: 20 (of 50 before) left the ATE within 0.01 cm on fr1/rpy (1.212 -> 1.218 cm) and
   // chess's first 300 frames (2.099 -> 2.097 cm) and took 13 s (27 %) off fr1's optimization stage (docs/benchmarks.md,

@@ -99,6 +99,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"rgb_frame_min_rotation_deg", rgb_frame_min_rotation_deg},
           {"rgb_frame_min_translation_m", rgb_frame_min_translation_m},
           {"rgb_frame_max_interval_s", rgb_frame_max_interval_s},
+          {"rgb_guided_matching", rgb_guided_matching},
           {"refine_max_iterations", refine_max_iterations},
           {"refine_gate_max_ratio", refine_gate_max_ratio},
           {"sfm_rolling_shutter", sfm_rolling_shutter},
@@ -175,6 +176,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.rgb_frame_min_translation_m = value.get<double>();
       } else if (key == "rgb_frame_max_interval_s") {
         options.rgb_frame_max_interval_s = value.get<double>();
+      } else if (key == "rgb_guided_matching") {
+        options.rgb_guided_matching = value.get<bool>();
       } else if (key == "refine_max_iterations") {
         options.refine_max_iterations = value.get<int>();
       } else if (key == "refine_gate_max_ratio") {

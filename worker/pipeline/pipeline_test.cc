@@ -508,6 +508,8 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   options.dense_min_views = 4;
   options.dense_max_frames = 50;
   options.dense_max_relative_sigma = 0.015;
+  options.dense_match_only_unexplained = false;
+  options.rgb_guided_matching = false;
   const auto parsed = PipelineOptions::FromJson(options.ToJson());
   ASSERT_TRUE(parsed.ok());
   EXPECT_DOUBLE_EQ(parsed->depth_max, 1.5);
@@ -517,6 +519,9 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   EXPECT_EQ(parsed->dense_frame_stride, 3);
   EXPECT_EQ(parsed->dense_min_views, 4);
   EXPECT_EQ(parsed->dense_max_frames, 50);
+  EXPECT_FALSE(parsed->dense_match_only_unexplained);
+  EXPECT_FALSE(parsed->rgb_guided_matching);
+  EXPECT_TRUE(PipelineOptions().dense_match_only_unexplained && PipelineOptions().rgb_guided_matching);
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_max_frames", 2}}).ok());
   EXPECT_DOUBLE_EQ(parsed->dense_max_relative_sigma, 0.015);
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_frame_stride", -1}}).ok());
