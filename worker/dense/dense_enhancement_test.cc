@@ -52,6 +52,26 @@ testing::SyntheticSceneOptions CorridorScene() {
   return scene;
 }
 
+// The corridor's eight key frames: two heights, four lateral positions, yaw -2, 0, +2 deg in turn.
+std::vector<Rigid3d> CorridorPoses() {
+  std::vector<Rigid3d> poses;
+  int index = 0;
+  for (double z : {1.1, 1.4}) {
+    for (double y : {-0.3, -0.1, 0.1, 0.3}) poses.push_back(LookingAlongX({0.0, y, z}, (index++ % 3 - 1) * 2.0));
+  }
+  return poses;
+}
+
+// The depth model's TSDF (truncation four voxels).
+TsdfOptions CorridorTsdf(double voxel_size, double depth_max) {
+  TsdfOptions options;
+  options.voxel_size = voxel_size;
+  options.truncation = 4.0 * voxel_size;
+  options.depth_max = depth_max;
+  options.threads = 2;
+  return options;
+}
+
 bool Visible(const testing::SyntheticScene& scene, const Rigid3d& world_from_camera, const Eigen::Vector3d& point) {
   const Eigen::Vector3d in_camera = world_from_camera.inverse() * point;
   if (in_camera.z() <= 0.1) return false;
@@ -83,19 +103,11 @@ double Coverage(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& sa
 TEST(DenseEnhancementTest, CoversTheFarWallAndTheHolesWithinTheStereoBound) {
   const testing::SyntheticScene scene(CorridorScene());
   const RgbdCalibration calibration = scene.calibration();
-  std::vector<Rigid3d> poses;
-  int index = 0;
-  for (double z : {1.1, 1.4}) {
-    for (double y : {-0.3, -0.1, 0.1, 0.3}) poses.push_back(LookingAlongX({0.0, y, z}, (index++ % 3 - 1) * 2.0));
-  }
+  const std::vector<Rigid3d> poses = CorridorPoses();
   // Key frames; the patch is never measured (depth zeroed where the pixel's
   // surface is on it).
   std::vector<KeyFrameView> key_frames;
-  TsdfOptions tsdf_options;
-  tsdf_options.voxel_size = 0.02;
-  tsdf_options.truncation = 0.08;
-  tsdf_options.depth_max = kSensorRange;
-  tsdf_options.threads = 2;
+  const TsdfOptions tsdf_options = CorridorTsdf(0.02, kSensorRange);
   TsdfVolume volume(tsdf_options);
   const PinholeCamera& camera = calibration.color;
   for (size_t i = 0; i < poses.size(); ++i) {
@@ -247,23 +259,15 @@ TEST(DenseEnhancementTest, SkipsKeyFramesTheDepthModelExplains) {
   scene_options.hole_fraction = 0.0;
   const testing::SyntheticScene scene(scene_options);
   const RgbdCalibration calibration = scene.calibration();
-  TsdfOptions tsdf_options;
-  tsdf_options.voxel_size = 0.03;
-  tsdf_options.truncation = 0.12;
-  tsdf_options.depth_max = kFullRange;
-  tsdf_options.threads = 2;
-  TsdfVolume volume(tsdf_options);
+  TsdfVolume volume(CorridorTsdf(0.03, kFullRange));
   std::vector<KeyFrameView> key_frames;
-  int index = 0;
-  for (double z : {1.1, 1.4}) {
-    for (double y : {-0.3, -0.1, 0.1, 0.3}) {
-      const Rigid3d pose = LookingAlongX({0.0, y, z}, (index % 3 - 1) * 2.0);
-      const RgbdFrame frame = scene.Render(pose, index++);
-      cv::Mat depth_m;
-      frame.depth.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
-      volume.Integrate(depth_m, frame.color, calibration.color, pose);
-      key_frames.push_back({frame.color_timestamp, frame.color, frame.depth.clone(), pose});
-    }
+  const std::vector<Rigid3d> poses = CorridorPoses();
+  for (size_t i = 0; i < poses.size(); ++i) {
+    const RgbdFrame frame = scene.Render(poses[i], static_cast<int>(i));
+    cv::Mat depth_m;
+    frame.depth.convertTo(depth_m, CV_32F, 1.0 / calibration.depth_units_per_metre);
+    volume.Integrate(depth_m, frame.color, calibration.color, poses[i]);
+    key_frames.push_back({frame.color_timestamp, frame.color, frame.depth.clone(), poses[i]});
   }
   const cv::Rect block(290, 210, 60, 60);
   key_frames[0].depth(block).setTo(0);
