@@ -155,15 +155,6 @@ class KeyPointGrid {
   std::vector<int> start_, items_;
 };
 
-float SquaredDistance(const float* a, const float* b, int n) {
-  float sum = 0.0f;
-  for (int i = 0; i < n; ++i) {
-    const float d = a[i] - b[i];
-    sum += d * d;
-  }
-  return sum;
-}
-
 }  // namespace
 
 namespace {
@@ -198,7 +189,7 @@ class GuidedSearch {
     auto visit = [&](int j) {
       if (seen_[j] == k) return;
       seen_[j] = k;
-      const float d = SquaredDistance(query, to_.descriptors.ptr<float>(j), dims);
+      const float d = cv::normL2Sqr(query, to_.descriptors.ptr<float>(j), dims);
       if (d < out.d1) {
         out.d2 = out.d1;
         out.d1 = d;
