@@ -210,6 +210,7 @@ int main(int argc, char** argv) {
   std::string trajectory_path, calibration_path, out_dir = ".";
   double depth_cut = 1.5;
   int keyframe_every = 5, max_frames = 0, level = 1, threads = 2;
+  bool refine_translation = false;
   bool no_prior = false, no_refine = false, no_sync = false, no_guard = false;
   double time_offset = 0.0, min_baseline = 0.03, max_angle = 30.0;
   int neighbours = 4, min_views = 3;
@@ -265,6 +266,7 @@ int main(int argc, char** argv) {
   app.add_flag("--no-edge-guard", no_guard, "fuse RGB pixels next to sensor-measured ones too");
   app.add_option("--slant-deg", slant_deg, "add plane families tilted by this (degrees; 0 = fronto-parallel only)");
   app.add_flag("--no-pose-refinement", no_refine, "match with the given relative poses");
+  app.add_flag("--refine-translation", refine_translation, "pose refinement fits the translation too (6 DOF)");
   bool require_refined = defaults.require_refined_pose;
   app.add_option("--require-refined-pose", require_refined, "match only pairs whose pose refinement was accepted");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
@@ -383,6 +385,7 @@ int main(int argc, char** argv) {
   options.far_voxel_size = far_voxel;
   options.far_min_triangles = static_cast<size_t>(std::max(0, far_min_triangles));
   options.pose_refinement.max_rotation_deg = max_refine_deg;
+  options.pose_refinement.refine_translation = refine_translation;
   options.threads = threads;
   options.sensor_depth_max = sensor_max;
   options.sweep.use_depth_prior = !no_prior;
@@ -571,6 +574,7 @@ int main(int argc, char** argv) {
       {"depth_cut_m", depth_cut},
       {"depth_prior", !no_prior},
       {"pose_refinement", !no_refine},
+      {"refine_translation", refine_translation},
       {"edge_guard", !no_guard},
       {"depth_sync", sync_motion},
       {"level", level},

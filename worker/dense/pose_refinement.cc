@@ -178,7 +178,12 @@ Rigid3d RefineRelativePose(const DenseView& reference, const DenseView& neighbou
         hessian += weight * jacobian.transpose() * jacobian;
         gradient += weight * jacobian.transpose() * e;
       }
-      const Eigen::Matrix<double, 6, 1> step = -hessian.ldlt().solve(gradient);
+      Eigen::Matrix<double, 6, 1> step = Eigen::Matrix<double, 6, 1>::Zero();
+      if (options.refine_translation) {
+        step = -hessian.ldlt().solve(gradient);
+      } else {
+        step.head<3>() = -hessian.topLeftCorner<3, 3>().ldlt().solve(gradient.head<3>());
+      }
       if (!step.allFinite()) return n_from_r;
       pose = Orthonormalized(ExpSe3(step) * pose);
       if (step.norm() < 1e-7) break;

@@ -30,6 +30,8 @@ struct PoseRefinementOptions {
   double huber_grey = 8.0;        // Huber threshold of the residual, grey levels
   double max_rotation_deg = 3.0;  // larger corrections are rejected
   double max_translation_m = 0.05;
+  // Refine the translation too (6 DOF). Off: rotation only (see above).
+  bool refine_translation = false;
   bool Check(std::string* why) const;
 };
 

@@ -53,17 +53,48 @@ class PoseRefinementTest : public ::testing::Test {
 // From 0.9 degrees and 2 cm off to within 0.1 degrees and 5 mm. (The optimum itself sits ~0.07 degrees
 // from the truth: the sensor depth carried onto the half-resolution grid keeps each sample's depth
 // on the nearest pixel's ray, wrong by up to half a pixel on slanted surfaces.)
-TEST_F(PoseRefinementTest, RecoversAPerturbedRelativePose) {
+TEST_F(PoseRefinementTest, SixDofRecoversAPerturbedRelativePose) {
   const Rigid3d truth = world_from_neighbour_.inverse() * world_from_reference_;
   Eigen::Matrix<double, 6, 1> twist;
   twist << 0.012, -0.008, 0.01, 0.015, -0.01, 0.01;  // ~0.9 degrees, ~2 cm
   const Rigid3d perturbed = ExpSe3(twist) * truth;
+  PoseRefinementOptions options;
+  options.refine_translation = true;
+  PoseRefinementReport report;
+  const Rigid3d refined = RefineRelativePose(reference_, neighbour_, perturbed, options, &report);
+  EXPECT_TRUE(report.refined);
+  EXPECT_LT(report.final_rms, report.initial_rms);
+  EXPECT_LT(RotationAngleDeg(refined * truth.inverse()), 0.1) << report.final_rms;
+  EXPECT_LT((refined.translation() - truth.translation()).norm(), 0.005);
+}
+
+// The default refines the rotation only: a 0.9 degree turn of the neighbour about its centre is
+// undone, and the translation is only turned with it (the baseline keeps its length).
+TEST_F(PoseRefinementTest, RotationOnlyRecoversAPerturbedRotationAndKeepsTheBaseline) {
+  const Rigid3d truth = world_from_neighbour_.inverse() * world_from_reference_;
+  Eigen::Matrix<double, 6, 1> twist;
+  twist << 0.012, -0.008, 0.01, 0.0, 0.0, 0.0;
+  const Rigid3d perturbed = ExpSe3(twist) * truth;
+  ASSERT_GT(RotationAngleDeg(perturbed * truth.inverse()), 0.8);
   PoseRefinementReport report;
   const Rigid3d refined = RefineRelativePose(reference_, neighbour_, perturbed, PoseRefinementOptions(), &report);
   EXPECT_TRUE(report.refined);
   EXPECT_LT(report.final_rms, report.initial_rms);
   EXPECT_LT(RotationAngleDeg(refined * truth.inverse()), 0.1) << report.final_rms;
-  EXPECT_LT((refined.translation() - truth.translation()).norm(), 0.005);
+  EXPECT_NEAR(refined.translation().norm(), perturbed.translation().norm(), 1e-9);
+  EXPECT_LT((refined.translation() - truth.translation()).norm(), 0.002);
+}
+
+// With a translation error the rotation-only refinement cannot reach the truth, and it does not
+// move the baseline's length; the 6-DOF one does (SixDofRecoversAPerturbedRelativePose).
+TEST_F(PoseRefinementTest, RotationOnlyLeavesATranslationErrorAlone) {
+  const Rigid3d truth = world_from_neighbour_.inverse() * world_from_reference_;
+  Eigen::Matrix<double, 6, 1> twist;
+  twist << 0.0, 0.0, 0.0, 0.02, 0.0, 0.0;  // 2 cm along the neighbour's x
+  const Rigid3d perturbed = ExpSe3(twist) * truth;
+  const Rigid3d refined = RefineRelativePose(reference_, neighbour_, perturbed, PoseRefinementOptions());
+  EXPECT_NEAR(refined.translation().norm(), perturbed.translation().norm(), 1e-9);
+  EXPECT_GT((refined.translation() - truth.translation()).norm(), 0.01);
 }
 
 TEST_F(PoseRefinementTest, KeepsAnExactPose) {

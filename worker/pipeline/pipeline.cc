@@ -1190,6 +1190,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     dense_options.neighbours = std::max(dense_options.neighbours, options.dense_min_views - 1);
     dense_options.max_relative_sigma = options.dense_max_relative_sigma;
     dense_options.match_only_unexplained = options.dense_match_only_unexplained;
+    dense_options.pose_refinement.refine_translation = options.dense_refine_translation;
     // The colour camera's rolling-shutter readout as the joint optimization estimated it
     // (self-calibrated, docs/optimization.md); a global shutter without it.
     if (optimization_report.value("applied", false)) {

@@ -171,6 +171,10 @@ struct PipelineOptions {
   // sensor nor the depth model explains, and skips the frames with nothing to add (docs/dense.md,
   // "Matching only what the depth model lacks"). false: every pixel, as before session 17.
   bool dense_match_only_unexplained = true;
+  // PoseRefinementOptions::refine_translation: the dense stage's photometric pair refinement fits
+  // the translation too. false (default since session 18): the rotation only, which the near sensor
+  // depth constrains for every depth (docs/dense.md "Session 18").
+  bool dense_refine_translation = false;
   int draco_position_bits = 11;  // Draco position quantization
   int draco_normal_bits = 6;     // Draco normal quantization (octahedral), 6 bits = about 3 degrees
   // Draco encoder speed/ratio, 0 (fast) .. 10 (small). 4 (Draco's standard edgebreaker): mesh.drc

@@ -110,6 +110,7 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"dense_min_views", dense_min_views},
           {"dense_max_relative_sigma", dense_max_relative_sigma},
           {"dense_match_only_unexplained", dense_match_only_unexplained},
+          {"dense_refine_translation", dense_refine_translation},
           {"decimation_error", decimation_error},
           {"draco_position_bits", draco_position_bits},
           {"draco_compression_level", draco_compression_level},
@@ -196,6 +197,8 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.dense_max_relative_sigma = value.get<double>();
       } else if (key == "dense_match_only_unexplained") {
         options.dense_match_only_unexplained = value.get<bool>();
+      } else if (key == "dense_refine_translation") {
+        options.dense_refine_translation = value.get<bool>();
       } else if (key == "odometry_target") {
         options.odometry_target = value.get<std::string>();
       } else if (key == "threads") {

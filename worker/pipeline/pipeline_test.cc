@@ -510,6 +510,7 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   options.dense_max_relative_sigma = 0.015;
   options.dense_match_only_unexplained = false;
   options.rgb_guided_matching = false;
+  options.dense_refine_translation = true;
   const auto parsed = PipelineOptions::FromJson(options.ToJson());
   ASSERT_TRUE(parsed.ok());
   EXPECT_DOUBLE_EQ(parsed->depth_max, 1.5);
@@ -521,6 +522,8 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   EXPECT_EQ(parsed->dense_max_frames, 50);
   EXPECT_FALSE(parsed->dense_match_only_unexplained);
   EXPECT_FALSE(parsed->rgb_guided_matching);
+  EXPECT_TRUE(parsed->dense_refine_translation);
+  EXPECT_FALSE(PipelineOptions().dense_refine_translation);
   EXPECT_TRUE(PipelineOptions().dense_match_only_unexplained && PipelineOptions().rgb_guided_matching);
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_max_frames", 2}}).ok());
   EXPECT_DOUBLE_EQ(parsed->dense_max_relative_sigma, 0.015);
