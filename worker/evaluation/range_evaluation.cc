@@ -81,6 +81,8 @@ bool RangeEvalOptions::Check(std::string* why) const {
     *why = "max_frames, pixel_stride, zbuffer_cell_px and max_observations must be >= 1";
   } else if (!(max_association_dt > 0.0) || threads < 0) {
     *why = "max_association_dt must be > 0 and threads >= 0";
+  } else if (!(band_width_m > 0.0)) {
+    *why = "band_width_m must be > 0";
   } else {
     return true;
   }
@@ -88,6 +90,17 @@ bool RangeEvalOptions::Check(std::string* why) const {
 }
 
 nlohmann::json RangeEvalResult::ToJson() const {
+  nlohmann::json by_depth = nlohmann::json::array();
+  for (const RangeEvalBand& band : bands) {
+    by_depth.push_back({{"from_m", band.from_m},
+                        {"to_m", band.to_m},
+                        {"seen", band.seen},
+                        {"error_signed_median_m", band.error_signed_median_m},
+                        {"error_abs_median_m", band.error_abs_median_m},
+                        {"error_abs_p90_m", band.error_abs_p90_m},
+                        {"reference_samples", band.reference_samples},
+                        {"completeness_5cm", band.completeness_5cm}});
+  }
   return {{"beyond_m", beyond_m},
           {"frames_used", frames_used},
           {"extra_vertices", extra_vertices},
@@ -102,7 +115,8 @@ nlohmann::json RangeEvalResult::ToJson() const {
           {"completeness_5cm", completeness_5cm},
           {"completeness_depth_only_5cm", completeness_depth_only_5cm},
           {"max_range_m", max_range_m},
-          {"reference_max_depth_m", reference_max_depth_m}};
+          {"reference_max_depth_m", reference_max_depth_m},
+          {"by_depth", by_depth}};
 }
 
 std::string RangeEvalResult::ToText() const {
@@ -120,6 +134,13 @@ std::string RangeEvalResult::ToText() const {
       reference_samples, 100 * completeness_5cm, 100 * completeness_depth_only_5cm);
   out << absl::StrFormat("  range reached: %.2f m (the sensor's beyond-cut samples reach %.2f m)\n", max_range_m,
                          reference_max_depth_m);
+  for (const RangeEvalBand& band : bands) {
+    out << absl::StrFormat(
+        "  %.1f-%.1f m: %d seen vertices, signed median %+.2f cm, |error| median %.2f cm, p90 %.2f cm; completeness "
+        "%.1f %% of %d samples\n",
+        band.from_m, band.to_m, band.seen, 100 * band.error_signed_median_m, 100 * band.error_abs_median_m,
+        100 * band.error_abs_p90_m, 100 * band.completeness_5cm, band.reference_samples);
+  }
   return out.str();
 }
 
@@ -321,7 +342,7 @@ absl::StatusOr<RangeEvalResult> EvaluateRangeExtension(const TriangleMesh& enhan
   std::sort(observations.begin(), observations.end(), [](const Observation& a, const Observation& b) {
     return a.vertex != b.vertex ? a.vertex < b.vertex : a.frame < b.frame;
   });
-  std::vector<double> signed_errors, abs_errors, rel_signed, rel_abs;
+  std::vector<double> signed_errors, abs_errors, rel_signed, rel_abs, sensor_depths;
   size_t within = 0;
   for (size_t begin = 0; begin < observations.size();) {
     size_t end = begin;
@@ -338,6 +359,7 @@ absl::StatusOr<RangeEvalResult> EvaluateRangeExtension(const TriangleMesh& enhan
     abs_errors.push_back(std::abs(error));
     rel_signed.push_back(error / sensor);
     rel_abs.push_back(std::abs(error) / sensor);
+    sensor_depths.push_back(sensor);
     if (std::abs(error) <= 3.0 * options.noise_coefficient * sensor * sensor) ++within;
     begin = end;
   }
@@ -354,6 +376,48 @@ absl::StatusOr<RangeEvalResult> EvaluateRangeExtension(const TriangleMesh& enhan
   }
   result.max_range_m = QuantileF(hit_depths, 0.99);
   result.reference_max_depth_m = QuantileF(reference_depths, 0.99);
+
+  // The same by band of sensor depth.
+  const auto band_of = [&](double z) {
+    return static_cast<size_t>(std::max(0.0, std::floor((z - options.beyond_m) / options.band_width_m)));
+  };
+  std::vector<std::vector<double>> band_signed, band_abs;
+  std::vector<size_t> band_samples, band_hits;
+  const auto grow = [&](size_t band) {
+    if (band >= band_signed.size()) {
+      band_signed.resize(band + 1);
+      band_abs.resize(band + 1);
+      band_samples.resize(band + 1, 0);
+      band_hits.resize(band + 1, 0);
+    }
+  };
+  for (size_t k = 0; k < signed_errors.size(); ++k) {
+    const size_t band = band_of(sensor_depths[k]);
+    grow(band);
+    band_signed[band].push_back(signed_errors[k]);
+    band_abs[band].push_back(abs_errors[k]);
+  }
+  for (const float z : reference_depths) {
+    grow(band_of(z));
+    ++band_samples[band_of(z)];
+  }
+  for (const float z : hit_depths) {
+    grow(band_of(z));
+    ++band_hits[band_of(z)];
+  }
+  for (size_t band = 0; band < band_signed.size(); ++band) {
+    if (band_signed[band].empty() && band_samples[band] == 0) continue;
+    RangeEvalBand out;
+    out.from_m = options.beyond_m + options.band_width_m * static_cast<double>(band);
+    out.to_m = out.from_m + options.band_width_m;
+    out.seen = band_signed[band].size();
+    out.error_signed_median_m = Quantile(band_signed[band], 0.5);
+    out.error_abs_median_m = Quantile(band_abs[band], 0.5);
+    out.error_abs_p90_m = Quantile(band_abs[band], 0.9);
+    out.reference_samples = band_samples[band];
+    if (out.reference_samples > 0) out.completeness_5cm = static_cast<double>(band_hits[band]) / out.reference_samples;
+    result.bands.push_back(out);
+  }
   return result;
 }
 

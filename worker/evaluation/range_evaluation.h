@@ -15,7 +15,9 @@
 //    frame used) that lies within `completeness_radius_m` of the enhanced mesh, and of the
 //    depth-only mesh for comparison;
 //  - the range reached: the 99th percentile of the sensor depth over the beyond-cut samples that
-//    the enhanced mesh reproduces (within the completeness radius).
+//    the enhanced mesh reproduces (within the completeness radius);
+//  - the same errors and completeness per band of sensor depth (`band_width_m` wide from the cut),
+//    so a spread or a bias that grows with range shows where it starts.
 #pragma once
 
 #include <cstddef>
@@ -49,10 +51,20 @@ struct RangeEvalOptions {
   int pixel_stride = 8;              // completeness: every Nth pixel in each direction
   int zbuffer_cell_px = 2;           // visibility: the enhanced mesh's z-buffer cell, pixels
   int max_observations = 8;          // per extra vertex: at most this many frames' errors (median taken)
+  double band_width_m = 0.5;         // RangeEvalResult::bands: sensor depth bands this wide from the cut
   double max_association_dt = 0.02;  // a frame takes the trajectory pose nearest its colour time
   int threads = 0;                   // 0 = hardware concurrency
 
   bool Check(std::string* why) const;
+};
+
+// The errors and completeness of one band of sensor depth [from_m, to_m) beyond the cut.
+struct RangeEvalBand {
+  double from_m = 0.0, to_m = 0.0;
+  size_t seen = 0;  // seen extra vertices whose sensor depth lies in the band
+  double error_signed_median_m = 0.0, error_abs_median_m = 0.0, error_abs_p90_m = 0.0;
+  size_t reference_samples = 0;  // beyond-cut sensor samples in the band
+  double completeness_5cm = 0.0;
 };
 
 struct RangeEvalResult {
@@ -73,6 +85,7 @@ struct RangeEvalResult {
   double completeness_depth_only_5cm = 0.0;  // the same for the depth-only mesh
   double max_range_m = 0.0;                  // p99 of the sensor depth of the samples the enhanced mesh reproduces
   double reference_max_depth_m = 0.0;        // p99 of the sensor depth of all beyond-cut samples
+  std::vector<RangeEvalBand> bands;          // by sensor depth, nearest first; bands with neither omitted
 
   nlohmann::json ToJson() const;  // the CONTRACT's keys and the rest above
   std::string ToText() const;

@@ -97,6 +97,21 @@ TEST_F(RangeEvaluationTest, AWallTenCentimetresBehindReadsPlusTenCentimetres) {
   EXPECT_GT(result->reference_samples, 1000u);
   EXPECT_LT(result->completeness_5cm, 0.01);
   EXPECT_EQ(result->completeness_depth_only_5cm, 0.0);
+  // The wall lies at 2.9-3.1 m along the axis and farther along the corners' rays: the bands from
+  // the 2 m cut, 0.5 m wide, that hold it carry every seen vertex, with the same error.
+  size_t seen = 0, samples = 0;
+  for (const RangeEvalBand& band : result->bands) {
+    EXPECT_GE(band.from_m, 2.5 - 1e-9);
+    EXPECT_NEAR(band.to_m - band.from_m, 0.5, 1e-9);
+    seen += band.seen;
+    samples += band.reference_samples;
+    if (band.seen > 0) {
+      EXPECT_GE(band.error_signed_median_m, 0.099);
+      EXPECT_LE(band.error_signed_median_m, 0.118);
+    }
+  }
+  EXPECT_EQ(seen, result->seen_beyond_cut);
+  EXPECT_EQ(samples, result->reference_samples);
 }
 
 TEST_F(RangeEvaluationTest, AWallInFrontReadsNegative) {
@@ -117,6 +132,8 @@ TEST_F(RangeEvaluationTest, TheRightWallIsCompleteAndWithinTheNoise) {
   // The fronto-parallel wall is at z = 3 m less the cameras' x (-0.1 .. 0.1).
   EXPECT_NEAR(result->max_range_m, 3.0, 0.12);
   EXPECT_NEAR(result->reference_max_depth_m, result->max_range_m, 0.02);
+  ASSERT_FALSE(result->bands.empty());
+  for (const RangeEvalBand& band : result->bands) EXPECT_GT(band.completeness_5cm, 0.99);
 }
 
 TEST_F(RangeEvaluationTest, NothingBeyondTheSensorsReachIsNoReference) {
