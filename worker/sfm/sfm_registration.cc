@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <future>
 #include <limits>
 #include <map>
 #include <numeric>
@@ -334,6 +335,16 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   };
 
   Candidate chosen;
+  // kBestRegistration builds both models whatever the incremental one gives: the seeded one then
+  // runs beside it on a second thread (each bundle adjustment is single-threaded; chess seq-01:
+  // 30 s incremental, 10 s seeded, one after the other until session 18). The two share only
+  // const inputs; run_seeded writes result.seed_mean_distance_m, which nothing else touches before
+  // the future is read. A std::async future's destructor waits for the task, and it is declared
+  // after everything run_seeded reads, so an early return waits for it first.
+  std::future<absl::StatusOr<Candidate>> seeded_future;
+  const bool seeded_always = options.seeded_fallback && options.path_choice == SfmPathChoice::kBestRegistration;
+  if (seeded_always) seeded_future = std::async(std::launch::async, run_seeded);
+  auto seeded_candidate = [&]() { return seeded_future.valid() ? seeded_future.get() : run_seeded(); };
   if (options.path_choice == SfmPathChoice::kSeededOnly) {
     ASSIGN_OR_RETURN(chosen, run_seeded());
   } else {
@@ -346,11 +357,11 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
                                                             static_cast<double>(front_end.key_frames.size());
     const bool insufficient = !incremental.success || share < options.min_registered_share;
     if (options.seeded_fallback && insufficient) {
-      ASSIGN_OR_RETURN(chosen, run_seeded());
+      ASSIGN_OR_RETURN(chosen, seeded_candidate());
     } else {
       ASSIGN_OR_RETURN(chosen, register_model(SfmPath::kIncremental, std::move(incremental), tracks));
-      if (options.seeded_fallback && options.path_choice == SfmPathChoice::kBestRegistration) {
-        ASSIGN_OR_RETURN(Candidate seeded, run_seeded());
+      if (seeded_always) {
+        ASSIGN_OR_RETURN(Candidate seeded, seeded_candidate());
         result.incremental_inlier_share = chosen.inlier_share();
         result.seeded_inlier_share = seeded.inlier_share();
         if (seeded.inlier_share() > chosen.inlier_share()) chosen = std::move(seeded);
