@@ -1062,8 +1062,10 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
       unrolled = sfm_tracks;
       UnrollTracks(unrolled->camera, sfm_readout_s, color_twists(), unrolled->world_from_camera, &unrolled->tracks);
     }
+    SfmRegistrationOptions sfm_options;
+    sfm_options.parallel_paths = options.threads != 1;  // threads = 1: the job stays on one core
     ASSIGN_OR_RETURN(const SfmRegistrationResult sfm,
-                     RunSfmAndRegister(unrolled ? *unrolled : sfm_tracks, world_from_color));
+                     RunSfmAndRegister(unrolled ? *unrolled : sfm_tracks, world_from_color, sfm_options));
     stages.Add("registration", sfm_watch.Seconds());
     rgb_report["sfm"] = sfm.BriefReport();
     rgb_report["sfm_path"] = ToString(sfm.sfm_path);

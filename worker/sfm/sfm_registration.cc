@@ -343,7 +343,7 @@ absl::StatusOr<SfmRegistrationResult> RunSfmAndRegister(const RgbFrontEndResult&
   // after everything run_seeded reads, so an early return waits for it first.
   std::future<absl::StatusOr<Candidate>> seeded_future;
   const bool seeded_always = options.seeded_fallback && options.path_choice == SfmPathChoice::kBestRegistration;
-  if (seeded_always) seeded_future = std::async(std::launch::async, run_seeded);
+  if (seeded_always && options.parallel_paths) seeded_future = std::async(std::launch::async, run_seeded);
   auto seeded_candidate = [&]() { return seeded_future.valid() ? seeded_future.get() : run_seeded(); };
   if (options.path_choice == SfmPathChoice::kSeededOnly) {
     ASSIGN_OR_RETURN(chosen, run_seeded());

@@ -132,6 +132,10 @@ struct SfmRegistrationOptions {
   // held-out share (control_points.check_fraction) gives 15-30 check points on fr1/rpy, whose RMSE
   // moves by 2 cm between splits (docs/rgb_side.md); the pooled figure uses every eligible point.
   int cross_validation_folds = 5;
+  // With kBestRegistration and the fallback on, both models are built whatever the incremental one
+  // gives: the seeded one then runs on a second thread beside it (each bundle adjustment is
+  // single-threaded). false: one after the other, on the caller's thread. The result is the same.
+  bool parallel_paths = true;
 
   bool Check(std::string* why) const;
 };

@@ -224,6 +224,16 @@ TEST(SfmRegistrationTest, SeededPathRegistersAMostlyRotatingCamera) {
   ASSERT_TRUE(plain.ok());
   EXPECT_EQ(plain->sfm_path, SfmPath::kIncremental);
   EXPECT_LT(plain->key_frames.size(), 0.6 * 9);
+  // The seeded model built beside the incremental one (the default) or after it: the same result.
+  SfmRegistrationOptions sequential;
+  sequential.parallel_paths = false;
+  const absl::StatusOr<SfmRegistrationResult> serial = RunSfmAndRegister(front_end, initial, sequential);
+  ASSERT_TRUE(serial.ok());
+  EXPECT_EQ(serial->sfm_path, result->sfm_path);
+  EXPECT_EQ(serial->key_frames, result->key_frames);
+  EXPECT_EQ(serial->incremental_registered_images, result->incremental_registered_images);
+  EXPECT_EQ(serial->registration.depthworld_from_sfm.scale, result->registration.depthworld_from_sfm.scale);
+  EXPECT_EQ(serial->check_points.rmse, result->check_points.rmse);
 }
 
 // The seeded adjustment with the centre prior (SfmRegistrationOptions::seeded_centre_prior_m):
