@@ -97,8 +97,8 @@ TEST_F(RangeEvaluationTest, AWallTenCentimetresBehindReadsPlusTenCentimetres) {
   EXPECT_GT(result->reference_samples, 1000u);
   EXPECT_LT(result->completeness_5cm, 0.01);
   EXPECT_EQ(result->completeness_depth_only_5cm, 0.0);
-  // The wall lies at 2.9-3.1 m along the axis and farther along the corners' rays: the bands from
-  // the 2 m cut, 0.5 m wide, that hold it carry every seen vertex, with the same error.
+  // The fronto-parallel wall's sensor depth is z = 2.9-3.1 m (the cameras' x offsets): the bands
+  // from the 2 m cut, 0.5 m wide, that hold it carry every seen vertex and sample, with the error.
   size_t seen = 0, samples = 0;
   for (const RangeEvalBand& band : result->bands) {
     EXPECT_GE(band.from_m, 2.5 - 1e-9);
