@@ -378,44 +378,35 @@ absl::StatusOr<RangeEvalResult> EvaluateRangeExtension(const TriangleMesh& enhan
   result.reference_max_depth_m = QuantileF(reference_depths, 0.99);
 
   // The same by band of sensor depth.
-  const auto band_of = [&](double z) {
-    return static_cast<size_t>(std::max(0.0, std::floor((z - options.beyond_m) / options.band_width_m)));
+  struct BandSums {
+    std::vector<double> signed_errors, abs_errors;
+    size_t samples = 0, hits = 0;
   };
-  std::vector<std::vector<double>> band_signed, band_abs;
-  std::vector<size_t> band_samples, band_hits;
-  const auto grow = [&](size_t band) {
-    if (band >= band_signed.size()) {
-      band_signed.resize(band + 1);
-      band_abs.resize(band + 1);
-      band_samples.resize(band + 1, 0);
-      band_hits.resize(band + 1, 0);
-    }
+  std::vector<BandSums> sums;
+  const auto band_at = [&](double z) -> BandSums& {
+    const auto band = static_cast<size_t>(std::max(0.0, std::floor((z - options.beyond_m) / options.band_width_m)));
+    if (band >= sums.size()) sums.resize(band + 1);
+    return sums[band];
   };
   for (size_t k = 0; k < signed_errors.size(); ++k) {
-    const size_t band = band_of(sensor_depths[k]);
-    grow(band);
-    band_signed[band].push_back(signed_errors[k]);
-    band_abs[band].push_back(abs_errors[k]);
+    BandSums& band = band_at(sensor_depths[k]);
+    band.signed_errors.push_back(signed_errors[k]);
+    band.abs_errors.push_back(abs_errors[k]);
   }
-  for (const float z : reference_depths) {
-    grow(band_of(z));
-    ++band_samples[band_of(z)];
-  }
-  for (const float z : hit_depths) {
-    grow(band_of(z));
-    ++band_hits[band_of(z)];
-  }
-  for (size_t band = 0; band < band_signed.size(); ++band) {
-    if (band_signed[band].empty() && band_samples[band] == 0) continue;
+  for (const float z : reference_depths) ++band_at(z).samples;
+  for (const float z : hit_depths) ++band_at(z).hits;
+  for (size_t k = 0; k < sums.size(); ++k) {
+    const BandSums& band = sums[k];
+    if (band.signed_errors.empty() && band.samples == 0) continue;
     RangeEvalBand out;
-    out.from_m = options.beyond_m + options.band_width_m * static_cast<double>(band);
+    out.from_m = options.beyond_m + options.band_width_m * static_cast<double>(k);
     out.to_m = out.from_m + options.band_width_m;
-    out.seen = band_signed[band].size();
-    out.error_signed_median_m = Quantile(band_signed[band], 0.5);
-    out.error_abs_median_m = Quantile(band_abs[band], 0.5);
-    out.error_abs_p90_m = Quantile(band_abs[band], 0.9);
-    out.reference_samples = band_samples[band];
-    if (out.reference_samples > 0) out.completeness_5cm = static_cast<double>(band_hits[band]) / out.reference_samples;
+    out.seen = band.signed_errors.size();
+    out.error_signed_median_m = Quantile(band.signed_errors, 0.5);
+    out.error_abs_median_m = Quantile(band.abs_errors, 0.5);
+    out.error_abs_p90_m = Quantile(band.abs_errors, 0.9);
+    out.reference_samples = band.samples;
+    if (band.samples > 0) out.completeness_5cm = static_cast<double>(band.hits) / band.samples;
     result.bands.push_back(out);
   }
   return result;
