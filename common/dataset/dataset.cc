@@ -28,6 +28,30 @@ struct StampedFile {
   std::string path;
 };
 
+// The filesystem queries of a dataset reader never throw: the paths come from the user's index
+// files, and a name past NAME_MAX (ENAMETOOLONG) or a folder it may not read (EACCES) made the
+// throwing overloads abort `rgbd upload` (found by server/fuzz/dataset_lists_fuzzer). Such a path
+// counts as missing.
+bool PathExists(const fs::path& path) {
+  std::error_code ec;
+  return fs::exists(path, ec);
+}
+bool IsDirectory(const fs::path& path) {
+  std::error_code ec;
+  return fs::is_directory(path, ec);
+}
+// The entries of a folder; empty when it cannot be listed.
+std::vector<fs::path> FolderEntries(const fs::path& dir, bool regular_files_only) {
+  std::vector<fs::path> entries;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    std::error_code type_ec;
+    if (regular_files_only && !it->is_regular_file(type_ec)) continue;
+    entries.push_back(it->path());
+  }
+  return entries;
+}
+
 // Reads a TUM index file (`timestamp filename` per line, `#` comments).
 absl::StatusOr<std::vector<StampedFile>> ReadTumIndex(const fs::path& dir, const std::string& name) {
   const fs::path index = dir / name;
@@ -71,13 +95,9 @@ std::vector<FrameRecord> AssociateByTimestamp(const std::vector<StampedFile>& co
 
 std::vector<std::string> ListFiles(const fs::path& dir, const std::vector<std::string>& extensions) {
   std::vector<std::string> files;
-  if (!fs::is_directory(dir)) return files;
-  for (const auto& entry : fs::directory_iterator(dir)) {
-    if (!entry.is_regular_file()) continue;
-    const std::string ext = absl::AsciiStrToLower(entry.path().extension().string());
-    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end()) {
-      files.push_back(entry.path().string());
-    }
+  for (const fs::path& entry : FolderEntries(dir, /*regular_files_only=*/true)) {
+    const std::string ext = absl::AsciiStrToLower(entry.extension().string());
+    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end()) files.push_back(entry.string());
   }
   std::sort(files.begin(), files.end());
   return files;
@@ -110,7 +130,7 @@ std::optional<RgbdCalibration> UsableOrNothing(const RgbdCalibration& calibratio
 
 // Open3D's camera_intrinsic.json: {"width", "height", "intrinsic_matrix": [9, column-major]}.
 std::optional<RgbdCalibration> ReadOpen3dIntrinsics(const fs::path& file) {
-  if (!fs::exists(file)) return std::nullopt;
+  if (!PathExists(file)) return std::nullopt;
   cv::FileStorage storage;
   std::vector<double> k;
   int width = 0, height = 0;
@@ -185,7 +205,7 @@ std::optional<PinholeCamera> ReadCameraMatrixFile(const fs::path& file, const st
 // exports store depth in millimetres. nullopt without both intrinsics files or when they are
 // malformed or unusable.
 std::optional<RgbdCalibration> ReadRigIntrinsics(const fs::path& dir, const FrameRecord& first) {
-  if (!fs::exists(dir / "intrinsic_color.txt") || !fs::exists(dir / "intrinsic_depth.txt")) return std::nullopt;
+  if (!PathExists(dir / "intrinsic_color.txt") || !PathExists(dir / "intrinsic_depth.txt")) return std::nullopt;
   RgbdCalibration calibration;
   const auto color = ReadCameraMatrixFile(dir / "intrinsic_color.txt", first.color_path);
   const auto depth = ReadCameraMatrixFile(dir / "intrinsic_depth.txt", first.depth_path);
@@ -194,7 +214,7 @@ std::optional<RgbdCalibration> ReadRigIntrinsics(const fs::path& dir, const Fram
   calibration.depth = *depth;
   calibration.depth_units_per_metre = 1000.0;
   calibration.depth_registered_to_color = false;
-  if (fs::exists(dir / "extrinsic_depth_to_color.txt")) {
+  if (PathExists(dir / "extrinsic_depth_to_color.txt")) {
     const auto m = ReadNumbersSkippingComments(dir / "extrinsic_depth_to_color.txt");
     if (!m || m->size() != 16) return std::nullopt;
     Rigid3d color_from_depth = Rigid3d::Identity();
@@ -225,14 +245,12 @@ absl::StatusOr<Rigid3d> ReadPoseMatrix(const std::string& path) {
 }
 
 DatasetFormat DetectFormat(const fs::path& dir) {
-  if (fs::exists(dir / "rgb.txt") && fs::exists(dir / "depth.txt")) return DatasetFormat::kTum;
-  if (fs::is_directory(dir / "depth") && (fs::is_directory(dir / "color") || fs::is_directory(dir / "image"))) {
+  if (PathExists(dir / "rgb.txt") && PathExists(dir / "depth.txt")) return DatasetFormat::kTum;
+  if (IsDirectory(dir / "depth") && (IsDirectory(dir / "color") || IsDirectory(dir / "image"))) {
     return DatasetFormat::kRedwood;
   }
-  if (fs::is_directory(dir)) {
-    for (const auto& entry : fs::directory_iterator(dir)) {
-      if (absl::EndsWith(entry.path().filename().string(), ".depth.png")) return DatasetFormat::kSevenScenes;
-    }
+  for (const fs::path& entry : FolderEntries(dir, /*regular_files_only=*/false)) {
+    if (absl::EndsWith(entry.filename().string(), ".depth.png")) return DatasetFormat::kSevenScenes;
   }
   return DatasetFormat::kAuto;
 }
@@ -311,7 +329,7 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
   std::string why;
   if (!options.Check(&why)) return absl::InvalidArgumentError(why);
   const fs::path dir(path);
-  if (!fs::is_directory(dir)) return absl::NotFoundError(absl::StrCat("dataset folder not found: ", path));
+  if (!IsDirectory(dir)) return absl::NotFoundError(absl::StrCat("dataset folder not found: ", path));
 
   Dataset dataset;
   dataset.path_ = path;
@@ -326,14 +344,14 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
       ASSIGN_OR_RETURN(const auto depths, ReadTumIndex(dir, "depth.txt"));
       all = AssociateByTimestamp(colors, depths, options.max_association_dt);
       if (!all.empty()) in_dataset = ReadRigIntrinsics(dir, all.front());
-      if (fs::exists(dir / "groundtruth.txt")) {
+      if (PathExists(dir / "groundtruth.txt")) {
         dataset.ground_truth_path_ = (dir / "groundtruth.txt").string();
         ASSIGN_OR_RETURN(dataset.ground_truth_, ReadTumTrajectory(dataset.ground_truth_path_));
       }
       break;
     }
     case DatasetFormat::kRedwood: {
-      const fs::path color_dir = fs::is_directory(dir / "color") ? dir / "color" : dir / "image";
+      const fs::path color_dir = IsDirectory(dir / "color") ? dir / "color" : dir / "image";
       const auto colors = ListFiles(color_dir, {".png", ".jpg", ".jpeg"});
       const auto depths = ListFiles(dir / "depth", {".png"});
       if (colors.size() != depths.size()) {
@@ -350,14 +368,14 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
     case DatasetFormat::kSevenScenes: {
       const std::regex depth_name(R"(frame-(\d+)\.depth\.png)");
       std::vector<std::string> depths;
-      for (const auto& entry : fs::directory_iterator(dir)) {
-        if (std::regex_match(entry.path().filename().string(), depth_name)) depths.push_back(entry.path().string());
+      for (const fs::path& entry : FolderEntries(dir, /*regular_files_only=*/false)) {
+        if (std::regex_match(entry.filename().string(), depth_name)) depths.push_back(entry.string());
       }
       std::sort(depths.begin(), depths.end());
       for (size_t i = 0; i < depths.size(); ++i) {
         const std::string stem = depths[i].substr(0, depths[i].size() - std::string(".depth.png").size());
         std::string color = stem + ".color.png";
-        if (!fs::exists(color) && fs::exists(stem + ".color.jpg")) color = stem + ".color.jpg";
+        if (!PathExists(color) && PathExists(stem + ".color.jpg")) color = stem + ".color.jpg";
         const double t = static_cast<double>(i) / options.fps;
         all.push_back({t, t, color, depths[i]});
         pose_files.push_back(stem + ".pose.txt");
@@ -385,7 +403,7 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
   for (size_t i = 0; i < all.size(); i += options.every) {
     if (options.max_frames > 0 && dataset.records_.size() >= static_cast<size_t>(options.max_frames)) break;
     dataset.records_.push_back(all[i]);
-    if (!pose_files.empty() && fs::exists(pose_files[i])) {
+    if (!pose_files.empty() && PathExists(pose_files[i])) {
       ASSIGN_OR_RETURN(const Rigid3d pose, ReadPoseMatrix(pose_files[i]));
       dataset.ground_truth_.push_back({all[i].color_timestamp, pose});
     }
@@ -435,7 +453,7 @@ absl::StatusOr<RgbdFrame> Dataset::LoadFrame(size_t i) const {
   frame.color_timestamp = record.color_timestamp;
   frame.depth_timestamp = record.depth_timestamp;
   for (const std::string* file : {&record.color_path, &record.depth_path}) {
-    if (!fs::exists(*file)) return absl::NotFoundError(absl::StrCat("image not found: ", *file));
+    if (!PathExists(*file)) return absl::NotFoundError(absl::StrCat("image not found: ", *file));
   }
   // Each image's header is held against the calibration's size before it is decoded
   // (image_file.h): a header claiming 100000x100000 pixels aborted `rgbd upload` before.

@@ -125,6 +125,20 @@ TEST(DatasetTest, TumErrorsNameTheFile) {
   EXPECT_EQ(dataset->LoadFrame(3).status().code(), absl::StatusCode::kOutOfRange);
 }
 
+// A file name past NAME_MAX makes the filesystem report ENAMETOOLONG; the reader treats it as a
+// missing image instead of throwing (server/fuzz/dataset_lists_fuzzer aborted on it).
+TEST(DatasetTest, OverlongFileNameIsAMissingImage) {
+  TempDir dir;
+  const std::string name(300, 'a');
+  std::ofstream(dir.path() / "rgb.txt") << "1.00 " << name << "\n";
+  std::ofstream(dir.path() / "depth.txt") << "1.00 " << name << "/depth.png\n";
+  const auto dataset = Dataset::Open(dir.path().string());
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  const auto frame = dataset->LoadFrame(0);
+  EXPECT_EQ(frame.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(frame.status().message().find(name), std::string::npos);
+}
+
 TEST(DatasetTest, MalformedIndexLine) {
   TempDir dir;
   std::ofstream(dir.path() / "rgb.txt") << "1.00 rgb/1.png\nbroken\n";

@@ -43,7 +43,9 @@ for name in $names; do
   echo "== $name: ${seconds} s"
   if ! "$bin" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=4096 -print_final_stats=1 \
       -artifact_prefix="$build/fuzz/" "$scratch" "$seeds" > "$build/fuzz/$name.log" 2>&1; then
-    echo "FINDING in $name: see $build/fuzz/$name.log" >&2
+    echo "FINDING in $name: see $build/fuzz/$name.log; its end:" >&2
+    # The CI log is all a reader of a failed run gets: the report's stack and summary go there.
+    grep -v -E "^#[0-9]+ +(NEW|REDUCE|pulse|INITED)" "$build/fuzz/$name.log" | tail -40 >&2
     status=1
   fi
   grep -E "stat::number_of_executed_units|stat::peak_rss_mb|cov:" "$build/fuzz/$name.log" | tail -3
