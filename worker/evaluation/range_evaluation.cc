@@ -426,7 +426,8 @@ absl::StatusOr<RangeEvalResult> EvaluateJobOutput(const std::string& out_dir, co
     }
     options.beyond_m = report["options"]["depth_max"].get<double>();
   }
-  const bool have_ply = fs::exists(out / "mesh.ply");
+  std::error_code no_throw;  // a path the filesystem rejects reads as "no PLY": the Draco read reports it
+  const bool have_ply = fs::exists(out / "mesh.ply", no_throw);
   ASSIGN_OR_RETURN(const TriangleMesh enhanced,
                    have_ply ? ReadPly((out / "mesh.ply").string()) : ReadDraco((out / "mesh.drc").string()));
   ASSIGN_OR_RETURN(const TriangleMesh depth_only, ReadDraco((out / "mesh_depth_only.drc").string()));
