@@ -4,6 +4,7 @@
 //   dense_tool [DATASET] [--trajectory TUM_FILE] [--depth-cut M]
 //   [--keyframe-every N] [--max-frames N]
 //              [--no-depth-prior] [--level L] [--threads N] [--out DIR]
+//              [--color-focal-scale S]
 //
 // 1. Poses: the dataset's ground truth (colour camera, associated by timestamp
 // within 0.02 s) or a
@@ -269,9 +270,13 @@ int main(int argc, char** argv) {
   app.add_flag("--refine-translation", refine_translation, "pose refinement fits the translation too (6 DOF)");
   bool require_refined = defaults.require_refined_pose;
   app.add_option("--require-refined-pose", require_refined, "match only pairs whose pose refinement was accepted");
+  double color_focal_scale = 1.0;
+  app.add_option("--color-focal-scale", color_focal_scale,
+                 "multiply the colour camera's fx and fy by this (a focal-length sweep: docs/calibration.md)");
   app.add_option("--out", out_dir, "folder for the PLY meshes");
   CLI11_PARSE(app, argc, argv);
   if (keyframe_every < 1) return Fail("--keyframe-every must be >= 1");
+  if (!(color_focal_scale > 0.5 && color_focal_scale < 2.0)) return Fail("--color-focal-scale must be in (0.5, 2)");
   const auto wall_start = std::chrono::steady_clock::now();
   const bool sync_motion = !no_sync;
 
@@ -280,7 +285,10 @@ int main(int argc, char** argv) {
   dataset_options.calibration_file = calibration_path;
   absl::StatusOr<rgbd::Dataset> dataset = rgbd::Dataset::Open(dataset_path, dataset_options);
   if (!dataset.ok()) return Fail(std::string(dataset.status().message()));
-  const rgbd::RgbdCalibration& calibration = dataset->calibration();
+  rgbd::RgbdCalibration calibration = dataset->calibration();
+  calibration.color.fx *= color_focal_scale;
+  calibration.color.fy *= color_focal_scale;
+  if (calibration.depth_registered_to_color) calibration.depth = calibration.color;
   std::vector<rgbd::StampedPose> poses = dataset->ground_truth();
   if (!trajectory_path.empty()) {
     absl::StatusOr<std::vector<rgbd::StampedPose>> read = rgbd::ReadTumTrajectory(trajectory_path);
@@ -569,6 +577,8 @@ int main(int argc, char** argv) {
   nlohmann::json report = {
       {"dataset", dataset_path},
       {"poses", trajectory_path.empty() ? "ground truth" : trajectory_path},
+      {"color_fx", calibration.color.fx},
+      {"color_focal_scale", color_focal_scale},
       {"frames", matches.size()},
       {"key_frames", key_frames.size()},
       {"depth_cut_m", depth_cut},
