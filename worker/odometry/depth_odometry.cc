@@ -52,6 +52,9 @@ bool DepthOdometryOptions::Check(std::string* why) const {
   }
   if (!(feature_seed_max_error > 0.0)) return fail("feature_seed_max_error must be > 0");
   if (feature_seed_min_inliers < 3) return fail("feature_seed_min_inliers must be >= 3");
+  if (!(feature_seed_min_inlier_fraction >= 0.0 && feature_seed_min_inlier_fraction <= 1.0)) {
+    return fail("feature_seed_min_inlier_fraction must be in [0, 1]");
+  }
   return true;
 }
 
@@ -235,7 +238,7 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
       model_pending_ = false;
     }
     // The alignment from an initial pose, and why it is rejected (empty: accepted).
-    auto align = [&](const Rigid3d& world_from_initial, IcpResult* icp,
+    auto align = [&](const Rigid3d& world_from_initial, double min_inlier_fraction, IcpResult* icp,
                      Rigid3d* world_from_camera) -> absl::StatusOr<std::string> {
       absl::StatusOr<IcpResult> aligned =
           AlignPointToPlane(current_, *target, world_from_target.inverse() * world_from_initial, options_.icp);
@@ -245,8 +248,8 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
       const Rigid3d motion = world_from_last_.inverse() * *world_from_camera;
       if (icp->inliers < options_.min_inliers) {
         return absl::StrFormat("too few inliers (%d < %d)", icp->inliers, options_.min_inliers);
-      } else if (icp->inlier_fraction < options_.min_inlier_fraction) {
-        return absl::StrFormat("inlier fraction %.3f < %.3f", icp->inlier_fraction, options_.min_inlier_fraction);
+      } else if (icp->inlier_fraction < min_inlier_fraction) {
+        return absl::StrFormat("inlier fraction %.3f < %.3f", icp->inlier_fraction, min_inlier_fraction);
       } else if (!(icp->hessian_condition >= options_.min_hessian_condition)) {
         return absl::StrFormat("degenerate geometry (Hessian condition %.2e)", icp->hessian_condition);
       } else if (motion.translation().norm() > options_.max_speed * time_step) {
@@ -259,7 +262,8 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     };
     IcpResult icp_result;
     Rigid3d world_from_camera;
-    absl::StatusOr<std::string> failure = align(world_from_predicted, &icp_result, &world_from_camera);
+    absl::StatusOr<std::string> failure =
+        align(world_from_predicted, options_.min_inlier_fraction, &icp_result, &world_from_camera);
     if (!failure.ok()) return failure.status();
     Rigid3d fall_back_pose = world_from_predicted;
     // A weak alignment (rejected, or few inliers) may have started too far from the truth: a
@@ -277,7 +281,8 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
       if (options_.feature_seed_keep_on_failure) fall_back_pose = world_from_seed;
       IcpResult seeded_icp;
       Rigid3d world_from_seeded;
-      absl::StatusOr<std::string> seeded_failure = align(world_from_seed, &seeded_icp, &world_from_seeded);
+      absl::StatusOr<std::string> seeded_failure =
+          align(world_from_seed, options_.feature_seed_min_inlier_fraction, &seeded_icp, &world_from_seeded);
       if (!seeded_failure.ok()) return seeded_failure.status();
       // Which alignment the features agree with more: the ICP's own inlier counts cannot tell, a
       // wrong minimum can hold many points within the gates.

@@ -99,6 +99,13 @@ struct DepthOdometryOptions {
   double feature_seed_below_inlier_fraction = 0.3;
   // When both alignments fail: the seed's pose (true) or the prior's (false) is kept.
   bool feature_seed_keep_on_failure = true;
+  // The inlier-fraction gate (min_inlier_fraction) for the alignment from the feature seed. The
+  // gate guards against a wrong minimum; from a seed that the features vouch for, and with every
+  // other gate (min_inliers, the Hessian's condition, the speed bounds) as before, a lower share
+  // is accepted. In fast turns the frame overlaps the model's raycast, which holds only what was
+  // fused, less: on fr1/rpy at --every 4 the seeded alignments of frames 11-15 kept 10.5-12.6 %
+  // of their points, fell back at 15 %, and the kept seeds were 4-17 cm off per step.
+  double feature_seed_min_inlier_fraction = 0.10;
 
   bool Check(std::string* why) const;
 };

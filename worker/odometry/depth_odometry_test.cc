@@ -249,6 +249,55 @@ TEST(DepthOdometryTest, FeatureSeedTracksAnOscillatingCameraAtLowFrameRate) {
   EXPECT_LT(degrees, 0.5);
 }
 
+// The model's raycast holds only what was fused: after a fast turn it overlaps the new frame a
+// little (here: every other band of rows of a strip, 14 % of the image). The alignment from the prior keeps too small a
+// share of the frame's points and is rejected; the one from the feature seed is accepted at the
+// seed's own, lower gate (DepthOdometryOptions::feature_seed_min_inlier_fraction), and with the
+// seed's gate as strict as the prior's the frame falls back.
+TEST(DepthOdometryTest, SeededAlignmentPassesItsOwnGateOnAPartialModel) {
+  const SyntheticScene scene(SceneOptions());
+  const std::vector<Rigid3d> path = CornerPath(2);
+  auto track_second = [&](double seed_gate) {
+    DepthOdometryOptions options;
+    options.min_inliers = 200;
+    options.feature_seed_min_inlier_fraction = seed_gate;
+    DepthOdometry odometry(scene.calibration(), options);
+    EXPECT_TRUE(odometry.Track(scene.Render(path[0], 0, 0.0)).ok());
+    const PinholeCamera camera = odometry.undistorted_camera();
+    cv::Mat vertices(camera.height, camera.width, CV_32FC3, cv::Scalar::all(NAN));
+    cv::Mat normals(camera.height, camera.width, CV_32FC3, cv::Scalar::all(NAN));
+    for (int v = 0; v < camera.height; ++v) {
+      if ((v / 16) % 2 == 1) continue;  // bands of 16 rows of the left 28 %: both walls
+      for (int u = 0; u < camera.width * 9 / 32; ++u) {
+        const Eigen::Vector3d ray = camera.Unproject(Eigen::Vector2d(u, v), 1.0);
+        const Eigen::Vector3d direction = (path[0].linear() * ray).normalized();
+        const double distance = scene.CastRay(path[0].translation(), direction);
+        if (distance <= 0) continue;
+        const Eigen::Vector3d point = ray * (distance / ray.norm());
+        vertices.at<cv::Vec3f>(v, u) = cv::Vec3f(point.x(), point.y(), point.z());
+      }
+    }
+    ComputeNormalMap(vertices, 0.05, &normals);
+    EXPECT_TRUE(odometry.SetModelTarget(vertices, normals, camera, Rigid3d::Identity()).ok());
+    auto result = odometry.Track(scene.Render(path[1], 1, 1 / 30.0));
+    EXPECT_TRUE(result.ok()) << result.status();
+    return result.ok() ? *result : OdometryResult();
+  };
+  const OdometryResult strict = track_second(0.15);
+  EXPECT_TRUE(strict.fell_back) << strict.BriefReport();
+  EXPECT_NE(strict.failure_reason.find("inlier fraction"), std::string::npos) << strict.failure_reason;
+  const OdometryResult seeded = track_second(0.05);
+  std::cout << "strict: " << strict.BriefReport() << "\nseed gate 0.05: " << seeded.BriefReport() << "\n";
+  EXPECT_FALSE(seeded.fell_back) << seeded.BriefReport();
+  EXPECT_TRUE(seeded.feature_seeded);
+  EXPECT_EQ(seeded.target, OdometryTargetKind::kModel);
+  EXPECT_GT(seeded.inlier_fraction, 0.05);
+  EXPECT_LT(seeded.inlier_fraction, 0.15);
+  const Rigid3d expected = path[0].inverse() * path[1];
+  EXPECT_LT(PositionError(seeded.world_from_camera, expected), 0.003);
+  EXPECT_LT(RotationAngleDeg(expected.inverse() * seeded.world_from_camera), 0.3);
+}
+
 TEST(DepthOdometryTest, BadOptionsAndBadFramesAreErrors) {
   const SyntheticScene scene(SceneOptions());
   DepthOdometryOptions bad;
