@@ -271,7 +271,8 @@ absl::StatusOr<OdometryResult> DepthOdometry::TrackCurrent(int frame_index, doub
     // the iteration budget is no sign: the pipeline's 4-5-5 iterations rarely converge, at
     // 30 Hz as at 7.5 Hz.)
     const bool weak_alignment =
-        !failure->empty() || icp_result.inlier_fraction < options_.feature_seed_below_inlier_fraction;
+        !failure->empty() || icp_result.inlier_fraction < options_.feature_seed_below_inlier_fraction ||
+        RotationAngleDeg(world_from_last_.inverse() * world_from_camera) > options_.feature_seed_above_rotation_deg;
     int seed_inliers = 0;
     FeatureMatches matches;
     const std::optional<Rigid3d> seed = weak_alignment ? FeatureSeed(&seed_inliers, &matches) : std::nullopt;

@@ -97,6 +97,9 @@ struct DepthOdometryOptions {
   // A seed is tried when the alignment from the prior failed or kept fewer than this share of
   // the frame's points.
   double feature_seed_below_inlier_fraction = 0.3;
+  // ... or when the alignment turned the camera by more than this since the last frame (degrees):
+  // a large turn is where ICP converges to a wrong minimum that passes every gate.
+  double feature_seed_above_rotation_deg = 8.0;
   // When both alignments fail: the seed's pose (true) or the prior's (false) is kept.
   bool feature_seed_keep_on_failure = true;
   // The inlier-fraction gate (min_inlier_fraction) for the alignment from the feature seed. The

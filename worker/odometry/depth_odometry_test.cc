@@ -298,6 +298,33 @@ TEST(DepthOdometryTest, SeededAlignmentPassesItsOwnGateOnAPartialModel) {
   EXPECT_LT(RotationAngleDeg(expected.inverse() * seeded.world_from_camera), 0.3);
 }
 
+// A turn larger than feature_seed_above_rotation_deg is where ICP can settle in a wrong minimum
+// that passes every gate (fr1/rpy at 7.5 Hz: a 19-degree step came out 3.7 degrees off with 54 %
+// inliers), so the features are asked even when the alignment looks strong; a small turn that
+// aligns well is not seeded (the ORB and RANSAC cost 40-60 ms a frame).
+TEST(DepthOdometryTest, ALargeTurnIsCheckedAgainstTheFeatures) {
+  const SyntheticScene scene(SceneOptions());
+  const Rigid3d start = CornerStart();
+  auto second_frame = [&](double yaw_deg) {
+    Rigid3d turn = Rigid3d::Identity();
+    turn.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    DepthOdometryOptions options;
+    options.min_inliers = 200;
+    DepthOdometry odometry(scene.calibration(), options);
+    EXPECT_TRUE(odometry.Track(scene.Render(start, 0, 0.0)).ok());
+    auto result = odometry.Track(scene.Render(start * turn, 1, 1 / 7.5));
+    EXPECT_TRUE(result.ok()) << result.status();
+    if (!result.ok()) return OdometryResult();
+    EXPECT_FALSE(result->fell_back) << result->BriefReport();
+    EXPECT_LT(RotationAngleDeg(turn.inverse() * result->world_from_camera), 0.3) << result->BriefReport();
+    return *result;
+  };
+  const OdometryResult small = second_frame(3.0);
+  EXPECT_EQ(small.seed_inliers, 0) << small.BriefReport();
+  const OdometryResult large = second_frame(10.0);
+  EXPECT_GT(large.seed_inliers, 0) << large.BriefReport();
+}
+
 TEST(DepthOdometryTest, BadOptionsAndBadFramesAreErrors) {
   const SyntheticScene scene(SceneOptions());
   DepthOdometryOptions bad;
