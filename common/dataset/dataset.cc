@@ -4,10 +4,10 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
 #include <regex>
 #include <sstream>
-
-#include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
@@ -87,8 +87,11 @@ std::vector<FrameRecord> AssociateByTimestamp(const std::vector<StampedFile>& co
   for (const StampedFile& file : depths) depth_times.push_back(file.timestamp);
   std::vector<FrameRecord> records;
   for (const TimestampMatch& match : AssociateTimestamps(color_times, depth_times, max_dt)) {
-    records.push_back({colors[match.first].timestamp, depths[match.second].timestamp, colors[match.first].path,
-                       depths[match.second].path});
+    records.push_back({colors[match.first].timestamp,
+                       depths[match.second].timestamp,
+                       colors[match.first].path,
+                       depths[match.second].path,
+                       {}});
   }
   return records;
 }
@@ -244,8 +247,108 @@ absl::StatusOr<Rigid3d> ReadPoseMatrix(const std::string& path) {
   return Orthonormalized(pose);
 }
 
+// Stray Scanner's export (https://docs.strayrobots.io/apps/scanner/format.html): depth/NNNNNN.png
+// (16-bit millimetres, 256x192 on an iPhone), confidence/NNNNNN.png (0, 1, 2), camera_matrix.csv
+// (the colour camera's 3x3 K, comma-separated), odometry.csv (`timestamp, frame, x, y, z, qx, qy,
+// qz, qw` per frame: ARKit's device poses) and the colour as rgb.mp4. Video is not decoded here
+// (OpenCV's videoio is not a dependency): the colour must be extracted to rgb/NNNNNN.jpg (or
+// .png) first, which the error says how. odometry.csv's timestamps are the frames' (else i / fps);
+// its poses are not used (the odometry's prior from the device is issue 25 item 2's next step).
+absl::StatusOr<std::vector<FrameRecord>> ReadStrayFrames(const fs::path& dir, double fps, bool* stamped) {
+  const std::vector<std::string> depths = ListFiles(dir / "depth", {".png"});
+  if (depths.empty()) return absl::InvalidArgumentError(absl::StrCat((dir / "depth").string(), ": no depth images"));
+  if (!IsDirectory(dir / "rgb")) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        dir.string(), ": no rgb/ folder of colour frames",
+        PathExists(dir / "rgb.mp4")
+            ? absl::StrCat(" (the colour is a video; extract it with `ffmpeg -i ", (dir / "rgb.mp4").string(),
+                           " -start_number 0 ", (dir / "rgb").string(), "/%06d.jpg`)")
+            : std::string()));
+  }
+  // odometry.csv: frame number -> timestamp.
+  std::map<long, double> stamp_of;
+  if (std::ifstream odometry(dir / "odometry.csv"); odometry) {
+    std::string line;
+    while (std::getline(odometry, line)) {
+      std::replace(line.begin(), line.end(), ',', ' ');
+      std::istringstream fields(line);
+      double timestamp = 0.0;
+      long frame = 0;
+      if (fields >> timestamp >> frame && std::isfinite(timestamp)) stamp_of[frame] = timestamp;  // a header fails
+    }
+  }
+  *stamped = !stamp_of.empty();
+  std::vector<FrameRecord> frames;
+  for (size_t i = 0; i < depths.size(); ++i) {
+    const fs::path depth(depths[i]);
+    const std::string stem = depth.stem().string();
+    std::string color = (dir / "rgb" / (stem + ".jpg")).string();
+    if (!PathExists(color)) color = (dir / "rgb" / (stem + ".png")).string();
+    const fs::path confidence = dir / "confidence" / (stem + ".png");
+    double t = static_cast<double>(i) / fps;
+    if (*stamped) {
+      char* end = nullptr;
+      const long number = std::strtol(stem.c_str(), &end, 10);
+      const auto found = stamp_of.find(number);
+      if (end == stem.c_str() || *end != '\0' || found == stamp_of.end()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat((dir / "odometry.csv").string(), ": no timestamp for frame ", stem));
+      }
+      t = found->second;
+    }
+    frames.push_back({t, t, color, depth.string(), PathExists(confidence) ? confidence.string() : std::string()});
+  }
+  return frames;
+}
+
+// A phone's depth is registered to its colour camera at a lower resolution: the depth camera is
+// the colour camera scaled to the depth image's size (pixel centres kept: c' = (c + 0.5) s - 0.5),
+// the same pose. Both sizes come from the first frame's image headers.
+absl::StatusOr<std::optional<RgbdCalibration>> ReadStrayIntrinsics(const fs::path& dir, const FrameRecord& first) {
+  const fs::path file = dir / "camera_matrix.csv";
+  std::ifstream in(file);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::replace(text.begin(), text.end(), ',', ' ');
+  std::istringstream numbers(text);
+  double k[9];
+  for (double& value : k) {
+    if (!(numbers >> value)) return absl::InvalidArgumentError(absl::StrCat(file.string(), ": expected a 3x3 matrix"));
+  }
+  auto header_size = [](const std::string& path) -> std::optional<cv::Size> {
+    std::ifstream image(path, std::ios::binary);
+    std::string head(size_t{1} << 17, '\0');
+    image.read(head.data(), static_cast<std::streamsize>(head.size()));
+    head.resize(static_cast<size_t>(std::max<std::streamsize>(image.gcount(), 0)));
+    return ImageHeaderSize(head);
+  };
+  const std::optional<cv::Size> color_size = header_size(first.color_path);
+  const std::optional<cv::Size> depth_size = header_size(first.depth_path);
+  if (!color_size || !depth_size) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("cannot read the image size of ", first.color_path, " or ", first.depth_path));
+  }
+  RgbdCalibration calibration =
+      CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], color_size->width, color_size->height, 1000.0);
+  const double sx = static_cast<double>(depth_size->width) / color_size->width;
+  const double sy = static_cast<double>(depth_size->height) / color_size->height;
+  calibration.depth.width = depth_size->width;
+  calibration.depth.height = depth_size->height;
+  calibration.depth.fx = k[0] * sx;
+  calibration.depth.fy = k[4] * sy;
+  calibration.depth.cx = (k[2] + 0.5) * sx - 0.5;
+  calibration.depth.cy = (k[5] + 0.5) * sy - 0.5;
+  calibration.depth_registered_to_color = false;  // the same camera, but another pixel grid
+  calibration.source_detail =
+      absl::StrCat("Stray Scanner camera_matrix.csv (the colour camera; the depth camera is it scaled to ",
+                   depth_size->width, "x", depth_size->height, ", millimetres)");
+  const std::optional<RgbdCalibration> usable = UsableOrNothing(calibration);
+  if (!usable) return absl::InvalidArgumentError(absl::StrCat(file.string(), ": unusable intrinsics"));
+  return usable;
+}
+
 DatasetFormat DetectFormat(const fs::path& dir) {
   if (PathExists(dir / "rgb.txt") && PathExists(dir / "depth.txt")) return DatasetFormat::kTum;
+  if (PathExists(dir / "camera_matrix.csv") && IsDirectory(dir / "depth")) return DatasetFormat::kStray;
   if (IsDirectory(dir / "depth") && (IsDirectory(dir / "color") || IsDirectory(dir / "image"))) {
     return DatasetFormat::kRedwood;
   }
@@ -262,8 +365,9 @@ absl::StatusOr<DatasetFormat> ParseDatasetFormat(const std::string& name) {
   if (name == "tum") return DatasetFormat::kTum;
   if (name == "redwood") return DatasetFormat::kRedwood;
   if (name == "7scenes") return DatasetFormat::kSevenScenes;
+  if (name == "stray") return DatasetFormat::kStray;
   return absl::InvalidArgumentError(
-      absl::StrCat("unknown dataset format '", name, "' (expected auto, tum, redwood or 7scenes)"));
+      absl::StrCat("unknown dataset format '", name, "' (expected auto, tum, redwood, 7scenes or stray)"));
 }
 
 std::string DatasetFormatName(DatasetFormat format) {
@@ -271,6 +375,8 @@ std::string DatasetFormatName(DatasetFormat format) {
     case DatasetFormat::kTum: return "tum";
     case DatasetFormat::kRedwood: return "redwood";
     case DatasetFormat::kSevenScenes: return "7scenes";
+    case DatasetFormat::kStray:
+      return "stray";
     case DatasetFormat::kAuto: break;
   }
   return "auto";
@@ -287,6 +393,10 @@ bool DatasetOptions::Check(std::string* why) const {
   }
   if (!(fps > 0)) {
     *why = "--fps must be > 0";
+    return false;
+  }
+  if (min_confidence < 0 || min_confidence > 255) {
+    *why = "the confidence threshold must be in [0, 255]";
     return false;
   }
   if (!(max_association_dt > 0)) {
@@ -360,7 +470,7 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
       }
       for (size_t i = 0; i < colors.size(); ++i) {
         const double t = static_cast<double>(i) / options.fps;
-        all.push_back({t, t, colors[i], depths[i]});
+        all.push_back({t, t, colors[i], depths[i], {}});
       }
       in_dataset = ReadOpen3dIntrinsics(dir / "camera_intrinsic.json");
       break;
@@ -377,7 +487,7 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
         std::string color = stem + ".color.png";
         if (!PathExists(color) && PathExists(stem + ".color.jpg")) color = stem + ".color.jpg";
         const double t = static_cast<double>(i) / options.fps;
-        all.push_back({t, t, color, depths[i]});
+        all.push_back({t, t, color, depths[i], {}});
         pose_files.push_back(stem + ".pose.txt");
       }
       in_dataset = ReadMatrixIntrinsics(dir / "camera-intrinsics.txt");
@@ -392,6 +502,11 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
             "7-Scenes' published depth intrinsics 585/585/320/240 (no camera-intrinsics.txt; the colour camera is "
             "taken to be the same and registered, which the dataset does not calibrate)";
       }
+      break;
+    }
+    case DatasetFormat::kStray: {
+      ASSIGN_OR_RETURN(all, ReadStrayFrames(dir, options.fps, &dataset.timestamps_from_dataset_));
+      ASSIGN_OR_RETURN(in_dataset, ReadStrayIntrinsics(dir, all.front()));
       break;
     }
     case DatasetFormat::kAuto:
@@ -435,10 +550,11 @@ absl::StatusOr<Dataset> Dataset::Open(const std::string& path, const DatasetOpti
           "give --calibration)");
     }
   }
-  if (dataset.format_ != DatasetFormat::kTum) {
+  if (dataset.format_ != DatasetFormat::kTum && !dataset.timestamps_from_dataset_) {
     absl::StrAppend(&dataset.calibration_.source_detail, "; timestamps i / ", options.fps,
                     " s (the layout has none; --fps)");
   }
+  dataset.min_confidence_ = options.min_confidence;
   dataset.calibration_source_ = dataset.calibration_.source;
   return dataset;
 }
@@ -468,6 +584,11 @@ absl::StatusOr<RgbdFrame> Dataset::LoadFrame(size_t i) const {
   }
   // 7-Scenes marks invalid depth with 65535.
   if (format_ == DatasetFormat::kSevenScenes) frame.depth.setTo(0, frame.depth == 65535);
+  if (!record.confidence_path.empty() && min_confidence_ > 0) {
+    ASSIGN_OR_RETURN(const cv::Mat confidence, ReadImageFile(record.confidence_path, cv::IMREAD_GRAYSCALE,
+                                                             frame.depth.size(), "confidence image"));
+    frame.depth.setTo(0, confidence < min_confidence_);
+  }
   return frame;
 }
 

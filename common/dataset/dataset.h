@@ -1,4 +1,6 @@
-// Readers for the RGB-D dataset layouts of docs/CONTRACT.md: `tum`, `redwood`, `7scenes`, `auto`.
+// Readers for the RGB-D dataset layouts of docs/CONTRACT.md: `tum`, `redwood`, `7scenes`, `auto`,
+// and the phone capture layout `stray` (Stray Scanner's export, issue 25 item 2; detected by
+// `auto`).
 //
 // A Dataset is opened once (it lists and associates the frames, resolves the calibration) and
 // then loads frames on demand, so a 200-frame sequence costs no memory until it is read.
@@ -19,7 +21,7 @@
 
 namespace rgbd {
 
-enum class DatasetFormat { kAuto, kTum, kRedwood, kSevenScenes };
+enum class DatasetFormat { kAuto, kTum, kRedwood, kSevenScenes, kStray };
 
 absl::StatusOr<DatasetFormat> ParseDatasetFormat(const std::string& name);
 std::string DatasetFormatName(DatasetFormat format);
@@ -32,6 +34,10 @@ struct DatasetOptions {
   double fps = 30.0;            // frame rate for layouts without timestamps (redwood, 7scenes)
   // TUM association: colour and depth further apart than this are not paired (seconds).
   double max_association_dt = 0.02;
+  // Phone depth with a confidence image (stray: ARKit's 0 low, 1 medium, 2 high): depth of lower
+  // confidence is dropped (0). ARKit's low-confidence depth is the interpolated kind, at edges
+  // and on dark or far surfaces.
+  int min_confidence = 1;
 
   // Returns false and explains in *why when an option is out of range.
   bool Check(std::string* why) const;
@@ -43,6 +49,7 @@ struct FrameRecord {
   double depth_timestamp = 0.0;
   std::string color_path;
   std::string depth_path;
+  std::string confidence_path;  // a per-pixel depth confidence image (stray), or empty
 };
 
 // A timestamped pose of the ground truth (world_from_camera of the colour camera).
@@ -87,6 +94,8 @@ class Dataset {
   std::vector<FrameRecord> records_;
   std::vector<StampedPose> ground_truth_;
   std::string ground_truth_path_;
+  bool timestamps_from_dataset_ = false;  // a layout that may carry timestamps had them (stray)
+  int min_confidence_ = 1;                // DatasetOptions::min_confidence
 };
 
 }  // namespace rgbd

@@ -230,8 +230,78 @@ TEST(DatasetTest, TumLayoutWithRigIntrinsicsFiles) {
   EXPECT_NE(fallback->calibration_source(), "dataset");
 }
 
+// Stray Scanner's export (a phone: 16-bit millimetre depth at a fraction of the colour's size,
+// ARKit confidence 0/1/2, the colour camera's K, odometry.csv's timestamps); the colour extracted
+// from rgb.mp4 into rgb/.
+TEST(DatasetTest, StrayScannerLayout) {
+  TempDir dir;
+  const fs::path root = dir.path();
+  fs::create_directories(root / "depth");
+  fs::create_directories(root / "confidence");
+  std::ofstream(root / "camera_matrix.csv") << "250.0,0.0,159.5\n0.0,250.0,119.5\n0.0,0.0,1.0\n";
+  std::ofstream(root / "odometry.csv") << "timestamp, frame, x, y, z, qx, qy, qz, qw\n"
+                                       << "10.50, 0, 0, 0, 0, 0, 0, 0, 1\n"
+                                       << "10.55, 1, 0.01, 0, 0, 0, 0, 0, 1\n";
+  for (const char* stem : {"000000", "000001"}) {
+    cv::imwrite((root / "depth" / (std::string(stem) + ".png")).string(), cv::Mat(48, 64, CV_16UC1, cv::Scalar(1500)));
+    cv::Mat confidence(48, 64, CV_8UC1, cv::Scalar(2));
+    confidence(cv::Rect(0, 0, 16, 48)).setTo(0);  // low confidence: the left quarter
+    confidence(cv::Rect(16, 0, 16, 48)).setTo(1);
+    cv::imwrite((root / "confidence" / (std::string(stem) + ".png")).string(), confidence);
+  }
+  std::ofstream(root / "rgb.mp4") << "not decoded";
+  const auto without_frames = Dataset::Open(root.string());
+  ASSERT_FALSE(without_frames.ok());
+  EXPECT_NE(without_frames.status().message().find("ffmpeg"), std::string::npos) << without_frames.status();
+
+  for (const char* stem : {"000000", "000001"}) {
+    fs::create_directories(root / "rgb");
+    cv::imwrite((root / "rgb" / (std::string(stem) + ".jpg")).string(),
+                cv::Mat(240, 320, CV_8UC3, cv::Scalar(40, 80, 120)));
+  }
+  const auto dataset = Dataset::Open(root.string());
+  ASSERT_TRUE(dataset.ok()) << dataset.status();
+  EXPECT_EQ(dataset->format(), DatasetFormat::kStray);
+  ASSERT_EQ(dataset->size(), 2u);
+  EXPECT_DOUBLE_EQ(dataset->records()[1].color_timestamp, 10.55);
+  const RgbdCalibration& calibration = dataset->calibration();
+  EXPECT_EQ(calibration.source, "dataset");
+  EXPECT_FALSE(calibration.depth_registered_to_color);
+  EXPECT_EQ(calibration.color.width, 320);
+  EXPECT_DOUBLE_EQ(calibration.color.fx, 250.0);
+  EXPECT_EQ(calibration.depth.width, 64);
+  EXPECT_EQ(calibration.depth.height, 48);
+  EXPECT_DOUBLE_EQ(calibration.depth.fx, 50.0);
+  EXPECT_DOUBLE_EQ(calibration.depth.cx, 31.5);  // (159.5 + 0.5) * 0.2 - 0.5: the same pixel centres
+  EXPECT_DOUBLE_EQ(calibration.depth_units_per_metre, 1000.0);
+  EXPECT_TRUE(calibration.color_from_depth.isApprox(Rigid3d::Identity()));
+
+  const auto frame = dataset->LoadFrame(1);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  EXPECT_EQ(frame->color.size(), cv::Size(320, 240));
+  EXPECT_EQ(frame->depth.at<uint16_t>(10, 5), 0);      // confidence 0: dropped
+  EXPECT_EQ(frame->depth.at<uint16_t>(10, 20), 1500);  // confidence 1 (the default keeps medium)
+  EXPECT_EQ(frame->depth.at<uint16_t>(10, 40), 1500);
+  DatasetOptions high_only;
+  high_only.min_confidence = 2;
+  const auto strict = Dataset::Open(root.string(), high_only);
+  ASSERT_TRUE(strict.ok()) << strict.status();
+  const auto strict_frame = strict->LoadFrame(0);
+  ASSERT_TRUE(strict_frame.ok()) << strict_frame.status();
+  EXPECT_EQ(strict_frame->depth.at<uint16_t>(10, 20), 0);
+  EXPECT_EQ(strict_frame->depth.at<uint16_t>(10, 40), 1500);
+
+  // A depth frame that odometry.csv does not stamp fails loudly.
+  cv::imwrite((root / "depth" / "000002.png").string(), cv::Mat(48, 64, CV_16UC1, cv::Scalar(1500)));
+  const auto unstamped = Dataset::Open(root.string());
+  ASSERT_FALSE(unstamped.ok());
+  EXPECT_NE(unstamped.status().message().find("000002"), std::string::npos) << unstamped.status();
+}
+
 TEST(DatasetTest, FormatNames) {
   EXPECT_EQ(*ParseDatasetFormat("7scenes"), DatasetFormat::kSevenScenes);
+  EXPECT_EQ(*ParseDatasetFormat("stray"), DatasetFormat::kStray);
+  EXPECT_EQ(DatasetFormatName(DatasetFormat::kStray), "stray");
   EXPECT_EQ(DatasetFormatName(DatasetFormat::kRedwood), "redwood");
   EXPECT_FALSE(ParseDatasetFormat("colmap").ok());
   EXPECT_TRUE(TumDefaultCalibration("rgbd_dataset_freiburg3_long_office").has_value());
