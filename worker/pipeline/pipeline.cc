@@ -60,6 +60,14 @@
 namespace rgbd {
 namespace {
 
+// How many times a depth image's width halves below 640 pixels (the resolution the odometry's
+// pixel strides are set for): 0 for 640 and wider, 1 for 320, 2 for 160 (a phone's 256: 1).
+int DepthHalvingsBelow640(int width) {
+  int halvings = 0;
+  while (halvings < 4 && (width << (halvings + 1)) <= 640 + 64) ++halvings;
+  return halvings;
+}
+
 namespace fs = std::filesystem;
 
 // Seconds spent per stage, in the order stages first ran.
@@ -684,6 +692,14 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   odometry_options.icp.depth_noise_weights = options.icp_depth_noise_weights;
   odometry_options.feature_seed = options.odometry_feature_seed;
   odometry_options.icp.depth_noise_floor = options.voxel_size / std::sqrt(12.0);
+  // The ICP's pixel strides and the model's ray-cast level are chosen for a 640-pixel-wide depth
+  // image (a Kinect's); a phone's 256x192 or 160x120 depth image at those strides gives the ICP
+  // too few samples for its min_inliers gate, and every frame fell back (a phone capture written
+  // from fr1/rpy at 160x120: 199 of 200). A narrower image samples every pixel in proportion, so
+  // the ICP sees about as many points as a Kinect's frame does.
+  const int depth_halvings = DepthHalvingsBelow640(calibration.depth.width);
+  for (int& stride : odometry_options.icp.stride_per_level) stride = std::max(1, stride >> depth_halvings);
+  const int model_raycast_level = std::max(0, options.model_raycast_level - depth_halvings);
   const bool frame_to_model = options.odometry_target == "model";
   // Frame-to-model: a frame is only ever the ICP's source, sampled at the finest level's stride, so
   // its finest maps are computed at those pixels only (a third of the preprocessing's CPU).
@@ -697,7 +713,7 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
   // ray cast is the costliest step per frame (docs/fusion.md), and projective
   // association works on any grid.
   const PinholeCamera model_camera =
-      options.model_raycast_level > 0 ? fusion_camera.Scaled(options.model_raycast_level) : fusion_camera;
+      model_raycast_level > 0 ? fusion_camera.Scaled(model_raycast_level) : fusion_camera;
 
   TsdfOptions tsdf_options;
   tsdf_options.voxel_size = options.voxel_size;

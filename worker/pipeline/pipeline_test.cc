@@ -370,14 +370,16 @@ TEST(PipelineTest, RefinementIsKeptOnlyWhereTheDepthImagesAgree) {
 // the depth camera's (what trajectory.txt holds).
 class TwoCameraFrameSource : public FrameSource {
  public:
-  TwoCameraFrameSource(testing::SyntheticSceneOptions scene, std::vector<Rigid3d> world_from_depth)
+  // depth_scale: the depth camera's size against 320x240 (a phone's depth: 0.5, 160x120).
+  TwoCameraFrameSource(testing::SyntheticSceneOptions scene, std::vector<Rigid3d> world_from_depth,
+                       double depth_scale = 1.0)
       : poses_(std::move(world_from_depth)) {
     calibration_.color = scene.camera;
-    calibration_.depth.width = 320;
-    calibration_.depth.height = 240;
-    calibration_.depth.fx = calibration_.depth.fy = 290.0;
-    calibration_.depth.cx = 159.5;
-    calibration_.depth.cy = 119.5;
+    calibration_.depth.width = static_cast<int>(320 * depth_scale);
+    calibration_.depth.height = static_cast<int>(240 * depth_scale);
+    calibration_.depth.fx = calibration_.depth.fy = 290.0 * depth_scale;
+    calibration_.depth.cx = (159.5 + 0.5) * depth_scale - 0.5;
+    calibration_.depth.cy = (119.5 + 0.5) * depth_scale - 0.5;
     calibration_.color_from_depth.linear() =
         Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix();
     calibration_.color_from_depth.translation() = Eigen::Vector3d(-0.025, 0.0, 0.0);
@@ -453,6 +455,31 @@ TEST(PipelineTest, TwoCameraRigGetsDepthPointsLikeARegisteredSensor) {
   ASSERT_TRUE(RunPipeline(source, options, depth_only.string()).ok());
   ExpectColouredMesh(depth_only / "mesh_depth_only.drc");
   fs::remove_all(depth_only);
+}
+
+// A phone's depth image is a fraction of a Kinect's (256x192, here 160x120): the odometry's pixel
+// strides and the model's ray-cast level, set for 640 pixels, shrink with it, so the ICP keeps
+// enough samples for its gates (before, a phone capture written from fr1/rpy fell back on 199 of
+// its 200 frames; here 4 of 60 without the change).
+TEST(PipelineTest, PhoneSizedDepthIsTrackedWithoutFallBacks) {
+  const std::vector<Rigid3d> path = testing::CircularTrajectory(60, 0.5, 0.1);
+  TwoCameraFrameSource source(SceneOptions(), path, /*depth_scale=*/0.5);
+  PipelineOptions options;
+  options.voxel_size = 0.02;
+  options.truncation = 0.08;
+  options.no_rgb = true;
+  options.dense = false;
+  options.range_eval = false;
+  const fs::path out = TempOutput("phone_depth");
+  auto result = RunPipeline(source, options, out.string());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->report["odometry"]["fallbacks"].get<int>(), 0) << result->report["odometry"].dump();
+  std::vector<StampedPose> truth;
+  for (size_t i = 0; i < path.size(); ++i) truth.push_back({SyntheticFrameSource::Timestamp(i), path[i]});
+  const auto estimate = ReadTumTrajectory((out / "trajectory.txt").string());
+  ASSERT_TRUE(estimate.ok());
+  EXPECT_LT(EvaluateTrajectory(truth, *estimate)->ate.rmse, 0.01);
+  fs::remove_all(out);
 }
 
 TEST(PipelineTest, CancelStopsTheRun) {
