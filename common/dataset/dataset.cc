@@ -161,8 +161,8 @@ std::optional<RgbdCalibration> ReadMatrixIntrinsics(const fs::path& file) {
   return UsableOrNothing(CalibrationFromIntrinsics(k[0], k[4], k[2], k[5], 640, 480, 1000.0));
 }
 
-// The numbers of a text file, skipping lines that start with '#'; nullopt when it is missing or
-// holds anything that is not a number.
+// The numbers of a text file, separated by white space or commas (CSV), skipping lines that
+// start with '#'; nullopt when it is missing or holds anything that is not a number.
 std::optional<std::vector<double>> ReadNumbersSkippingComments(const fs::path& file) {
   std::ifstream in(file);
   if (!in) return std::nullopt;
@@ -171,7 +171,9 @@ std::optional<std::vector<double>> ReadNumbersSkippingComments(const fs::path& f
   while (std::getline(in, line)) {
     const absl::string_view trimmed = absl::StripLeadingAsciiWhitespace(line);
     if (trimmed.empty() || trimmed.front() == '#') continue;
-    std::istringstream words{std::string(trimmed)};
+    std::string text(trimmed);
+    std::replace(text.begin(), text.end(), ',', ' ');
+    std::istringstream words{text};
     double value = 0.0;
     while (words >> value) values.push_back(value);
     if (!words.eof()) return std::nullopt;
@@ -184,11 +186,7 @@ std::optional<std::vector<double>> ReadNumbersSkippingComments(const fs::path& f
 std::optional<PinholeCamera> ReadCameraMatrixFile(const fs::path& file, const std::string& first_image) {
   const auto values = ReadNumbersSkippingComments(file);
   if (!values || values->size() < 9 || values->size() > 9 + kDistortionCoefficients) return std::nullopt;
-  std::ifstream image(first_image, std::ios::binary);
-  std::string head(size_t{1} << 16, '\0');
-  image.read(head.data(), static_cast<std::streamsize>(head.size()));
-  head.resize(static_cast<size_t>(image.gcount()));
-  const std::optional<cv::Size> size = ImageHeaderSize(head);
+  const std::optional<cv::Size> size = ImageFileSize(first_image);
   if (!size) return std::nullopt;
   PinholeCamera camera;
   camera.width = size->width;
@@ -306,23 +304,13 @@ absl::StatusOr<std::vector<FrameRecord>> ReadStrayFrames(const fs::path& dir, do
 // the same pose. Both sizes come from the first frame's image headers.
 absl::StatusOr<std::optional<RgbdCalibration>> ReadStrayIntrinsics(const fs::path& dir, const FrameRecord& first) {
   const fs::path file = dir / "camera_matrix.csv";
-  std::ifstream in(file);
-  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  std::replace(text.begin(), text.end(), ',', ' ');
-  std::istringstream numbers(text);
-  double k[9];
-  for (double& value : k) {
-    if (!(numbers >> value)) return absl::InvalidArgumentError(absl::StrCat(file.string(), ": expected a 3x3 matrix"));
+  const std::optional<std::vector<double>> numbers = ReadNumbersSkippingComments(file);
+  if (!numbers || numbers->size() != 9) {
+    return absl::InvalidArgumentError(absl::StrCat(file.string(), ": expected a 3x3 matrix"));
   }
-  auto header_size = [](const std::string& path) -> std::optional<cv::Size> {
-    std::ifstream image(path, std::ios::binary);
-    std::string head(size_t{1} << 17, '\0');
-    image.read(head.data(), static_cast<std::streamsize>(head.size()));
-    head.resize(static_cast<size_t>(std::max<std::streamsize>(image.gcount(), 0)));
-    return ImageHeaderSize(head);
-  };
-  const std::optional<cv::Size> color_size = header_size(first.color_path);
-  const std::optional<cv::Size> depth_size = header_size(first.depth_path);
+  const std::vector<double>& k = *numbers;
+  const std::optional<cv::Size> color_size = ImageFileSize(first.color_path);
+  const std::optional<cv::Size> depth_size = ImageFileSize(first.depth_path);
   if (!color_size || !depth_size) {
     return absl::InvalidArgumentError(
         absl::StrCat("cannot read the image size of ", first.color_path, " or ", first.depth_path));

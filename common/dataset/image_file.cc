@@ -98,6 +98,12 @@ std::optional<cv::Size> ImageHeaderSize(std::string_view bytes) {
   return std::nullopt;
 }
 
+std::optional<cv::Size> ImageFileSize(const std::string& path) {
+  const absl::StatusOr<std::string> prefix = ReadFilePrefix(path, kJpegPrefixBytes);
+  if (!prefix.ok()) return std::nullopt;
+  return ImageHeaderSize(*prefix);
+}
+
 absl::StatusOr<cv::Mat> ReadImageFile(const std::string& path, int flags, cv::Size expected, const std::string& what) {
   std::error_code ec;
   if (fs::is_regular_file(path, ec) && fs::file_size(path, ec) > static_cast<uintmax_t>(kMaxImageFileBytes)) {

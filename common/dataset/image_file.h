@@ -27,6 +27,10 @@ inline constexpr int64_t kMaxImageFileBytes = int64_t{256} << 20;
 // not within `bytes` (a prefix of the file is enough for PNG and for most JPEGs).
 std::optional<cv::Size> ImageHeaderSize(std::string_view bytes);
 
+// ImageHeaderSize of a file, reading at most the first 128 KiB (a JPEG's frame header follows its
+// APPn segments); nullopt when it is missing, not a regular file, or its header is not found.
+std::optional<cv::Size> ImageFileSize(const std::string& path);
+
 // Reads a PNG or JPEG file that must be `expected` pixels: checks the file's size, then the
 // header's size, then decodes it (the PNG fast path of png_reader.h, else OpenCV, its exceptions
 // caught) with `flags` (cv::IMREAD_COLOR or cv::IMREAD_ANYDEPTH). `what` names the image in
