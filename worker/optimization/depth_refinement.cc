@@ -366,7 +366,9 @@ absl::StatusOr<TrajectoryRefinement> RefineDepthTrajectory(const RgbFrontEndResu
       summary.num_loop_residuals += static_cast<int>(loop_pairs[l].size());
     }
     summary.num_odometry_residuals = 0;
-    for (int i = first_free; with_odometry && i < num_frames; ++i) {
+    // Edge i ties frame i - 1 to frame i: from the first free frame on, and never before frame 1 (a
+    // free gauge has first_free 0, and there is no frame -1).
+    for (int i = std::max(first_free, 1); with_odometry && i < num_frames; ++i) {
       const Rigid3d measured = odometry[i - 1].world_from_camera.inverse() * odometry[i].world_from_camera;
       problem.AddResidualBlock(RelativePoseError::Create(measured, prior_sqrt_information[i]), nullptr,
                                poses[i - 1].rotation, poses[i - 1].translation, poses[i].rotation,

@@ -318,6 +318,10 @@ TEST(DepthRefinementTest, SuccessiveWindowsThenAWarmStartedGlobalSolve) {
       RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, free_gauge);
   ASSERT_TRUE(unfixed.ok()) << unfixed.status();
   EXPECT_EQ(unfixed->summary.num_free_frames, n_all);
+  // One ICP edge per consecutive pair, free gauge or not (the free gauge once read an edge into
+  // frame -1: found by AddressSanitizer).
+  EXPECT_EQ(unfixed->summary.num_odometry_residuals, n_all - 1);
+  EXPECT_EQ(cold->summary.num_odometry_residuals, n_all - 1);
   // Initial poses of the wrong count are refused.
   warm_options.initial_world_from_depth.pop_back();
   EXPECT_EQ(RefineDepthTrajectory(scene.front_end, scene.odometry, scene.calibration, warm_options).status().code(),
