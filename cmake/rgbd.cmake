@@ -8,6 +8,10 @@ endif()
 if(RGBD_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # -O1 in the sanitizer build, as AddressSanitizer's documentation advises: at -O0 the Eigen-heavy
+  # tests ran 5-15x slower than at -O1 and CI's sanitizer stage took 35 minutes (docs/operations.md,
+  # "CI"). -O1 keeps the debug information, the assertions (no NDEBUG) and every check.
+  add_compile_options($<$<CONFIG:Debug>:-O1>)
 endif()
 # Under AddressSanitizer Eigen stops trusting malloc's 16-byte alignment (Memory.h tests
 # __SANITIZE_ADDRESS__) and switches to its offset "handmade" allocator, while Debian's libceres was

@@ -2,9 +2,9 @@
 # The whole test suite from a fresh Debian 12 machine, as root: installs what is missing, then
 # three stages (this is what .ci/run calls):
 #   1. Release build into build/ and every test with ctest.
-#   2. AddressSanitizer + UBSan: a Debug build with -DRGBD_SANITIZE=ON into build-asan/ of the unit
-#      tests (the tests without a label; a few excluded, see SANITIZE_EXCLUDE) and of the server's
-#      integration tests (SANITIZE_INTEGRATION), run with ctest.
+#   2. AddressSanitizer + UBSan: a Debug build (at -O1, cmake/rgbd.cmake) with -DRGBD_SANITIZE=ON into
+#      build-asan/ of the unit tests (the tests without a label; one excluded, see SANITIZE_EXCLUDE)
+#      and of the server's integration tests (SANITIZE_INTEGRATION), run with ctest.
 #      (Ceres's covariance used to report a bad-free here: Eigen's allocator mismatch under ASan,
 #      fixed in cmake/rgbd.cmake, EIGEN_MALLOC_ALREADY_ALIGNED.)
 #   3. Fuzzing: a clang build of the libFuzzer targets into build-fuzz/ (server/fuzz/CMakeLists.txt),
@@ -33,17 +33,11 @@ reuse_three() {
   done
 }
 
-# Unit tests under the sanitizers. Excluded, each for a reason outside this stage's reach:
-#   worker/pipeline/pipeline_test: the whole pipeline on TUM frames; under ASan in Debug it runs
-#     for many minutes (it passes in stage 1, Release).
-#   worker/calibration/rendered_board_test: past its 120 s timeout under ASan/Debug (it runs the
-#     same calibration; passes in stage 1).
-#   worker/optimization/depth_refinement_test: Ceres solves over synthetic sequences (12 s in
-#     Release); past its 300 s timeout under ASan/Debug on the loaded VM (passes in stage 1).
-#   worker/dense/plane_sweep_test, worker/dense/dense_enhancement_test: plane sweeps over whole
-#     synthetic images; plane_sweep_test ran past its 300 s timeout under ASan/Debug in a clean
-#     CI run (10:41, 2026-12-13), dense_enhancement_test is the same work over several key
-#     frames (both pass in stage 1).
+# Unit tests under the sanitizers. Excluded, for a reason outside this stage's reach:
+#   worker/pipeline/pipeline_test: the whole pipeline on TUM frames; under ASan it runs past its
+#     300 s timeout (it passes in stage 1, Release). Its stages' own tests run here.
+# (At -O0 five more tests and one case were left out for time; at -O1 they take 24-77 s each and
+# run, and depth_refinement_test found a read of frame -1 here the first time it ran.)
 SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
 # The integration tests that also run under the sanitizers: the real rgbd-server (ASan build) on
 # loopback with the hostile-input, auth, limit, crash and restart tests, the HTTP gateway's
@@ -51,11 +45,7 @@ SANITIZE_LABELS_OUT='integration|e2e|python|browser|deploy'
 # The ones that run whole reconstructions in a worker (client_worker, e2e_*, live) stay in stage 1:
 # the pipeline in a Debug ASan build takes many minutes a job.
 SANITIZE_INTEGRATION='^tests/integration/(server_capture_test|server_jobs_test|server_restart_test|client_upload_test|client_cli_test|server_trust_test|server_crash_test|server_ops_test|server_lifecycle_test|client_delete_test|server_http_test|server_inputs_test|client_inputs_test)$'
-# Single test cases left out of the sanitizer stage (a gtest negative filter), for the same reason:
-# the streaming RGB side's batch-equivalence case takes 289 s in the Debug ASan build (the rest of
-# streaming_rgb_test, its threading cases, runs there in ~40 s).
-SANITIZE_GTEST_EXCLUDE='StreamingRgbSideTest.GivesTheBatchFrontEndAndRefinesWhileFramesArrive'
-SANITIZE_EXCLUDE='^(worker/pipeline/pipeline_test|worker/calibration/rendered_board_test|worker/optimization/depth_refinement_test|worker/dense/plane_sweep_test|worker/dense/dense_enhancement_test)$'
+SANITIZE_EXCLUDE='^worker/pipeline/pipeline_test$'
 
 # The fuzzers of the CI stage: every target. (calibration_fuzzer was left out while the reader was
 # cv::FileStorage, whose YAML parser never returned on two inputs it found, kept in
@@ -79,8 +69,7 @@ stage_sanitize() {
             sed -n 's/^ *Test *#[0-9]*: *//p' | xargs -n1 basename)
   # shellcheck disable=SC2086
   cmake --build "$ASAN_BUILD_DIR" -j "$JOBS" --target $targets
-  GTEST_FILTER="-$SANITIZE_GTEST_EXCLUDE" \
-    ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+  ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir "$ASAN_BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 900 \
       -LE "$SANITIZE_LABELS_OUT" -E "$SANITIZE_EXCLUDE"
   ASAN_OPTIONS=abort_on_error=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
