@@ -14,6 +14,7 @@ bool SiftOptions::Check(std::string* why) const {
   if (!(contrast_threshold > 0)) return *why = "sift.contrast_threshold must be > 0", false;
   if (!(edge_threshold > 1)) return *why = "sift.edge_threshold must be > 1", false;
   if (!(sigma > 0)) return *why = "sift.sigma must be > 0", false;
+  if (first_octave != -1 && first_octave != 0) return *why = "sift.first_octave must be -1 or 0", false;
   return true;
 }
 
@@ -41,7 +42,27 @@ absl::StatusOr<FrameFeatures> ExtractSiftFeatures(const cv::Mat& color, const Pi
                                             options.sigma);
   std::vector<cv::KeyPoint> keypoints;
   FrameFeatures features;
-  sift->detectAndCompute(grey, cv::noArray(), keypoints, features.descriptors);
+  // OpenCV doubles its input with an INTER_LINEAR resize (doubled pixel u samples the input at
+  // u / 2 - 1/4) and halves the key points' coordinates, so what it reports is a quarter pixel right
+  // of and below the pixel-centred position (SiftTest.KeyPointsLieWhereTheBlobsAre measures it).
+  // first_octave 0 hands it the image halved (INTER_AREA): half-image pixel j covers full pixels 2j
+  // and 2j + 1, centre 2j + 1/2, so a reported p is at 2 (p - 1/4) + 1/2 = 2p.
+  const bool halve = options.first_octave == 0 && grey.cols >= 2 && grey.rows >= 2;
+  if (halve) {
+    cv::Mat half;
+    cv::resize(grey, half, cv::Size(grey.cols / 2, grey.rows / 2), 0, 0, cv::INTER_AREA);
+    sift->detectAndCompute(half, cv::noArray(), keypoints, features.descriptors);
+  } else {
+    sift->detectAndCompute(grey, cv::noArray(), keypoints, features.descriptors);
+  }
+  for (cv::KeyPoint& keypoint : keypoints) {
+    if (halve) {
+      keypoint.pt *= 2.0f;
+      keypoint.size *= 2.0f;
+    } else {
+      keypoint.pt -= cv::Point2f(0.25f, 0.25f);
+    }
+  }
   if (features.descriptors.empty()) features.descriptors = cv::Mat(0, 128, CV_32F);
   features.raw_pixels.reserve(keypoints.size());
   features.undistorted_pixels.reserve(keypoints.size());

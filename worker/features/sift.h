@@ -29,6 +29,12 @@ struct SiftOptions {
                                      // 640x480 Kinect images give a few thousand key points
   double edge_threshold = 10.0;      // principal-curvature ratio bound (Lowe: 10)
   double sigma = 1.6;                // Gaussian blur of the first octave (Lowe: 1.6)
+  // The finest octave: -1 doubles the image first (Lowe 2004 §3.3, OpenCV's and COLMAP's default),
+  // 0 starts at the image's own resolution. OpenCV 4.6 always doubles its input, so 0 hands it the
+  // image halved (INTER_AREA) and maps the key points back. The doubled octave has four times the
+  // pixels of the next one, about three quarters of the pyramid and of SIFT's time, and its key
+  // points are the smallest, least repeatable ones (docs/rgb_side.md, "SIFT's first octave").
+  int first_octave = -1;
 
   bool Check(std::string* why) const;
 };

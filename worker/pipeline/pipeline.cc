@@ -777,6 +777,8 @@ absl::StatusOr<PipelineResult> RunPipeline(FrameSource& input, const PipelineOpt
     front_end_options.key_frames.min_correspondence_ratio = 0.05;
     front_end_options.rejection.random_seed = options.random_seed;
     front_end_options.sift.max_features = options.rgb_max_features;
+    front_end_options.sift.first_octave = options.rgb_sift_first_octave;
+    front_end_options.sift.contrast_threshold = options.rgb_sift_contrast_threshold;
     front_end_options.match.checks = options.rgb_match_checks;
     front_end_options.frame_selection.min_rotation_deg = options.rgb_frame_min_rotation_deg;
     front_end_options.frame_selection.min_translation_m = options.rgb_frame_min_translation_m;

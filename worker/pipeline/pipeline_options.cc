@@ -45,6 +45,10 @@ bool PipelineOptions::Check(std::string* why) const {
     *why = "sliding_window_every must be in [1, 1000]";
   } else if (rgb_max_features < 100 || rgb_max_features > 100000) {
     *why = "rgb_max_features must be in [100, 100000]";
+  } else if (rgb_sift_first_octave != -1 && rgb_sift_first_octave != 0) {
+    *why = "rgb_sift_first_octave must be -1 or 0";
+  } else if (!(rgb_sift_contrast_threshold > 0.0 && rgb_sift_contrast_threshold < 1.0)) {
+    *why = "rgb_sift_contrast_threshold must be in (0, 1)";
   } else if (rgb_match_checks < 1 || rgb_match_checks > 4096) {
     *why = "rgb_match_checks must be in [1, 4096]";
   } else if (!(rgb_frame_min_rotation_deg >= 0.0 && rgb_frame_min_rotation_deg <= 180.0)) {
@@ -95,6 +99,8 @@ nlohmann::json PipelineOptions::ToJson() const {
           {"sliding_window_key_frames", sliding_window_key_frames},
           {"sliding_window_every", sliding_window_every},
           {"rgb_max_features", rgb_max_features},
+          {"rgb_sift_first_octave", rgb_sift_first_octave},
+          {"rgb_sift_contrast_threshold", rgb_sift_contrast_threshold},
           {"rgb_match_checks", rgb_match_checks},
           {"rgb_frame_min_rotation_deg", rgb_frame_min_rotation_deg},
           {"rgb_frame_min_translation_m", rgb_frame_min_translation_m},
@@ -169,6 +175,10 @@ absl::StatusOr<PipelineOptions> PipelineOptions::FromJson(const nlohmann::json& 
         options.sliding_window_every = value.get<int>();
       } else if (key == "rgb_max_features") {
         options.rgb_max_features = value.get<int>();
+      } else if (key == "rgb_sift_first_octave") {
+        options.rgb_sift_first_octave = value.get<int>();
+      } else if (key == "rgb_sift_contrast_threshold") {
+        options.rgb_sift_contrast_threshold = value.get<double>();
       } else if (key == "rgb_match_checks") {
         options.rgb_match_checks = value.get<int>();
       } else if (key == "rgb_frame_min_rotation_deg") {

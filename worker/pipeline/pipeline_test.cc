@@ -538,6 +538,8 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   options.dense_match_only_unexplained = false;
   options.rgb_guided_matching = false;
   options.dense_refine_translation = true;
+  options.rgb_sift_first_octave = -1;
+  options.rgb_sift_contrast_threshold = 0.02;
   const auto parsed = PipelineOptions::FromJson(options.ToJson());
   ASSERT_TRUE(parsed.ok());
   EXPECT_DOUBLE_EQ(parsed->depth_max, 1.5);
@@ -550,6 +552,11 @@ TEST(PipelineOptionsTest, JsonRoundTripAndUnknownKeys) {
   EXPECT_FALSE(parsed->dense_match_only_unexplained);
   EXPECT_FALSE(parsed->rgb_guided_matching);
   EXPECT_TRUE(parsed->dense_refine_translation);
+  EXPECT_EQ(parsed->rgb_sift_first_octave, -1);
+  EXPECT_EQ(PipelineOptions().rgb_sift_first_octave, 0);
+  EXPECT_FALSE(PipelineOptions::FromJson({{"rgb_sift_first_octave", 1}}).ok());
+  EXPECT_DOUBLE_EQ(parsed->rgb_sift_contrast_threshold, 0.02);
+  EXPECT_FALSE(PipelineOptions::FromJson({{"rgb_sift_contrast_threshold", 0.0}}).ok());
   EXPECT_FALSE(PipelineOptions().dense_refine_translation);
   EXPECT_TRUE(PipelineOptions().dense_match_only_unexplained && PipelineOptions().rgb_guided_matching);
   EXPECT_FALSE(PipelineOptions::FromJson({{"dense_max_frames", 2}}).ok());
