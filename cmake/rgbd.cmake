@@ -10,8 +10,10 @@ if(RGBD_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
   # -O1 in the sanitizer build, as AddressSanitizer's documentation advises: at -O0 the Eigen-heavy
   # tests ran 5-15x slower than at -O1 and CI's sanitizer stage took 35 minutes (docs/operations.md,
-  # "CI"). -O1 keeps the debug information, the assertions (no NDEBUG) and every check.
-  add_compile_options($<$<CONFIG:Debug>:-O1>)
+  # "CI"). -O1 keeps the assertions (no NDEBUG) and every check. -g1 (line tables, what the
+  # sanitizers' stack traces print: function, file and line) instead of full debug information:
+  # the build was 25 of the stage's 31 minutes.
+  add_compile_options($<$<CONFIG:Debug>:-O1> $<$<CONFIG:Debug>:-g1>)
 endif()
 # Under AddressSanitizer Eigen stops trusting malloc's 16-byte alignment (Memory.h tests
 # __SANITIZE_ADDRESS__) and switches to its offset "handmade" allocator, while Debian's libceres was
