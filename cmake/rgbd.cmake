@@ -9,7 +9,7 @@ if(RGBD_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
   # -O1 in the sanitizer build, as AddressSanitizer's documentation advises: at -O0 the Eigen-heavy
-  # tests ran 5-15x slower than at -O1 and CI's sanitizer stage took 35 minutes (docs/operations.md,
+  # tests ran 5-16x slower than at -O1 and CI's sanitizer stage took 35 minutes (docs/operations.md,
   # "CI"). -O1 keeps the assertions (no NDEBUG) and every check. -g1 (line tables, what the
   # sanitizers' stack traces print: function, file and line) instead of full debug information:
   # the build was 25 of the stage's 31 minutes.

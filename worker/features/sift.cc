@@ -48,20 +48,14 @@ absl::StatusOr<FrameFeatures> ExtractSiftFeatures(const cv::Mat& color, const Pi
   // first_octave 0 hands it the image halved (INTER_AREA): half-image pixel j covers full pixels 2j
   // and 2j + 1, centre 2j + 1/2, so a reported p is at 2 (p - 1/4) + 1/2 = 2p.
   const bool halve = options.first_octave == 0 && grey.cols >= 2 && grey.rows >= 2;
-  if (halve) {
-    cv::Mat half;
-    cv::resize(grey, half, cv::Size(grey.cols / 2, grey.rows / 2), 0, 0, cv::INTER_AREA);
-    sift->detectAndCompute(half, cv::noArray(), keypoints, features.descriptors);
-  } else {
-    sift->detectAndCompute(grey, cv::noArray(), keypoints, features.descriptors);
-  }
+  cv::Mat input = grey;
+  if (halve) cv::resize(grey, input, cv::Size(grey.cols / 2, grey.rows / 2), 0, 0, cv::INTER_AREA);
+  sift->detectAndCompute(input, cv::noArray(), keypoints, features.descriptors);
+  const float scale = halve ? 2.0f : 1.0f;
+  const cv::Point2f shift = halve ? cv::Point2f(0.0f, 0.0f) : cv::Point2f(-0.25f, -0.25f);
   for (cv::KeyPoint& keypoint : keypoints) {
-    if (halve) {
-      keypoint.pt *= 2.0f;
-      keypoint.size *= 2.0f;
-    } else {
-      keypoint.pt -= cv::Point2f(0.25f, 0.25f);
-    }
+    keypoint.pt = keypoint.pt * scale + shift;
+    keypoint.size *= scale;
   }
   if (features.descriptors.empty()) features.descriptors = cv::Mat(0, 128, CV_32F);
   features.raw_pixels.reserve(keypoints.size());

@@ -32,8 +32,8 @@ struct SiftOptions {
   // The finest octave: -1 doubles the image first (Lowe 2004 §3.3, OpenCV's and COLMAP's default),
   // 0 starts at the image's own resolution. OpenCV 4.6 always doubles its input, so 0 hands it the
   // image halved (INTER_AREA) and maps the key points back. The doubled octave has four times the
-  // pixels of the next one, about three quarters of the pyramid and of SIFT's time, and its key
-  // points are the smallest, least repeatable ones (docs/rgb_side.md, "SIFT's first octave").
+  // pixels of the next one, about three quarters of the pyramid (on fr1/rpy 0 took SIFT from 14.2
+  // to 6.2 s), and its key points are the smallest, least repeatable ones (docs/rgb_side.md, "SIFT's first octave").
   int first_octave = -1;
 
   bool Check(std::string* why) const;

@@ -116,8 +116,8 @@ struct PipelineOptions {
   // front end's matching and the joint solve's size follow it.
   int rgb_max_features = 4000;
   // SIFT's finest octave (SiftOptions::first_octave): -1 doubles the colour image first (Lowe's
-  // and OpenCV's default), 0 starts at its own resolution: about a third of SIFT's time, a third of
-  // the key points (the smallest), and on fr1/rpy the same trajectory (docs/rgb_side.md, "SIFT's
+  // and OpenCV's default), 0 starts at its own resolution: less than half of SIFT's time, a third
+  // of the key points (the smallest), and on fr1/rpy the same trajectory (docs/rgb_side.md, "SIFT's
   // first octave"). A phone's 1920x1440 colour doubled would be 11 megapixels a frame.
   int rgb_sift_first_octave = 0;
   // SIFT's DoG contrast threshold (SiftOptions::contrast_threshold; OpenCV's default 0.04).
